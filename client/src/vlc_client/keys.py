@@ -1,0 +1,93 @@
+"""The Zenoh key expressions of the bus: the one place that spells them.
+
+Every key lives under `vlc/<ns>/`; see DESIGN.md's key table. Names that end up in a key
+(namespace, actor id, server id) must be single, literal key chunks, so a peer can never
+widen a subscription with `*`, `**` or `$*`, or climb out of its own subtree with `/`.
+"""
+
+from __future__ import annotations
+
+import re
+
+ROOT = "vlc"
+DEFAULT_NAMESPACE = "default"
+
+# A literal chunk: no '/', no wildcard or verbatim characters, nothing that Zenoh reserves.
+_CHUNK = re.compile(r"^[A-Za-z0-9_.\-]{1,128}$")
+
+
+def check_name(value: str, what: str = "name") -> str:
+    """Return `value` if it can be one literal key chunk; raise ValueError naming it otherwise."""
+    if not isinstance(value, str) or not _CHUNK.fullmatch(value):
+        raise ValueError(
+            f"invalid {what} {value!r}: use 1-128 characters from letters, digits, '_', '-', '.' "
+            "(no '/', '*', '$', '?', '#' or spaces)"
+        )
+    return value
+
+
+def _ns(namespace: str) -> str:
+    return f"{ROOT}/{check_name(namespace, 'namespace')}"
+
+
+def obs(namespace: str, actor_id: str) -> str:
+    """Observations of one actor, actor -> server."""
+    return f"{_ns(namespace)}/obs/{check_name(actor_id, 'actor id')}"
+
+
+def obs_all(namespace: str) -> str:
+    """What a server subscribes to: the observations of every actor."""
+    return f"{_ns(namespace)}/obs/*"
+
+
+def reward(namespace: str, actor_id: str) -> str:
+    """Rewards for one actor, server -> actor."""
+    return f"{_ns(namespace)}/reward/{check_name(actor_id, 'actor id')}"
+
+
+def error(namespace: str, actor_id: str) -> str:
+    """Errors for one actor, server -> actor, in place of a Reward."""
+    return f"{_ns(namespace)}/error/{check_name(actor_id, 'actor id')}"
+
+
+def score(namespace: str) -> str:
+    """Queryable: a whole video in (ScoreRequest), per-step scores out (ScoreReply)."""
+    return f"{_ns(namespace)}/score"
+
+
+def status(namespace: str) -> str:
+    """Queryable: the server's Status."""
+    return f"{_ns(namespace)}/status"
+
+
+def alive_server(namespace: str, server_id: str) -> str:
+    """Liveliness token of one running server."""
+    return f"{_ns(namespace)}/alive/server/{check_name(server_id, 'server id')}"
+
+
+def alive_servers(namespace: str) -> str:
+    """Liveliness query/subscription over every server of a namespace."""
+    return f"{_ns(namespace)}/alive/server/*"
+
+
+def model_announce(namespace: str) -> str:
+    """Pub/sub: CheckpointAnnounce, trainer -> servers."""
+    return f"{_ns(namespace)}/model/announce"
+
+
+def model_latest(namespace: str) -> str:
+    """Queryable: the latest CheckpointAnnounce, for servers that join late."""
+    return f"{_ns(namespace)}/model/latest"
+
+
+def model_chunk(namespace: str) -> str:
+    """Queryable: ChunkRequest -> Chunk, the bytes of an announced checkpoint."""
+    return f"{_ns(namespace)}/model/chunk"
+
+
+def actor_of(key: str) -> str:
+    """The actor id at the end of an obs/reward/error key (what a server reads off a sample)."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != ROOT or parts[2] not in {"obs", "reward", "error"}:
+        raise ValueError(f"not a per-actor VLC key: {key!r}")
+    return check_name(parts[3], "actor id")

@@ -1,0 +1,36 @@
+"""The v1 wire messages, generated from `proto/vlc/v1/critic.proto` (`make proto`).
+
+Import the messages from here, not from the generated module:
+
+    from vlc_client.proto import Observation, Reward
+"""
+
+from vlc_client.proto.vlc.v1.critic_pb2 import (
+    CheckpointAnnounce,
+    CheckpointFile,
+    Chunk,
+    ChunkRequest,
+    Error,
+    ErrorCode,
+    Image,
+    Observation,
+    Reward,
+    ScoreReply,
+    ScoreRequest,
+    Status,
+)
+
+__all__ = [
+    "CheckpointAnnounce",
+    "CheckpointFile",
+    "Chunk",
+    "ChunkRequest",
+    "Error",
+    "ErrorCode",
+    "Image",
+    "Observation",
+    "Reward",
+    "ScoreReply",
+    "ScoreRequest",
+    "Status",
+]

@@ -1,0 +1,100 @@
+"""Meta-World v3 envs by task name, on scenes that reproduce, and their saved states.
+
+Scenes. `env.reset(seed=s)` on a v3 env does not reproduce a scene; a fixed
+`metaworld.Task` does (DESIGN.md). `MT1(task, seed=s)` yields 50 of them, so scene number
+`n` of a run seeded `seed` is task `n % 50` of `MT1(task, seed=seed * SEED_STRIDE + n // 50)`:
+the same number gives the same initial state in every process, and building one MT1
+(about 0.5 s) serves 50 scenes.
+
+States. A `SimState` (qpos, qvel, mocap pose) restored into the env of the same scene gives
+the same frame as the live step did, so rollouts can run physics only and render afterwards.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections import OrderedDict
+
+import metaworld
+import mujoco
+import numpy as np
+from metaworld.env_dict import ALL_V3_ENVIRONMENTS
+from metaworld.sawyer_xyz_env import SawyerXYZEnv
+
+from vlc_client.sim.tasks import caption_of
+
+SCENES_PER_SEED = 50  # metaworld's _N_GOALS: the tasks one MT1 yields
+SEED_STRIDE = 100_000  # scene blocks of different run seeds never overlap below 5M scenes
+
+
+@dataclasses.dataclass(frozen=True)
+class Scene:
+    """One reproducible initial state: task `index` of `MT1(task, seed=mt1_seed)`."""
+
+    task: str
+    mt1_seed: int
+    index: int
+
+    @classmethod
+    def numbered(cls, task: str, seed: int, number: int) -> Scene:
+        """Scene `number` (0, 1, ...) of a run seeded `seed`."""
+        if not 0 <= number < SEED_STRIDE * SCENES_PER_SEED:
+            raise ValueError(f"scene number {number} out of range")
+        block, index = divmod(number, SCENES_PER_SEED)
+        return cls(task, seed * SEED_STRIDE + block, index)
+
+
+class SceneBank:
+    """Builds `metaworld.Task`s for scenes, keeping the last few MT1 benchmarks."""
+
+    def __init__(self, capacity: int = 4) -> None:
+        self._capacity = capacity
+        self._tasks: OrderedDict[tuple[str, int], list[metaworld.Task]] = OrderedDict()
+
+    def task(self, scene: Scene) -> metaworld.Task:
+        key = (scene.task, scene.mt1_seed)
+        if key not in self._tasks:
+            caption_of(scene.task)  # a clear error for an unknown name
+            self._tasks[key] = metaworld.MT1(scene.task, seed=scene.mt1_seed).train_tasks
+            while len(self._tasks) > self._capacity:
+                self._tasks.popitem(last=False)
+        self._tasks.move_to_end(key)
+        return self._tasks[key][scene.index]
+
+
+def make_env(task: str) -> SawyerXYZEnv:
+    """A bare v3 env of `task` (no scene set yet: call `reset_to_scene`)."""
+    caption_of(task)
+    return ALL_V3_ENVIRONMENTS[task]()
+
+
+def reset_to_scene(env: SawyerXYZEnv, bank: SceneBank, scene: Scene) -> np.ndarray:
+    """Put `env` in the initial state of `scene`; returns the first observation."""
+    env.set_task(bank.task(scene))
+    obs, _ = env.reset()
+    # Some v3 resets move bodies in the model (drawer-open moves its drawer) without a
+    # forward pass, so the first frame would show the previous scene. Forwarding here makes
+    # every frame, the first included, equal to its SimState redrawn later.
+    mujoco.mj_forward(env.model, env.data)
+    return obs
+
+
+@dataclasses.dataclass
+class SimState:
+    """What it takes to redraw a step: joint positions and velocities, and the mocap pose."""
+
+    qpos: np.ndarray  # (nq,)
+    qvel: np.ndarray  # (nv,)
+    mocap_pos: np.ndarray  # (nmocap, 3)
+    mocap_quat: np.ndarray  # (nmocap, 4)
+
+    @classmethod
+    def capture(cls, data: mujoco.MjData) -> SimState:
+        return cls(data.qpos.copy(), data.qvel.copy(), data.mocap_pos.copy(), data.mocap_quat.copy())
+
+    def restore(self, model: mujoco.MjModel, data: mujoco.MjData) -> None:
+        data.qpos[:] = self.qpos
+        data.qvel[:] = self.qvel
+        data.mocap_pos[:] = self.mocap_pos
+        data.mocap_quat[:] = self.mocap_quat
+        mujoco.mj_forward(model, data)

@@ -1,0 +1,54 @@
+"""Scenes reproduce, and saved states redraw the same frames: real Meta-World, real rendering."""
+
+import metaworld
+import numpy as np
+import pytest
+from metaworld.policies import ENV_POLICY_MAP
+
+from vlc_client.sim.env import Scene, SceneBank, SimState, make_env, reset_to_scene
+from vlc_client.sim.render import FrameRenderer, RenderSpec
+
+
+def test_scene_numbers_map_onto_mt1_blocks():
+    assert Scene.numbered("reach-v3", 0, 0) == Scene("reach-v3", 0, 0)
+    assert Scene.numbered("reach-v3", 0, 51) == Scene("reach-v3", 1, 1)
+    assert Scene.numbered("reach-v3", 2, 7).mt1_seed != Scene.numbered("reach-v3", 0, 7).mt1_seed
+
+
+def test_a_scene_is_the_same_initial_state_every_time():
+    bank, env = SceneBank(), make_env("pick-place-v3")
+    scene = Scene.numbered("pick-place-v3", 0, 5)
+    first = reset_to_scene(env, bank, scene)
+    other = reset_to_scene(env, bank, Scene.numbered("pick-place-v3", 0, 6))
+    again = reset_to_scene(env, SceneBank(), scene)  # a fresh bank rebuilds the same task
+    np.testing.assert_array_equal(first, again)
+    assert not np.allclose(first, other)
+    # The bank serves exactly MT1's own tasks.
+    direct = metaworld.MT1("pick-place-v3", seed=scene.mt1_seed).train_tasks[scene.index]
+    env.set_task(direct)
+    np.testing.assert_array_equal(env.reset()[0], first)
+
+
+def test_unknown_task_is_named():
+    with pytest.raises(ValueError, match="unknown Meta-World v3 task 'reach'"):
+        make_env("reach")
+
+
+@pytest.mark.parametrize("task", ["drawer-open-v3", "reach-v3"])
+def test_restored_states_redraw_the_live_frames(task):
+    # drawer-open's reset moves its drawer without a forward pass: frame 0 is the trap.
+    bank, env = SceneBank(), make_env(task)
+    scene = Scene.numbered(task, 0, 3)
+    obs = reset_to_scene(env, bank, scene)
+    expert = ENV_POLICY_MAP[task]()
+    with FrameRenderer(env.model, RenderSpec(width=32, height=32)) as renderer:
+        live, states = [renderer.render(env.data)], [SimState.capture(env.data)]
+        for _ in range(30):
+            obs, *_ = env.step(np.clip(expert.get_action(obs), -1, 1))
+            live.append(renderer.render(env.data))
+            states.append(SimState.capture(env.data))
+        assert not np.array_equal(live[0], live[-1])  # the arm moved
+        reset_to_scene(env, bank, scene)
+        for i in (30, 0, 15):
+            states[i].restore(env.model, env.data)
+            np.testing.assert_array_equal(renderer.render(env.data), live[i], err_msg=f"step {i}")

@@ -1,0 +1,28 @@
+import pytest
+
+from vlc_client import keys
+
+
+def test_keys_follow_the_design_table():
+    assert keys.obs("default", "a0") == "vlc/default/obs/a0"
+    assert keys.obs_all("default") == "vlc/default/obs/*"
+    assert keys.reward("lab", "a0") == "vlc/lab/reward/a0"
+    assert keys.error("lab", "a0") == "vlc/lab/error/a0"
+    assert keys.score("lab") == "vlc/lab/score"
+    assert keys.status("lab") == "vlc/lab/status"
+    assert keys.alive_server("lab", "s1") == "vlc/lab/alive/server/s1"
+    assert keys.alive_servers("lab") == "vlc/lab/alive/server/*"
+    assert keys.model_announce("lab").startswith("vlc/lab/model/")
+    assert keys.model_chunk("lab").startswith("vlc/lab/model/")
+
+
+@pytest.mark.parametrize("bad", ["", "a/b", "*", "**", "$*", "a b", "a?", "a#", "x" * 129])
+def test_names_that_would_widen_or_escape_a_key_are_rejected(bad):
+    with pytest.raises(ValueError, match="invalid actor id"):
+        keys.obs("default", bad)
+
+
+def test_actor_of_reads_the_last_chunk():
+    assert keys.actor_of(keys.obs("default", "actor-3")) == "actor-3"
+    with pytest.raises(ValueError):
+        keys.actor_of("vlc/default/status")

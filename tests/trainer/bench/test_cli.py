@@ -1,0 +1,17 @@
+"""`vlc-bench datagen` runs end to end on a tiny workload (what it prints, not how fast)."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+
+def test_datagen_bench_prints_its_table(tmp_path):
+    exe = pathlib.Path(sys.executable).with_name("vlc-bench")
+    argv = ["datagen", "--tasks", "reach-v3", "--successes", "1", "--failures", "1", "--workers", "1",
+            "--repeats", "1", "--resolution", "24", "--no-project", "--json-out", str(tmp_path / "b.json")]  # fmt: skip
+    done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    assert "| workers | episodes | frames |" in done.stdout and "render_ms_96px_fast" in done.stdout
+    results = json.loads((tmp_path / "b.json").read_text())
+    assert results["throughput"][0]["episodes"] == 2 and results["throughput"][0]["frames_per_s"] > 0

@@ -1,0 +1,26 @@
+"""vlc-bench: the project's benchmarks. Each prints a markdown table for BENCHMARKS.md.
+
+vlc-bench datagen           data-generation throughput, 1 vs 2 workers, MW50 projection
+"""
+
+from __future__ import annotations
+
+import tyro
+
+from vlc_trainer.bench.datagen import DatagenBench
+from vlc_trainer.bench.datagen import run as run_datagen
+
+BENCHES = {"datagen": (DatagenBench, run_datagen)}
+
+
+def cli() -> None:
+    config = tyro.extras.subcommand_cli_from_dict(
+        {name: cls for name, (cls, _) in BENCHES.items()}, description=__doc__
+    )
+    for cls, run in BENCHES.values():
+        if isinstance(config, cls):
+            run(config)
+
+
+if __name__ == "__main__":
+    cli()

@@ -1,0 +1,1 @@
+"""Data generation: scripted and noisy Meta-World episodes, rendered offscreen."""

@@ -1,0 +1,92 @@
+"""The policies that make episodes, and a physics-only rollout that records states.
+
+- `expert`: Meta-World's scripted policy for the task (`metaworld.policies.ENV_POLICY_MAP`).
+- `noisy-<p>`: the expert with its action replaced by a uniform random one with
+  probability p (VLC paper §4.1 uses p = 0.7 for its failures).
+- `expert-stopped`: the expert's own episode cut at a random 50-90% of the steps it needs
+  to succeed: an expert-like failure, the same motion without the finish.
+
+Whatever made it, an episode is labelled by the env's own success flag, never by its policy.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+from metaworld.policies import ENV_POLICY_MAP
+from metaworld.sawyer_xyz_env import SawyerXYZEnv
+
+from vlc_client.sim.env import SimState
+
+KINDS = ("expert", "noisy", "expert-stopped")
+STOP_FRACTION = (0.5, 0.9)
+
+
+@dataclasses.dataclass(frozen=True)
+class PolicySpec:
+    kind: str
+    noise_prob: float = 0.7
+
+    def __post_init__(self) -> None:
+        if self.kind not in KINDS:
+            raise ValueError(f"unknown policy kind {self.kind!r}; choose one of {', '.join(KINDS)}")
+        if not 0.0 <= self.noise_prob <= 1.0:
+            raise ValueError(f"noise probability must be in [0, 1], got {self.noise_prob}")
+
+    @property
+    def name(self) -> str:
+        return f"noisy-{self.noise_prob:g}" if self.kind == "noisy" else self.kind
+
+
+@dataclasses.dataclass
+class Rollout:
+    states: list[SimState]  # T + 1: after reset, then after each step
+    actions: np.ndarray  # (T, 4) float32
+    rewards: np.ndarray  # (T,) float32
+    success: np.ndarray  # (T + 1,) bool
+
+    @property
+    def length(self) -> int:
+        return len(self.actions)
+
+    def cut(self, steps: int) -> Rollout:
+        """The first `steps` steps of this rollout."""
+        return Rollout(self.states[: steps + 1], self.actions[:steps], self.rewards[:steps], self.success[: steps + 1])
+
+
+def rollout(
+    env: SawyerXYZEnv,
+    obs: np.ndarray,
+    task: str,
+    policy: PolicySpec,
+    rng: np.random.Generator,
+    max_steps: int,
+    stop_on_success: bool,
+) -> Rollout:
+    """Run one episode from the env's current (just reset) state, physics only."""
+    expert = ENV_POLICY_MAP[task]()
+    states = [SimState.capture(env.data)]
+    actions, rewards, success = [], [], [False]
+    for _ in range(max_steps):
+        action = np.clip(expert.get_action(obs), -1.0, 1.0).astype(np.float32)
+        if policy.kind == "noisy" and rng.random() < policy.noise_prob:
+            action = rng.uniform(-1.0, 1.0, size=4).astype(np.float32)
+        obs, reward, _, _, info = env.step(action)
+        states.append(SimState.capture(env.data))
+        actions.append(action)
+        rewards.append(float(reward))
+        success.append(bool(info["success"]))
+        if stop_on_success and success[-1]:
+            break
+    run = Rollout(
+        states,
+        np.asarray(actions, np.float32).reshape(-1, 4),
+        np.asarray(rewards, np.float32),
+        np.asarray(success, bool),
+    )
+    if policy.kind == "expert-stopped":
+        # Where the expert first succeeds (or where it gave up), cut well before that.
+        done = int(np.argmax(run.success)) if run.success.any() else run.length
+        run = run.cut(max(1, int(rng.uniform(*STOP_FRACTION) * done)))
+    return run
