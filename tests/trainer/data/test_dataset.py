@@ -86,3 +86,10 @@ def test_not_a_dataset(tmp_path):
 def test_read_episode_without_a_manifest(tiny_dataset):
     record = Dataset(tiny_dataset).records[0]
     assert read_episode(tiny_dataset / record.file).record.content_fields() == record.content_fields()
+
+
+def test_contact_sheet_has_a_row_per_episode(tiny_dataset):
+    from vlc_trainer.data.preview import COLUMNS, contact_sheet
+
+    sheet = contact_sheet(Dataset(tiny_dataset), max_episodes=4)
+    assert sheet.size == (COLUMNS * 32, 4 * (14 + 32))

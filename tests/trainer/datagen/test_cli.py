@@ -154,3 +154,27 @@ def test_cli_unusable_output_directories(tmp_path):
     done = datagen("--tasks", "reach-v3", "--out", str(other))
     assert done.returncode == 2 and "is not a VLC dataset" in done.stderr
     assert os.listdir(other) == ["mine.txt"] and (other / "mine.txt").read_text() == "keep me"
+
+
+def test_ctrl_c_keeps_finished_episodes_and_a_rerun_finishes(tmp_path):
+    import signal
+    import time
+
+    out = tmp_path / "d"
+    exe = pathlib.Path(sys.executable).with_name("vlc-datagen")
+    argv = [str(exe), "--tasks", "reach-v3", "--successes", "6", "--failures", "0", "--resolution", "24",
+            "--workers", "2", "--out", str(out), "--no-progress"]  # fmt: skip
+    # A new session, signalled as a whole: what Ctrl-C in a terminal does to the process group.
+    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    deadline = time.monotonic() + 120
+    while time.monotonic() < deadline and not (out / "manifest.jsonl").exists():
+        time.sleep(0.2)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=60)
+    assert proc.returncode == 130 and "interrupted" in err, err
+    kept = len(Dataset(out))
+    assert 1 <= kept < 6
+    done = datagen("--tasks", "reach-v3", "--successes", "6", "--failures", "0", "--resolution", "24",
+                   "--out", str(out), "--no-progress")  # fmt: skip
+    assert done.returncode == 0 and f"({kept} already there)" in done.stdout
+    assert len(Dataset(out)) == 6 and not list(out.glob("episodes/**/.*.tmp-*"))

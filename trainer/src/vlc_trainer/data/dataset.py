@@ -151,6 +151,8 @@ class DatasetWriter:
             _write_atomic(self.root / INFO_FILE, json.dumps(self.info, indent=2, sort_keys=True) + "\n")
         self._mend_torn_tail()
         self.records = {r.id: r for r in read_manifest(self.root)}
+        for stale in self.root.glob("episodes/**/.*.tmp-*"):  # half-written by an interrupted run
+            stale.unlink()
 
     def _check_writable(self) -> None:
         probe = self.root / ".write-probe"

@@ -1,0 +1,31 @@
+"""The installed packages are namespaced and depend one way: client <- service <- trainer."""
+
+import ast
+import pathlib
+import subprocess
+import sys
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def test_no_top_level_client_or_service_module_is_installed(tmp_path):
+    # Run away from the checkout, so only what is installed can be found.
+    code = "import importlib.util as u; print([n for n in ('client', 'service', 'trainer', 'vlc') if u.find_spec(n)])"
+    out = subprocess.run([sys.executable, "-c", code], cwd=tmp_path, capture_output=True, text=True, check=True)
+    assert out.stdout.strip() == "[]"
+
+
+def imported_packages(src: pathlib.Path) -> set[str]:
+    names = set()
+    for path in src.rglob("*.py"):
+        for node in ast.walk(ast.parse(path.read_text(), str(path))):
+            if isinstance(node, ast.Import):
+                names |= {alias.name.split(".")[0] for alias in node.names}
+            elif isinstance(node, ast.ImportFrom) and node.module and node.level == 0:
+                names.add(node.module.split(".")[0])
+    return names
+
+
+def test_dependencies_point_one_way():
+    assert not imported_packages(ROOT / "client" / "src") & {"vlc_service", "vlc_trainer", "torch"}
+    assert "vlc_trainer" not in imported_packages(ROOT / "service" / "src")
