@@ -1,0 +1,106 @@
+"""The Video-Language Critic S_θ(v_1:t, c) (VLC paper §3).
+
+A per-frame image encoder gives one feature per frame, the caption encoder one token; a
+causal transformer runs over [caption, f_1..f_T] with learned position embeddings, and a
+linear head reads a score at every frame position: S(v_1:t, c) for every t in one pass.
+
+The API is split so that the server can cache: `encode_frames` once per new frame,
+`encode_text` once per caption, `score` over any window of cached features.
+"""
+
+from __future__ import annotations
+
+import torch
+from torch import nn
+
+from vlc_service.model.config import ModelConfig
+from vlc_service.model.encoders import FrameCNN, HashedText, minilm
+
+
+class Critic(nn.Module):
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.image = FrameCNN(config)
+        # The frozen MiniLM stays outside the module tree (its weights come from its package);
+        # only the projection onto the critic's width is trained and saved.
+        self.hashed_text = HashedText(config) if config.text_encoder == "hashed" else None
+        self.text_proj = nn.Linear(config.text_dim, config.width)
+        self.positions = nn.Parameter(torch.zeros(config.max_frames + 1, config.width))
+        layer = nn.TransformerEncoderLayer(
+            config.width,
+            config.heads,
+            dim_feedforward=4 * config.width,
+            dropout=config.dropout,
+            activation="gelu",
+            batch_first=True,
+            norm_first=True,
+        )
+        self.temporal = nn.TransformerEncoder(layer, config.layers, enable_nested_tensor=False)
+        self.norm = nn.LayerNorm(config.width)
+        self.head = nn.Linear(config.width, 1)
+        self.logit_scale = nn.Parameter(torch.tensor(config.logit_scale_init))
+        nn.init.normal_(self.positions, std=0.02)
+
+    @property
+    def device(self) -> torch.device:
+        return self.head.weight.device
+
+    def encode_frames(self, images: torch.Tensor) -> torch.Tensor:
+        """uint8 frames (N, H, W, 3) -> features (N, width), each frame on its own."""
+        return self.image(images.to(self.device))  # (N, width)
+
+    def encode_text(self, captions: list[str]) -> torch.Tensor:
+        """Captions -> caption tokens (B, width)."""
+        if self.hashed_text is not None:
+            raw = self.hashed_text(captions)  # (B, text_dim)
+        else:
+            raw = minilm()(captions).to(self.device)  # (B, text_dim), frozen and cached
+        return self.text_proj(raw)  # (B, width)
+
+    def score(self, text: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+        """Prefix scores: caption tokens (B, width), frame features (B, T, width) -> (B, T).
+
+        Output t is S(v_1..v_t, c): it sees the caption and frames 1..t only.
+        """
+        B, T, W = feats.shape  # batch, frames, width
+        if T > self.config.max_frames:
+            raise ValueError(f"{T} frames, but the model has positions for {self.config.max_frames}")
+        tokens = torch.cat([text.unsqueeze(1), feats], dim=1)  # (B, 1 + T, W): [caption, f_1..f_T]
+        tokens = tokens + self.positions[: T + 1]  # (B, 1 + T, W)
+        causal = nn.Transformer.generate_square_subsequent_mask(T + 1, device=feats.device)  # (1 + T, 1 + T)
+        hidden = self.temporal(tokens, mask=causal, is_causal=True)  # (B, 1 + T, W)
+        return self.head(self.norm(hidden[:, 1:])).squeeze(-1)  # (B, T): one score per prefix
+
+    def pairwise_scores(self, text: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
+        """Every caption against every video: (C, W) x (V, T, W) -> (C, V, T)."""
+        C, V = text.shape[0], feats.shape[0]
+        text_pairs = text.unsqueeze(1).expand(C, V, -1).reshape(C * V, -1)  # (C * V, W)
+        feat_pairs = feats.unsqueeze(0).expand(C, V, *feats.shape[1:]).reshape(C * V, *feats.shape[1:])  # (C * V, T, W)
+        return self.score(text_pairs, feat_pairs).view(C, V, -1)  # (C, V, T)
+
+    def forward(self, videos: torch.Tensor, captions: list[str]) -> torch.Tensor:
+        """uint8 videos (B, T, H, W, 3) and their captions -> prefix scores (B, T)."""
+        B, T = videos.shape[:2]  # batch, frames
+        feats = self.encode_frames(videos.flatten(0, 1)).view(B, T, -1)  # (B, T, width)
+        return self.score(self.encode_text(captions), feats)  # (B, T)
+
+    def clamped_logit_scale(self) -> torch.Tensor:
+        return self.logit_scale.clamp(0.0, self.config.logit_scale_max).exp()  # ()
+
+    def fake_batch(self, n: int, frames: int | None = None, seed: int = 0) -> tuple[torch.Tensor, list[str]]:
+        """Random uint8 videos (n, T, H, W, 3) and captions, for tests."""
+        T, S = frames or self.config.max_frames, self.config.image_size
+        g = torch.Generator().manual_seed(seed)
+        videos = torch.randint(0, 256, (n, T, S, S, 3), dtype=torch.uint8, generator=g)  # (n, T, S, S, 3)
+        return videos, [f"task number {i}" for i in range(n)]
+
+
+def window(t: int, frames: int = 12) -> list[int]:
+    """The frame indices the critic sees at step t: linspace(0, t, frames) rounded (DESIGN.md).
+
+    Repeats while t < frames - 1, so the window is always `frames` long.
+    """
+    if t < 0:
+        raise ValueError(f"step must be >= 0, got {t}")
+    return torch.linspace(0, t, frames).round().long().tolist()

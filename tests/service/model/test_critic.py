@@ -1,0 +1,91 @@
+"""The critic on tiny random models: shapes, causality, and streaming == offline."""
+
+import pytest
+import torch
+
+from vlc_service.model import Critic, ModelConfig, window
+
+
+@pytest.fixture(scope="module")
+def model():
+    torch.manual_seed(0)
+    return Critic(ModelConfig.tiny()).eval()
+
+
+def test_shapes(model):
+    videos, captions = model.fake_batch(3)
+    W = model.config.width
+    feats = model.encode_frames(videos.flatten(0, 1))
+    assert feats.shape == (3 * 12, W)
+    text = model.encode_text(captions)
+    assert text.shape == (3, W)
+    assert model.score(text, feats.view(3, 12, W)).shape == (3, 12)
+    assert model(videos, captions).shape == (3, 12)
+    assert model.pairwise_scores(text, feats.view(3, 12, W)[:2]).shape == (3, 2, 12)
+
+
+def test_pairwise_scores_equal_scoring_each_pair(model):
+    videos, captions = model.fake_batch(3)
+    with torch.no_grad():
+        feats = model.encode_frames(videos.flatten(0, 1)).view(3, 12, -1)
+        text = model.encode_text(captions)
+        pairs = model.pairwise_scores(text, feats)
+        for c in range(3):
+            for v in range(3):
+                torch.testing.assert_close(pairs[c, v], model.score(text[c : c + 1], feats[v : v + 1])[0])
+
+
+def test_a_later_frame_never_changes_an_earlier_prefix_score(model):
+    videos, captions = model.fake_batch(1)
+    changed = videos.clone()
+    changed[0, 7:] = 255 - changed[0, 7:]
+    with torch.no_grad():
+        before, after = model(videos, captions), model(changed, captions)
+    torch.testing.assert_close(before[0, :7], after[0, :7])
+    assert not torch.allclose(before[0, 7:], after[0, 7:])
+
+
+def test_scores_depend_on_the_caption(model):
+    videos, _ = model.fake_batch(1)
+    with torch.no_grad():
+        a, b = model(videos, ["Open a drawer"]), model(videos, ["Close a drawer"])
+    assert not torch.allclose(a, b)
+
+
+def test_frame_features_do_not_depend_on_the_batch(model):
+    videos, _ = model.fake_batch(2)
+    frames = videos.flatten(0, 1)
+    with torch.no_grad():
+        torch.testing.assert_close(model.encode_frames(frames)[:1], model.encode_frames(frames[:1]))
+
+
+def test_streaming_with_cached_features_equals_offline_windows(model):
+    # What the server does (one encoder pass per new frame, a window over the cache) must give
+    # what scoring the same 12 frames offline gives.
+    T = 30
+    video, captions = model.fake_batch(1, frames=T, seed=1)
+    with torch.no_grad():
+        text = model.encode_text(captions[:1])
+        cache = []
+        for t in range(T):
+            cache.append(model.encode_frames(video[0, t : t + 1])[0])
+            idx = window(t)
+            streamed = model.score(text, torch.stack([cache[i] for i in idx])[None])[0, -1]
+            offline = model(video[:, idx], captions[:1])[0, -1]
+            torch.testing.assert_close(streamed, offline, rtol=1e-5, atol=1e-5)
+
+
+def test_window():
+    assert window(0) == [0] * 12
+    assert window(11) == list(range(12))
+    assert window(110)[0] == 0 and window(110)[-1] == 110 and len(window(110)) == 12
+    assert window(5) == sorted(window(5)) and set(window(5)) == set(range(6))
+
+
+def test_bad_inputs(model):
+    with pytest.raises(ValueError, match="uint8 frames"):
+        model.encode_frames(torch.zeros(2, 3, 32, 32))
+    with pytest.raises(ValueError, match="positions for 12"):
+        model.score(torch.zeros(1, 32), torch.zeros(1, 13, 32))
+    with pytest.raises(ValueError, match="unknown text encoder"):
+        ModelConfig(text_encoder="bert")

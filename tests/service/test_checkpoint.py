@@ -1,0 +1,68 @@
+"""Checkpoint round trip: config.json + model.safetensors, version from the weights, no pickle."""
+
+import hashlib
+import json
+import pickle
+
+import pytest
+import torch
+
+from vlc_service import checkpoint
+from vlc_service.model import Critic, ModelConfig
+
+
+@pytest.fixture
+def saved(tmp_path):
+    torch.manual_seed(0)
+    model = Critic(ModelConfig.tiny()).eval()
+    version = checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"camera": "corner"}})
+    return model, version, tmp_path / "ckpt"
+
+
+def test_round_trip_gives_the_same_scores(saved):
+    model, version, path = saved
+    loaded, config = checkpoint.load(path)
+    videos, captions = model.fake_batch(2)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(videos, captions), model(videos, captions))
+    assert config["version"] == version and config["render"] == {"camera": "corner"}
+    assert sorted(p.name for p in path.iterdir()) == ["config.json", "model.safetensors"]
+
+
+def test_version_is_derived_from_the_weights(saved):
+    model, version, path = saved
+    digest = hashlib.sha256((path / "model.safetensors").read_bytes()).hexdigest()
+    assert version == "vlc-" + digest[:12]
+    assert checkpoint.save(path.parent / "again", model) == version  # same weights, same version
+    with torch.no_grad():
+        model.head.bias += 1
+    assert checkpoint.save(path.parent / "changed", model) != version
+
+
+def test_tampered_weights_are_rejected(saved):
+    _, _, path = saved
+    weights = path / "model.safetensors"
+    weights.write_bytes(weights.read_bytes()[:-8] + b"\0" * 8)
+    with pytest.raises(checkpoint.CheckpointError, match="does not match its config"):
+        checkpoint.load(path)
+
+
+def test_a_pickle_is_never_loaded(saved, tmp_path):
+    _, _, path = saved
+    (path / "model.safetensors").write_bytes(pickle.dumps({"head.bias": torch.zeros(1)}))
+    config = json.loads((path / "config.json").read_text())
+    config.pop("version")
+    (path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(checkpoint.CheckpointError, match="not a valid safetensors file"):
+        checkpoint.load(path)
+
+
+def test_config_that_does_not_fit_the_weights(saved):
+    _, _, path = saved
+    config = json.loads((path / "config.json").read_text())
+    config["model"]["width"] = 64
+    (path / "config.json").write_text(json.dumps(config))
+    with pytest.raises(checkpoint.CheckpointError, match="does not fit its config"):
+        checkpoint.load(path)
+    with pytest.raises(checkpoint.CheckpointError, match="is not a checkpoint"):
+        checkpoint.load(path.parent / "nothing-here")
