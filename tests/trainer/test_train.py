@@ -1,0 +1,67 @@
+"""vlc-train on the tiny real dataset with a tiny model: runs, saves, resumes exactly."""
+
+import json
+import pathlib
+import subprocess
+import sys
+
+import pytest
+import torch
+
+from vlc_service import checkpoint
+from vlc_service.model import ModelConfig
+from vlc_trainer.train import Args, main
+
+TASKS = "reach-v3,drawer-open-v3"
+
+
+def args(data, out, **overrides):
+    base = dict(data=(data,), out=out, tasks=TASKS, steps=4, captions_per_batch=2, failures_per_batch=2,
+                eval_every=2, val_fraction=0.3, model=ModelConfig.tiny(), progress=False, seed=0)  # fmt: skip
+    return Args(**{**base, **overrides})
+
+
+def weights(path):
+    model, _ = checkpoint.load(path)
+    return model.state_dict()
+
+
+def test_two_steps_then_resume_equals_four_straight(tiny_dataset, tmp_path):
+    straight = main(args(tiny_dataset, tmp_path / "straight"))
+    assert [h["step"] for h in straight["history"]] == [2, 4]
+    first = main(args(tiny_dataset, tmp_path / "split", stop_at=2))
+    assert first["history"][-1]["step"] == 2
+    resumed = main(args(tiny_dataset, tmp_path / "split"))
+    assert resumed["resumed_from"] == 2 and resumed["history"][-1]["step"] == 4
+    a, b = weights(tmp_path / "straight" / "last"), weights(tmp_path / "split" / "last")
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], msg=key)
+
+
+def test_checkpoints_record_what_serving_needs(tiny_dataset, tmp_path):
+    summary = main(args(tiny_dataset, tmp_path / "run", steps=2))
+    assert summary["history"][-1]["loss"] > 0
+    config = checkpoint.read_config(tmp_path / "run" / "best")
+    assert config["render"]["width"] == 32 and config["render"]["camera"] == "corner"
+    assert config["tasks"] == sorted(TASKS.split(",")) and "Open a drawer" in config["captions"]
+    assert "val_video_to_text" in config["selected"]
+    lines = (tmp_path / "run" / "history.jsonl").read_text().splitlines()
+    assert json.loads(lines[-1])["step"] == 2
+
+
+def test_training_lowers_the_loss(tiny_dataset, tmp_path):
+    torch.manual_seed(0)
+    summary = main(args(tiny_dataset, tmp_path / "run", steps=60, eval_every=30, augment=False, lr=3e-3, alpha=1.0))
+    first, last = summary["history"][0], summary["history"][-1]
+    assert last["contrastive"] < first["contrastive"] or last["val_video_to_text"] < first["val_video_to_text"]
+
+
+def test_bad_input(tiny_dataset, tmp_path):
+    with pytest.raises(Exception, match="32x32 frames but the model takes 96x96"):
+        main(args(tiny_dataset, tmp_path / "r", model=ModelConfig(text_encoder="hashed", text_dim=16)))
+    with pytest.raises(Exception, match="no episodes of the tasks"):
+        main(args(tiny_dataset, tmp_path / "r", tasks="assembly-v3"))
+    exe = pathlib.Path(sys.executable).with_name("vlc-train")
+    done = subprocess.run([str(exe), "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "r")],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 2 and "is not a VLC dataset" in done.stderr

@@ -1,0 +1,286 @@
+"""vlc-train: train the Video-Language Critic on vlc-datagen datasets.
+
+Contrastive video-caption learning with failures as extra negatives, plus the ranking term
+that makes a success's score rise (paper §3). AdamW with linear warm-up and cosine decay;
+the checkpoint kept in OUT/best is the one with the lowest validation video->text
+cross-entropy (the paper's selection rule); OUT/last holds everything needed to resume.
+
+    vlc-train --data data/mw50 --out runs/train-mw50
+    torchrun --nproc-per-node 4 -m vlc_trainer.train --data ... --device cuda   # several GPUs
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import pathlib
+import sys
+import time
+import zlib
+from typing import Any, Literal
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import tqdm
+import tyro
+from torch import nn
+
+from vlc_client.sim import resolve_tasks
+from vlc_service import checkpoint
+from vlc_service.model import Critic, ModelConfig
+from vlc_trainer.clips import BatchSampler, FrameStore, clip_augmentation, even_indices
+from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
+from vlc_trainer.losses import vlc_loss
+from vlc_trainer.train_state import has_state, load_state, save_state
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    data: tuple[pathlib.Path, ...]
+    """One or more vlc-datagen dataset directories."""
+    out: pathlib.Path
+    """Run directory: OUT/best (selected checkpoint), OUT/last (resumable), OUT/history.jsonl."""
+    tasks: str = "mw50"
+    """Tasks to train on: mw50, mw40 (holds out MW10), mw10 or a comma-separated list."""
+    positives: Literal["all", "expert"] = "all"
+    """Which successes are positives: every successful episode, or only the expert's."""
+    negatives: Literal["all", "noisy", "none"] = "all"
+    """Which failures are extra negatives: all, only noisy-policy ones, or none."""
+    steps: int = 3000
+    """Optimizer steps."""
+    captions_per_batch: int = 16
+    """Distinct captions per batch, one successful clip each."""
+    failures_per_batch: int = 16
+    """Failure clips per batch (negative columns)."""
+    lr: float = 5e-4
+    """Peak learning rate (AdamW)."""
+    weight_decay: float = 0.01
+    """AdamW weight decay."""
+    warmup: int = 100
+    """Linear warm-up steps, then cosine decay to zero."""
+    alpha: float = 33.0
+    """Weight of the ranking term (paper: 33)."""
+    augment: bool = True
+    """Per-clip crop and colour augmentation."""
+    val_fraction: float = 0.1
+    """Share of episodes held out (by id) for checkpoint selection."""
+    eval_every: int = 250
+    """Validate, save OUT/last and maybe OUT/best every this many steps (and at the end)."""
+    seed: int = 0
+    """Seed of initialisation, batches and augmentation."""
+    device: str = "cpu"
+    """Torch device: cpu, cuda, cuda:1, ..."""
+    threads: int = 0
+    """Torch CPU threads (0 = torch's default)."""
+    resume: bool = True
+    """Continue from OUT/last when it exists."""
+    stop_at: int = 0
+    """Stop after this step (saving OUT/last) to resume later; 0 = run to --steps."""
+    rerun: str | None = None
+    """Loss curves to Rerun: save:PATH.rrd or connect:URL (default: off)."""
+    progress: bool = True
+    """Show a progress bar."""
+    model: ModelConfig = ModelConfig()
+    """The critic's architecture."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps", "captions_per_batch", "eval_every"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
+        if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
+            raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
+        resolve_tasks(self.tasks)
+
+
+class PairScorer(nn.Module):
+    """forward = every caption against every clip, so DDP can wrap the whole training step."""
+
+    def __init__(self, critic: Critic) -> None:
+        super().__init__()
+        self.critic = critic
+
+    def forward(self, videos: torch.Tensor, captions: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
+        V, T = videos.shape[:2]  # clips, frames
+        feats = self.critic.encode_frames(videos.flatten(0, 1)).view(V, T, -1)  # (V, T, W)
+        text = self.critic.encode_text(captions)  # (C, W)
+        return self.critic.pairwise_scores(text, feats), self.critic.clamped_logit_scale()  # (C, V, T), ()
+
+
+def is_val(record: EpisodeRecord, fraction: float) -> bool:
+    return zlib.crc32(record.id.encode()) % 1000 < fraction * 1000
+
+
+def load_records(args: Args) -> tuple[dict[str, Any], list[tuple[Dataset, EpisodeRecord]]]:
+    tasks = set(resolve_tasks(args.tasks))
+    infos, records = [], []
+    for root in args.data:
+        data = Dataset(root)
+        infos.append(data.info)
+        records += [(data, r) for r in data if r.task in tasks]
+    renders = {json.dumps(i["render"], sort_keys=True) for i in infos}
+    if len(renders) > 1:
+        raise DatasetError(f"the datasets were rendered differently: {sorted(renders)}")
+    render = infos[0]["render"]
+    if (render["width"], render["height"]) != (args.model.image_size,) * 2:
+        raise DatasetError(
+            f"the data has {render['width']}x{render['height']} frames but the model takes "
+            f"{args.model.image_size}x{args.model.image_size} (--model.image-size)"
+        )
+    if not records:
+        raise DatasetError(f"no episodes of the tasks {args.tasks!r} in {[str(p) for p in args.data]}")
+    return infos[0], records
+
+
+@torch.no_grad()
+def validate(critic: Critic, store: FrameStore, records: list[EpisodeRecord], captions: list[str]) -> dict[str, float]:
+    """Video->text cross-entropy and R@1 of held-out successes over all training captions."""
+    successes = [r for r in records if r.success]
+    if not successes:
+        return {"val_video_to_text": float("nan"), "val_r1": float("nan")}
+    critic.eval()
+    text = critic.encode_text(captions)  # (K, W)
+    targets = torch.tensor([captions.index(r.caption) for r in successes], device=critic.device)  # (N,)
+    logits = []
+    for start in range(0, len(successes), 32):
+        chunk = successes[start : start + 32]
+        videos = np.stack([store.clip(r, even_indices(r.n_frames)) for r in chunk])  # (n, T, H, W, 3)
+        feats = critic.encode_frames(torch.from_numpy(videos).flatten(0, 1)).view(len(chunk), videos.shape[1], -1)
+        logits.append(critic.pairwise_scores(text, feats)[:, :, -1].T * critic.clamped_logit_scale())  # (n, K)
+    logits_t = torch.cat(logits)  # (N, K)
+    critic.train()
+    return {
+        "val_video_to_text": nn.functional.cross_entropy(logits_t, targets).item(),
+        "val_r1": (logits_t.argmax(1) == targets).float().mean().item(),
+    }
+
+
+def lr_at(step: int, args: Args) -> float:
+    if step < args.warmup:
+        return (step + 1) / args.warmup
+    progress = (step - args.warmup) / max(1, args.steps - args.warmup)
+    return 0.5 * (1 + math.cos(math.pi * min(1.0, progress)))
+
+
+def main(args: Args) -> dict[str, Any]:
+    rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+    if world > 1:
+        dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
+    device = torch.device(
+        f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if world > 1 and args.device == "cuda" else args.device
+    )
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng([args.seed, rank])
+
+    info, pairs = load_records(args)
+    records = [r for _, r in pairs]
+    train = [r for r in records if not is_val(r, args.val_fraction)]
+    val = [r for r in records if is_val(r, args.val_fraction)]
+    positives = [r for r in train if r.success and (args.positives == "all" or r.policy == "expert")]
+    negatives = [] if args.negatives == "none" else [
+        r for r in train if not r.success and (args.negatives == "all" or r.policy.startswith("noisy"))
+    ]  # fmt: skip
+    captions = sorted({r.caption for r in records})
+    store = FrameStore(pairs)
+
+    critic = Critic(args.model).to(device).train()
+    scorer = PairScorer(critic)
+    step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
+    optimizer = torch.optim.AdamW(critic.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    last, best_dir = args.out / "last", args.out / "best"
+    start_step, best = 0, float("inf")
+    if args.resume and has_state(last):
+        resumed, _ = checkpoint.load(last, device)
+        if resumed.config != args.model:
+            raise ValueError(f"{last} was trained with another model config; use another --out or --no-resume")
+        critic.load_state_dict(resumed.state_dict())
+        meta = load_state(last, optimizer, rng)
+        start_step, best = meta["step"], meta["best"]
+    sampler = BatchSampler(
+        positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng,
+        clip_augmentation(args.model.image_size) if args.augment else None,
+    )  # fmt: skip
+    logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
+    extra = {"render": info["render"], "tasks": sorted({r.task for r in records}), "captions": captions}
+
+    end = min(args.steps, args.stop_at) if args.stop_at else args.steps
+    bar = tqdm.tqdm(range(start_step, end), initial=start_step, total=args.steps, unit="step",
+                    disable=not args.progress or rank != 0, file=sys.stderr)  # fmt: skip
+    history, clips, begin = [], 0, time.perf_counter()
+    for step in bar:
+        for group in optimizer.param_groups:
+            group["lr"] = args.lr * lr_at(step, args)
+        batch = sampler.sample()
+        pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)
+        losses = vlc_loss(pair_scores, scale, args.alpha)
+        optimizer.zero_grad(set_to_none=True)
+        losses["loss"].backward()
+        optimizer.step()
+        clips += len(batch.ids) * world
+        bar.set_postfix(loss=f"{losses['loss'].item():.3f}")
+        if logger:
+            logger.log(step, {k: v.item() for k, v in losses.items()} | {"lr": optimizer.param_groups[0]["lr"]})
+        if (step + 1) % args.eval_every == 0 or step + 1 == end:
+            if rank == 0:
+                metrics = validate(critic, store, val, captions)
+                entry = {"step": step + 1, **{k: round(v.item(), 5) for k, v in losses.items()}, **metrics}
+                score = metrics["val_video_to_text"]
+                if math.isnan(score) or score < best:  # no held-out successes: keep the latest
+                    best = score if not math.isnan(score) else best
+                    checkpoint.save(best_dir, critic, extra={**extra, "selected": entry})
+                checkpoint.save(last, critic, extra={**extra, "last": entry})
+                save_state(last, optimizer, rng, {"step": step + 1, "best": best, "args": _jsonable(args)})
+                history.append(entry)
+                with open(args.out / "history.jsonl", "a") as f:
+                    f.write(json.dumps(entry) + "\n")
+                if logger:
+                    logger.log(step, metrics)
+            if world > 1:
+                dist.barrier()
+    bar.close()
+    wall = time.perf_counter() - begin
+    summary = {"steps": args.steps, "resumed_from": start_step, "clips_per_s": round(clips / wall, 1) if wall else None,
+               "wall_s": round(wall, 1), "history": history, "best": str(best_dir)}  # fmt: skip
+    if rank == 0:
+        print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
+    if world > 1:
+        dist.destroy_process_group()
+    return summary
+
+
+class RerunLogger:
+    def __init__(self, target: str) -> None:
+        import rerun as rr
+
+        self.rr = rr
+        rr.init("vlc-train")
+        kind, _, where = target.partition(":")
+        rr.save(where) if kind == "save" else rr.connect_grpc(where)
+
+    def log(self, step: int, values: dict[str, float]) -> None:
+        self.rr.set_time("step", sequence=step)
+        for name, value in values.items():
+            group = "val" if name.startswith("val_") else "losses"
+            self.rr.log(f"train/{group}/{name}", self.rr.Scalars(value))
+
+
+def _jsonable(args: Args) -> dict[str, Any]:
+    return json.loads(json.dumps(dataclasses.asdict(args), default=str))
+
+
+def cli() -> None:
+    try:
+        main(tyro.cli(Args, description=__doc__))
+    except (ValueError, DatasetError, checkpoint.CheckpointError) as err:
+        print(f"vlc-train: error: {err}", file=sys.stderr)
+        raise SystemExit(2) from None
+
+
+if __name__ == "__main__":
+    cli()
