@@ -65,3 +65,17 @@ def test_bad_input(tiny_dataset, tmp_path):
     done = subprocess.run([str(exe), "--data", str(tmp_path / "nope"), "--out", str(tmp_path / "r")],
                           capture_output=True, text=True, timeout=120)  # fmt: skip
     assert done.returncode == 2 and "is not a VLC dataset" in done.stderr
+
+
+def test_torchrun_ddp_on_two_cpu_processes(tiny_dataset, tmp_path):
+    # DDP with the gloo backend, as several GPUs would run it with nccl.
+    torchrun = pathlib.Path(sys.executable).with_name("torchrun")
+    argv = [str(torchrun), "--nproc-per-node", "2", "-m", "vlc_trainer.train", "--data", str(tiny_dataset),
+            "--out", str(tmp_path / "ddp"), "--tasks", TASKS, "--steps", "2", "--captions-per-batch", "2",
+            "--failures-per-batch", "2", "--eval-every", "2", "--val-fraction", "0.3", "--no-progress",
+            "--model.image-size", "32", "--model.cnn-channels", "8", "16", "--model.text-encoder", "hashed",
+            "--model.text-dim", "16", "--model.width", "32", "--model.heads", "2"]  # fmt: skip
+    done = subprocess.run(argv, capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert json.loads((tmp_path / "ddp" / "history.jsonl").read_text().splitlines()[-1])["step"] == 2
+    checkpoint.load(tmp_path / "ddp" / "best")

@@ -55,17 +55,20 @@ class FrameStore:
     """The frames of chosen episodes, loaded once into memory (uint8)."""
 
     def __init__(self, pairs: list[tuple[Dataset, EpisodeRecord]]) -> None:
-        self.frames = {}
+        loaded = {}
         for data, record in pairs:
             key = (str(data.root), record.id)
-            if key in self.frames:
-                continue
-            self.frames[key] = data.load(record).frames  # (F, H, W, 3)
-        # Records of different datasets may share ids: index by record identity too.
-        self._by_record = {id(r): self.frames[(str(d.root), r.id)] for d, r in pairs}
+            if key not in loaded:
+                episode = data.load(record)
+                loaded[key] = (episode.frames, episode.frame_steps)  # (F, H, W, 3), (F,)
+        # Records of different datasets may share ids: index by record identity.
+        self._by_record = {id(r): loaded[(str(d.root), r.id)] for d, r in pairs}
 
     def clip(self, record: EpisodeRecord, indices: np.ndarray) -> np.ndarray:
-        return self._by_record[id(record)][indices]  # (T, H, W, 3)
+        return self._by_record[id(record)][0][indices]  # (T, H, W, 3)
+
+    def steps(self, record: EpisodeRecord) -> np.ndarray:
+        return self._by_record[id(record)][1]  # (F,): the env step of each frame
 
 
 @dataclasses.dataclass
