@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install demo test test-all lint proto lock bench-datagen clean
+.PHONY: install demo test test-all lint proto lock bench-datagen bench-train model clean
 
 install: $(STAMP)
 
@@ -44,6 +44,28 @@ lock: install
 
 bench-datagen: install
 	$(VENV)/bin/vlc-bench datagen
+
+bench-train: install
+	$(VENV)/bin/vlc-bench train
+
+# The shipped checkpoints, from scratch (CPU-sized recipe; BENCHMARKS.md has the time of each step).
+# models/vlc-mw50: all 50 tasks, for serving. models/vlc-mw40: MW10 held out, for the held-out figures.
+TRAIN_DATA ?= data/mw50-train
+EVAL_DATA ?= data/mw50-eval
+TRAIN_STEPS ?= 3000
+BIN := $(VENV)/bin
+model: install
+	$(BIN)/vlc-datagen --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
+	$(BIN)/vlc-datagen --tasks mw50 --scenes 4 --successes 4 --failures 20 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
+	for set in mw50 mw40; do \
+	  $(BIN)/vlc-train --data $(TRAIN_DATA) --tasks $$set --steps $(TRAIN_STEPS) --out runs/train-$$set || exit 1; \
+	  mkdir -p models/vlc-$$set && cp runs/train-$$set/best/config.json runs/train-$$set/best/model.safetensors models/vlc-$$set/; \
+	  $(BIN)/vlc-eval --checkpoint models/vlc-$$set --data $(EVAL_DATA) --tasks $$set --out models/vlc-$$set --name eval-$$set || exit 1; \
+	done
+	$(BIN)/vlc-eval --checkpoint models/vlc-mw40 --data $(EVAL_DATA) --tasks mw10 --out models/vlc-mw40 --name eval-mw10
+	for set in mw50 mw40; do \
+	  $(PY) -m vlc_trainer.model_card models/vlc-$$set --run runs/train-$$set --recipe "make model" --notes models/notes-$$set.md; \
+	done
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

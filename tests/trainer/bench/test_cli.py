@@ -15,3 +15,23 @@ def test_datagen_bench_prints_its_table(tmp_path):
     assert "| workers | episodes | frames |" in done.stdout and "render_ms_96px_fast" in done.stdout
     results = json.loads((tmp_path / "b.json").read_text())
     assert results["throughput"][0]["episodes"] == 2 and results["throughput"][0]["frames_per_s"] > 0
+
+
+def test_train_bench_prints_clips_per_second():
+    exe = pathlib.Path(sys.executable).with_name("vlc-bench")
+    argv = [
+        "train",
+        "--captions-per-batch",
+        "2",
+        "--failures-per-batch",
+        "1",
+        "--threads",
+        "1",
+        "--steps",
+        "1",
+        "--repeats",
+        "1",
+    ]
+    done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    assert "| torch threads | clips/s | steps/s |" in done.stdout and "| 1 |" in done.stdout

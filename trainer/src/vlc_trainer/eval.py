@@ -54,7 +54,9 @@ class Args:
     data: pathlib.Path
     """Held-out dataset with shared scenes (see the module help)."""
     out: pathlib.Path | None = None
-    """Write eval.json and eval.md here (default: print only)."""
+    """Write NAME.json and NAME.md here (default: print only)."""
+    name: str = "eval"
+    """File stem of the written table (e.g. eval-mw10 for a held-out evaluation)."""
     tasks: str = "mw50"
     """Tasks to evaluate: mw50, mw40, mw10 or a list (only those in the data count)."""
     device: str = "cpu"
@@ -222,8 +224,8 @@ def main(args: Args) -> dict[str, Any]:
     print(table)
     if args.out:
         args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / "eval.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (args.out / "eval.md").write_text(table + "\n")
+        (args.out / f"{args.name}.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (args.out / f"{args.name}.md").write_text(table + "\n")
     return summary
 
 

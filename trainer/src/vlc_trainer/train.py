@@ -248,7 +248,9 @@ def main(args: Args) -> dict[str, Any]:
     summary = {"steps": args.steps, "resumed_from": start_step, "clips_per_s": round(clips / wall, 1) if wall else None,
                "wall_s": round(wall, 1), "history": history, "best": str(best_dir)}  # fmt: skip
     if rank == 0:
-        print(json.dumps({k: v for k, v in summary.items() if k != "history"}))
+        brief = {k: v for k, v in summary.items() if k != "history"}
+        (args.out / "train.json").write_text(json.dumps(brief, indent=2) + "\n")
+        print(json.dumps(brief))
     if world > 1:
         dist.destroy_process_group()
     return summary

@@ -9,8 +9,10 @@ import tyro
 
 from vlc_trainer.bench.datagen import DatagenBench
 from vlc_trainer.bench.datagen import run as run_datagen
+from vlc_trainer.bench.train import TrainBench
+from vlc_trainer.bench.train import run as run_train
 
-BENCHES = {"datagen": (DatagenBench, run_datagen)}
+BENCHES = {"datagen": (DatagenBench, run_datagen), "train": (TrainBench, run_train)}
 
 
 def cli() -> None:
