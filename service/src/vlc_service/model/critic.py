@@ -14,18 +14,21 @@ import torch
 from torch import nn
 
 from vlc_service.model.config import ModelConfig
-from vlc_service.model.encoders import FrameCNN, HashedText, minilm
+from vlc_service.model.encoders import CLIPTowers, FrameCNN, HashedText, minilm
 
 
 class Critic(nn.Module):
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
         self.config = config
-        self.image = FrameCNN(config)
+        uses_clip = "clip" in (config.image_encoder, config.text_encoder)
+        self.clip = CLIPTowers(config) if uses_clip else None
+        self.image = FrameCNN(config) if config.image_encoder == "cnn" else None
         # The frozen MiniLM stays outside the module tree (its weights come from its package);
         # only the projection onto the critic's width is trained and saved.
         self.hashed_text = HashedText(config) if config.text_encoder == "hashed" else None
-        self.text_proj = nn.Linear(config.text_dim, config.width)
+        text_dim = self.clip.text_dim if config.text_encoder == "clip" else config.text_dim
+        self.text_proj = nn.Linear(text_dim, config.width)
         self.positions = nn.Parameter(torch.zeros(config.max_frames + 1, config.width))
         layer = nn.TransformerEncoderLayer(
             config.width,
@@ -48,12 +51,17 @@ class Critic(nn.Module):
 
     def encode_frames(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 frames (N, H, W, 3) -> features (N, width), each frame on its own."""
-        return self.image(images.to(self.device))  # (N, width)
+        images = images.to(self.device)
+        if self.image is not None:
+            return self.image(images)  # (N, width)
+        return self.clip.encode_images(images)  # (N, width)
 
     def encode_text(self, captions: list[str]) -> torch.Tensor:
         """Captions -> caption tokens (B, width)."""
         if self.hashed_text is not None:
             raw = self.hashed_text(captions)  # (B, text_dim)
+        elif self.config.text_encoder == "clip":
+            raw = self.clip.encode_text(captions)  # (B, projection_dim)
         else:
             raw = minilm()(captions).to(self.device)  # (B, text_dim), frozen and cached
         return self.text_proj(raw)  # (B, width)
