@@ -79,3 +79,11 @@ def test_torchrun_ddp_on_two_cpu_processes(tiny_dataset, tmp_path):
     assert done.returncode == 0, done.stderr[-2000:]
     assert json.loads((tmp_path / "ddp" / "history.jsonl").read_text().splitlines()[-1])["step"] == 2
     checkpoint.load(tmp_path / "ddp" / "best")
+
+
+def test_loss_curves_to_rerun(tiny_dataset, tmp_path):
+    rrd = tmp_path / "train.rrd"
+    main(args(tiny_dataset, tmp_path / "run", steps=2, rerun=f"save:{rrd}"))
+    assert rrd.exists() and rrd.stat().st_size > 0
+    with pytest.raises(ValueError, match="save:PATH or connect:URL"):
+        args(tiny_dataset, tmp_path / "run", rerun="file.rrd")

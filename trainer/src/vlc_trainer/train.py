@@ -244,6 +244,8 @@ def main(args: Args) -> dict[str, Any]:
             if world > 1:
                 dist.barrier()
     bar.close()
+    if logger:
+        logger.close()
     wall = time.perf_counter() - begin
     summary = {"steps": args.steps, "resumed_from": start_step, "clips_per_s": round(clips / wall, 1) if wall else None,
                "wall_s": round(wall, 1), "history": history, "best": str(best_dir)}  # fmt: skip
@@ -270,6 +272,9 @@ class RerunLogger:
         for name, value in values.items():
             group = "val" if name.startswith("val_") else "losses"
             self.rr.log(f"train/{group}/{name}", self.rr.Scalars(value))
+
+    def close(self) -> None:
+        self.rr.disconnect()  # flushes a saved recording
 
 
 def _jsonable(args: Args) -> dict[str, Any]:
