@@ -39,7 +39,7 @@ def clip_augmentation(size: int) -> v2.Transform:
     return v2.Compose(
         [
             v2.RandomResizedCrop(size, scale=(0.8, 1.0), ratio=(0.9, 1.1), antialias=True),
-            # No hue jitter: it costs 4x the rest of the augmentation on the CPU (measured).
+            # No hue jitter: on the CPU it costs several times the rest of the augmentation.
             v2.ColorJitter(brightness=0.3, contrast=0.3, saturation=0.3),
         ]
     )

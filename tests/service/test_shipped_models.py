@@ -1,0 +1,27 @@
+"""The checkpoints in models/ load, match their recorded version, and score a real frame."""
+
+import pathlib
+
+import numpy as np
+import pytest
+import torch
+
+from vlc_client.sim.render import RenderSpec
+from vlc_service import checkpoint
+
+MODELS = pathlib.Path(__file__).resolve().parents[2] / "models"
+
+
+@pytest.mark.parametrize("name, tasks", [("vlc-mw50", 50), ("vlc-mw40", 40)])
+def test_shipped_checkpoint(name, tasks):
+    critic, config = checkpoint.load(MODELS / name)
+    assert config["version"] == checkpoint.version_of(MODELS / name / "model.safetensors")
+    assert len(config["tasks"]) == tasks and (MODELS / name / "README.md").exists()
+    spec = RenderSpec.from_dict(config["render"])
+    assert (spec.width, spec.height) == (critic.config.image_size,) * 2
+    frames = torch.from_numpy(
+        np.random.default_rng(0).integers(0, 256, (1, 12, spec.height, spec.width, 3), dtype=np.uint8)
+    )
+    with torch.no_grad():
+        scores = critic(frames, ["Open a drawer"])
+    assert scores.shape == (1, 12) and torch.isfinite(scores).all()
