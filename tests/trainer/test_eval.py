@@ -53,3 +53,14 @@ def test_metrics_by_hand():
     assert motion(still) == 0.0 < motion(moving)
     dark = perturb(np.full((2, 4, 4, 3), 200, np.uint8), np.random.default_rng(0))
     assert dark.dtype == np.uint8 and 120 <= dark.mean() <= 200 * 0.6 + 51
+
+
+def test_cli_names_a_missing_checkpoint(tmp_path):
+    import pathlib
+    import subprocess
+    import sys
+
+    exe = pathlib.Path(sys.executable).with_name("vlc-eval")
+    done = subprocess.run([str(exe), "--checkpoint", str(tmp_path / "none"), "--data", str(tmp_path)],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode == 2 and "is not a checkpoint" in done.stderr

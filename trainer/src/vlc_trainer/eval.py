@@ -28,11 +28,11 @@ from typing import Any
 import numpy as np
 import torch
 import tqdm
-import tyro
 
 from vlc_client.sim import caption_of, resolve_tasks
 from vlc_service import checkpoint
 from vlc_service.model import Critic, window
+from vlc_trainer import entrypoint
 from vlc_trainer.clips import FrameStore, even_indices
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.metrics import motion, perturb, spearman, strict_auc
@@ -270,11 +270,7 @@ def markdown(s: dict[str, Any]) -> str:
 
 
 def cli() -> None:
-    try:
-        main(tyro.cli(Args, description=__doc__))
-    except (ValueError, DatasetError, checkpoint.CheckpointError) as err:
-        print(f"vlc-eval: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+    entrypoint.run("vlc-eval", Args, main, __doc__)
 
 
 if __name__ == "__main__":

@@ -25,12 +25,12 @@ import numpy as np
 import torch
 import torch.distributed as dist
 import tqdm
-import tyro
 from torch import nn
 
 from vlc_client.sim import resolve_tasks
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
+from vlc_trainer import entrypoint
 from vlc_trainer.clips import BatchSampler, FrameStore, clip_augmentation, even_indices
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.losses import vlc_loss
@@ -282,11 +282,7 @@ def _jsonable(args: Args) -> dict[str, Any]:
 
 
 def cli() -> None:
-    try:
-        main(tyro.cli(Args, description=__doc__))
-    except (ValueError, DatasetError, checkpoint.CheckpointError) as err:
-        print(f"vlc-train: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
+    entrypoint.run("vlc-train", Args, main, __doc__)
 
 
 if __name__ == "__main__":
