@@ -251,7 +251,8 @@ def main(args: Args) -> dict[str, Any]:
                "wall_s": round(wall, 1), "history": history, "best": str(best_dir)}  # fmt: skip
     if rank == 0:
         brief = {k: v for k, v in summary.items() if k != "history"}
-        (args.out / "train.json").write_text(json.dumps(brief, indent=2) + "\n")
+        if history:  # a rerun of a finished run trains nothing: keep the record of the real one
+            (args.out / "train.json").write_text(json.dumps(brief, indent=2) + "\n")
         print(json.dumps(brief))
     if world > 1:
         dist.destroy_process_group()
