@@ -178,6 +178,7 @@ def main(args: Args) -> dict[str, Any]:
         per_task[task] = {
             "selection": _mean(easy[task]["critic"]),
             "selection_motion": _mean(easy[task]["motion"]),
+            "selection_cut": _mean(easy_cut[task]["critic"]),
             "selection_cut_motion": _mean(easy_cut[task]["motion"]),
             "scenes": len(easy[task]["critic"]),
             "hard": _mean(hard[task]["critic"]),
@@ -206,6 +207,7 @@ def main(args: Args) -> dict[str, Any]:
             for key in (
                 "selection",
                 "selection_motion",
+                "selection_cut",
                 "selection_cut_motion",
                 "hard",
                 "hard_motion",
@@ -249,7 +251,8 @@ def markdown(s: dict[str, Any]) -> str:
         "",
         "| metric | critic | motion baseline |",
         "|---|---|---|",
-        f"| selection, 1 success vs ≤5 failures, same scene | {_pct(m['selection'])} | {_pct(m['selection_motion'])} (failures cut to length: {_pct(m['selection_cut_motion'])}) |",
+        f"| selection, 1 success vs ≤5 failures, same scene | {_pct(m['selection'])} | {_pct(m['selection_motion'])} |",
+        f"| the same, failures cut to the success's length | {_pct(m['selection_cut'])} | {_pct(m['selection_cut_motion'])} |",
         f"| hard selection, noisy success vs noisy failures cut to its length | {_pct(m['hard'])} | {_pct(m['hard_motion'])} |",
         f"| selection, darker + noisy frames | {_pct(m['robust'])} | |",
         f"| strict AUC success vs failure (per task) | {m['auc']:.2f} | |",
