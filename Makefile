@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install demo test test-all lint proto lock bench-datagen bench-train model clean
+.PHONY: install demo test test-all lint proto lock bench-datagen bench-train bench-serve serve model clean
 
 install: $(STAMP)
 
@@ -47,6 +47,13 @@ bench-datagen: install
 
 bench-train: install
 	$(VENV)/bin/vlc-bench train
+
+bench-serve: install
+	$(VENV)/bin/vlc-bench serve
+
+# The critic with its defaults (models/vlc-mw50, CPU, loopback); Ctrl-C stops it.
+serve: install
+	$(VENV)/bin/vlc-server
 
 # The shipped checkpoints, from scratch (CPU-sized recipe; BENCHMARKS.md has the time of each step).
 # models/vlc-mw50: all 50 tasks, for serving. models/vlc-mw40: MW10 held out, for the held-out figures.

@@ -26,3 +26,13 @@ def test_actor_of_reads_the_last_chunk():
     assert keys.actor_of(keys.obs("default", "actor-3")) == "actor-3"
     with pytest.raises(ValueError):
         keys.actor_of("vlc/default/status")
+
+
+def test_one_subscription_covers_an_actors_rewards_and_errors():
+    import zenoh
+
+    answers = zenoh.KeyExpr(keys.answers("default", "arm-1"))
+    for key in (keys.reward("default", "arm-1"), keys.error("default", "arm-1")):
+        assert answers.intersects(zenoh.KeyExpr(key))
+    assert not answers.intersects(zenoh.KeyExpr(keys.reward("default", "arm-2")))
+    assert [keys.kind_of(keys.obs("default", "arm-1")), keys.kind_of(keys.error("default", "arm-1"))] == ["obs", "error"]

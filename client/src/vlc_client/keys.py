@@ -50,6 +50,25 @@ def error(namespace: str, actor_id: str) -> str:
     return f"{_ns(namespace)}/error/{check_name(actor_id, 'actor id')}"
 
 
+def answers(namespace: str, actor_id: str) -> str:
+    """Rewards and Errors of one actor with one subscription: `vlc/<ns>/*/<actor_id>`.
+
+    Zenoh keeps samples in order within one subscription, not across two: subscribed
+    separately, a Reward can be handed over after the Errors that followed it. This also
+    matches the actor's own obs key, so subscribe with `allowed_origin=Locality.REMOTE`
+    and sort samples with `kind_of`.
+    """
+    return f"{_ns(namespace)}/*/{check_name(actor_id, 'actor id')}"
+
+
+def kind_of(key: str) -> str:
+    """ "obs", "reward" or "error": the kind of a per-actor key."""
+    parts = str(key).split("/")
+    if len(parts) != 4 or parts[0] != ROOT:
+        raise ValueError(f"not a per-actor VLC key: {key!r}")
+    return parts[2]
+
+
 def score(namespace: str) -> str:
     """Queryable: a whole video in (ScoreRequest), per-step scores out (ScoreReply)."""
     return f"{_ns(namespace)}/score"

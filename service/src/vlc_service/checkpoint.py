@@ -25,6 +25,11 @@ CONFIG_FILE = "config.json"
 WEIGHTS_FILE = "model.safetensors"
 
 
+def default_checkpoint() -> pathlib.Path:
+    """The shipped models/vlc-mw50 of this repository (the packages install editable from it)."""
+    return pathlib.Path(__file__).resolve().parents[3] / "models" / "vlc-mw50"
+
+
 class CheckpointError(Exception):
     """A checkpoint is missing, malformed, or does not fit its config."""
 

@@ -35,3 +35,23 @@ def test_train_bench_prints_clips_per_second():
     done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
     assert "| torch threads | clips/s | steps/s |" in done.stdout and "| 1 |" in done.stdout
+
+
+def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
+    import torch
+
+    from vlc_service import checkpoint
+    from vlc_service.model import Critic, ModelConfig
+
+    torch.manual_seed(0)
+    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
+    exe = pathlib.Path(sys.executable).with_name("vlc-bench")
+    argv = ["serve", "--checkpoint", str(tmp_path / "tiny"), "--actors", "1", "2", "--steps", "5", "--repeats", "1",
+            "--long-steps", "30", "--memory-episodes", "3", "--memory-steps", "4",
+            "--json-out", str(tmp_path / "serve.json")]  # fmt: skip
+    done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    assert "| actors | bus p50 / p99 ms |" in done.stdout and "KB per episode" in done.stdout
+    results = json.loads((tmp_path / "serve.json").read_text())
+    assert [r["actors"] for r in results["rows"]] == [1, 2]
+    assert all(r["bus_steps_per_s"] > 0 and r["floor_p50_ms"] > 0 for r in results["rows"])

@@ -1,26 +1,16 @@
-"""The shared skeleton of the trainer's commands: `main(tyro.cli(Args))`, clear errors, exit 2."""
+"""The trainer's commands share the service's skeleton; a bad dataset is one more expected error."""
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from typing import Any
 
-import tyro
-
-from vlc_service.checkpoint import CheckpointError
+from vlc_service import entrypoint
 from vlc_trainer.data import DatasetError
 
-EXPECTED = (ValueError, DatasetError, CheckpointError)
+EXPECTED = (*entrypoint.EXPECTED, DatasetError)
 
 
 def run(name: str, args_type: type, main: Callable[[Any], Any], doc: str | None) -> None:
     """Parse the config, call `main`; a bad input prints `NAME: error: ...` and exits 2."""
-    try:
-        main(tyro.cli(args_type, description=doc))
-    except EXPECTED as err:
-        print(f"{name}: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except KeyboardInterrupt:
-        print(f"{name}: interrupted", file=sys.stderr)
-        raise SystemExit(130) from None
+    entrypoint.run(name, args_type, main, doc, EXPECTED)

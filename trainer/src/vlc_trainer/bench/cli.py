@@ -1,6 +1,8 @@
 """vlc-bench: the project's benchmarks. Each prints a markdown table for BENCHMARKS.md.
 
 vlc-bench datagen           data-generation throughput, 1 vs 2 workers, MW50 projection
+vlc-bench train             training throughput (clips/s) per torch thread count
+vlc-bench serve             vlc-server latency and steps/s vs the model in-process
 """
 
 from __future__ import annotations
@@ -9,10 +11,16 @@ import tyro
 
 from vlc_trainer.bench.datagen import DatagenBench
 from vlc_trainer.bench.datagen import run as run_datagen
+from vlc_trainer.bench.serve import ServeBench
+from vlc_trainer.bench.serve import run as run_serve
 from vlc_trainer.bench.train import TrainBench
 from vlc_trainer.bench.train import run as run_train
 
-BENCHES = {"datagen": (DatagenBench, run_datagen), "train": (TrainBench, run_train)}
+BENCHES = {
+    "datagen": (DatagenBench, run_datagen),
+    "train": (TrainBench, run_train),
+    "serve": (ServeBench, run_serve),
+}
 
 
 def cli() -> None:

@@ -1,0 +1,72 @@
+"""Opening a Zenoh session the way every VLC process does: loopback unless told otherwise.
+
+Zenoh's own defaults listen on every interface (`tcp/[::]:0`) and scout by multicast; a
+reward service should not appear on a lab network by accident, so a `BusConfig` left at its
+defaults binds to 127.0.0.1 and turns multicast scouting off. Peers then find each other
+through the endpoints they connect to (and Zenoh's gossip among connected peers).
+
+    server:  BusConfig(listen=("tcp/127.0.0.1:7447",))     # the default of vlc-server
+    actor:   BusConfig(connect=("tcp/127.0.0.1:7447",))    # the default of the actors
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Literal
+
+import zenoh
+
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+# What a session listens on when nothing is given: loopback, a port of the OS's choosing.
+LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
+
+
+@dataclasses.dataclass(frozen=True)
+class BusConfig:
+    """Where this process joins the Zenoh bus."""
+
+    mode: Literal["peer", "client", "router"] = "peer"
+    """Zenoh mode: "peer" (no router needed), "client" (through a router), "router"."""
+    listen: tuple[str, ...] = ()
+    """Endpoints to listen on, e.g. tcp/127.0.0.1:7447 (none given: loopback, any free port; clients listen nowhere)."""
+    connect: tuple[str, ...] = ()
+    """Endpoints to connect to, e.g. tcp/127.0.0.1:7447 (a server, another peer or a router)."""
+    zenoh_config: pathlib.Path | None = None
+    """A Zenoh JSON5 config file, applied first; --mode/--listen/--connect given here override it."""
+    multicast: bool = False
+    """Multicast scouting (off: nothing is discovered beyond the endpoints given)."""
+
+    def to_zenoh(self) -> zenoh.Config:
+        if self.zenoh_config is not None:
+            if not self.zenoh_config.is_file():
+                raise ValueError(f"Zenoh config file {self.zenoh_config} does not exist")
+            try:
+                config = zenoh.Config.from_file(str(self.zenoh_config))
+            except Exception as err:  # zenoh raises its own ZError on a bad file
+                raise ValueError(f"bad Zenoh config file {self.zenoh_config}: {err}") from None
+        else:
+            config = zenoh.Config()
+        if self.zenoh_config is None or self.mode != "peer":
+            config.insert_json5("mode", json.dumps(self.mode))
+        listen = self.listen
+        if not listen and self.zenoh_config is None and self.mode != "client":
+            listen = (LOOPBACK_ANY_PORT,)
+        if listen:
+            config.insert_json5("listen/endpoints", json.dumps(list(listen)))
+        if self.connect:
+            config.insert_json5("connect/endpoints", json.dumps(list(self.connect)))
+        if self.zenoh_config is None or self.multicast:
+            config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
+        return config
+
+
+def open_session(bus: BusConfig) -> zenoh.Session:
+    """A Zenoh session for `bus`; ValueError naming the endpoint when it cannot be opened."""
+    config = bus.to_zenoh()
+    try:
+        return zenoh.open(config)
+    except Exception as err:  # e.g. the port is taken, or an endpoint does not parse
+        where = ", ".join(bus.listen + bus.connect) or "the default endpoints"
+        raise ValueError(f"cannot open a Zenoh {bus.mode} session on {where}: {err}") from None

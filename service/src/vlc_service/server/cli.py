@@ -1,0 +1,129 @@
+"""vlc-server: the Video-Language Critic as a long-running reward service on the Zenoh bus.
+
+Actors publish Observations (caption + frame) on vlc/<ns>/obs/<actor_id>; every one is
+answered with a Reward on vlc/<ns>/reward/<actor_id> (reward = score_t - score_0) or an
+Error on vlc/<ns>/error/<actor_id>. Out of the box: the shipped models/vlc-mw50, the CPU,
+a Zenoh peer listening on tcp/127.0.0.1:7447 (no router needed), namespace "default".
+
+    vlc-server                                        # defaults
+    vlc-server --checkpoint runs/train/best --device cuda --rerun serve
+    vlc-server --mode client --connect tcp/router-host:7447 --listen   # through a router
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import logging
+import pathlib
+import signal
+import sys
+import threading
+from typing import Annotated, Literal
+
+import torch
+import tyro
+
+from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from vlc_service import checkpoint, entrypoint
+from vlc_service.rerun_log import RerunTarget, RewardLog
+from vlc_service.server.app import Batching, CriticServer
+from vlc_service.streaming import Limits, LoadedModel
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    """Checkpoint directory (config.json + model.safetensors); default: the shipped models/vlc-mw50."""
+    device: str = "cpu"
+    """Torch device: cpu, cuda, cuda:1, ..."""
+    namespace: str = "default"
+    """Bus namespace: keys live under vlc/<namespace>/."""
+    server_id: str = ""
+    """This server's name on the bus (liveliness token, status); default: <host>-<pid>."""
+    bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig(listen=(DEFAULT_ENDPOINT,))
+    """Where to join the bus."""
+    batching: Annotated[Batching, tyro.conf.OmitArgPrefixes] = Batching()
+    """Dynamic batching across streams."""
+    limits: Annotated[Limits, tyro.conf.OmitArgPrefixes] = Limits()
+    """Bounds on live state."""
+    max_payload_bytes: int = 1 << 20
+    """Largest Observation accepted (bytes); larger ones get PAYLOAD_TOO_LARGE."""
+    max_score_frames: int = 2000
+    """Most frames in one score query."""
+    follow_models: bool = True
+    """Hot-swap to checkpoints announced on vlc/<ns>/model/announce (and the latest one at start)."""
+    rerun: str = "off"
+    """Reward curves to Rerun: off, serve (browser viewer; prints its URL), save:PATH.rrd, connect:URL."""
+    threads: int = 0
+    """Torch CPU threads (0: torch's default)."""
+    duration_s: float = 0.0
+    """Stop after this many seconds (0: run until Ctrl-C or SIGTERM)."""
+    log_level: Literal["debug", "info", "warning", "error"] = "info"
+    """Log verbosity (stderr)."""
+
+    def __post_init__(self) -> None:
+        RerunTarget.parse(self.rerun)
+        if self.max_payload_bytes < 1024:
+            raise ValueError(f"--max-payload-bytes must be >= 1024, got {self.max_payload_bytes}")
+        if self.duration_s < 0:
+            raise ValueError(f"--duration-s must be >= 0, got {self.duration_s}")
+
+
+def build(args: Args, session) -> CriticServer:
+    """The server for `args` on `session` (loads the checkpoint, opens Rerun); not started."""
+    model, config = checkpoint.load(args.checkpoint, device=args.device)
+    target = RerunTarget.parse(args.rerun)
+    rerun = RewardLog(target) if target.kind != "off" else None
+    if rerun is not None:
+        print(f"vlc-server: rewards to Rerun: {rerun.url}", flush=True)
+    return CriticServer(
+        session,
+        LoadedModel(model, config["version"], config),
+        namespace=args.namespace,
+        server_id=args.server_id or None,
+        limits=args.limits,
+        batching=args.batching,
+        max_payload_bytes=args.max_payload_bytes,
+        max_score_frames=args.max_score_frames,
+        follow_models=args.follow_models,
+        rerun=rerun,
+        device=args.device,
+    )
+
+
+def main(args: Args) -> None:
+    logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    session = open_session(args.bus)
+    stop = threading.Event()
+    try:
+        server = build(args, session)
+        previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
+        with server:
+            where = ", ".join(args.bus.listen + args.bus.connect) or "Zenoh defaults"
+            print(
+                f"vlc-server: serving {server.model_version} as {server.server_id} "
+                f"on {where}, namespace {args.namespace!r}; Ctrl-C stops",
+                flush=True,
+            )
+            stop.wait(args.duration_s or None)
+        for sig, handler in previous.items():
+            signal.signal(sig, handler)
+        stats = server.stats
+        print(
+            f"vlc-server: stopped after {stats.uptime_s:.1f} s: {stats.observations} observations, "
+            f"{stats.rewards} rewards, {stats.errors} errors, p50 {stats.latency_ms(50):.2f} ms",
+            flush=True,
+        )
+    finally:
+        session.close()
+
+
+def cli() -> None:
+    entrypoint.run("vlc-server", Args, main, __doc__)
+
+
+if __name__ == "__main__":
+    cli()
+    sys.exit(0)

@@ -1,0 +1,98 @@
+"""From bus bytes to a `StepInput`, or to the Error that names what is wrong with them."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from vlc_client import codec
+from vlc_client.proto import ErrorCode, Observation
+from vlc_service.streaming import Rejected, StepInput
+
+
+@dataclasses.dataclass(frozen=True)
+class Identity:
+    """What an answer is addressed to: the key's actor, and the episode and step if readable."""
+
+    actor_id: str
+    episode_id: str = ""
+    step: int = 0
+    stamp_ns: int = 0
+
+
+def peek_identity(actor_id: str, prefix: bytes) -> Identity:
+    """Episode id, step and stamp from the first bytes of a serialized Observation, best effort.
+
+    Used for payloads too large to parse: protobuf writes fields in number order, so the
+    small identity fields (1-3, 6 before the image when the sender is ours) come first.
+    """
+    fields: dict[int, int | bytes] = {}
+    pos = 0
+    try:
+        while pos < len(prefix) and len(fields) < 4:
+            tag, pos = _varint(prefix, pos)
+            number, wire = tag >> 3, tag & 7
+            if wire == 0:
+                value, pos = _varint(prefix, pos)
+            elif wire == 2:
+                length, pos = _varint(prefix, pos)
+                if pos + length > len(prefix):
+                    break
+                value, pos = prefix[pos : pos + length], pos + length
+            else:
+                break
+            if number in (2, 3, 6):
+                fields[number] = value
+    except IndexError:
+        pass
+    episode = fields.get(2, b"")
+    step = fields.get(3, 0)
+    stamp = fields.get(6, 0)
+    return Identity(
+        actor_id,
+        episode.decode("utf-8", "replace") if isinstance(episode, bytes) else "",
+        step if isinstance(step, int) else 0,
+        stamp if isinstance(stamp, int) else 0,
+    )
+
+
+def _varint(data: bytes, pos: int) -> tuple[int, int]:
+    value, shift = 0, 0
+    while True:
+        byte = data[pos]
+        pos += 1
+        value |= (byte & 0x7F) << shift
+        if not byte & 0x80:
+            return value, pos
+        shift += 7
+        if shift > 63:
+            raise IndexError("varint too long")
+
+
+def decode_observation(actor_id: str, payload: bytes) -> tuple[Identity, StepInput | Rejected, Observation | None]:
+    """Parse and check one observation published on the key of `actor_id`."""
+    obs = Observation()
+    try:
+        obs.ParseFromString(payload)
+    except Exception:
+        who = Identity(actor_id)
+        return (
+            who,
+            Rejected(ErrorCode.ERROR_CODE_UNDECODABLE, f"{len(payload)} bytes that are not an Observation"),
+            None,
+        )
+    who = Identity(actor_id, obs.episode_id, obs.step, obs.stamp_ns)
+    if obs.actor_id and obs.actor_id != actor_id:
+        why = f"actor_id {obs.actor_id!r} published on the key of actor {actor_id!r}"
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_REQUEST, why), obs
+    if not obs.episode_id:
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_REQUEST, "the observation has no episode_id"), obs
+    if not obs.HasField("image"):
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, "the observation has no image"), obs
+    try:
+        frame = codec.decode_rgb8(obs.image)
+    except ValueError as err:
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, str(err)), obs
+    item = StepInput(actor_id, obs.episode_id, obs.step, obs.caption, np.ascontiguousarray(frame), obs.last)
+    return who, item, obs

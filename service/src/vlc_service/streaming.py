@@ -1,0 +1,355 @@
+"""Streaming scoring: per-episode state and batched model calls, with no bus in sight.
+
+For every live (actor, episode) the scorer keeps the image feature of each frame seen so
+far (never the frames) and the caption's embedding. At step t the critic sees the 12-index
+window linspace(0, t, 12) of those cached features, so a step costs one image-encoder pass
+for the new frame and one aggregator pass, never 12 image-encoder passes:
+
+    score_t  = S(feats[window(t)], caption)[last]
+    reward_t = score_t - score_0
+
+`process` takes a batch of observations from any number of episodes (several steps of one
+episode may share a batch), runs one image-encoder call and one aggregator call per model
+version, and returns one outcome per observation, in order. An observation that gets an
+error leaves its episode exactly as it was, so the actor may send that step again.
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import functools
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from vlc_client.proto import ErrorCode
+from vlc_service.model import Critic
+from vlc_service.model.critic import window
+
+
+class LoadedModel:
+    """A model ready to serve: weights, version, config.json, and a cache of caption tokens."""
+
+    def __init__(self, model: Critic, version: str, config: dict[str, Any] | None = None, captions: int = 1024):
+        self.model = model.eval()
+        self.version = version
+        self.config = config or {}
+        self._captions: collections.OrderedDict[str, torch.Tensor] = collections.OrderedDict()
+        self._max_captions = captions
+        self._lock = threading.Lock()  # the score queryable and the batch worker share the cache
+
+    @property
+    def image_size(self) -> int:
+        return self.model.config.image_size
+
+    @property
+    def frames(self) -> int:
+        return self.model.config.max_frames
+
+    @torch.no_grad()
+    def caption_tokens(self, captions: list[str]) -> torch.Tensor:
+        """Caption tokens (B, width), each caption encoded once and kept (LRU-bounded)."""
+        with self._lock:
+            new = sorted({c for c in captions if c not in self._captions})
+            if new:
+                self._captions.update(zip(new, self.model.encode_text(new), strict=True))  # (N, width)
+            for c in captions:
+                self._captions.move_to_end(c)
+            tokens = torch.stack([self._captions[c] for c in captions])  # (B, width)
+            while len(self._captions) > self._max_captions:
+                self._captions.popitem(last=False)
+            return tokens
+
+    @torch.no_grad()
+    def score_video(self, frames: np.ndarray, caption: str, chunk: int = 64) -> np.ndarray:
+        """Per-step scores (T,) of a whole video (T, H, W, 3): what streaming would give at each step."""
+        T = len(frames)
+        feats = torch.cat(
+            [self.model.encode_frames(torch.from_numpy(frames[i : i + chunk])) for i in range(0, T, chunk)]
+        )  # (T, width)
+        text = self.caption_tokens([caption])  # (1, width)
+        scores = []
+        for start in range(0, T, chunk):
+            steps = range(start, min(T, start + chunk))
+            windows = feats[torch.tensor([window_of(t, self.frames) for t in steps])]  # (n, frames, width)
+            scores.append(self.model.score(text.expand(len(steps), -1), windows)[:, -1])  # (n,)
+        return torch.cat(scores).float().cpu().numpy()  # (T,)
+
+
+@functools.lru_cache(maxsize=4096)
+def _window(t: int, frames: int) -> tuple[int, ...]:
+    return tuple(window(t, frames))
+
+
+def window_of(t: int, frames: int = 12) -> list[int]:
+    """window(t), cached: the indices of the cached features the critic sees at step t."""
+    return list(_window(t, frames))
+
+
+class FeatureBuffer:
+    """The features of one episode's frames, (n, width), in a buffer that doubles as it fills."""
+
+    def __init__(self, width: int, capacity: int = 64) -> None:
+        self._data = torch.empty(capacity, width)
+        self.n = 0
+
+    def append(self, feats: torch.Tensor) -> None:
+        while self.n + len(feats) > len(self._data):
+            grown = torch.empty(2 * len(self._data), self._data.shape[1])
+            grown[: self.n] = self._data[: self.n]
+            self._data = grown
+        self._data[self.n : self.n + len(feats)] = feats
+        self.n += len(feats)
+
+    def truncate(self, n: int) -> None:
+        self.n = min(self.n, n)
+
+    def take(self, indices: list[int]) -> torch.Tensor:
+        return self._data[indices]  # (len(indices), width)
+
+    @property
+    def nbytes(self) -> int:
+        return self._data.element_size() * self._data.nelement()
+
+
+@dataclasses.dataclass
+class Episode:
+    actor_id: str
+    episode_id: str
+    caption: str
+    model: LoadedModel
+    """The model this episode started on; it finishes on it, whatever is swapped in meanwhile."""
+    tokens: torch.Tensor
+    """The caption token (width,)."""
+    feats: FeatureBuffer
+    next_step: int = 0
+    score0: float = 0.0
+    last_seen: float = 0.0
+
+
+@dataclasses.dataclass(frozen=True)
+class StepInput:
+    """One decoded observation."""
+
+    actor_id: str
+    episode_id: str
+    step: int
+    caption: str
+    frame: np.ndarray
+    """(H, W, 3) uint8."""
+    last: bool = False
+
+
+@dataclasses.dataclass(frozen=True)
+class Scored:
+    score: float
+    reward: float
+    model_version: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Rejected:
+    code: int
+    """An ErrorCode value."""
+    message: str
+
+
+Outcome = Scored | Rejected
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Bounds on the scorer's state."""
+
+    max_episodes: int = 1024
+    """Live episodes at most; a new one beyond this gets TOO_MANY_EPISODES."""
+    episode_ttl_s: float = 300.0
+    """An episode idle this long is evicted (its state freed)."""
+    max_episode_steps: int = 100_000
+    """Steps per episode at most (bounds one episode's memory)."""
+    max_caption_chars: int = 1000
+    """Longest caption accepted."""
+
+    def __post_init__(self) -> None:
+        if self.max_episodes < 1 or self.max_episode_steps < 1 or self.episode_ttl_s <= 0:
+            raise ValueError(f"limits must be positive, got {self}")
+
+
+class StreamingScorer:
+    """Live episodes and their cached features; `process` scores a batch of observations."""
+
+    def __init__(self, model: LoadedModel, limits: Limits = Limits(), clock=time.monotonic) -> None:
+        self.model = model
+        self.limits = limits
+        self.clock = clock
+        self.episodes: dict[tuple[str, str], Episode] = {}
+        # Why recently gone episodes went, so a late step gets a useful message.
+        self._gone: collections.OrderedDict[tuple[str, str], str] = collections.OrderedDict()
+
+    def swap(self, model: LoadedModel) -> None:
+        """Serve new episodes with `model`; running ones keep theirs."""
+        self.model = model
+
+    @property
+    def live_episodes(self) -> int:
+        return len(self.episodes)
+
+    def feature_bytes(self) -> int:
+        return sum(e.feats.nbytes for e in self.episodes.values())
+
+    def evict_idle(self) -> int:
+        now = self.clock()
+        idle = [k for k, e in self.episodes.items() if now - e.last_seen > self.limits.episode_ttl_s]
+        for key in idle:
+            self._forget(key, f"evicted after {self.limits.episode_ttl_s:g} s without an observation")
+        return len(idle)
+
+    def _forget(self, key: tuple[str, str], why: str) -> None:
+        self.episodes.pop(key, None)
+        self._gone[key] = why
+        while len(self._gone) > 4096:
+            self._gone.popitem(last=False)
+
+    def _admit(self, item: StepInput) -> Episode | Rejected:
+        """Check `item` against its episode's state; on success the episode expects the next step."""
+        key = (item.actor_id, item.episode_id)
+        if not item.caption:
+            return Rejected(ErrorCode.ERROR_CODE_MISSING_CAPTION, "the observation has no caption")
+        if len(item.caption) > self.limits.max_caption_chars:
+            return Rejected(
+                ErrorCode.ERROR_CODE_BAD_REQUEST,
+                f"caption of {len(item.caption)} characters; at most {self.limits.max_caption_chars}",
+            )
+        episode = self.episodes.get(key)
+        if episode is None:
+            if item.step != 0:
+                why = self._gone.get(key, "it never started (no step 0)")
+                return Rejected(
+                    ErrorCode.ERROR_CODE_UNKNOWN_EPISODE,
+                    f"step {item.step} of unknown episode {item.episode_id!r}: {why}",
+                )
+            if len(self.episodes) >= self.limits.max_episodes:
+                return Rejected(
+                    ErrorCode.ERROR_CODE_TOO_MANY_EPISODES,
+                    f"{len(self.episodes)} episodes are live, the server's cap (--max-episodes); "
+                    "end episodes (last=true) or retry later",
+                )
+            model = self.model
+            size = model.image_size
+            if item.frame.shape != (size, size, 3):
+                return self._bad_size(item, size)
+            episode = Episode(
+                item.actor_id,
+                item.episode_id,
+                item.caption,
+                model,
+                model.caption_tokens([item.caption])[0],  # (width,)
+                FeatureBuffer(model.model.config.width),
+            )
+            self.episodes[key] = episode
+            self._gone.pop(key, None)
+        else:
+            if item.step < episode.next_step:
+                return Rejected(
+                    ErrorCode.ERROR_CODE_STEP_ORDER,
+                    f"step {item.step} of episode {item.episode_id!r} repeats or comes after step "
+                    f"{episode.next_step - 1}; expected step {episode.next_step}",
+                )
+            if item.step > episode.next_step:
+                return Rejected(
+                    ErrorCode.ERROR_CODE_STEP_GAP,
+                    f"step {item.step} of episode {item.episode_id!r} skips steps; expected step {episode.next_step}",
+                )
+            if item.caption != episode.caption:
+                return Rejected(
+                    ErrorCode.ERROR_CODE_CAPTION_CHANGED,
+                    f"caption changed mid-episode from {episode.caption!r} to {item.caption!r}; "
+                    "start a new episode for a new task",
+                )
+            size = episode.model.image_size
+            if item.frame.shape != (size, size, 3):
+                return self._bad_size(item, size)
+            if item.step >= self.limits.max_episode_steps:
+                return Rejected(
+                    ErrorCode.ERROR_CODE_BAD_REQUEST,
+                    f"episode {item.episode_id!r} reached the cap of {self.limits.max_episode_steps} steps",
+                )
+        episode.next_step = item.step + 1
+        episode.last_seen = self.clock()
+        return episode
+
+    @staticmethod
+    def _bad_size(item: StepInput, size: int) -> Rejected:
+        h, w = item.frame.shape[:2]
+        return Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, f"image is {h}x{w}; the model takes {size}x{size} rgb8 frames")
+
+    @torch.no_grad()
+    def process(self, items: list[StepInput]) -> list[Outcome]:
+        """One outcome per item, in order: a score and reward, or the reason it was rejected.
+
+        The batch runs in rounds that hold at most one step per episode, so the outcome of
+        every item is what it would be had the items come one by one (a rejected step can be
+        sent again in the same batch), and each round is one model call across streams.
+        """
+        outcomes: list[Outcome] = []
+        round_: list[StepInput] = []
+        for item in items:
+            if any((r.actor_id, r.episode_id) == (item.actor_id, item.episode_id) for r in round_):
+                outcomes += self._round(round_)
+                round_ = []
+            round_.append(item)
+        return outcomes + self._round(round_)
+
+    def _round(self, items: list[StepInput]) -> list[Outcome]:
+        outcomes: list[Outcome | None] = [None] * len(items)
+        by_model: dict[int, list[tuple[int, Episode]]] = collections.defaultdict(list)
+        for i, item in enumerate(items):
+            verdict = self._admit(item)
+            if isinstance(verdict, Rejected):
+                outcomes[i] = verdict
+            else:
+                by_model[id(verdict.model)].append((i, verdict))
+        for group in by_model.values():
+            self._score_group(items, group, outcomes)
+        for item, outcome in zip(items, outcomes, strict=True):
+            if item.last and isinstance(outcome, Scored):
+                self._forget((item.actor_id, item.episode_id), f"it ended at step {item.step}")
+        return outcomes  # type: ignore[return-value]
+
+    def _score_group(self, items: list[StepInput], group: list[tuple[int, Episode]], outcomes: list) -> None:
+        """Score one step each of several episodes that share a model: one encoder and one aggregator call."""
+        model = group[0][1].model
+        frames = torch.from_numpy(np.stack([items[i].frame for i, _ in group]))  # (N, H, W, 3)
+        feats = model.model.encode_frames(frames).float().cpu()  # (N, width): one pass per new frame
+        finite = torch.isfinite(feats).all(dim=1)  # (N,)
+        kept = []
+        for row, (i, episode) in enumerate(group):
+            if finite[row]:
+                episode.feats.append(feats[row : row + 1])
+                kept.append((i, episode))
+            else:
+                outcomes[i] = self._roll_back(episode, items[i].step, "the image encoder gave a non-finite feature")
+        if not kept:
+            return
+        windows = torch.stack([e.feats.take(window_of(items[i].step, model.frames)) for i, e in kept])  # (B, 12, W)
+        tokens = torch.stack([e.tokens for _, e in kept])  # (B, W)
+        scores = model.model.score(tokens, windows)[:, -1].float().cpu().tolist()  # (B,): S at step t
+        for (i, episode), score in zip(kept, scores, strict=True):
+            step = items[i].step
+            if not np.isfinite(score):
+                outcomes[i] = self._roll_back(episode, step, "the critic gave a non-finite score")
+                continue
+            if step == 0:
+                episode.score0 = score
+            outcomes[i] = Scored(score, score - episode.score0, model.version)
+
+    @staticmethod
+    def _roll_back(episode: Episode, step: int, why: str) -> Rejected:
+        """Undo the admission of `step`: the episode expects it again, with another frame."""
+        episode.next_step = step
+        episode.feats.truncate(step)
+        return Rejected(ErrorCode.ERROR_CODE_NON_FINITE, f"{why} for step {step}; send step {step} again")

@@ -1,0 +1,303 @@
+"""`vlc-bench serve`: what a reward costs through vlc-server, against the model called in-process.
+
+One run, one model (a checkpoint, default the shipped models/vlc-mw50), one torch thread
+everywhere. Simulated actors are threads of this process, each closed-loop: publish a frame,
+wait for its Reward, publish the next (frames are random uint8 at the model's size: the
+critic's cost does not depend on content). The server is a real `vlc-server` subprocess on
+loopback. Compared in the same run:
+
+- bus:       round trip actor -> vlc-server -> actor, per step (what an actor waits);
+- floor:     the streaming scorer called in-process, one new frame per step and per actor
+             (cached features; all actors' steps in one batch, as the server batches);
+- re-encode: the official code's way, the whole 12-frame window through the model at
+             every step, one call per actor (and, kinder to it, one call for all actors).
+
+Plus the latency at step 10 vs step 490 of a 500-step episode, and the server's resident
+memory per live episode (RSS growth over many open episodes, from /proc).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import queue
+import signal
+import socket
+import statistics
+import subprocess
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import torch
+import zenoh
+
+from vlc_client import codec, keys
+from vlc_client.bus import BusConfig, open_session
+from vlc_client.proto import Observation, Reward
+from vlc_service import checkpoint
+from vlc_service.model.critic import window
+from vlc_service.streaming import LoadedModel, StepInput, StreamingScorer
+
+NS = "bench"
+CAPTION = "open the drawer"
+
+
+@dataclasses.dataclass(frozen=True)
+class ServeBench:
+    """Measure vlc-server latency and throughput against in-process baselines."""
+
+    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    """The model to serve (default: the shipped models/vlc-mw50)."""
+    actors: tuple[int, ...] = (1, 4, 16)
+    """Numbers of concurrent simulated actors."""
+    steps: int = 200
+    """Steps per actor per repeat."""
+    repeats: int = 3
+    """Repeats of each measurement (medians are reported)."""
+    long_steps: int = 500
+    """Length of the episode for the latency-vs-step-index check."""
+    memory_episodes: int = 256
+    """Live episodes opened for the memory-per-episode figure."""
+    memory_steps: int = 100
+    """Steps of each of those episodes."""
+    threads: int = 1
+    """Torch threads, for the server and the in-process baselines alike."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+class SimActor:
+    """A closed-loop actor: one observation out, wait for its answer, repeat."""
+
+    def __init__(self, session: zenoh.Session, actor_id: str) -> None:
+        self.actor_id = actor_id
+        self.inbox: queue.Queue = queue.Queue()
+        self._sub = session.declare_subscriber(
+            keys.answers(NS, actor_id), self._on_answer, allowed_origin=zenoh.Locality.REMOTE
+        )
+        self._pub = session.declare_publisher(keys.obs(NS, actor_id), congestion_control=zenoh.CongestionControl.BLOCK)
+
+    def _on_answer(self, sample: zenoh.Sample) -> None:
+        if keys.kind_of(str(sample.key_expr)) != "obs":
+            self.inbox.put((keys.kind_of(str(sample.key_expr)), sample.payload.to_bytes()))
+
+    def episode(self, episode_id: str, frames: np.ndarray, steps: int, last: bool = True) -> list[float]:
+        """Latency (s) of each step."""
+        latencies = []
+        for t in range(steps):
+            obs = Observation(
+                actor_id=self.actor_id,
+                episode_id=episode_id,
+                step=t,
+                caption=CAPTION,
+                image=codec.encode_rgb8(frames[t % len(frames)]),
+                last=last and t == steps - 1,
+            )
+            start = time.perf_counter()
+            self._pub.put(obs.SerializeToString())
+            kind, payload = self.inbox.get(timeout=30)
+            latencies.append(time.perf_counter() - start)
+            if kind != "reward":
+                raise RuntimeError(f"{self.actor_id} step {t}: the server answered with an error: {payload!r}")
+            Reward.FromString(payload)
+        return latencies
+
+    def close(self) -> None:
+        self._sub.undeclare()
+        self._pub.undeclare()
+
+
+def run_actors(actors: list[SimActor], frames: np.ndarray, steps: int, tag: str) -> tuple[list[float], float]:
+    """All actors at once, one episode each: (every step's latency, total steps/s)."""
+    results: list[list[float]] = [[] for _ in actors]
+    errors: list[BaseException] = []
+
+    def go(i: int) -> None:
+        try:
+            results[i] = actors[i].episode(f"{tag}-{i}", frames, steps)
+        except BaseException as err:  # surfaced below, after the join
+            errors.append(err)
+
+    threads = [threading.Thread(target=go, args=(i,)) for i in range(len(actors))]
+    start = time.perf_counter()
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    wall = time.perf_counter() - start
+    if errors:
+        raise errors[0]
+    return [x for r in results for x in r], len(actors) * steps / wall
+
+
+def in_process_floor(model: LoadedModel, frames: np.ndarray, actors: int, steps: int) -> tuple[list[float], float]:
+    """The streaming scorer in-process: per round, one new frame of every actor in one batch."""
+    scorer = StreamingScorer(model)
+    latencies = []
+    start = time.perf_counter()
+    for t in range(steps):
+        items = [StepInput(f"a{i}", "e", t, CAPTION, frames[t % len(frames)], t == steps - 1) for i in range(actors)]
+        t0 = time.perf_counter()
+        scorer.process(items)
+        latencies.append(time.perf_counter() - t0)
+    return latencies, actors * steps / (time.perf_counter() - start)
+
+
+@torch.no_grad()
+def re_encode(model: LoadedModel, frames: np.ndarray, actors: int, steps: int, batched: bool) -> float:
+    """The official way: the whole 12-frame window through the model at every step; steps/s."""
+    critic = model.model
+    start = time.perf_counter()
+    for t in range(steps):
+        clip = torch.from_numpy(frames[[i % len(frames) for i in window(t)]])  # (12, H, W, 3)
+        if batched:
+            critic(clip.unsqueeze(0).expand(actors, *clip.shape), [CAPTION] * actors)  # (actors, 12)
+        else:
+            for _ in range(actors):
+                critic(clip.unsqueeze(0), [CAPTION])  # (1, 12)
+    return actors * steps / (time.perf_counter() - start)
+
+
+def rss_bytes(pid: int) -> int:
+    for line in pathlib.Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) * 1024
+    raise RuntimeError(f"no VmRSS for pid {pid}")
+
+
+def pct(data: list[float], q: float) -> float:
+    return float(np.percentile(np.asarray(data) * 1000, q))
+
+
+def start_server(bench: ServeBench, endpoint: str) -> subprocess.Popen:
+    argv = [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint),
+            "--listen", endpoint, "--namespace", NS, "--server-id", "bench", "--threads", str(bench.threads),
+            "--no-follow-models", "--log-level", "warning",
+            "--max-episodes", str(max(1024, bench.memory_episodes + 64))]  # fmt: skip
+    return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def wait_for_server(session: zenoh.Session, server: subprocess.Popen, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if server.poll() is not None:
+            raise RuntimeError(f"vlc-server exited: {server.stderr.read()}")
+        if any(r.ok is not None for r in session.liveliness().get(keys.alive_server(NS, "bench"), timeout=0.5)):
+            return
+        time.sleep(0.1)
+    raise RuntimeError("vlc-server did not come up")
+
+
+def run(bench: ServeBench) -> dict[str, Any]:
+    torch.set_num_threads(bench.threads)
+    critic, config = checkpoint.load(bench.checkpoint)
+    model = LoadedModel(critic, config["version"], config)
+    size = model.image_size
+    frames = np.random.default_rng(0).integers(0, 256, (64, size, size, 3), dtype=np.uint8)
+    results: dict[str, Any] = {"model": model.version, "threads": bench.threads, "rows": []}
+
+    endpoint = free_endpoint()
+    server = start_server(bench, endpoint)
+    session = open_session(BusConfig(connect=(endpoint,)))
+    try:
+        wait_for_server(session, server)
+        pool = [SimActor(session, f"sim-{i}") for i in range(max(bench.actors))]
+        time.sleep(0.3)  # subscriptions reach the server
+        run_actors(pool[:1], frames, 30, "warm")
+        in_process_floor(model, frames, 1, 30)
+        for n in bench.actors:
+            bus, floor, slow, slow_b = [], [], [], []
+            for r in range(bench.repeats):
+                lat, rate = run_actors(pool[:n], frames, bench.steps, f"n{n}-r{r}")
+                bus.append((pct(lat, 50), pct(lat, 99), rate))
+                lat, rate = in_process_floor(model, frames, n, bench.steps)
+                floor.append((pct(lat, 50), pct(lat, 99), rate))
+                slow.append(re_encode(model, frames, n, min(bench.steps, 60), batched=False))
+                slow_b.append(re_encode(model, frames, n, min(bench.steps, 60), batched=True))
+            med = lambda rows, k: round(statistics.median(r[k] for r in rows), 2)  # noqa: E731
+            row = {
+                "actors": n,
+                "bus_p50_ms": med(bus, 0),
+                "bus_p99_ms": med(bus, 1),
+                "bus_steps_per_s": med(bus, 2),
+                "floor_p50_ms": med(floor, 0),
+                "floor_p99_ms": med(floor, 1),
+                "floor_steps_per_s": med(floor, 2),
+                "reencode_steps_per_s": round(statistics.median(slow), 2),
+                "reencode_batched_steps_per_s": round(statistics.median(slow_b), 2),
+            }
+            results["rows"].append(row)
+            print(f"  {n} actors: {row}", flush=True)
+
+        long_lat = []
+        for r in range(bench.repeats):
+            long_lat.append(pool[0].episode(f"long-{r}", frames, bench.long_steps))
+        early = [lat for run_ in long_lat for lat in run_[5:16]]
+        late = [lat for run_ in long_lat for lat in run_[-16:-5]]
+        results["latency_by_step"] = {
+            "steps": bench.long_steps,
+            "p50_ms_steps_5_15": round(pct(early, 50), 2),
+            "p50_ms_last_steps": round(pct(late, 50), 2),
+        }
+
+        base = rss_bytes(server.pid)
+        open_actor = pool[0]
+        for e in range(bench.memory_episodes):
+            open_actor.episode(f"mem-{e}", frames, bench.memory_steps, last=False)
+        grown = rss_bytes(server.pid)
+        results["memory"] = {
+            "episodes": bench.memory_episodes,
+            "steps_each": bench.memory_steps,
+            "rss_base_mb": round(base / 2**20, 1),
+            "rss_open_mb": round(grown / 2**20, 1),
+            "kb_per_episode": round((grown - base) / bench.memory_episodes / 1024, 1),
+            "feature_kb_per_step": round(critic.config.width * 4 / 1024, 2),
+        }
+        for actor in pool:
+            actor.close()
+    finally:
+        session.close()
+        server.send_signal(signal.SIGTERM)
+        try:
+            server.wait(timeout=20)
+        except subprocess.TimeoutExpired:
+            server.kill()
+    print_table(results)
+    if bench.json_out is not None:
+        bench.json_out.parent.mkdir(parents=True, exist_ok=True)
+        bench.json_out.write_text(json.dumps(results, indent=2) + "\n")
+    return results
+
+
+def print_table(results: dict[str, Any]) -> None:
+    print(f"\n## vlc-server ({results['model']}, {results['threads']} torch thread(s); medians)")
+    print("| actors | bus p50 / p99 ms | floor p50 / p99 ms | bus steps/s | floor steps/s "
+          "| re-encode steps/s (per actor / batched) | bus vs re-encode |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|")
+    for r in results["rows"]:
+        print(
+            f"| {r['actors']} | {r['bus_p50_ms']} / {r['bus_p99_ms']} | {r['floor_p50_ms']} / {r['floor_p99_ms']} "
+            f"| {r['bus_steps_per_s']} | {r['floor_steps_per_s']} | {r['reencode_steps_per_s']} / "
+            f"{r['reencode_batched_steps_per_s']} | {r['bus_steps_per_s'] / r['reencode_steps_per_s']:.1f}x / "
+            f"{r['bus_steps_per_s'] / r['reencode_batched_steps_per_s']:.1f}x |"
+        )
+    one = results["rows"][0]
+    print(f"bus p50 at 1 actor vs goal 1.3 x floor + 1 ms: {one['bus_p50_ms']} vs "
+          f"{1.3 * one['floor_p50_ms'] + 1:.2f} ms")  # fmt: skip
+    lat = results["latency_by_step"]
+    print(f"latency p50, steps 5-15 vs the last steps of a {lat['steps']}-step episode: "
+          f"{lat['p50_ms_steps_5_15']} vs {lat['p50_ms_last_steps']} ms")  # fmt: skip
+    mem = results["memory"]
+    print(f"server RSS {mem['rss_base_mb']} MB -> {mem['rss_open_mb']} MB with {mem['episodes']} live episodes "
+          f"of {mem['steps_each']} steps: {mem['kb_per_episode']} KB per episode "
+          f"(cached features: {mem['feature_kb_per_step']} KB per step)")  # fmt: skip
