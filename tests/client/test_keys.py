@@ -35,4 +35,7 @@ def test_one_subscription_covers_an_actors_rewards_and_errors():
     for key in (keys.reward("default", "arm-1"), keys.error("default", "arm-1")):
         assert answers.intersects(zenoh.KeyExpr(key))
     assert not answers.intersects(zenoh.KeyExpr(keys.reward("default", "arm-2")))
-    assert [keys.kind_of(keys.obs("default", "arm-1")), keys.kind_of(keys.error("default", "arm-1"))] == ["obs", "error"]
+    assert [keys.kind_of(keys.obs("default", "arm-1")), keys.kind_of(keys.error("default", "arm-1"))] == [
+        "obs",
+        "error",
+    ]

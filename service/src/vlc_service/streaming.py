@@ -51,6 +51,14 @@ class LoadedModel:
         return self.model.config.max_frames
 
     @torch.no_grad()
+    def warm_up(self) -> None:
+        """Run each part once: loads the text encoder (seconds, for MiniLM) and torch's kernels."""
+        size = self.image_size
+        feats = self.model.encode_frames(torch.zeros(1, size, size, 3, dtype=torch.uint8))  # (1, width)
+        text = self.model.encode_text(["warm up"])  # (1, width)
+        self.model.score(text, feats.unsqueeze(1).expand(1, self.frames, -1))  # (1, frames)
+
+    @torch.no_grad()
     def caption_tokens(self, captions: list[str]) -> torch.Tensor:
         """Caption tokens (B, width), each caption encoded once and kept (LRU-bounded)."""
         with self._lock:

@@ -5,8 +5,10 @@ Threads, and why:
   calls Zenoh); when the queue is full the sample becomes a small "overloaded" record, so it
   is still answered, with an Error.
 - The batch worker takes whatever has queued (up to --max-batch, waiting at most
-  --batch-delay-ms for more), decodes, scores the batch with one image-encoder call and one
-  aggregator call (streaming.StreamingScorer) and publishes the answers, in arrival order.
+  --batch-delay-ms for more), decodes, and scores the batch with one image-encoder call and
+  one aggregator call (streaming.StreamingScorer).
+- The publisher thread sends the answers in arrival order while the worker runs the next
+  batch (publishing is a sixth of a busy worker's time otherwise).
 - One thread answers `score` queries and one `status` queries, so a long video never
   delays a status reply, and neither delays rewards.
 - The model thread fetches announced checkpoints, verifies and loads them in the background;
@@ -108,6 +110,9 @@ class CriticServer:
         # Unbounded as a queue, bounded in what it holds: past max_queue, arrivals are queued
         # as image-less records that become OVERLOADED Errors (so order per episode holds).
         self._intake: queue.Queue[Arrival] = queue.Queue()
+        # Answers, worker -> publisher thread (bounded by the batches in flight: the worker
+        # produces at most one answer per arrival it took).
+        self._outbox: queue.Queue = queue.Queue()
         self._score_queries: queue.Queue = queue.Queue(maxsize=16)
         self._status_queries: queue.Queue = queue.Queue(maxsize=64)
         self._announces: queue.Queue[bytes] = queue.Queue(maxsize=16)
@@ -128,6 +133,7 @@ class CriticServer:
 
     def start(self) -> CriticServer:
         s, ns = self.session, self.namespace
+        self.scorer.model.warm_up()  # before the token: the first actor must not wait for lazy loading
         self._entities = [
             s.declare_subscriber(keys.obs_all(ns), self._on_observation),
             s.declare_queryable(keys.score(ns), lambda q: _offer(self._score_queries, q)),
@@ -137,6 +143,7 @@ class CriticServer:
             self._entities.append(s.declare_subscriber(keys.model_announce(ns), self._on_announce))
         for target, name in (
             (self._batch_loop, "batches"),
+            (self._send_loop, "answers"),
             (lambda: self._query_loop(self._score_queries, self._answer_score), "score"),
             (lambda: self._query_loop(self._status_queries, self._answer_status), "status"),
             (self._model_loop, "models"),
@@ -272,7 +279,19 @@ class CriticServer:
             failure = Rejected(ErrorCode.ERROR_CODE_INTERNAL, f"the critic failed on this batch: {err}")
             outcomes = iter([failure] * len(items))
         for identity, t_ns, outcome in answers:
-            self._answer(identity, t_ns, outcome if outcome is not None else next(outcomes))
+            self._outbox.put((identity, t_ns, outcome if outcome is not None else next(outcomes)))
+
+    def _send_loop(self) -> None:
+        """Publishes answers in the order the worker produced them, while it scores the next batch."""
+        while not (self._stop.is_set() and self._outbox.empty()):
+            try:
+                identity, t_ns, outcome = self._outbox.get(timeout=0.1)
+            except queue.Empty:
+                continue
+            try:
+                self._answer(identity, t_ns, outcome)
+            except Exception:  # e.g. the session closed under us at shutdown
+                log.exception("publishing the answer to %s/%s failed", identity.actor_id, identity.episode_id)
 
     def _answer(self, who: Identity, t_ns: int, outcome: Scored | Rejected) -> None:
         server_us = min((time.perf_counter_ns() - t_ns) // 1000, 2**32 - 1)
@@ -353,6 +372,8 @@ class CriticServer:
             latency_p99_ms=stats.latency_ms(99),
             uptime_s=stats.uptime_s,
             mean_batch_size=stats.mean_batch(),
+            state_bytes=self.scorer.feature_bytes(),
+            dropped=stats.dropped,
         )
         query.reply(query.key_expr, status.SerializeToString())
 
@@ -447,7 +468,9 @@ class CriticServer:
         with tempfile.TemporaryDirectory(prefix="vlc-server-model-") as tmp:
             checkpoint_bus.fetch(self.session, self.namespace, announce, tmp)
             model, loaded_config = checkpoint.load(tmp, device=self.device)
-        return LoadedModel(model, loaded_config["version"], loaded_config)
+        loaded = LoadedModel(model, loaded_config["version"], loaded_config)
+        loaded.warm_up()
+        return loaded
 
     def _swap_in(self, model: LoadedModel) -> None:
         old = self.scorer.model.version

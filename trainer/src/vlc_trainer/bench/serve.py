@@ -37,7 +37,7 @@ import zenoh
 
 from vlc_client import codec, keys
 from vlc_client.bus import BusConfig, open_session
-from vlc_client.proto import Observation, Reward
+from vlc_client.proto import Observation, Reward, Status
 from vlc_service import checkpoint
 from vlc_service.model.critic import window
 from vlc_service.streaming import LoadedModel, StepInput, StreamingScorer
@@ -60,7 +60,7 @@ class ServeBench:
     """Repeats of each measurement (medians are reported)."""
     long_steps: int = 500
     """Length of the episode for the latency-vs-step-index check."""
-    memory_episodes: int = 256
+    memory_episodes: int = 128
     """Live episodes opened for the memory-per-episode figure."""
     memory_steps: int = 100
     """Steps of each of those episodes."""
@@ -255,12 +255,15 @@ def run(bench: ServeBench) -> dict[str, Any]:
         for e in range(bench.memory_episodes):
             open_actor.episode(f"mem-{e}", frames, bench.memory_steps, last=False)
         grown = rss_bytes(server.pid)
+        (reply,) = [r.ok for r in session.get(keys.status(NS), timeout=10) if r.ok is not None]
+        status = Status.FromString(reply.payload.to_bytes())
         results["memory"] = {
-            "episodes": bench.memory_episodes,
+            "episodes": int(status.live_episodes),
             "steps_each": bench.memory_steps,
             "rss_base_mb": round(base / 2**20, 1),
             "rss_open_mb": round(grown / 2**20, 1),
-            "kb_per_episode": round((grown - base) / bench.memory_episodes / 1024, 1),
+            "rss_kb_per_episode": round((grown - base) / bench.memory_episodes / 1024, 1),
+            "state_kb_per_episode": round(status.state_bytes / max(1, status.live_episodes) / 1024, 1),
             "feature_kb_per_step": round(critic.config.width * 4 / 1024, 2),
         }
         for actor in pool:
@@ -298,6 +301,6 @@ def print_table(results: dict[str, Any]) -> None:
     print(f"latency p50, steps 5-15 vs the last steps of a {lat['steps']}-step episode: "
           f"{lat['p50_ms_steps_5_15']} vs {lat['p50_ms_last_steps']} ms")  # fmt: skip
     mem = results["memory"]
-    print(f"server RSS {mem['rss_base_mb']} MB -> {mem['rss_open_mb']} MB with {mem['episodes']} live episodes "
-          f"of {mem['steps_each']} steps: {mem['kb_per_episode']} KB per episode "
-          f"(cached features: {mem['feature_kb_per_step']} KB per step)")  # fmt: skip
+    print(f"{mem['episodes']} live episodes of {mem['steps_each']} steps: cached state {mem['state_kb_per_episode']} KB "
+          f"per episode (features: {mem['feature_kb_per_step']} KB per step, buffers grown by doubling); "
+          f"server RSS {mem['rss_base_mb']} -> {mem['rss_open_mb']} MB, {mem['rss_kb_per_episode']} KB per episode")  # fmt: skip
