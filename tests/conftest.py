@@ -1,5 +1,163 @@
+"""Shared fixtures. The bus ones: real Zenoh sessions on loopback (multicast off), a tiny
+random critic served by a real CriticServer, and a test actor. Heavy imports stay inside the
+fixtures, so tests that need neither torch nor the bus do not pay for them."""
+
 import os
 
 # Headless rendering for every test that touches MuJoCo; set before anything imports it.
 os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
+
+
+import queue
+import socket
+import time
+import types
+
+import numpy as np
+import pytest
+import zenoh
+
+from vlc_client import codec, keys
+from vlc_client.bus import BusConfig, open_session
+from vlc_client.proto import Error, Observation, Reward
+
+NS = "test"
+CAPTION = "open the drawer"
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def endpoint():
+    return f"tcp/127.0.0.1:{free_port()}"
+
+
+@pytest.fixture
+def sessions(endpoint):
+    """(server side, actor side): two peers, the second connected to the first."""
+    server_side = open_session(BusConfig(listen=(endpoint,)))
+    actor_side = open_session(BusConfig(connect=(endpoint,)))
+    yield server_side, actor_side
+    actor_side.close()
+    server_side.close()
+
+
+def tiny_model(seed=0, version="vlc-tiny000000", cls=None):
+    """A LoadedModel around a tiny random critic (`cls`: a Critic subclass, for injected faults)."""
+    import torch
+
+    from vlc_service.model import Critic, ModelConfig
+    from vlc_service.streaming import LoadedModel
+
+    torch.manual_seed(seed)
+    return LoadedModel((cls or Critic)(ModelConfig.tiny()), version, {"model": ModelConfig.tiny().to_dict()})
+
+
+def frames(n, seed=0, size=32):
+    return np.random.default_rng(seed).integers(0, 256, (n, size, size, 3), dtype=np.uint8)
+
+
+@pytest.fixture
+def serve(sessions):
+    """serve(model=..., **kwargs) -> a started CriticServer on the server-side session."""
+    from vlc_service.server import CriticServer
+
+    started = []
+
+    def start(model=None, **kwargs):
+        kwargs.setdefault("namespace", NS)
+        kwargs.setdefault("server_id", f"test-server-{len(started)}")
+        kwargs.setdefault("follow_models", False)
+        server = CriticServer(sessions[0], model or tiny_model(), **kwargs).start()
+        started.append(server)
+        wait_for_server(sessions[1], kwargs["server_id"])
+        return server
+
+    yield start
+    for server in started:
+        server.close()
+
+
+def wait_for_server(session, server_id, timeout=5.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        replies = session.liveliness().get(keys.alive_server(NS, server_id), timeout=0.5)
+        if any(r.ok is not None for r in replies):
+            return
+        time.sleep(0.05)
+    raise AssertionError(f"server {server_id} never showed its liveliness token")
+
+
+class Actor:
+    """Publishes observations and collects whatever the server answers, in arrival order."""
+
+    def __init__(self, session, actor_id="actor-0"):
+        self.session, self.actor_id = session, actor_id
+        self.inbox: queue.Queue = queue.Queue()
+        # One subscription for both kinds: Zenoh orders samples within a subscription only.
+        self._subs = [
+            session.declare_subscriber(
+                keys.answers(NS, actor_id), self._on_answer, allowed_origin=zenoh.Locality.REMOTE
+            )
+        ]
+        # BLOCK as a real actor: Zenoh's default (DROP) may drop a burst of frames under congestion.
+        self._pub = session.declare_publisher(keys.obs(NS, actor_id), congestion_control=zenoh.CongestionControl.BLOCK)
+        time.sleep(0.1)  # let the subscriptions reach the server
+
+    def _on_answer(self, sample):
+        kind = keys.kind_of(str(sample.key_expr))
+        if kind in ("reward", "error"):
+            self.inbox.put(_parse(Reward if kind == "reward" else Error, sample))
+
+    def observation(self, episode, step, frame, caption=CAPTION, last=False) -> Observation:
+        return Observation(
+            actor_id=self.actor_id,
+            episode_id=episode,
+            step=step,
+            caption=caption,
+            image=codec.encode_rgb8(frame),
+            stamp_ns=time.time_ns(),
+            last=last,
+        )
+
+    def send(self, episode, step, frame, caption=CAPTION, last=False):
+        self.send_raw(self.observation(episode, step, frame, caption, last).SerializeToString())
+
+    def send_raw(self, payload: bytes):
+        self._pub.put(payload)
+
+    def answers(self, n, timeout=10.0):
+        got, deadline = [], time.monotonic() + timeout
+        while len(got) < n:
+            try:
+                got.append(self.inbox.get(timeout=max(0.0, deadline - time.monotonic())))
+            except queue.Empty:
+                raise AssertionError(f"{self.actor_id}: {len(got)} of {n} answers within {timeout} s: {got}") from None
+        return got
+
+    def nothing_more(self, wait=0.3):
+        time.sleep(wait)
+        return self.inbox.empty()
+
+    def close(self):
+        for entity in self._subs + [self._pub]:
+            entity.undeclare()
+
+
+def _parse(cls, sample):
+    message = cls()
+    message.ParseFromString(sample.payload.to_bytes())
+    return message
+
+
+@pytest.fixture
+def kit():
+    """The helpers above, for test modules (conftest is not importable under --import-mode=importlib)."""
+    return types.SimpleNamespace(
+        Actor=Actor, CAPTION=CAPTION, NS=NS, frames=frames, tiny_model=tiny_model, wait_for_server=wait_for_server
+    )

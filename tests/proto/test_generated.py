@@ -59,6 +59,6 @@ def test_score_reply_carries_result_or_error():
 
 def test_client_core_imports_no_torch():
     # The client core stays light: importing it must not pull in torch or the simulator.
-    code = "import sys, vlc_client.proto, vlc_client.keys, vlc_client.codec; print('torch' in sys.modules, 'mujoco' in sys.modules)"
+    code = "import sys, vlc_client.proto, vlc_client.keys, vlc_client.codec, vlc_client.bus, vlc_client.reward_client; print('torch' in sys.modules, 'mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.split() == ["False", "False"]

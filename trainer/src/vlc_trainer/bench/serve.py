@@ -1,8 +1,8 @@
 """`vlc-bench serve`: what a reward costs through vlc-server, against the model called in-process.
 
 One run, one model (a checkpoint, default the shipped models/vlc-mw50), one torch thread
-everywhere. Simulated actors are threads of this process, each closed-loop: publish a frame,
-wait for its Reward, publish the next (frames are random uint8 at the model's size: the
+everywhere. Simulated actors are threads of this process, each a `RewardClient` used closed-loop:
+publish a frame, wait for its Reward, publish the next (frames are random uint8 at the model's size: the
 critic's cost does not depend on content). The server is a real `vlc-server` subprocess on
 loopback. Compared in the same run:
 
@@ -21,7 +21,6 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
-import queue
 import signal
 import socket
 import statistics
@@ -35,9 +34,10 @@ import numpy as np
 import torch
 import zenoh
 
-from vlc_client import codec, keys
+from vlc_client import keys
 from vlc_client.bus import BusConfig, open_session
-from vlc_client.proto import Observation, Reward, Status
+from vlc_client.proto import Status
+from vlc_client.reward_client import RewardClient
 from vlc_service import checkpoint
 from vlc_service.model.critic import window
 from vlc_service.streaming import LoadedModel, StepInput, StreamingScorer
@@ -77,44 +77,24 @@ def free_endpoint() -> str:
 
 
 class SimActor:
-    """A closed-loop actor: one observation out, wait for its answer, repeat."""
+    """A closed-loop actor on the real client library: one observation out, wait for its reward, repeat."""
 
     def __init__(self, session: zenoh.Session, actor_id: str) -> None:
         self.actor_id = actor_id
-        self.inbox: queue.Queue = queue.Queue()
-        self._sub = session.declare_subscriber(
-            keys.answers(NS, actor_id), self._on_answer, allowed_origin=zenoh.Locality.REMOTE
-        )
-        self._pub = session.declare_publisher(keys.obs(NS, actor_id), congestion_control=zenoh.CongestionControl.BLOCK)
-
-    def _on_answer(self, sample: zenoh.Sample) -> None:
-        if keys.kind_of(str(sample.key_expr)) != "obs":
-            self.inbox.put((keys.kind_of(str(sample.key_expr)), sample.payload.to_bytes()))
+        self.client = RewardClient(session, actor_id, NS, timeout=30)
 
     def episode(self, episode_id: str, frames: np.ndarray, steps: int, last: bool = True) -> list[float]:
-        """Latency (s) of each step."""
+        """Latency (s) of each step: from publishing the observation to holding its reward."""
         latencies = []
         for t in range(steps):
-            obs = Observation(
-                actor_id=self.actor_id,
-                episode_id=episode_id,
-                step=t,
-                caption=CAPTION,
-                image=codec.encode_rgb8(frames[t % len(frames)]),
-                last=last and t == steps - 1,
-            )
+            frame = frames[t % len(frames)]
             start = time.perf_counter()
-            self._pub.put(obs.SerializeToString())
-            kind, payload = self.inbox.get(timeout=30)
+            self.client.reward(episode_id, t, frame, CAPTION, last=last and t == steps - 1)
             latencies.append(time.perf_counter() - start)
-            if kind != "reward":
-                raise RuntimeError(f"{self.actor_id} step {t}: the server answered with an error: {payload!r}")
-            Reward.FromString(payload)
         return latencies
 
     def close(self) -> None:
-        self._sub.undeclare()
-        self._pub.undeclare()
+        self.client.close()
 
 
 def run_actors(actors: list[SimActor], frames: np.ndarray, steps: int, tag: str) -> tuple[list[float], float]:
