@@ -12,6 +12,7 @@ for the new frame and one aggregator pass, never 12 image-encoder passes:
 episode may share a batch), runs one image-encoder call and one aggregator call per model
 version, and returns one outcome per observation, in order. An observation that gets an
 error leaves its episode exactly as it was, so the actor may send that step again.
+Model calls run under torch.inference_mode (a few percent faster than no_grad on the CPU).
 """
 
 from __future__ import annotations
@@ -50,7 +51,7 @@ class LoadedModel:
     def frames(self) -> int:
         return self.model.config.max_frames
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def warm_up(self) -> None:
         """Run each part once: loads the text encoder (seconds, for MiniLM) and torch's kernels."""
         size = self.image_size
@@ -58,7 +59,7 @@ class LoadedModel:
         text = self.model.encode_text(["warm up"])  # (1, width)
         self.model.score(text, feats.unsqueeze(1).expand(1, self.frames, -1))  # (1, frames)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def caption_tokens(self, captions: list[str]) -> torch.Tensor:
         """Caption tokens (B, width), each caption encoded once and kept (LRU-bounded)."""
         with self._lock:
@@ -72,7 +73,7 @@ class LoadedModel:
                 self._captions.popitem(last=False)
             return tokens
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def score_video(self, frames: np.ndarray, caption: str, chunk: int = 64) -> np.ndarray:
         """Per-step scores (T,) of a whole video (T, H, W, 3): what streaming would give at each step."""
         T = len(frames)
@@ -295,7 +296,7 @@ class StreamingScorer:
         h, w = item.frame.shape[:2]
         return Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, f"image is {h}x{w}; the model takes {size}x{size} rgb8 frames")
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def process(self, items: list[StepInput]) -> list[Outcome]:
         """One outcome per item, in order: a score and reward, or the reason it was rejected.
 
