@@ -1,0 +1,142 @@
+"""A Gymnasium wrapper that turns any env with a camera into a VLC-rewarded env.
+
+    env = VLCRewardEnv(env, client, caption="open the drawer", render=metaworld_camera(env, spec))
+    obs, info = env.reset()
+    obs, reward, terminated, truncated, info = env.step(action)
+    # reward = w_vlc * scaled(r_vlc) + w_sparse * success;   info["vlc_raw_reward"] = r_vlc
+
+r_vlc comes from the critic over the bus: score_t - score_0, with step 0 the frame right
+after reset, so every episode starts from 0 whatever its initial state scores (the paper's
+offset, App. C.2). The scaling is Gymnasium's `NormalizeReward` logic (divide by the running
+standard deviation of the discounted return, so its moving average has variance about
+(1 - gamma)^2), applied to the VLC term only, as the paper describes. The official RL code
+(github.com/reginald-mclean/vlc_rl, sac_jax.py) makes offset, Gymnasium scaling and an added
+constant three separate switches, and its offset switch is documented as "use the values at
+the 12th step" (the first full 12-frame window) rather than step 0; we always offset by
+step 0, the contract of the bus, and always scale.
+Weights: 1 and 50 (the paper's).
+
+Needs the `sim` extra (gymnasium); the core client does not.
+"""
+
+from __future__ import annotations
+
+import itertools
+import math
+import uuid
+from collections.abc import Callable
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+
+from vlc_client.reward_client import RewardClient
+
+
+class RunningMeanStd:
+    """Mean and variance of a stream, merged batch-wise (Chan et al.), starting from a tiny prior."""
+
+    def __init__(self, epsilon: float = 1e-4) -> None:
+        self.mean, self.var, self.count = 0.0, 1.0, epsilon
+
+    def update(self, x: float) -> None:
+        delta = x - self.mean
+        total = self.count + 1
+        self.mean += delta / total
+        # Merge (count, var) with a batch of one value (variance 0).
+        self.var = (self.var * self.count + delta * delta * self.count / total) / total
+        self.count = total
+
+
+class ReturnScaler:
+    """Gymnasium's reward normalisation: r / std(discounted return), statistics kept running."""
+
+    def __init__(self, gamma: float = 0.99, epsilon: float = 1e-8) -> None:
+        self.gamma, self.epsilon = gamma, epsilon
+        self.returns = RunningMeanStd()
+        self._discounted = 0.0
+
+    def __call__(self, reward: float, terminated: bool) -> float:
+        self._discounted = self._discounted * self.gamma * (1.0 - float(terminated)) + reward
+        self.returns.update(self._discounted)
+        return reward / math.sqrt(self.returns.var + self.epsilon)
+
+
+def metaworld_camera(env: gym.Env, spec) -> Callable[[], np.ndarray]:
+    """Frames of a Meta-World env through the renderer shared with datagen (same camera, flags, size)."""
+    import mujoco
+
+    from vlc_client.sim.render import FrameRenderer
+
+    renderer = FrameRenderer(env.unwrapped.model, spec)
+
+    def frame() -> np.ndarray:
+        # A v3 reset can leave bodies moved without a forward pass (see sim.env.reset_to_scene).
+        mujoco.mj_forward(env.unwrapped.model, env.unwrapped.data)
+        return renderer.render(env.unwrapped.data)
+
+    frame.close = renderer.close  # type: ignore[attr-defined]
+    return frame
+
+
+class VLCRewardEnv(gym.Wrapper):
+    """Rewards from vlc-server: one observation per env step, answered before `step` returns."""
+
+    def __init__(
+        self,
+        env: gym.Env,
+        client: RewardClient,
+        caption: str,
+        *,
+        render: Callable[[], np.ndarray] | None = None,
+        w_vlc: float = 1.0,
+        w_sparse: float = 50.0,
+        normalize: bool = True,
+        gamma: float = 0.99,
+        episode_prefix: str | None = None,
+    ) -> None:
+        super().__init__(env)
+        if not caption:
+            raise ValueError("a VLC-rewarded env needs a caption: the task in words")
+        self.client, self.caption = client, caption
+        self.render_frame = render or env.render
+        self.w_vlc, self.w_sparse = w_vlc, w_sparse
+        self.scaler = ReturnScaler(gamma) if normalize else None
+        self._prefix = episode_prefix or f"{client.actor_id}-{uuid.uuid4().hex[:8]}"
+        self._episodes = itertools.count()
+        self.episode_id = ""
+        self.t = 0
+
+    def reset(self, **kwargs) -> tuple[Any, dict[str, Any]]:
+        obs, info = self.env.reset(**kwargs)
+        self.episode_id, self.t = f"{self._prefix}-{next(self._episodes)}", 0
+        answer = self.client.reward(self.episode_id, 0, self.render_frame(), self.caption)
+        info = {**info, "vlc_score": answer.score, "vlc_episode": self.episode_id}
+        return obs, info
+
+    def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        success = bool(info.get("success", False))
+        answer = self.client.reward(
+            self.episode_id, self.t, self.render_frame(), self.caption, last=terminated or truncated, success=success
+        )
+        reward, info = self.combine(answer.reward, answer.score, success, terminated, env_reward, info)
+        info["model_version"] = answer.model_version
+        return obs, reward, terminated, truncated, info
+
+    def combine(
+        self, raw: float, score: float, success: bool, terminated: bool, env_reward: float, info: dict[str, Any]
+    ) -> tuple[float, dict[str, Any]]:
+        """The reward arithmetic, on its own so that it can be checked on known numbers."""
+        scaled = self.scaler(raw, terminated) if self.scaler is not None else raw
+        reward = self.w_vlc * scaled + self.w_sparse * float(success)
+        info = {
+            **info,
+            "vlc_raw_reward": raw,
+            "vlc_score": score,
+            "vlc_reward": scaled,
+            "sparse_reward": float(success),
+            "env_reward": float(env_reward),
+        }
+        return float(reward), info

@@ -1,0 +1,71 @@
+"""The VLC-rewarded env: reward arithmetic on known numbers, and a real Meta-World episode."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from vlc_client.reward_client import RewardClient
+from vlc_client.reward_env import ReturnScaler, VLCRewardEnv, metaworld_camera
+
+
+class Scripted(gym.Env):
+    """Hands out a fixed sequence of rewards, terminating where told."""
+
+    observation_space = gym.spaces.Box(-1, 1, (1,))
+    action_space = gym.spaces.Box(-1, 1, (1,))
+
+    def __init__(self, rewards, terminal_at):
+        self.rewards, self.terminal_at, self.i = rewards, set(terminal_at), 0
+
+    def reset(self, **kwargs):
+        return np.zeros(1, np.float32), {}
+
+    def step(self, action):
+        r, self.i = self.rewards[self.i], self.i + 1
+        return np.zeros(1, np.float32), r, self.i - 1 in self.terminal_at, False, {}
+
+
+def test_scaling_matches_gymnasiums_normalize_reward():
+    rewards = np.random.default_rng(0).normal(0.3, 2.0, 300).tolist()
+    ends = {49, 120, 250}
+    reference = gym.wrappers.NormalizeReward(Scripted(rewards, ends), gamma=0.99)
+    reference.reset()
+    expected = [reference.step(np.zeros(1))[1] for _ in rewards]
+    scaler = ReturnScaler(gamma=0.99)
+    np.testing.assert_allclose([scaler(r, i in ends) for i, r in enumerate(rewards)], expected, rtol=1e-9)
+
+
+def test_reward_is_weighted_sum_of_scaled_vlc_and_sparse_success():
+    env = VLCRewardEnv.__new__(VLCRewardEnv)  # the arithmetic alone, no bus
+    env.w_vlc, env.w_sparse, env.scaler = 1.0, 50.0, None
+    reward, info = env.combine(0.25, 3.0, success=True, terminated=False, env_reward=7.0, info={"success": 1.0})
+    assert reward == pytest.approx(0.25 + 50.0)
+    assert info["vlc_raw_reward"] == 0.25 and info["sparse_reward"] == 1.0 and info["env_reward"] == 7.0
+    env.scaler = ReturnScaler(gamma=0.5)
+    # One step: the discounted return is 2.0, merged into the prior (mean 0, var 1, count 1e-4).
+    reward, info = env.combine(2.0, 0.0, success=False, terminated=False, env_reward=0.0, info={})
+    count = 1e-4 + 1
+    var = (1.0 * 1e-4 + 4.0 * 1e-4 / count) / count
+    assert reward == pytest.approx(2.0 / np.sqrt(var + 1e-8)) and info["vlc_reward"] == reward
+
+
+def test_a_real_metaworld_episode_gets_its_rewards_from_a_real_server(sessions, serve, kit):
+    from vlc_client.sim.env import Scene, SceneBank, make_env
+    from vlc_client.sim.render import RenderSpec
+
+    serve(kit.tiny_model())
+    raw = make_env("reach-v3")
+    raw.set_task(SceneBank().task(Scene.numbered("reach-v3", seed=0, number=0)))
+    raw.max_path_length = 20
+    camera = metaworld_camera(raw, RenderSpec(camera="corner", width=32, height=32))
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        env = VLCRewardEnv(raw, client, "reach the goal", render=camera, normalize=False)
+        obs, info = env.reset(seed=0)
+        assert info["vlc_score"] is not None and info["vlc_episode"].endswith("-0")
+        rewards = []
+        for _ in range(10):
+            obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+            rewards.append(info["vlc_raw_reward"])
+            assert reward == pytest.approx(info["vlc_raw_reward"] + 50.0 * info["sparse_reward"])
+        assert len(set(rewards)) > 1 and info["model_version"] == "vlc-tiny000000"
+    camera.close()
