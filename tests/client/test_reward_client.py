@@ -71,3 +71,15 @@ def test_waiting_futures_fail_when_the_last_server_token_goes(sessions, kit):
         token.undeclare()
         assert isinstance(future.exception(timeout=5), NoServerError)
         assert client.pending == 0
+
+
+def test_status_tells_the_actor_what_to_render(sessions, serve, kit):
+    import json
+
+    model = kit.tiny_model()
+    model.config["render"] = {"camera": "corner", "width": 32, "height": 32}
+    serve(model, server_id="s-render")
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        status = client.status()
+        assert status.model_version == model.version
+        assert json.loads(status.render_json) == {"camera": "corner", "height": 32, "width": 32}

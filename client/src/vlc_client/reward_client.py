@@ -27,7 +27,7 @@ import numpy as np
 import zenoh
 
 from vlc_client import codec, keys
-from vlc_client.proto import Error, ErrorCode, Observation, Reward
+from vlc_client.proto import Error, ErrorCode, Observation, Reward, Status
 
 
 class NoServerError(RuntimeError):
@@ -116,6 +116,13 @@ class RewardClient:
                 )
             time.sleep(0.02)
         return self.servers()
+
+    def status(self, timeout: float = 5.0) -> Status:
+        """The Status of one server (model version, render spec, counts); NoServerError if none answers."""
+        for reply in self.session.get(keys.status(self.namespace), timeout=timeout):
+            if reply.ok is not None:
+                return Status.FromString(reply.ok.payload.to_bytes())
+        raise NoServerError(f"no vlc-server answered on {keys.status(self.namespace)} within {timeout:g} s")
 
     # -- observations -----------------------------------------------------------------------
 

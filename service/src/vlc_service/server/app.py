@@ -374,6 +374,7 @@ class CriticServer:
             mean_batch_size=stats.mean_batch(),
             state_bytes=self.scorer.feature_bytes(),
             dropped=stats.dropped,
+            render_json=json.dumps(self.scorer.model.config.get("render") or {}, sort_keys=True),
         )
         query.reply(query.key_expr, status.SerializeToString())
 

@@ -133,7 +133,7 @@ class ScoreReply(_message.Message):
     def __init__(self, scores: _Optional[_Iterable[float]] = ..., rewards: _Optional[_Iterable[float]] = ..., model_version: _Optional[str] = ..., server_us: _Optional[int] = ..., error: _Optional[_Union[Error, _Mapping]] = ...) -> None: ...
 
 class Status(_message.Message):
-    __slots__ = ("server_id", "model_version", "device", "live_episodes", "queue_depth", "observations", "rewards", "errors", "latency_p50_ms", "latency_p99_ms", "uptime_s", "mean_batch_size", "state_bytes", "dropped")
+    __slots__ = ("server_id", "model_version", "device", "live_episodes", "queue_depth", "observations", "rewards", "errors", "latency_p50_ms", "latency_p99_ms", "uptime_s", "mean_batch_size", "state_bytes", "dropped", "render_json")
     SERVER_ID_FIELD_NUMBER: _ClassVar[int]
     MODEL_VERSION_FIELD_NUMBER: _ClassVar[int]
     DEVICE_FIELD_NUMBER: _ClassVar[int]
@@ -148,6 +148,7 @@ class Status(_message.Message):
     MEAN_BATCH_SIZE_FIELD_NUMBER: _ClassVar[int]
     STATE_BYTES_FIELD_NUMBER: _ClassVar[int]
     DROPPED_FIELD_NUMBER: _ClassVar[int]
+    RENDER_JSON_FIELD_NUMBER: _ClassVar[int]
     server_id: str
     model_version: str
     device: str
@@ -162,7 +163,8 @@ class Status(_message.Message):
     mean_batch_size: float
     state_bytes: int
     dropped: int
-    def __init__(self, server_id: _Optional[str] = ..., model_version: _Optional[str] = ..., device: _Optional[str] = ..., live_episodes: _Optional[int] = ..., queue_depth: _Optional[int] = ..., observations: _Optional[int] = ..., rewards: _Optional[int] = ..., errors: _Optional[int] = ..., latency_p50_ms: _Optional[float] = ..., latency_p99_ms: _Optional[float] = ..., uptime_s: _Optional[float] = ..., mean_batch_size: _Optional[float] = ..., state_bytes: _Optional[int] = ..., dropped: _Optional[int] = ...) -> None: ...
+    render_json: str
+    def __init__(self, server_id: _Optional[str] = ..., model_version: _Optional[str] = ..., device: _Optional[str] = ..., live_episodes: _Optional[int] = ..., queue_depth: _Optional[int] = ..., observations: _Optional[int] = ..., rewards: _Optional[int] = ..., errors: _Optional[int] = ..., latency_p50_ms: _Optional[float] = ..., latency_p99_ms: _Optional[float] = ..., uptime_s: _Optional[float] = ..., mean_batch_size: _Optional[float] = ..., state_bytes: _Optional[int] = ..., dropped: _Optional[int] = ..., render_json: _Optional[str] = ...) -> None: ...
 
 class CheckpointFile(_message.Message):
     __slots__ = ("name", "size", "sha256")

@@ -1,0 +1,93 @@
+"""vlc-actor as real subprocesses: sparse on its own, vlc against a real vlc-server, faults."""
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+
+import pytest
+import torch
+
+from vlc_client.actor.cli import Args, main
+from vlc_service import checkpoint
+from vlc_service.model import Critic, ModelConfig
+
+ACTOR = [sys.executable, "-m", "vlc_client.actor.cli"]
+SERVER = [sys.executable, "-m", "vlc_service.server.cli"]
+TINY_RUN = ["--task", "reach-v3", "--total-steps", "200", "--learning-starts", "100", "--max-episode-steps", "50",
+            "--eval-every", "0", "--eval-episodes", "1", "--sac.batch-size", "32", "--sac.hidden", "32", "32"]  # fmt: skip
+
+
+def test_main_sparse_with_tiny_settings_trains_evaluates_and_saves(tmp_path):
+    args = Args(task="reach-v3", reward="sparse", total_steps=150, learning_starts=50, max_episode_steps=50,
+                eval_every=100, eval_episodes=1, out=tmp_path / "run")  # fmt: skip
+    summary = main(args)
+    assert summary["steps"] == 150 and summary["episodes"] == 3
+    assert [e["step"] for e in summary["evals"]] == [100, 150]
+    lines = [json.loads(x) for x in (tmp_path / "run" / "metrics.jsonl").read_text().splitlines()]
+    assert sum("return" in x for x in lines) == 3 and sum("eval_success_rate" in x for x in lines) == 2
+    from safetensors.torch import load_file
+
+    tensors = load_file(str(tmp_path / "run" / "policy.safetensors"))
+    assert "actor.mean.weight" in tensors and "q1.net.0.weight" in tensors
+
+
+@pytest.fixture
+def server(tmp_path, endpoint):
+    torch.manual_seed(0)
+    path = tmp_path / "tiny"
+    checkpoint.save(path, Critic(ModelConfig.tiny()), extra={"render": {"camera": "corner", "width": 32, "height": 32}})
+    process = subprocess.Popen(
+        SERVER + ["--checkpoint", str(path), "--listen", endpoint, "--namespace", "test", "--server-id", "srv"],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )  # fmt: skip
+    yield process
+    process.kill()
+    process.wait()
+
+
+def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, server):
+    run = subprocess.run(
+        ACTOR + TINY_RUN + ["--reward", "vlc", "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a")],
+        capture_output=True, text=True, timeout=240,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stderr
+    server.send_signal(signal.SIGTERM)
+    out, _ = server.communicate(timeout=30)
+    # 200 steps + 5 resets (step 0 of each episode: the first, and one after each of the 4 that
+    # ended at steps 50, 100, 150, 200), every one answered with a reward.
+    assert "205 observations, 205 rewards, 0 errors" in out
+
+
+def test_no_server_is_a_clear_exit_not_a_hang(tmp_path, endpoint):
+    started = time.monotonic()
+    run = subprocess.run(
+        ACTOR + TINY_RUN + ["--reward", "vlc", "--connect", endpoint, "--server-wait-s", "2", "--out", str(tmp_path / "a")],
+        capture_output=True, text=True, timeout=120,
+    )  # fmt: skip
+    assert run.returncode == 2 and "vlc-actor: error: no vlc-server on namespace 'default'" in run.stderr
+    assert time.monotonic() - started < 60
+
+
+def test_the_server_killed_mid_run_stops_the_actor_within_seconds(tmp_path, endpoint, server):
+    actor = subprocess.Popen(
+        ACTOR + TINY_RUN[:2] + ["--total-steps", "100000", "--max-episode-steps", "50", "--reward", "vlc",
+                                "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        deadline = time.monotonic() + 90
+        metrics = tmp_path / "a" / "metrics.jsonl"
+        while not (metrics.exists() and metrics.read_text().count("return") >= 1):  # an episode went by
+            assert time.monotonic() < deadline and actor.poll() is None, actor.stderr.read() if actor.poll() else ""
+            time.sleep(0.2)
+        server.kill()
+        killed = time.monotonic()
+        _, err = actor.communicate(timeout=30)
+    finally:
+        actor.kill()
+    assert actor.returncode == 2 and "went away" in err
+    assert time.monotonic() - killed < 15
+    assert (tmp_path / "a" / "policy.safetensors").exists()  # nothing lost
