@@ -69,3 +69,21 @@ def test_a_real_metaworld_episode_gets_its_rewards_from_a_real_server(sessions, 
             assert reward == pytest.approx(info["vlc_raw_reward"] + 50.0 * info["sparse_reward"])
         assert len(set(rewards)) > 1 and info["model_version"] == "vlc-tiny000000"
     camera.close()
+
+
+def test_pipelined_and_blocking_modes_give_the_same_rewards_for_the_same_frames(sessions, serve, kit):
+    serve(kit.tiny_model())
+    frames = list(kit.frames(40, seed=4))
+
+    def run(pipelined):
+        feed = iter(frames)
+        env = VLCRewardEnv(Scripted([0.0] * 40, terminal_at=[]), client, kit.CAPTION, render=lambda: next(feed))
+        env.reset()
+        if not pipelined:
+            return [env.step(np.zeros(1))[1] for _ in range(15)]
+        pending = [env.step_pipelined(np.zeros(1))[1] for _ in range(15)]  # all in flight at once
+        return [env.resolve(p)[0] for p in pending]
+
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        blocking, pipelined = run(False), run(True)
+    assert pipelined == pytest.approx(blocking, abs=1e-6)  # same scores, same scaling, same order

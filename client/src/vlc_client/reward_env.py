@@ -21,6 +21,8 @@ Needs the `sim` extra (gymnasium); the core client does not.
 
 from __future__ import annotations
 
+import concurrent.futures
+import dataclasses
 import itertools
 import math
 import uuid
@@ -79,6 +81,20 @@ def metaworld_camera(env: gym.Env, spec) -> Callable[[], np.ndarray]:
     return frame
 
 
+@dataclasses.dataclass(frozen=True)
+class PendingReward:
+    """A pipelined step whose critic reward is still on its way."""
+
+    future: concurrent.futures.Future
+    success: bool
+    terminated: bool
+    env_reward: float
+    info: dict[str, Any]
+
+    def done(self) -> bool:
+        return self.future.done()
+
+
 class VLCRewardEnv(gym.Wrapper):
     """Rewards from vlc-server: one observation per env step, answered before `step` returns."""
 
@@ -124,6 +140,30 @@ class VLCRewardEnv(gym.Wrapper):
         reward, info = self.combine(answer.reward, answer.score, success, terminated, env_reward, info)
         info["model_version"] = answer.model_version
         return obs, reward, terminated, truncated, info
+
+    def step_pipelined(self, action) -> tuple[Any, PendingReward, bool, bool, dict[str, Any]]:
+        """Step without waiting for the critic: the reward comes later, from `resolve`.
+
+        Off-policy learners (SAC) need not wait: store the transition now and fill in its
+        reward when it arrives. Resolve pending rewards in step order, since the scaling
+        keeps a running discounted return.
+        """
+        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        self.t += 1
+        success = bool(info.get("success", False))
+        future = self.client.submit(
+            self.episode_id, self.t, self.render_frame(), self.caption, last=terminated or truncated, success=success
+        )
+        return obs, PendingReward(future, success, terminated, float(env_reward), info), terminated, truncated, info
+
+    def resolve(self, pending: PendingReward, timeout: float | None = None) -> tuple[float, dict[str, Any]]:
+        """The reward of a pipelined step (waits for it if needed); call in step order."""
+        answer = pending.future.result(timeout=self.client.timeout if timeout is None else timeout)
+        reward, info = self.combine(
+            answer.reward, answer.score, pending.success, pending.terminated, pending.env_reward, pending.info
+        )
+        info["model_version"] = answer.model_version
+        return reward, info
 
     def combine(
         self, raw: float, score: float, success: bool, terminated: bool, env_reward: float, info: dict[str, Any]

@@ -48,9 +48,11 @@ def server(tmp_path, endpoint):
     process.wait()
 
 
-def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, server):
+@pytest.mark.parametrize("pipeline", ["0", "4"])
+def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, server, pipeline):
     run = subprocess.run(
-        ACTOR + TINY_RUN + ["--reward", "vlc", "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a")],
+        ACTOR + TINY_RUN + ["--reward", "vlc", "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a"),
+                            "--pipeline", pipeline],
         capture_output=True, text=True, timeout=240,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
@@ -91,3 +93,16 @@ def test_the_server_killed_mid_run_stops_the_actor_within_seconds(tmp_path, endp
     assert actor.returncode == 2 and "went away" in err
     assert time.monotonic() - killed < 15
     assert (tmp_path / "a" / "policy.safetensors").exists()  # nothing lost
+
+
+def test_a_transition_is_never_trained_on_before_its_reward_is_in():
+    import numpy as np
+
+    from vlc_client.actor.sac import ReplayBuffer
+
+    buffer = ReplayBuffer(obs_dim=1, act_dim=1, size=100)
+    waiting = [buffer.add([i], [0], 0.0, [i], False, ready=i % 3 != 0) for i in range(30)]
+    drawn = buffer.sample(5000)["obs"].numpy().ravel()
+    assert not np.isin(drawn, [i for i in range(30) if i % 3 == 0]).any()
+    buffer.fill(waiting[0], 7.0)
+    assert 0 in buffer.sample(5000)["obs"].numpy().ravel() and buffer.rew[waiting[0]] == 7.0

@@ -12,6 +12,7 @@ exactly as the serving model was trained (its render spec comes from the server'
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import os
@@ -54,6 +55,8 @@ class Args:
     """Weight of the sparse success reward (vlc and sparse modes)."""
     normalize: bool = True
     """Scale the critic reward as Gymnasium's NormalizeReward does."""
+    pipeline: int = 0
+    """vlc mode: steps that may await their reward while the actor goes on (0: wait for each)."""
     seed: int = 0
     """Seed of the policy, the replay sampling and the scene order."""
     out: pathlib.Path | None = None
@@ -76,6 +79,10 @@ class Args:
     def __post_init__(self) -> None:
         from vlc_client.sim import caption_of
 
+        if self.pipeline and self.reward != "vlc":
+            raise ValueError("--pipeline applies to --reward vlc only")
+        if not 0 <= self.pipeline < self.learning_starts:
+            raise ValueError(f"--pipeline must be in 0..--learning-starts - 1, got {self.pipeline}")
         caption_of(self.task)  # ValueError naming the task when unknown
         if self.total_steps < 1 or self.max_episode_steps < 1 or self.eval_episodes < 0:
             raise ValueError("--total-steps, --max-episode-steps must be >= 1 and --eval-episodes >= 0")
@@ -155,23 +162,43 @@ def main(args: Args) -> dict:
         train.set_scene(int(rng.integers(50)))
         obs, _ = env.reset()
         episode_return, episode_success, critic_steps = 0.0, False, 0
+        in_flight: collections.deque = collections.deque()  # (slot, PendingReward), oldest first
+
+        def settle(keep: int) -> float:
+            """Fill in arrived rewards, in step order, waiting for the oldest while more than `keep`
+            are out; returns their sum."""
+            total = 0.0
+            while in_flight and (len(in_flight) > keep or in_flight[0][1].done()):
+                slot, pending = in_flight.popleft()
+                reward = env.resolve(pending)[0]
+                buffer.fill(slot, reward)
+                total += reward
+            return total
+
         for step in range(1, args.total_steps + 1):
             action = space.sample() if step <= args.learning_starts else agent.act(obs)
-            next_obs, env_reward, terminated, truncated, info = env.step(action)
-            success = bool(info.get("success", False))
-            if args.reward == "sparse":
-                reward = args.w_sparse * float(success)
-            elif args.reward == "dense":
-                reward = float(env_reward)
+            if args.pipeline:
+                next_obs, pending, terminated, truncated, info = env.step_pipelined(action)
+                critic_steps += 1
+                in_flight.append((buffer.add(obs, action, 0.0, next_obs, terminated, ready=False), pending))
+                reward = settle(args.pipeline)
             else:
-                reward, critic_steps = float(env_reward), critic_steps + 1  # the wrapper's sum
-            buffer.add(obs, action, reward, next_obs, terminated)
+                next_obs, env_reward, terminated, truncated, info = env.step(action)
+                if args.reward == "sparse":
+                    reward = args.w_sparse * float(info.get("success", False))
+                elif args.reward == "dense":
+                    reward = float(env_reward)
+                else:
+                    reward, critic_steps = float(env_reward), critic_steps + 1  # the wrapper's sum
+                buffer.add(obs, action, reward, next_obs, terminated)
+            success = bool(info.get("success", False))
             obs = next_obs
             episode_return += reward
             episode_success |= success
             if step > args.learning_starts:
                 agent.update(buffer.sample(args.sac.batch_size))
             if terminated or truncated:
+                episode_return += settle(0)  # the episode's rewards are all in before the next starts
                 summary["episodes"] += 1
                 record = {"step": step, "return": round(episode_return, 3), "success": episode_success}
                 metrics.write(json.dumps(record) + "\n")

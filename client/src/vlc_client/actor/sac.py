@@ -100,20 +100,33 @@ class ReplayBuffer:
         self.act = np.zeros((size, act_dim), np.float32)
         self.rew = np.zeros(size, np.float32)
         self.done = np.zeros(size, np.float32)
+        # False while a transition's reward is still on its way (pipelined actors).
+        self.ready = np.zeros(size, bool)
         self.size, self.n, self.i = size, 0, 0
         self.rng = np.random.default_rng(seed)
 
-    def add(self, obs, act, rew: float, next_obs, terminated: bool) -> int:
-        """Store one transition; returns its slot (so a late reward can be filled in)."""
+    def add(self, obs, act, rew: float, next_obs, terminated: bool, ready: bool = True) -> int:
+        """Store one transition; returns its slot, for `fill` when the reward comes later."""
         slot = self.i
         self.obs[slot], self.act[slot], self.rew[slot] = obs, act, rew
-        self.next_obs[slot], self.done[slot] = next_obs, float(terminated)
+        self.next_obs[slot], self.done[slot], self.ready[slot] = next_obs, float(terminated), ready
         self.i = (self.i + 1) % self.size
         self.n = min(self.n + 1, self.size)
         return slot
 
-    def sample(self, batch: int, upto: int | None = None) -> dict[str, torch.Tensor]:
-        idx = self.rng.integers(0, upto if upto is not None else self.n, batch)
+    def fill(self, slot: int, rew: float) -> None:
+        """The reward of a stored transition has arrived: it may now be trained on."""
+        self.rew[slot], self.ready[slot] = rew, True
+
+    def sample(self, batch: int) -> dict[str, torch.Tensor]:
+        """A batch of transitions whose rewards are in (never one still waiting for its reward)."""
+        if not self.ready[: self.n].any():
+            raise RuntimeError("no transition has its reward yet")
+        idx = self.rng.integers(0, self.n, batch)
+        waiting = ~self.ready[idx]
+        while waiting.any():  # few ever wait (the pipeline is shallow): redraw those
+            idx[waiting] = self.rng.integers(0, self.n, int(waiting.sum()))
+            waiting = ~self.ready[idx]
         return {k: torch.from_numpy(getattr(self, k)[idx]) for k in ("obs", "act", "rew", "next_obs", "done")}
 
 
