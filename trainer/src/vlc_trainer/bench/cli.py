@@ -3,12 +3,15 @@
 vlc-bench datagen           data-generation throughput, 1 vs 2 workers, MW50 projection
 vlc-bench train             training throughput (clips/s) per torch thread count
 vlc-bench serve             vlc-server latency and steps/s vs the model in-process
+vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelined
 """
 
 from __future__ import annotations
 
 import tyro
 
+from vlc_trainer.bench.actor import ActorBench
+from vlc_trainer.bench.actor import run as run_actor
 from vlc_trainer.bench.datagen import DatagenBench
 from vlc_trainer.bench.datagen import run as run_datagen
 from vlc_trainer.bench.serve import ServeBench
@@ -20,6 +23,7 @@ BENCHES = {
     "datagen": (DatagenBench, run_datagen),
     "train": (TrainBench, run_train),
     "serve": (ServeBench, run_serve),
+    "actor": (ActorBench, run_actor),
 }
 
 

@@ -1,0 +1,134 @@
+"""`vlc-bench actor`: environment steps per second of one vlc-actor, by reward mode.
+
+The actor's loop as `vlc-actor` runs it (random actions, so that SAC's updates, a cost of
+their own measured separately, do not hide the reward path): `sparse` (no camera, no
+critic), `vlc` waiting for each reward, and `vlc --pipeline N`. A real `vlc-server`
+subprocess with the given checkpoint answers on loopback; one torch thread each. Also: what
+a rendered frame costs, so the share of rendering in a vlc step is known, and what one SAC
+update costs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import statistics
+import tempfile
+import time
+from typing import Any
+
+from vlc_service import checkpoint
+from vlc_trainer.bench.serve import free_endpoint
+
+
+@dataclasses.dataclass(frozen=True)
+class ActorBench:
+    """Measure actor env steps/s for sparse, vlc-blocking and vlc-pipelined rewards."""
+
+    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    """The model the server serves (default: the shipped models/vlc-mw50)."""
+    task: str = "drawer-open-v3"
+    """Meta-World task."""
+    steps: int = 400
+    """Environment steps per run."""
+    episode_steps: int = 200
+    """Episode length."""
+    pipeline: int = 8
+    """Depth of the pipelined run."""
+    repeats: int = 3
+    """Runs per mode (the median is reported)."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+
+def steps_per_s(args) -> float:
+    from vlc_client.actor.cli import main
+
+    started = time.perf_counter()
+    main(args)
+    return args.total_steps / (time.perf_counter() - started)
+
+
+def run(bench: ActorBench) -> dict[str, Any]:
+    import subprocess
+    import sys
+
+    import numpy as np
+
+    from vlc_client.actor.cli import Args, TaskEnv
+    from vlc_client.actor.sac import SAC, ReplayBuffer, SACConfig
+    from vlc_client.bus import BusConfig
+    from vlc_client.reward_env import metaworld_camera
+    from vlc_client.sim.render import RenderSpec
+
+    endpoint = free_endpoint()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint), "--listen", endpoint,
+         "--namespace", "bench", "--threads", "1", "--no-follow-models", "--log-level", "warning"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    )  # fmt: skip
+    results: dict[str, Any] = {"task": bench.task, "steps": bench.steps, "rows": []}
+    try:
+        with tempfile.TemporaryDirectory() as tmp:
+            common = dict(task=bench.task, total_steps=bench.steps, learning_starts=bench.steps,
+                          max_episode_steps=bench.episode_steps, eval_every=0, eval_episodes=0,
+                          namespace="bench", bus=BusConfig(connect=(endpoint,)), server_wait_s=120)  # fmt: skip
+            modes = {
+                "sparse": dict(reward="sparse"),
+                "vlc, blocking": dict(reward="vlc"),
+                f"vlc, pipelined ({bench.pipeline})": dict(reward="vlc", pipeline=bench.pipeline),
+            }
+            steps_per_s(Args(**common, reward="vlc", out=pathlib.Path(tmp) / "warm"))  # server and caches warm
+            for name, mode in modes.items():
+                rates = [
+                    steps_per_s(Args(**common, **mode, out=pathlib.Path(tmp) / f"{name}-{r}"))
+                    for r in range(bench.repeats)
+                ]
+                results["rows"].append({"mode": name, "steps_per_s": round(statistics.median(rates), 1)})
+                print(f"  {name}: {results['rows'][-1]['steps_per_s']} steps/s", flush=True)
+
+        env = TaskEnv(bench.task, 0, bench.episode_steps)
+        env.set_scene(0)
+        env.env.reset()
+        camera = metaworld_camera(env.env, RenderSpec.from_dict(checkpoint.read_config(bench.checkpoint)["render"]))
+        camera()
+        times = []
+        for _ in range(bench.repeats):
+            started = time.perf_counter()
+            for _ in range(50):
+                camera()
+            times.append((time.perf_counter() - started) / 50 * 1000)
+        camera.close()
+        results["render_ms"] = round(statistics.median(times), 2)
+
+        space = env.env.action_space
+        agent = SAC(39, 4, space.low, space.high, SACConfig(), seed=0)
+        buffer = ReplayBuffer(39, 4, 1000)
+        for _ in range(1000):
+            buffer.add(np.zeros(39), space.sample(), 0.0, np.zeros(39), False)
+        agent.update(buffer.sample(256))
+        started = time.perf_counter()
+        for _ in range(50):
+            agent.update(buffer.sample(256))
+        results["sac_update_ms"] = round((time.perf_counter() - started) / 50 * 1000, 2)
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    print_table(results)
+    if bench.json_out is not None:
+        bench.json_out.parent.mkdir(parents=True, exist_ok=True)
+        bench.json_out.write_text(json.dumps(results, indent=2) + "\n")
+    return results
+
+
+def print_table(results: dict[str, Any]) -> None:
+    print(f"\n## actor env steps/s ({results['task']}, random actions, {results['steps']} steps per run; medians)")
+    print("| reward | env steps/s | ms per step | rendering share |")
+    print("|---|---|---|---|")
+    for row in results["rows"]:
+        ms = 1000 / row["steps_per_s"]
+        share = "-" if row["mode"] == "sparse" else f"{results['render_ms'] / ms:.0%}"
+        print(f"| {row['mode']} | {row['steps_per_s']} | {ms:.2f} | {share} |")
+    print(f"one rendered frame: {results['render_ms']} ms; one SAC update (batch 256, 3 x 400): "
+          f"{results['sac_update_ms']} ms")  # fmt: skip
