@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install demo test test-all lint proto lock bench-datagen bench-train bench-serve serve model clean
+.PHONY: install demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model clean
 
 install: $(STAMP)
 
@@ -19,7 +19,12 @@ $(STAMP): requirements.lock client/pyproject.toml service/pyproject.toml trainer
 	$(VENV)/bin/uv pip install --python $(PY) -q -r requirements.lock
 	touch $@
 
+# The whole product for a few minutes: vlc-server + two SAC actors over the bus, runs/demo.rrd.
 demo: install
+	$(PY) scripts/demo.py
+
+# A small dataset (8 episodes) and a contact sheet of its frames.
+demo-data: install
 	$(VENV)/bin/vlc-datagen --tasks reach-v3,drawer-open-v3 --successes 2 --failures 2 --out runs/demo-data
 	$(PY) -m vlc_trainer.data.preview runs/demo-data
 	@echo "demo data: runs/demo-data (format: README.md); look at the frames in runs/demo-data/preview.png"
@@ -50,6 +55,9 @@ bench-train: install
 
 bench-serve: install
 	$(VENV)/bin/vlc-bench serve
+
+bench-actor: install
+	$(VENV)/bin/vlc-bench actor
 
 # The critic with its defaults (models/vlc-mw50, CPU, loopback); Ctrl-C stops it.
 serve: install

@@ -1,0 +1,149 @@
+"""make demo: the whole product for a few minutes on this machine.
+
+Starts vlc-server with the shipped model (rewards to runs/demo.rrd) and two SAC actors on two
+Meta-World tasks, all separate processes talking only over a Zenoh bus on loopback; then
+prints what happened and how to look at it. Ctrl-C stops everything (policies are saved).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import time
+
+BIN = pathlib.Path(sys.executable).parent
+
+
+def free_endpoint() -> str:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
+
+
+def status(endpoint: str, namespace: str):
+    from vlc_client import keys
+    from vlc_client.bus import BusConfig, open_session
+    from vlc_client.proto import Status
+
+    session = open_session(BusConfig(connect=(endpoint,)))
+    try:
+        for reply in session.get(keys.status(namespace), timeout=5):
+            if reply.ok is not None:
+                return Status.FromString(reply.ok.payload.to_bytes())
+    finally:
+        session.close()
+    return None
+
+
+def wait_for_server(endpoint: str, namespace: str, server: subprocess.Popen, timeout: float = 120) -> None:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        if server.poll() is not None:
+            raise SystemExit("demo: vlc-server exited before it came up; see its output above")
+        if status(endpoint, namespace) is not None:
+            return
+        time.sleep(0.5)
+    raise SystemExit("demo: vlc-server did not come up")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--tasks", default="reach-v3,button-press-topdown-v3", help="comma-separated, one actor each")
+    parser.add_argument("--steps", type=int, default=1500, help="environment steps per actor")
+    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs"), help="where runs/demo.rrd goes")
+    args = parser.parse_args()
+    tasks = args.tasks.split(",")
+    args.out.mkdir(parents=True, exist_ok=True)
+    rrd = args.out / "demo.rrd"
+    for task in tasks:  # a fresh run each time: metrics.jsonl is appended to
+        shutil.rmtree(args.out / f"demo-{task}", ignore_errors=True)
+    endpoint, namespace = free_endpoint(), "demo"
+    env = {**os.environ, "PYTHONUNBUFFERED": "1"}
+    children: list[subprocess.Popen] = []
+    started = time.monotonic()
+    try:
+        print(f"demo: starting vlc-server on {endpoint} (rewards to {rrd})", flush=True)
+        server = subprocess.Popen(
+            [BIN / "vlc-server", "--listen", endpoint, "--namespace", namespace, "--server-id", "demo",
+             "--rerun", f"save:{rrd}", "--log-level", "warning"], env=env,
+        )  # fmt: skip
+        children.append(server)
+        wait_for_server(endpoint, namespace, server)
+        for i, task in enumerate(tasks):
+            print(f"demo: starting vlc-actor on {task} ({args.steps} steps, VLC + sparse reward)", flush=True)
+            children.append(
+                subprocess.Popen(
+                    [
+                        BIN / "vlc-actor",
+                        "--task",
+                        task,
+                        "--reward",
+                        "vlc",
+                        "--connect",
+                        endpoint,
+                        "--namespace",
+                        namespace,
+                        "--actor-id",
+                        f"demo-{i}-{task}",
+                        "--total-steps",
+                        str(args.steps),
+                        "--learning-starts",
+                        str(args.steps // 3),
+                        "--max-episode-steps",
+                        "150",
+                        "--eval-every",
+                        str(args.steps // 2),
+                        "--eval-episodes",
+                        "3",
+                        "--pipeline",
+                        "4",
+                        "--sac.batch-size",
+                        "128",
+                        "--out",
+                        str(args.out / f"demo-{task}"),
+                    ],
+                    env=env,
+                )  # fmt: skip
+            )
+        codes = [actor.wait() for actor in children[1:]]
+        final = status(endpoint, namespace)
+    except KeyboardInterrupt:
+        print("\ndemo: interrupted; stopping every process", flush=True)
+        codes, final = None, None
+    finally:
+        for child in reversed(children):
+            if child.poll() is None:
+                child.send_signal(signal.SIGTERM)
+        for child in children:
+            try:
+                child.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                child.kill()
+    if codes is None:
+        raise SystemExit(130)
+    print(f"\ndemo: done in {time.monotonic() - started:.0f} s")
+    if final is not None:
+        print(f"  vlc-server {final.model_version}: {final.observations} observations, {final.rewards} rewards, "
+              f"{final.errors} errors; latency p50 {final.latency_p50_ms:.1f} ms, p99 {final.latency_p99_ms:.1f} ms, "
+              f"mean batch {final.mean_batch_size:.2f}")  # fmt: skip
+    for task, code in zip(tasks, codes, strict=True):
+        lines = [json.loads(x) for x in (args.out / f"demo-{task}" / "metrics.jsonl").read_text().splitlines()]
+        episodes = [x for x in lines if "return" in x]
+        evals = [x for x in lines if "eval_success_rate" in x]
+        last = f"{evals[-1]['eval_success_rate']:.0%}" if evals else "n/a"
+        print(f"  {task}: exit {code}, {len(episodes)} episodes, {sum(e['success'] for e in episodes)} successful; "
+              f"eval success rate at the end {last} (a few minutes of SAC: expect little)")  # fmt: skip
+    print(f"\nLook at the reward curves: {BIN / 'rerun'} {rrd}  (or run vlc-server --rerun serve and open its URL)")
+    if any(codes):
+        raise SystemExit(1)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,48 @@
+"""make demo's script, shortened: the whole product runs, reports, and leaves no process behind."""
+
+import os
+import pathlib
+import signal
+import subprocess
+import sys
+import time
+
+DEMO = [sys.executable, str(pathlib.Path(__file__).parents[2] / "scripts" / "demo.py")]
+
+
+def children_of(pid: int) -> list[int]:
+    found = []
+    for proc in pathlib.Path("/proc").iterdir():
+        if proc.name.isdigit():
+            try:
+                fields = (proc / "stat").read_text().rsplit(")", 1)[1].split()
+            except OSError:
+                continue
+            if int(fields[1]) == pid:
+                found.append(int(proc.name))
+    return found
+
+
+def test_the_demo_runs_server_and_two_actors_and_reports(tmp_path):
+    run = subprocess.run(DEMO + ["--steps", "60", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-2000:]
+    assert "0 errors" in run.stdout and "reach-v3: exit 0" in run.stdout
+    assert "button-press-topdown-v3: exit 0" in run.stdout
+    assert (tmp_path / "demo.rrd").stat().st_size > 0 and "rerun" in run.stdout
+
+
+def test_ctrl_c_stops_every_process_of_the_demo(tmp_path):
+    demo = subprocess.Popen(
+        DEMO + ["--steps", "100000", "--out", str(tmp_path)],
+        stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+    )  # fmt: skip
+    deadline = time.monotonic() + 120
+    while len(children_of(demo.pid)) < 3:  # the server and both actors
+        assert time.monotonic() < deadline and demo.poll() is None
+        time.sleep(0.5)
+    kids = children_of(demo.pid)
+    time.sleep(3)
+    os.killpg(demo.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    out, _ = demo.communicate(timeout=60)
+    assert demo.returncode == 130 and "interrupted" in out
+    assert not [k for k in kids if pathlib.Path(f"/proc/{k}").exists()]
