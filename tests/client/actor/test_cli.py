@@ -34,18 +34,31 @@ def test_main_sparse_with_tiny_settings_trains_evaluates_and_saves(tmp_path):
     assert "actor.mean.weight" in tensors and "q1.net.0.weight" in tensors
 
 
-@pytest.fixture
-def server(tmp_path, endpoint):
-    torch.manual_seed(0)
+def start_server(tmp_path, endpoint, server_id="srv"):
     path = tmp_path / "tiny"
-    checkpoint.save(path, Critic(ModelConfig.tiny()), extra={"render": {"camera": "corner", "width": 32, "height": 32}})
-    process = subprocess.Popen(
-        SERVER + ["--checkpoint", str(path), "--listen", endpoint, "--namespace", "test", "--server-id", "srv"],
+    if not path.exists():
+        torch.manual_seed(0)
+        render = {"camera": "corner", "width": 32, "height": 32}
+        checkpoint.save(path, Critic(ModelConfig.tiny()), extra={"render": render})
+    return subprocess.Popen(
+        SERVER + ["--checkpoint", str(path), "--listen", endpoint, "--namespace", "test", "--server-id", server_id],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
+
+
+@pytest.fixture
+def server(tmp_path, endpoint):
+    process = start_server(tmp_path, endpoint)
     yield process
     process.kill()
     process.wait()
+
+
+def wait_for_episodes(metrics, n, process, timeout=90):
+    deadline = time.monotonic() + timeout
+    while not (metrics.exists() and metrics.read_text().count("return") >= n):
+        assert time.monotonic() < deadline and process.poll() is None, process.stderr.read() if process.poll() else ""
+        time.sleep(0.2)
 
 
 @pytest.mark.parametrize("pipeline", ["0", "4"])
@@ -80,11 +93,7 @@ def test_the_server_killed_mid_run_stops_the_actor_within_seconds(tmp_path, endp
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
     )  # fmt: skip
     try:
-        deadline = time.monotonic() + 90
-        metrics = tmp_path / "a" / "metrics.jsonl"
-        while not (metrics.exists() and metrics.read_text().count("return") >= 1):  # an episode went by
-            assert time.monotonic() < deadline and actor.poll() is None, actor.stderr.read() if actor.poll() else ""
-            time.sleep(0.2)
+        wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)  # an episode went by
         server.kill()
         killed = time.monotonic()
         _, err = actor.communicate(timeout=30)
@@ -106,3 +115,49 @@ def test_a_transition_is_never_trained_on_before_its_reward_is_in():
     assert not np.isin(drawn, [i for i in range(30) if i % 3 == 0]).any()
     buffer.fill(waiting[0], 7.0)
     assert 0 in buffer.sample(5000)["obs"].numpy().ravel() and buffer.rew[waiting[0]] == 7.0
+
+
+def test_on_server_loss_sparse_goes_on_and_counts_the_sparse_steps(tmp_path, endpoint, server):
+    actor = subprocess.Popen(
+        ACTOR + TINY_RUN[:2] + ["--total-steps", "600", "--max-episode-steps", "50", "--learning-starts", "100",
+                                "--eval-every", "0", "--eval-episodes", "1", "--sac.batch-size", "32",
+                                "--sac.hidden", "32", "32", "--reward", "vlc", "--on-server-loss", "sparse",
+                                "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)
+        server.kill()
+        out, err = actor.communicate(timeout=120)
+    finally:
+        actor.kill()
+    assert actor.returncode == 0, err
+    assert "continuing on sparse reward" in out and "steps on sparse reward meanwhile" in out
+    summary = json.loads((tmp_path / "a" / "policy.json").read_text())
+    assert summary["steps"] == 600 and summary["critic_losses"] >= 1 and summary["sparse_fallback_steps"] > 0
+
+
+def test_on_server_loss_wait_resumes_when_a_server_comes_back(tmp_path, endpoint, server):
+    actor = subprocess.Popen(
+        ACTOR + TINY_RUN[:2] + ["--total-steps", "300", "--max-episode-steps", "50", "--learning-starts", "100",
+                                "--eval-every", "0", "--eval-episodes", "1", "--sac.batch-size", "32",
+                                "--sac.hidden", "32", "32", "--reward", "vlc", "--on-server-loss", "wait",
+                                "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    replacement = None
+    try:
+        wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)
+        server.kill()
+        time.sleep(3)
+        assert actor.poll() is None  # waiting, not gone
+        replacement = start_server(tmp_path, endpoint, "srv-2")
+        out, err = actor.communicate(timeout=180)
+    finally:
+        actor.kill()
+        if replacement is not None:
+            replacement.kill()
+    assert actor.returncode == 0, err
+    assert "waiting for a server" in out and "a server is back" in out
+    summary = json.loads((tmp_path / "a" / "policy.json").read_text())
+    assert summary["steps"] == 300 and summary["critic_losses"] >= 1 and summary["sparse_fallback_steps"] == 0

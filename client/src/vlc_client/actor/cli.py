@@ -13,6 +13,7 @@ exactly as the serving model was trained (its render spec comes from the server'
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import dataclasses
 import json
 import os
@@ -29,6 +30,9 @@ import tyro
 from vlc_client.actor.sac import SAC, ReplayBuffer, SACConfig
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
+
+# What losing the critic looks like from here: nobody alive, or nobody answering in time.
+LOST = (NoServerError, RewardTimeout, concurrent.futures.TimeoutError)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -57,6 +61,8 @@ class Args:
     """Scale the critic reward as Gymnasium's NormalizeReward does."""
     pipeline: int = 0
     """vlc mode: steps that may await their reward while the actor goes on (0: wait for each)."""
+    on_server_loss: Literal["exit", "wait", "sparse"] = "exit"
+    """When the critic goes away: exit with an error, wait for a server (back-off), or go on with sparse reward."""
     seed: int = 0
     """Seed of the policy, the replay sampling and the scene order."""
     out: pathlib.Path | None = None
@@ -158,58 +164,99 @@ def main(args: Args) -> dict:
     metrics = (out / "metrics.jsonl").open("a", buffering=1)  # line-buffered: follow it with tail -f
     summary = {"task": args.task, "reward": args.reward, "steps": 0, "episodes": 0, "evals": []}
     started = time.perf_counter()
+    in_flight: collections.deque = collections.deque()  # (slot, PendingReward), oldest first
+    degraded = False  # --on-server-loss sparse, while no server is up
+    summary["critic_losses"], summary["sparse_fallback_steps"] = 0, 0
+
+    def settle(keep: int) -> float:
+        """Fill in arrived rewards, in step order, waiting for the oldest while more than `keep`
+        are out; returns their sum."""
+        total = 0.0
+        while in_flight and (len(in_flight) > keep or in_flight[0][1].done()):
+            slot, pending = in_flight.popleft()
+            reward = env.resolve(pending)[0]
+            buffer.fill(slot, reward)
+            total += reward
+        return total
+
+    def lose(err: Exception) -> None:
+        """The critic is gone: drop the rewardless transitions (never trained on), then as asked."""
+        nonlocal degraded
+        in_flight.clear()
+        summary["critic_losses"] += 1
+        if args.on_server_loss == "exit":
+            raise err
+        if args.on_server_loss == "sparse":
+            if not degraded:
+                print(f"vlc-actor: lost the critic ({err}); continuing on sparse reward", flush=True)
+            degraded = True
+            return
+        print(f"vlc-actor: lost the critic ({err}); waiting for a server", flush=True)
+        delay, waited = 1.0, 0.0
+        while not client.servers():
+            time.sleep(delay)
+            waited += delay
+            delay = min(2 * delay, 30.0)  # back-off
+        print(f"vlc-actor: a server is back after {waited:.0f} s; starting a new episode", flush=True)
+
+    def new_episode():
+        nonlocal degraded
+        while True:
+            train.set_scene(int(rng.integers(50)))
+            if args.reward != "vlc" or (degraded and not client.servers()):
+                return train.env.reset()[0]
+            try:
+                obs = env.reset()[0]
+            except LOST as err:
+                lose(err)
+                continue
+            if degraded:
+                print("vlc-actor: the critic is back; VLC rewards again from this episode", flush=True)
+                degraded = False
+            return obs
+
+    critic_steps = 0
     try:
-        train.set_scene(int(rng.integers(50)))
-        obs, _ = env.reset()
-        episode_return, episode_success, critic_steps = 0.0, False, 0
-        in_flight: collections.deque = collections.deque()  # (slot, PendingReward), oldest first
-
-        def settle(keep: int) -> float:
-            """Fill in arrived rewards, in step order, waiting for the oldest while more than `keep`
-            are out; returns their sum."""
-            total = 0.0
-            while in_flight and (len(in_flight) > keep or in_flight[0][1].done()):
-                slot, pending = in_flight.popleft()
-                reward = env.resolve(pending)[0]
-                buffer.fill(slot, reward)
-                total += reward
-            return total
-
+        obs = new_episode()
+        episode_return, episode_success = 0.0, False
         for step in range(1, args.total_steps + 1):
             action = space.sample() if step <= args.learning_starts else agent.act(obs)
-            if args.pipeline:
-                next_obs, pending, terminated, truncated, info = env.step_pipelined(action)
-                critic_steps += 1
-                in_flight.append((buffer.add(obs, action, 0.0, next_obs, terminated, ready=False), pending))
-                reward = settle(args.pipeline)
-            else:
-                next_obs, env_reward, terminated, truncated, info = env.step(action)
-                if args.reward == "sparse":
-                    reward = args.w_sparse * float(info.get("success", False))
-                elif args.reward == "dense":
-                    reward = float(env_reward)
+            try:
+                if args.reward == "vlc" and not degraded and args.pipeline:
+                    next_obs, pending, terminated, truncated, info = env.step_pipelined(action)
+                    critic_steps += 1
+                    in_flight.append((buffer.add(obs, action, 0.0, next_obs, terminated, ready=False), pending))
+                    reward = settle(args.pipeline)
+                elif args.reward == "vlc" and not degraded:
+                    next_obs, reward, terminated, truncated, info = env.step(action)  # the wrapper's sum
+                    critic_steps += 1
+                    buffer.add(obs, action, reward, next_obs, terminated)
                 else:
-                    reward, critic_steps = float(env_reward), critic_steps + 1  # the wrapper's sum
-                buffer.add(obs, action, reward, next_obs, terminated)
-            success = bool(info.get("success", False))
+                    next_obs, env_reward, terminated, truncated, info = train.env.step(action)
+                    success = bool(info.get("success", False))
+                    reward = float(env_reward) if args.reward == "dense" else args.w_sparse * float(success)
+                    summary["sparse_fallback_steps"] += degraded
+                    buffer.add(obs, action, reward, next_obs, terminated)
+                if terminated or truncated:
+                    reward += settle(0)  # the episode's rewards are all in before the next starts
+            except LOST as err:
+                lose(err)
+                obs, episode_return, episode_success = new_episode(), 0.0, False
+                continue
             obs = next_obs
             episode_return += reward
-            episode_success |= success
+            episode_success |= bool(info.get("success", False))
             if step > args.learning_starts:
                 agent.update(buffer.sample(args.sac.batch_size))
             if terminated or truncated:
-                episode_return += settle(0)  # the episode's rewards are all in before the next starts
                 summary["episodes"] += 1
                 record = {"step": step, "return": round(episode_return, 3), "success": episode_success}
                 metrics.write(json.dumps(record) + "\n")
-                train.set_scene(int(rng.integers(50)))
-                obs, _ = env.reset()
-                episode_return, episode_success = 0.0, False
+                obs, episode_return, episode_success = new_episode(), 0.0, False
             if (args.eval_every and step % args.eval_every == 0) or step == args.total_steps:
                 rate = evaluate(agent, evaluation, args.eval_episodes)
                 summary["evals"].append({"step": step, "success_rate": rate})
                 metrics.write(json.dumps({"step": step, "eval_success_rate": rate}) + "\n")
-                metrics.flush()
                 print(
                     f"vlc-actor: step {step}: eval success {rate:.0%} ({time.perf_counter() - started:.0f} s)",
                     flush=True,
@@ -227,7 +274,10 @@ def main(args: Args) -> dict:
             session.close()
     summary["critic_rewards"] = critic_steps
     summary["wall_s"] = round(time.perf_counter() - started, 1)
-    print(f"vlc-actor: {summary['steps']} steps, {summary['episodes']} episodes in {summary['wall_s']} s; "
+    lost = f"; critic lost {summary['critic_losses']}x" if summary["critic_losses"] else ""
+    if summary["sparse_fallback_steps"]:
+        lost += f", {summary['sparse_fallback_steps']} steps on sparse reward meanwhile"
+    print(f"vlc-actor: {summary['steps']} steps, {summary['episodes']} episodes in {summary['wall_s']} s{lost}; "
           f"policy in {out}/policy.safetensors", flush=True)  # fmt: skip
     return summary
 
