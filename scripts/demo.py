@@ -108,6 +108,8 @@ def main() -> None:
                         "128",
                         "--out",
                         str(args.out / f"demo-{task}"),
+                        "--rerun",
+                        f"save:{args.out / f'demo-{task}.rrd'}",
                     ],
                     env=env,
                 )  # fmt: skip
@@ -140,7 +142,9 @@ def main() -> None:
         last = f"{evals[-1]['eval_success_rate']:.0%}" if evals else "n/a"
         print(f"  {task}: exit {code}, {len(episodes)} episodes, {sum(e['success'] for e in episodes)} successful; "
               f"eval success rate at the end {last} (a few minutes of SAC: expect little)")  # fmt: skip
-    print(f"\nLook at the reward curves: {BIN / 'rerun'} {rrd}  (or run vlc-server --rerun serve and open its URL)")
+    actor_rrds = " ".join(str(args.out / f"demo-{task}.rrd") for task in tasks)
+    print(f"\nLook at the reward curves (server) and the actors' returns and success rates, one recording:\n"
+          f"  {BIN / 'rerun'} {rrd} {actor_rrds}\n(or run vlc-server --rerun serve and open its URL)")  # fmt: skip
     if any(codes):
         raise SystemExit(1)
 

@@ -29,6 +29,7 @@ def test_the_demo_runs_server_and_two_actors_and_reports(tmp_path):
     assert "0 errors" in run.stdout and "reach-v3: exit 0" in run.stdout
     assert "button-press-topdown-v3: exit 0" in run.stdout
     assert (tmp_path / "demo.rrd").stat().st_size > 0 and "rerun" in run.stdout
+    assert (tmp_path / "demo-reach-v3.rrd").stat().st_size > 0
 
 
 def test_ctrl_c_stops_every_process_of_the_demo(tmp_path):

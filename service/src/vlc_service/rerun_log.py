@@ -5,56 +5,28 @@
 
 `--rerun` takes one of: off, serve (a gRPC server plus a browser viewer on this host; the URL
 is printed), save:PATH.rrd, connect:URL (stream to a running viewer, e.g.
-rerun+http://127.0.0.1:9876/proxy). A .rrd opens only in a viewer of the same rerun-sdk version.
+rerun+http://127.0.0.1:9876/proxy); see vlc_client.rerun_sink.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import logging
 
+from vlc_client.rerun_sink import RerunTarget, open_recording
+
 log = logging.getLogger("vlc.rerun")
-
-
-@dataclasses.dataclass(frozen=True)
-class RerunTarget:
-    kind: str  # "off" | "serve" | "save" | "connect"
-    where: str = ""
-
-    @classmethod
-    def parse(cls, spec: str) -> RerunTarget:
-        if spec in ("off", "", "none"):
-            return cls("off")
-        if spec == "serve":
-            return cls("serve")
-        for kind in ("save", "connect"):
-            if spec.startswith(kind + ":") and len(spec) > len(kind) + 1:
-                return cls(kind, spec[len(kind) + 1 :])
-        raise ValueError(f"--rerun must be off, serve, save:PATH or connect:URL, got {spec!r}")
 
 
 class RewardLog:
     """Logs rewards to a Rerun recording of its own (never the process-global one)."""
 
-    def __init__(self, target: RerunTarget, application: str = "vlc-server", web_port: int | None = None):
+    def __init__(
+        self, target: RerunTarget, application: str = "vlc-server", namespace: str = "default", web_port=None
+    ) -> None:
         import rerun as rr
 
         self.rr = rr
-        self.recording = rr.RecordingStream(application)
-        self.url = ""
-        if target.kind == "save":
-            self.recording.save(target.where)
-            self.url = target.where
-        elif target.kind == "connect":
-            self.recording.connect_grpc(target.where)
-            self.url = target.where
-        elif target.kind == "serve":
-            grpc_url = self.recording.serve_grpc()
-            rr.serve_web_viewer(web_port=web_port, open_browser=False, connect_to=grpc_url)
-            port = web_port or 9090
-            self.url = f"http://127.0.0.1:{port}/?url={grpc_url}"
-        else:
-            raise ValueError("RewardLog needs a target other than off")
+        self.recording, self.url = open_recording(target, application, namespace, web_port)
 
     def reward(self, namespace: str, actor_id: str, episode_id: str, step: int, reward: float, score: float) -> None:
         rec = self.recording

@@ -22,7 +22,8 @@ TINY_RUN = ["--task", "reach-v3", "--total-steps", "200", "--learning-starts", "
 
 def test_main_sparse_with_tiny_settings_trains_evaluates_and_saves(tmp_path):
     args = Args(task="reach-v3", reward="sparse", total_steps=150, learning_starts=50, max_episode_steps=50,
-                eval_every=100, eval_episodes=1, out=tmp_path / "run")  # fmt: skip
+                eval_every=100, eval_episodes=1, out=tmp_path / "run", rerun=f"save:{tmp_path / 'a.rrd'}",
+                actor_id="arm-7", namespace="lab")  # fmt: skip
     summary = main(args)
     assert summary["steps"] == 150 and summary["episodes"] == 3
     assert [e["step"] for e in summary["evals"]] == [100, 150]
@@ -32,6 +33,12 @@ def test_main_sparse_with_tiny_settings_trains_evaluates_and_saves(tmp_path):
 
     tensors = load_file(str(tmp_path / "run" / "policy.safetensors"))
     assert "actor.mean.weight" in tensors and "q1.net.0.weight" in tensors
+    from rerun.chunk import RrdReader
+
+    rows = {}
+    for chunk in RrdReader(tmp_path / "a.rrd").stream():
+        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
+    assert rows["/vlc/lab/actor/arm-7/return"] == 3 and rows["/vlc/lab/actor/arm-7/eval_success_rate"] == 2
 
 
 def start_server(tmp_path, endpoint, server_id="srv"):

@@ -29,6 +29,7 @@ import tyro
 
 from vlc_client.actor.sac import SAC, ReplayBuffer, SACConfig
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from vlc_client.rerun_sink import RerunTarget, open_recording
 from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
 
 # What losing the critic looks like from here: nobody alive, or nobody answering in time.
@@ -79,12 +80,15 @@ class Args:
     """How long one reward may take before the run stops with an error."""
     threads: int = 1
     """Torch CPU threads for the policy."""
+    rerun: str = "off"
+    """Metrics to Rerun (episode return and success, eval success rate over env steps): off, save:PATH.rrd, connect:URL; the recording is the server's (vlc-<namespace>)."""
     sac: SACConfig = SACConfig()
     """SAC hyper-parameters."""
 
     def __post_init__(self) -> None:
         from vlc_client.sim import caption_of
 
+        RerunTarget.parse(self.rerun)
         if self.pipeline and self.reward != "vlc":
             raise ValueError("--pipeline applies to --reward vlc only")
         if not 0 <= self.pipeline < self.learning_starts:
@@ -111,6 +115,36 @@ class TaskEnv:
 
     def set_scene(self, number: int) -> None:
         self.env.set_task(self._bank.task(self._scene.numbered(self.task, self.seed, number)))
+
+
+class MetricsLog:
+    """Episode and evaluation metrics to OUT/metrics.jsonl and, when asked, to Rerun."""
+
+    def __init__(self, path: pathlib.Path, rerun: str, namespace: str, actor_id: str) -> None:
+        self.file = path.open("a", buffering=1)  # line-buffered: follow it with tail -f
+        self.rerun, self.prefix = None, f"vlc/{namespace}/actor/{actor_id}"
+        target = RerunTarget.parse(rerun)
+        if target.kind != "off":
+            import rerun as rr
+
+            self.rr = rr
+            self.rerun, where = open_recording(target, "vlc-actor", namespace)
+            print(f"vlc-actor: metrics to Rerun: {where}", flush=True)
+
+    def write(self, record: dict) -> None:
+        self.file.write(json.dumps(record) + "\n")
+        if self.rerun is None:
+            return
+        self.rerun.set_time("env_step", sequence=record["step"])
+        for name in ("return", "success", "eval_success_rate"):
+            if name in record:
+                self.rerun.log(f"{self.prefix}/{name}", self.rr.Scalars(float(record[name])))
+
+    def close(self) -> None:
+        self.file.close()
+        if self.rerun is not None:
+            self.rerun.flush(timeout_sec=5.0)
+            self.rerun.disconnect()
 
 
 def evaluate(agent: SAC, env: TaskEnv, episodes: int) -> float:
@@ -147,11 +181,11 @@ def main(args: Args) -> dict:
     agent = SAC(obs_dim, act_dim, space.low, space.high, args.sac, args.seed)
     buffer = ReplayBuffer(obs_dim, act_dim, min(args.buffer_size, args.total_steps), args.seed)
 
+    actor_id = args.actor_id or f"{args.task}-{args.seed}-{socket.gethostname()}-{os.getpid()}"
     session = client = camera = None
     env = train.env
     if args.reward == "vlc":
         session = open_session(args.bus)
-        actor_id = args.actor_id or f"{args.task}-{args.seed}-{socket.gethostname()}-{os.getpid()}"
         client = RewardClient(
             session, actor_id, args.namespace, timeout=args.reward_timeout_s, wait_for_server=args.server_wait_s
         )
@@ -161,7 +195,7 @@ def main(args: Args) -> dict:
             train.env, client, caption_of(args.task), render=camera,
             w_vlc=args.w_vlc, w_sparse=args.w_sparse, normalize=args.normalize, gamma=args.sac.gamma,
         )  # fmt: skip
-    metrics = (out / "metrics.jsonl").open("a", buffering=1)  # line-buffered: follow it with tail -f
+    metrics = MetricsLog(out / "metrics.jsonl", args.rerun, args.namespace, actor_id)
     summary = {"task": args.task, "reward": args.reward, "steps": 0, "episodes": 0, "evals": []}
     started = time.perf_counter()
     in_flight: collections.deque = collections.deque()  # (slot, PendingReward), oldest first
@@ -251,12 +285,12 @@ def main(args: Args) -> dict:
             if terminated or truncated:
                 summary["episodes"] += 1
                 record = {"step": step, "return": round(episode_return, 3), "success": episode_success}
-                metrics.write(json.dumps(record) + "\n")
+                metrics.write(record)
                 obs, episode_return, episode_success = new_episode(), 0.0, False
             if (args.eval_every and step % args.eval_every == 0) or step == args.total_steps:
                 rate = evaluate(agent, evaluation, args.eval_episodes)
                 summary["evals"].append({"step": step, "success_rate": rate})
-                metrics.write(json.dumps({"step": step, "eval_success_rate": rate}) + "\n")
+                metrics.write({"step": step, "eval_success_rate": rate})
                 print(
                     f"vlc-actor: step {step}: eval success {rate:.0%} ({time.perf_counter() - started:.0f} s)",
                     flush=True,

@@ -24,8 +24,9 @@ import torch
 import tyro
 
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from vlc_client.rerun_sink import RerunTarget
 from vlc_service import checkpoint, entrypoint
-from vlc_service.rerun_log import RerunTarget, RewardLog
+from vlc_service.rerun_log import RewardLog
 from vlc_service.server.app import Batching, CriticServer
 from vlc_service.streaming import Limits, LoadedModel
 
@@ -73,7 +74,7 @@ def build(args: Args, session) -> CriticServer:
     """The server for `args` on `session` (loads the checkpoint, opens Rerun); not started."""
     model, config = checkpoint.load(args.checkpoint, device=args.device)
     target = RerunTarget.parse(args.rerun)
-    rerun = RewardLog(target) if target.kind != "off" else None
+    rerun = RewardLog(target, namespace=args.namespace) if target.kind != "off" else None
     if rerun is not None:
         print(f"vlc-server: rewards to Rerun: {rerun.url}", flush=True)
     return CriticServer(
