@@ -4,6 +4,7 @@ vlc-bench datagen           data-generation throughput, 1 vs 2 workers, MW50 pro
 vlc-bench train             training throughput (clips/s) per torch thread count
 vlc-bench serve             vlc-server latency and steps/s vs the model in-process
 vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelined
+vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)
 """
 
 from __future__ import annotations
@@ -14,6 +15,8 @@ from vlc_trainer.bench.actor import ActorBench
 from vlc_trainer.bench.actor import run as run_actor
 from vlc_trainer.bench.datagen import DatagenBench
 from vlc_trainer.bench.datagen import run as run_datagen
+from vlc_trainer.bench.rl import RLBench
+from vlc_trainer.bench.rl import run as run_rl
 from vlc_trainer.bench.serve import ServeBench
 from vlc_trainer.bench.serve import run as run_serve
 from vlc_trainer.bench.train import TrainBench
@@ -24,6 +27,7 @@ BENCHES = {
     "train": (TrainBench, run_train),
     "serve": (ServeBench, run_serve),
     "actor": (ActorBench, run_actor),
+    "rl": (RLBench, run_rl),
 }
 
 
