@@ -144,7 +144,7 @@ def test_a_full_queue_answers_overloaded_and_keeps_one_answer_per_observation_in
 
 def test_score_and_status_queryables_and_the_liveliness_token(sessions, serve, kit):
     model = kit.tiny_model()
-    serve(model, server_id="scorer-1")
+    serve(model, server_id="scorer-1", max_score_frames=20)
     actor_side = sessions[1]
     video = kit.frames(17, seed=5)
     request = ScoreRequest(caption=kit.CAPTION, frames=[codec.encode_rgb8(f) for f in video])
@@ -152,6 +152,11 @@ def test_score_and_status_queryables_and_the_liveliness_token(sessions, serve, k
     scores = ScoreReply.FromString(reply.payload.to_bytes())
     np.testing.assert_allclose(scores.scores, offline_scores(model, video, kit.CAPTION), atol=1e-5)
     assert scores.rewards[0] == 0 and scores.model_version == model.version and not scores.HasField("error")
+
+    too_long = ScoreRequest(caption=kit.CAPTION, frames=list(request.frames) * 2)  # 34 frames
+    (reply,) = [r.ok for r in actor_side.get(keys.score(kit.NS), payload=too_long.SerializeToString(), timeout=10)]
+    error = ScoreReply.FromString(reply.payload.to_bytes()).error
+    assert error.code == ErrorCode.ERROR_CODE_BAD_REQUEST and "1-20" in error.message
 
     bad = ScoreRequest(caption="", frames=request.frames[:2])
     (reply,) = [r.ok for r in actor_side.get(keys.score(kit.NS), payload=bad.SerializeToString(), timeout=10)]

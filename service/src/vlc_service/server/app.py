@@ -396,9 +396,11 @@ class CriticServer:
 
     def _score_input(self, query: zenoh.Query, model: LoadedModel) -> tuple[np.ndarray, str]:
         payload = query.payload.to_bytes() if query.payload is not None else b""
-        limit = self.max_payload_bytes * self.max_score_frames
+        size = model.image_size
+        limit = self.max_score_frames * (3 * size * size + 256) + 4096  # the largest valid request, and a margin
         if len(payload) > limit:
-            raise _BadRequest(ErrorCode.ERROR_CODE_PAYLOAD_TOO_LARGE, f"score request of {len(payload)} bytes")
+            why = f"score request of {len(payload)} bytes; {self.max_score_frames} frames of {size}x{size} take {limit}"
+            raise _BadRequest(ErrorCode.ERROR_CODE_PAYLOAD_TOO_LARGE, why)
         request = ScoreRequest()
         try:
             request.ParseFromString(payload)
@@ -409,7 +411,6 @@ class CriticServer:
         if not 1 <= len(request.frames) <= self.max_score_frames:
             why = f"{len(request.frames)} frames; a score request takes 1-{self.max_score_frames}"
             raise _BadRequest(ErrorCode.ERROR_CODE_BAD_REQUEST, why)
-        size = model.image_size
         frames = []
         for t, image in enumerate(request.frames):
             try:
