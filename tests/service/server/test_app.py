@@ -156,7 +156,7 @@ def test_score_and_status_queryables_and_the_liveliness_token(sessions, serve, k
     too_long = ScoreRequest(caption=kit.CAPTION, frames=list(request.frames) * 2)  # 34 frames
     (reply,) = [r.ok for r in actor_side.get(keys.score(kit.NS), payload=too_long.SerializeToString(), timeout=10)]
     error = ScoreReply.FromString(reply.payload.to_bytes()).error
-    assert error.code == ErrorCode.ERROR_CODE_BAD_REQUEST and "1-20" in error.message
+    assert error.code == ErrorCode.ERROR_CODE_PAYLOAD_TOO_LARGE and "20 frames of 32x32" in error.message
 
     bad = ScoreRequest(caption="", frames=request.frames[:2])
     (reply,) = [r.ok for r in actor_side.get(keys.score(kit.NS), payload=bad.SerializeToString(), timeout=10)]
