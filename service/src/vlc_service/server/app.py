@@ -4,9 +4,10 @@ Threads, and why:
 - Zenoh's callback thread only copies each sample into a bounded queue (never blocks, never
   calls Zenoh); when the queue is full the sample becomes a small "overloaded" record, so it
   is still answered, with an Error.
-- The batch worker takes whatever has queued (up to --max-batch, waiting at most
-  --batch-delay-ms for more), decodes, and scores the batch with one image-encoder call and
-  one aggregator call (streaming.StreamingScorer).
+- The batch worker takes whatever has queued (up to --max-batch; while it holds fewer
+  observations than there are live episodes it waits up to --batch-delay-ms for the rest),
+  decodes, and scores the batch with one image-encoder call and one aggregator call
+  (streaming.StreamingScorer).
 - The publisher thread sends the answers in arrival order while the worker runs the next
   batch (publishing is a sixth of a busy worker's time otherwise).
 - One thread answers `score` queries and one `status` queries, so a long video never
@@ -61,8 +62,8 @@ class Batching:
 
     max_batch: int = 64
     """Most observations per model call."""
-    batch_delay_ms: float = 0.0
-    """After the first observation, wait up to this long for more (0: take what has queued, no waiting)."""
+    batch_delay_ms: float = 2.0
+    """Wait up to this long for more observations while fewer are in hand than episodes are live (0: never wait)."""
     max_queue: int = 4096
     """Observations waiting at most; beyond it each gets an OVERLOADED Error."""
 
@@ -221,6 +222,8 @@ class CriticServer:
     # -- the batch worker -------------------------------------------------------------------
 
     def _take_batch(self) -> list[Arrival]:
+        """What has queued, up to --max-batch; then, while fewer observations than live episodes
+        are in hand, wait up to --batch-delay-ms for the others (one stream never waits)."""
         try:
             batch = [self._intake.get(timeout=0.05)]
         except queue.Empty:
@@ -229,14 +232,16 @@ class CriticServer:
         while len(batch) < self.batching.max_batch:
             try:
                 batch.append(self._intake.get_nowait())
+                continue
             except queue.Empty:
-                left = deadline - time.perf_counter()
-                if left <= 0:
-                    break
-                try:
-                    batch.append(self._intake.get(timeout=left))
-                except queue.Empty:
-                    break
+                pass
+            left = deadline - time.perf_counter()
+            if left <= 0 or len(batch) >= self.scorer.live_episodes:
+                break
+            try:
+                batch.append(self._intake.get(timeout=left))
+            except queue.Empty:
+                break
         return batch
 
     def _batch_loop(self) -> None:

@@ -66,6 +66,8 @@ class ServeBench:
     """Steps of each of those episodes."""
     threads: int = 1
     """Torch threads, for the server and the in-process baselines alike."""
+    batch_delay_ms: float = 2.0
+    """The server's --batch-delay-ms."""
     json_out: pathlib.Path | None = None
     """Also write the results as JSON here."""
 
@@ -162,7 +164,7 @@ def pct(data: list[float], q: float) -> float:
 def start_server(bench: ServeBench, endpoint: str) -> subprocess.Popen:
     argv = [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint),
             "--listen", endpoint, "--namespace", NS, "--server-id", "bench", "--threads", str(bench.threads),
-            "--no-follow-models", "--log-level", "warning",
+            "--no-follow-models", "--log-level", "warning", "--batch-delay-ms", str(bench.batch_delay_ms),
             "--max-episodes", str(max(1024, bench.memory_episodes + 64))]  # fmt: skip
     return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
@@ -184,7 +186,12 @@ def run(bench: ServeBench) -> dict[str, Any]:
     model = LoadedModel(critic, config["version"], config)
     size = model.image_size
     frames = np.random.default_rng(0).integers(0, 256, (64, size, size, 3), dtype=np.uint8)
-    results: dict[str, Any] = {"model": model.version, "threads": bench.threads, "rows": []}
+    results: dict[str, Any] = {
+        "model": model.version,
+        "threads": bench.threads,
+        "batch_delay_ms": bench.batch_delay_ms,
+        "rows": [],
+    }
 
     endpoint = free_endpoint()
     server = start_server(bench, endpoint)
@@ -263,7 +270,8 @@ def run(bench: ServeBench) -> dict[str, Any]:
 
 
 def print_table(results: dict[str, Any]) -> None:
-    print(f"\n## vlc-server ({results['model']}, {results['threads']} torch thread(s); medians)")
+    print(f"\n## vlc-server ({results['model']}, {results['threads']} torch thread(s), "
+          f"--batch-delay-ms {results['batch_delay_ms']}; medians)")  # fmt: skip
     print("| actors | bus p50 / p99 ms | floor p50 / p99 ms | bus steps/s | floor steps/s "
           "| re-encode steps/s (per actor / batched) | bus vs re-encode |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
