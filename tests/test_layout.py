@@ -15,9 +15,11 @@ def test_no_top_level_client_or_service_module_is_installed(tmp_path):
     assert out.stdout.strip() == "[]"
 
 
-def imported_packages(src: pathlib.Path) -> set[str]:
+def imported_packages(src: pathlib.Path, skip: str | None = None) -> set[str]:
     names = set()
     for path in src.rglob("*.py"):
+        if skip and skip in path.parts:
+            continue
         for node in ast.walk(ast.parse(path.read_text(), str(path))):
             if isinstance(node, ast.Import):
                 names |= {alias.name.split(".")[0] for alias in node.names}
@@ -27,5 +29,8 @@ def imported_packages(src: pathlib.Path) -> set[str]:
 
 
 def test_dependencies_point_one_way():
-    assert not imported_packages(ROOT / "client" / "src") & {"vlc_service", "vlc_trainer", "torch"}
+    client = ROOT / "client" / "src"
+    assert not imported_packages(client) & {"vlc_service", "vlc_trainer"}
+    # Torch only behind the `actor` extra (SAC's networks), never in the client's core.
+    assert "torch" not in imported_packages(client, skip="actor")
     assert "vlc_trainer" not in imported_packages(ROOT / "service" / "src")
