@@ -6,7 +6,8 @@ publish a frame, wait for its Reward, publish the next (frames are random uint8 
 critic's cost does not depend on content). The server is a real `vlc-server` subprocess on
 loopback. Compared in the same run:
 
-- bus:       round trip actor -> vlc-server -> actor, per step (what an actor waits);
+- bus:       round trip actor -> vlc-server -> actor, per step (what an actor waits), and the
+             steps/s of the same actors pipelined (--pipeline 2 in flight, as vlc-actor can);
 - floor:     the streaming scorer called in-process, one new frame per step and per actor
              (cached features; all actors' steps in one batch, as the server batches);
 - re-encode: the official code's way, the whole 12-frame window through the model at
@@ -18,6 +19,7 @@ memory per live episode (RSS growth over many open episodes, from /proc).
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import json
 import pathlib
@@ -66,6 +68,8 @@ class ServeBench:
     """Steps of each of those episodes."""
     threads: int = 1
     """Torch threads, for the server and the in-process baselines alike."""
+    pipeline: int = 2
+    """Observations in flight per actor in the pipelined runs (as vlc-actor --pipeline)."""
     batch_delay_ms: float = 2.0
     """The server's --batch-delay-ms."""
     json_out: pathlib.Path | None = None
@@ -95,18 +99,37 @@ class SimActor:
             latencies.append(time.perf_counter() - start)
         return latencies
 
+    def pipelined(self, episode_id: str, frames: np.ndarray, steps: int, depth: int) -> None:
+        """As `vlc-actor --pipeline depth`: up to `depth` observations await their rewards."""
+        waiting: collections.deque = collections.deque()
+        for t in range(steps):
+            frame = frames[t % len(frames)]
+            waiting.append(self.client.submit(episode_id, t, frame, CAPTION, last=t == steps - 1))
+            while len(waiting) >= depth:
+                waiting.popleft().result(timeout=30)
+        for future in waiting:
+            future.result(timeout=30)
+
     def close(self) -> None:
         self.client.close()
 
 
-def run_actors(actors: list[SimActor], frames: np.ndarray, steps: int, tag: str) -> tuple[list[float], float]:
-    """All actors at once, one episode each: (every step's latency, total steps/s)."""
+def run_actors(
+    actors: list[SimActor], frames: np.ndarray, steps: int, tag: str, depth: int = 0
+) -> tuple[list[float], float]:
+    """All actors at once, one episode each: (every step's latency, total steps/s).
+
+    depth 0: closed loop (each step waits for its reward); depth > 0: pipelined, no latencies.
+    """
     results: list[list[float]] = [[] for _ in actors]
     errors: list[BaseException] = []
 
     def go(i: int) -> None:
         try:
-            results[i] = actors[i].episode(f"{tag}-{i}", frames, steps)
+            if depth:
+                actors[i].pipelined(f"{tag}-{i}", frames, steps, depth)
+            else:
+                results[i] = actors[i].episode(f"{tag}-{i}", frames, steps)
         except BaseException as err:  # surfaced below, after the join
             errors.append(err)
 
@@ -203,10 +226,11 @@ def run(bench: ServeBench) -> dict[str, Any]:
         run_actors(pool[:1], frames, 30, "warm")
         in_process_floor(model, frames, 1, 30)
         for n in bench.actors:
-            bus, floor, slow, slow_b = [], [], [], []
+            bus, piped, floor, slow, slow_b = [], [], [], [], []
             for r in range(bench.repeats):
                 lat, rate = run_actors(pool[:n], frames, bench.steps, f"n{n}-r{r}")
                 bus.append((pct(lat, 50), pct(lat, 99), rate))
+                piped.append(run_actors(pool[:n], frames, bench.steps, f"p{n}-r{r}", depth=bench.pipeline)[1])
                 lat, rate = in_process_floor(model, frames, n, bench.steps)
                 floor.append((pct(lat, 50), pct(lat, 99), rate))
                 slow.append(re_encode(model, frames, n, min(bench.steps, 60), batched=False))
@@ -217,6 +241,7 @@ def run(bench: ServeBench) -> dict[str, Any]:
                 "bus_p50_ms": med(bus, 0),
                 "bus_p99_ms": med(bus, 1),
                 "bus_steps_per_s": med(bus, 2),
+                "bus_pipelined_steps_per_s": round(statistics.median(piped), 2),
                 "floor_p50_ms": med(floor, 0),
                 "floor_p99_ms": med(floor, 1),
                 "floor_steps_per_s": med(floor, 2),
@@ -272,15 +297,16 @@ def run(bench: ServeBench) -> dict[str, Any]:
 def print_table(results: dict[str, Any]) -> None:
     print(f"\n## vlc-server ({results['model']}, {results['threads']} torch thread(s), "
           f"--batch-delay-ms {results['batch_delay_ms']}; medians)")  # fmt: skip
-    print("| actors | bus p50 / p99 ms | floor p50 / p99 ms | bus steps/s | floor steps/s "
-          "| re-encode steps/s (per actor / batched) | bus vs re-encode |")  # fmt: skip
+    print("| actors | bus p50 / p99 ms | floor p50 / p99 ms | bus steps/s: closed loop / pipelined | floor steps/s "
+          "| re-encode steps/s: per actor / batched | bus (closed / pipelined) vs batched re-encode |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
     for r in results["rows"]:
+        base = r["reencode_batched_steps_per_s"]
         print(
             f"| {r['actors']} | {r['bus_p50_ms']} / {r['bus_p99_ms']} | {r['floor_p50_ms']} / {r['floor_p99_ms']} "
-            f"| {r['bus_steps_per_s']} | {r['floor_steps_per_s']} | {r['reencode_steps_per_s']} / "
-            f"{r['reencode_batched_steps_per_s']} | {r['bus_steps_per_s'] / r['reencode_steps_per_s']:.1f}x / "
-            f"{r['bus_steps_per_s'] / r['reencode_batched_steps_per_s']:.1f}x |"
+            f"| {r['bus_steps_per_s']} / {r['bus_pipelined_steps_per_s']} | {r['floor_steps_per_s']} "
+            f"| {r['reencode_steps_per_s']} / {base} "
+            f"| {r['bus_steps_per_s'] / base:.1f}x / {r['bus_pipelined_steps_per_s'] / base:.1f}x |"
         )
     one = results["rows"][0]
     print(f"bus p50 at 1 actor vs goal 1.3 x floor + 1 ms: {one['bus_p50_ms']} vs "
