@@ -67,7 +67,7 @@ serve: install
 # models/vlc-mw50: all 50 tasks, for serving. models/vlc-mw40: MW10 held out, for the held-out figures.
 TRAIN_DATA ?= data/mw50-train
 EVAL_DATA ?= data/mw50-eval
-TRAIN_STEPS ?= 2000
+TRAIN_STEPS ?= 5000
 BIN := $(VENV)/bin
 model: install
 	$(BIN)/vlc-datagen --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
