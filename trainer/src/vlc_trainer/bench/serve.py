@@ -11,7 +11,8 @@ loopback. Compared in the same run:
 - floor:     the streaming scorer called in-process, one new frame per step and per actor
              (cached features; all actors' steps in one batch, as the server batches);
 - re-encode: the official code's way, the whole 12-frame window through the model at
-             every step, one call per actor (and, kinder to it, one call for all actors).
+             every step, one call per actor, and one call for all actors; ratios are taken
+             against whichever of the two is faster.
 
 Plus the latency at step 10 vs step 490 of a 500-step episode, and the server's resident
 memory per live episode (RSS growth over many open episodes, from /proc).
@@ -298,14 +299,14 @@ def print_table(results: dict[str, Any]) -> None:
     print(f"\n## vlc-server ({results['model']}, {results['threads']} torch thread(s), "
           f"--batch-delay-ms {results['batch_delay_ms']}; medians)")  # fmt: skip
     print("| actors | bus p50 / p99 ms | floor p50 / p99 ms | bus steps/s: closed loop / pipelined | floor steps/s "
-          "| re-encode steps/s: per actor / batched | bus (closed / pipelined) vs batched re-encode |")  # fmt: skip
+          "| re-encode steps/s: per actor / batched | bus (closed / pipelined) vs the faster re-encode |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
     for r in results["rows"]:
-        base = r["reencode_batched_steps_per_s"]
+        base = max(r["reencode_steps_per_s"], r["reencode_batched_steps_per_s"])
         print(
             f"| {r['actors']} | {r['bus_p50_ms']} / {r['bus_p99_ms']} | {r['floor_p50_ms']} / {r['floor_p99_ms']} "
             f"| {r['bus_steps_per_s']} / {r['bus_pipelined_steps_per_s']} | {r['floor_steps_per_s']} "
-            f"| {r['reencode_steps_per_s']} / {base} "
+            f"| {r['reencode_steps_per_s']} / {r['reencode_batched_steps_per_s']} "
             f"| {r['bus_steps_per_s'] / base:.1f}x / {r['bus_pipelined_steps_per_s'] / base:.1f}x |"
         )
     one = results["rows"][0]
