@@ -181,11 +181,6 @@ class CriticServer:
     def __exit__(self, *_exc) -> None:
         self.close()
 
-    def wait(self) -> None:
-        """Block until close() (e.g. from a signal handler)."""
-        while not self._stop.wait(0.5):
-            pass
-
     # -- Zenoh callbacks: copy and queue, nothing else --------------------------------------
 
     def _on_observation(self, sample: zenoh.Sample) -> None:
