@@ -13,18 +13,13 @@ import os
 import pathlib
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import time
 
+from vlc_client.bus import free_loopback_endpoint  # noqa: E402
+
 BIN = pathlib.Path(sys.executable).parent
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def status(endpoint: str, namespace: str):
@@ -64,7 +59,7 @@ def main() -> None:
     rrd = args.out / "demo.rrd"
     for task in tasks:  # a fresh run each time: metrics.jsonl is appended to
         shutil.rmtree(args.out / f"demo-{task}", ignore_errors=True)
-    endpoint, namespace = free_endpoint(), "demo"
+    endpoint, namespace = free_loopback_endpoint(), "demo"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     children: list[subprocess.Popen] = []
     started = time.monotonic()

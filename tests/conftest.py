@@ -10,7 +10,6 @@ os.environ.setdefault("PYOPENGL_PLATFORM", "egl")
 
 
 import queue
-import socket
 import time
 import types
 
@@ -19,22 +18,16 @@ import pytest
 import zenoh
 
 from vlc_client import codec, keys
-from vlc_client.bus import BusConfig, open_session
+from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.proto import Error, Observation, Reward
 
 NS = "test"
 CAPTION = "open the drawer"
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def endpoint():
-    return f"tcp/127.0.0.1:{free_port()}"
+    return free_loopback_endpoint()
 
 
 @pytest.fixture

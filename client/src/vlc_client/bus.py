@@ -14,6 +14,7 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
+import socket
 from typing import Literal
 
 import zenoh
@@ -60,6 +61,13 @@ class BusConfig:
         if self.zenoh_config is None or self.multicast:
             config.insert_json5("scouting/multicast/enabled", json.dumps(self.multicast))
         return config
+
+
+def free_loopback_endpoint() -> str:
+    """A tcp endpoint on 127.0.0.1 with a port free right now (for tests, benchmarks, the demo)."""
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 def open_session(bus: BusConfig) -> zenoh.Session:

@@ -306,11 +306,14 @@ class StreamingScorer:
         """
         outcomes: list[Outcome] = []
         round_: list[StepInput] = []
+        in_round: set[tuple[str, str]] = set()
         for item in items:
-            if any((r.actor_id, r.episode_id) == (item.actor_id, item.episode_id) for r in round_):
+            key = (item.actor_id, item.episode_id)
+            if key in in_round:
                 outcomes += self._round(round_)
-                round_ = []
+                round_, in_round = [], set()
             round_.append(item)
+            in_round.add(key)
         return outcomes + self._round(round_)
 
     def _round(self, items: list[StepInput]) -> list[Outcome]:

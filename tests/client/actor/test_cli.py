@@ -124,14 +124,14 @@ def test_a_transition_is_never_trained_on_before_its_reward_is_in():
     assert 0 in buffer.sample(5000)["obs"].numpy().ravel() and buffer.rew[waiting[0]] == 7.0
 
 
+def vlc_actor(endpoint, out, *extra):
+    """A tiny vlc-mode actor subprocess (later flags override TINY_RUN's)."""
+    argv = ACTOR + TINY_RUN + ["--reward", "vlc", "--connect", endpoint, "--namespace", "test", "--out", str(out)]
+    return subprocess.Popen([*argv, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
 def test_on_server_loss_sparse_goes_on_and_counts_the_sparse_steps(tmp_path, endpoint, server):
-    actor = subprocess.Popen(
-        ACTOR + TINY_RUN[:2] + ["--total-steps", "600", "--max-episode-steps", "50", "--learning-starts", "100",
-                                "--eval-every", "0", "--eval-episodes", "1", "--sac.batch-size", "32",
-                                "--sac.hidden", "32", "32", "--reward", "vlc", "--on-server-loss", "sparse",
-                                "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    actor = vlc_actor(endpoint, tmp_path / "a", "--total-steps", "600", "--on-server-loss", "sparse")
     try:
         wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)
         server.kill()
@@ -145,13 +145,7 @@ def test_on_server_loss_sparse_goes_on_and_counts_the_sparse_steps(tmp_path, end
 
 
 def test_on_server_loss_wait_resumes_when_a_server_comes_back(tmp_path, endpoint, server):
-    actor = subprocess.Popen(
-        ACTOR + TINY_RUN[:2] + ["--total-steps", "300", "--max-episode-steps", "50", "--learning-starts", "100",
-                                "--eval-every", "0", "--eval-episodes", "1", "--sac.batch-size", "32",
-                                "--sac.hidden", "32", "32", "--reward", "vlc", "--on-server-loss", "wait",
-                                "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a")],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )  # fmt: skip
+    actor = vlc_actor(endpoint, tmp_path / "a", "--total-steps", "300", "--on-server-loss", "wait")
     replacement = None
     try:
         wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)

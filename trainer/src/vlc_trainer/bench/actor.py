@@ -11,15 +11,15 @@ update costs.
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import statistics
 import tempfile
 import time
 from typing import Any
 
+from vlc_client.bus import free_loopback_endpoint
 from vlc_service import checkpoint
-from vlc_trainer.bench.serve import free_endpoint
+from vlc_trainer.bench.serve import write_json
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,7 +62,7 @@ def run(bench: ActorBench) -> dict[str, Any]:
     from vlc_client.reward_env import metaworld_camera
     from vlc_client.sim.render import RenderSpec
 
-    endpoint = free_endpoint()
+    endpoint = free_loopback_endpoint()
     server = subprocess.Popen(
         [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint), "--listen", endpoint,
          "--namespace", "bench", "--threads", "1", "--no-follow-models", "--log-level", "warning"],
@@ -116,9 +116,7 @@ def run(bench: ActorBench) -> dict[str, Any]:
         server.terminate()
         server.wait(timeout=30)
     print_table(results)
-    if bench.json_out is not None:
-        bench.json_out.parent.mkdir(parents=True, exist_ok=True)
-        bench.json_out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(bench.json_out, results)
     return results
 
 

@@ -23,8 +23,8 @@ import sys
 import time
 from typing import Any
 
+from vlc_client.bus import free_loopback_endpoint
 from vlc_service import checkpoint
-from vlc_trainer.bench.serve import free_endpoint
 
 
 @dataclasses.dataclass(frozen=True)
@@ -76,7 +76,7 @@ def curves(run_dir: pathlib.Path) -> list[tuple[int, float]]:
 
 def run(bench: RLBench) -> dict[str, Any]:
     bench.out.mkdir(parents=True, exist_ok=True)
-    endpoint = free_endpoint()
+    endpoint = free_loopback_endpoint()
     server = None
     if "vlc" in bench.rewards:
         server = subprocess.Popen(

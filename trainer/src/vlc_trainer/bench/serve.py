@@ -25,7 +25,6 @@ import dataclasses
 import json
 import pathlib
 import signal
-import socket
 import statistics
 import subprocess
 import sys
@@ -38,7 +37,7 @@ import torch
 import zenoh
 
 from vlc_client import keys
-from vlc_client.bus import BusConfig, open_session
+from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.proto import Status
 from vlc_client.reward_client import RewardClient
 from vlc_service import checkpoint
@@ -75,12 +74,6 @@ class ServeBench:
     """The server's --batch-delay-ms."""
     json_out: pathlib.Path | None = None
     """Also write the results as JSON here."""
-
-
-def free_endpoint() -> str:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
 class SimActor:
@@ -217,7 +210,7 @@ def run(bench: ServeBench) -> dict[str, Any]:
         "rows": [],
     }
 
-    endpoint = free_endpoint()
+    endpoint = free_loopback_endpoint()
     server = start_server(bench, endpoint)
     session = open_session(BusConfig(connect=(endpoint,)))
     try:
@@ -289,10 +282,15 @@ def run(bench: ServeBench) -> dict[str, Any]:
         except subprocess.TimeoutExpired:
             server.kill()
     print_table(results)
-    if bench.json_out is not None:
-        bench.json_out.parent.mkdir(parents=True, exist_ok=True)
-        bench.json_out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(bench.json_out, results)
     return results
+
+
+def write_json(path: pathlib.Path | None, results: dict[str, Any]) -> None:
+    """The results as JSON at `path`, when one is given (every bench's --json-out)."""
+    if path is not None:
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(json.dumps(results, indent=2) + "\n")
 
 
 def print_table(results: dict[str, Any]) -> None:
