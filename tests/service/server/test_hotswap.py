@@ -138,6 +138,7 @@ def test_a_late_joining_server_gets_the_latest_announced_model(sessions, kit, tw
     time.sleep(0.2)
     server = CriticServer(sessions[0], loaded(old), namespace=kit.NS, server_id="late", follow_models=True).start()
     try:
+        kit.wait_for_server(sessions[1], "late")  # its queryables reach the other session no sooner
         wait_for_version(sessions[1], kit.NS, announce.version)
     finally:
         server.close()
