@@ -10,7 +10,8 @@ import torch
 
 from vlc_service import checkpoint
 from vlc_service.model import ModelConfig
-from vlc_trainer.train import Args, main
+from vlc_service.model import Critic
+from vlc_trainer.train import Args, main, param_groups
 
 TASKS = "reach-v3,drawer-open-v3"
 
@@ -47,6 +48,22 @@ def test_checkpoints_record_what_serving_needs(tiny_dataset, tmp_path):
     assert "val_video_to_text" in config["selected"]
     lines = (tmp_path / "run" / "history.jsonl").read_text().splitlines()
     assert json.loads(lines[-1])["step"] == 2
+
+
+def test_lightly_tuned_text_layers_train_at_their_own_learning_rate(tiny_dataset, tmp_path):
+    model = ModelConfig(image_size=32, cnn_channels=(8,), width=32, heads=2, text_tune_layers=1)
+    main(args(tiny_dataset, tmp_path / "run", steps=2, model=model, lr=1e-3, text_lr_scale=0.1))
+    trained = weights(tmp_path / "run" / "last")
+    from vlc_service.model.encoders import minilm
+
+    start = minilm().model.encoder.layer[5].state_dict()
+    moved = {k: (trained[f"text_top.layers.0.{k}"] - v).abs().max().item() for k, v in start.items()}
+    assert max(moved.values()) > 0  # the top layer learned
+    critic = Critic(model)
+    groups = param_groups(critic, args(tiny_dataset, tmp_path, model=model, text_lr_scale=0.1))
+    assert [g["lr_scale"] for g in groups] == [1.0, 0.1]
+    assert sum(len(g["params"]) for g in groups) == len(list(critic.parameters()))
+    assert {id(p) for p in groups[1]["params"]} == {id(p) for p in critic.text_top.parameters()}
 
 
 def test_training_lowers_the_loss(tiny_dataset, tmp_path):

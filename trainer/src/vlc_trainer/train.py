@@ -59,6 +59,8 @@ class Args:
     """Peak learning rate (AdamW)."""
     weight_decay: float = 0.01
     """AdamW weight decay."""
+    text_lr_scale: float = 0.1
+    """Learning rate of the tuned MiniLM layers (--model.text-tune-layers) as a share of --lr: lightly tuned."""
     warmup: int = 100
     """Linear warm-up steps, then cosine decay to zero."""
     alpha: float = 33.0
@@ -92,6 +94,8 @@ class Args:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
+        if self.text_lr_scale <= 0:
+            raise ValueError(f"--text-lr-scale must be > 0, got {self.text_lr_scale}")
         if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
             raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
         resolve_tasks(self.tasks)
@@ -109,6 +113,16 @@ class PairScorer(nn.Module):
         feats = self.critic.encode_frames(videos.flatten(0, 1)).view(V, T, -1)  # (V, T, W)
         text = self.critic.encode_text(captions)  # (C, W)
         return self.critic.pairwise_scores(text, feats), self.critic.clamped_logit_scale()  # (C, V, T), ()
+
+
+def param_groups(critic: Critic, args: Args) -> list[dict[str, Any]]:
+    """Everything at --lr, except tuned text layers at --text-lr-scale of it (they start pretrained)."""
+    text = list(critic.text_top.parameters()) if critic.text_top is not None else []
+    rest = [p for p in critic.parameters() if all(p is not q for q in text)]
+    groups = [{"params": rest, "lr_scale": 1.0}]
+    if text:
+        groups.append({"params": text, "lr_scale": args.text_lr_scale})
+    return groups
 
 
 def is_val(record: EpisodeRecord, fraction: float) -> bool:
@@ -192,7 +206,7 @@ def main(args: Args) -> dict[str, Any]:
     critic = Critic(args.model).to(device).train()
     scorer = PairScorer(critic)
     step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
-    optimizer = torch.optim.AdamW(critic.parameters(), lr=args.lr, weight_decay=args.weight_decay)
+    optimizer = torch.optim.AdamW(param_groups(critic, args), lr=args.lr, weight_decay=args.weight_decay)
     last, best_dir = args.out / "last", args.out / "best"
     start_step, best = 0, float("inf")
     if args.resume and has_state(last):
@@ -215,7 +229,7 @@ def main(args: Args) -> dict[str, Any]:
     history, clips, begin = [], 0, time.perf_counter()
     for step in bar:
         for group in optimizer.param_groups:
-            group["lr"] = args.lr * lr_at(step, args)
+            group["lr"] = args.lr * group["lr_scale"] * lr_at(step, args)
         batch = sampler.sample()
         pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)
         losses = vlc_loss(pair_scores, scale, args.alpha)

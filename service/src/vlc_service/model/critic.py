@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from vlc_service.model.config import ModelConfig
-from vlc_service.model.encoders import CLIPTowers, FrameCNN, HashedText, minilm
+from vlc_service.model.encoders import CLIPTowers, FrameCNN, HashedText, TunedMiniLMTop, minilm
 
 
 class Critic(nn.Module):
@@ -25,8 +25,11 @@ class Critic(nn.Module):
         self.clip = CLIPTowers(config) if uses_clip else None
         self.image = FrameCNN(config) if config.image_encoder == "cnn" else None
         # The frozen MiniLM stays outside the module tree (its weights come from its package);
-        # only the projection onto the critic's width is trained and saved.
+        # only the projection onto the critic's width is trained and saved, plus the top
+        # layers when it is lightly tuned.
         self.hashed_text = HashedText(config) if config.text_encoder == "hashed" else None
+        tuned = config.text_encoder == "minilm" and config.text_tune_layers > 0
+        self.text_top = TunedMiniLMTop(config.text_tune_layers) if tuned else None
         text_dim = self.clip.text_dim if config.text_encoder == "clip" else config.text_dim
         self.text_proj = nn.Linear(text_dim, config.width)
         self.positions = nn.Parameter(torch.zeros(config.max_frames + 1, config.width))
@@ -62,6 +65,8 @@ class Critic(nn.Module):
             raw = self.hashed_text(captions)  # (B, text_dim)
         elif self.config.text_encoder == "clip":
             raw = self.clip.encode_text(captions)  # (B, projection_dim)
+        elif self.text_top is not None:
+            raw = self.text_top(captions)  # (B, text_dim), top layers trained
         else:
             raw = minilm()(captions).to(self.device)  # (B, text_dim), frozen and cached
         return self.text_proj(raw)  # (B, width)

@@ -7,6 +7,7 @@ what else is in the batch: the server can cache it and get the numbers offline s
 
 from __future__ import annotations
 
+import copy
 import os
 import pathlib
 import re
@@ -85,6 +86,7 @@ class FrozenMiniLM:
         self.tokenizer = transformers.AutoTokenizer.from_pretrained(path)
         self.model = transformers.AutoModel.from_pretrained(path).eval().requires_grad_(False)
         self._cache: dict[str, torch.Tensor] = {}
+        self._hidden: dict[str, torch.Tensor] = {}
 
     @torch.no_grad()
     def __call__(self, captions: list[str]) -> torch.Tensor:
@@ -98,6 +100,15 @@ class FrozenMiniLM:
             self._cache.update(zip(new, pooled, strict=True))
         return torch.stack([self._cache[c] for c in captions])  # (B, 384)
 
+    @torch.no_grad()
+    def hidden_before(self, caption: str, layer: int) -> torch.Tensor:
+        """The frozen input of `layer` for one caption (no padding): (1, L, 384), cached."""
+        key = f"{layer}\0{caption}"
+        if key not in self._hidden:
+            batch = self.tokenizer([caption], truncation=True, max_length=64, return_tensors="pt")
+            self._hidden[key] = self.model(**batch, output_hidden_states=True).hidden_states[layer]  # (1, L, 384)
+        return self._hidden[key]
+
 
 _minilm: FrozenMiniLM | None = None
 
@@ -108,6 +119,32 @@ def minilm() -> FrozenMiniLM:
     if _minilm is None:
         _minilm = FrozenMiniLM()
     return _minilm
+
+
+class TunedMiniLMTop(nn.Module):
+    """MiniLM with its top `layers` trainable: "lightly tuned" text (ModelConfig.text_tune_layers).
+
+    The frozen bottom's output is cached per caption; the top layers start as copies of the
+    package's and are saved in the checkpoint. Each caption runs alone, unpadded, so no
+    attention mask is needed and the untrained module gives exactly the frozen embedding.
+    """
+
+    def __init__(self, layers: int) -> None:
+        super().__init__()
+        base = minilm().model.encoder.layer
+        self.first = len(base) - layers  # index of the first tuned layer
+        self.layers = nn.ModuleList(copy.deepcopy(base[i]).requires_grad_(True) for i in range(self.first, len(base)))
+
+    def forward(self, captions: list[str]) -> torch.Tensor:
+        unique = sorted(set(captions))
+        pooled = {}
+        for caption in unique:
+            x = minilm().hidden_before(caption, self.first).to(self.layers[0].output.dense.weight.device)  # (1, L, 384)
+            for layer in self.layers:
+                x = layer(x)  # (1, L, 384)
+                x = x if torch.is_tensor(x) else x[0]  # older transformers return a tuple
+            pooled[caption] = F.normalize(x.mean(dim=1), dim=-1)  # (1, 384): mean over tokens, as frozen
+        return torch.cat([pooled[c] for c in captions])  # (B, 384)
 
 
 class CLIPTowers(nn.Module):
