@@ -9,8 +9,7 @@ import pytest
 import torch
 
 from vlc_service import checkpoint
-from vlc_service.model import ModelConfig
-from vlc_service.model import Critic
+from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.train import Args, main, param_groups
 
 TASKS = "reach-v3,drawer-open-v3"
