@@ -103,3 +103,29 @@ def test_loss_curves_to_rerun(tiny_dataset, tmp_path):
     assert rrd.exists() and rrd.stat().st_size > 0
     with pytest.raises(ValueError, match="save:PATH or connect:URL"):
         args(tiny_dataset, tmp_path / "run", rerun="file.rrd")
+
+
+def test_publish_hands_each_selected_checkpoint_to_a_following_server(tiny_dataset, tmp_path, endpoint, sessions, kit):
+    from vlc_client import keys
+    from vlc_client.bus import BusConfig
+    from vlc_client.proto import Status
+    from vlc_service.server import CriticServer
+    from vlc_service.streaming import LoadedModel
+    from vlc_trainer.publishing import Publishing
+
+    # The server starts on a model of the same shape and render as the data, then follows the bus.
+    first = main(args(tiny_dataset, tmp_path / "first", steps=2))
+    model, config = checkpoint.load(first["best"])
+    server = CriticServer(sessions[0], LoadedModel(model, config["version"], config), namespace=kit.NS,
+                          server_id="follower", follow_models=True).start()  # fmt: skip
+    try:
+        kit.wait_for_server(sessions[1], "follower")
+        publishing = Publishing(publish=True, namespace=kit.NS, publish_hold_s=3.0,
+                                bus=BusConfig(connect=(endpoint,)))  # fmt: skip
+        summary = main(args(tiny_dataset, tmp_path / "second", seed=1, publishing=publishing))
+        best = checkpoint.read_config(tmp_path / "second" / "best")["version"]
+        assert summary["published"] and summary["published"][-1] == best
+        (reply,) = [r.ok for r in sessions[1].get(keys.status(kit.NS), timeout=5)]  # swapped while it held
+        assert Status.FromString(reply.payload.to_bytes()).model_version == best
+    finally:
+        server.close()

@@ -6,6 +6,7 @@ the checkpoint kept in OUT/best is the one with the lowest validation video->tex
 cross-entropy (the paper's selection rule); OUT/last holds everything needed to resume.
 
     vlc-train --data data/mw50 --out runs/train-mw50
+    vlc-train --data data/mw50 --out runs/train-mw50 --publish          # hot-swap into vlc-server
     torchrun --nproc-per-node 4 -m vlc_trainer.train --data ... --device cuda   # several GPUs
 """
 
@@ -19,12 +20,13 @@ import pathlib
 import sys
 import time
 import zlib
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
 
 import numpy as np
 import torch
 import torch.distributed as dist
 import tqdm
+import tyro
 from torch import nn
 
 from vlc_client.sim import resolve_tasks
@@ -34,6 +36,7 @@ from vlc_trainer import entrypoint
 from vlc_trainer.clips import BatchSampler, FrameStore, clip_augmentation, even_indices
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.losses import vlc_loss
+from vlc_trainer.publishing import Publishing, TrainingPublisher
 from vlc_trainer.train_state import has_state, load_state, save_state
 
 
@@ -87,6 +90,8 @@ class Args:
     """Show a progress bar."""
     model: ModelConfig = ModelConfig()
     """The critic's architecture."""
+    publishing: Annotated[Publishing, tyro.conf.OmitArgPrefixes] = Publishing()
+    """Handing checkpoints to running servers over the bus."""
 
     def __post_init__(self) -> None:
         for name in ("steps", "captions_per_batch", "eval_every"):
@@ -94,6 +99,8 @@ class Args:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
+        if self.publishing.publish_hold_s < 0 and self.publishing.publish_hold_s != -1:
+            raise ValueError(f"--publish-hold-s must be >= 0 or -1, got {self.publishing.publish_hold_s}")
         if self.text_lr_scale <= 0:
             raise ValueError(f"--text-lr-scale must be > 0, got {self.text_lr_scale}")
         if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
@@ -221,6 +228,7 @@ def main(args: Args) -> dict[str, Any]:
         clip_augmentation(args.model.image_size) if args.augment else None,
     )  # fmt: skip
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
+    publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None
     extra = {"render": info["render"], "tasks": sorted({r.task for r in records}), "captions": captions}
 
     end = min(args.steps, args.stop_at) if args.stop_at else args.steps
@@ -248,6 +256,8 @@ def main(args: Args) -> dict[str, Any]:
                 if math.isnan(score) or score < best:  # no held-out successes: keep the latest
                     best = score if not math.isnan(score) else best
                     checkpoint.save(best_dir, critic, extra={**extra, "selected": entry})
+                    if publisher:
+                        tqdm.tqdm.write(f"vlc-train: step {step + 1}: published {publisher.publish(best_dir)}")
                 checkpoint.save(last, critic, extra={**extra, "last": entry})
                 save_state(last, optimizer, rng, {"step": step + 1, "best": best, "args": _jsonable(args)})
                 history.append(entry)
@@ -263,6 +273,10 @@ def main(args: Args) -> dict[str, Any]:
     wall = time.perf_counter() - begin
     summary = {"steps": args.steps, "resumed_from": start_step, "clips_per_s": round(clips / wall, 1) if wall else None,
                "wall_s": round(wall, 1), "history": history, "best": str(best_dir)}  # fmt: skip
+    if publisher:
+        summary["published"] = publisher.published
+        publisher.hold()
+        publisher.close()
     if rank == 0:
         brief = {k: v for k, v in summary.items() if k != "history"}
         if history:  # a rerun of a finished run trains nothing: keep the record of the real one
