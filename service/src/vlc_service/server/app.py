@@ -46,6 +46,7 @@ from vlc_client.proto import (
 )
 from vlc_service import checkpoint, checkpoint_bus
 from vlc_service.rerun_log import RewardLog
+from vlc_service.server.shard import Shard
 from vlc_service.server.stats import ServerStats
 from vlc_service.server.wire import Identity, decode_observation, peek_identity
 from vlc_service.streaming import Limits, LoadedModel, Rejected, Scored, StepInput, StreamingScorer
@@ -96,6 +97,7 @@ class CriticServer:
         follow_models: bool = True,
         rerun: RewardLog | None = None,
         device: str = "cpu",
+        shard: Shard | None = None,
     ) -> None:
         self.session = session
         self.namespace = keys.check_name(namespace, "namespace")
@@ -107,6 +109,7 @@ class CriticServer:
         self.follow_models = follow_models
         self.rerun = rerun
         self.device = device
+        self.shard = shard or Shard()
         self.stats = ServerStats()
         # Unbounded as a queue, bounded in what it holds: past max_queue, arrivals are queued
         # as image-less records that become OVERLOADED Errors (so order per episode holds).
@@ -137,7 +140,8 @@ class CriticServer:
         self.scorer.model.warm_up()  # before the token: the first actor must not wait for lazy loading
         self._entities = [
             s.declare_subscriber(keys.obs_all(ns), self._on_observation),
-            s.declare_queryable(keys.score(ns), lambda q: _offer(self._score_queries, q)),
+            # complete: a score query goes to one replica, not to all of them (Zenoh's BEST_MATCHING)
+            s.declare_queryable(keys.score(ns), lambda q: _offer(self._score_queries, q), complete=True),
             s.declare_queryable(keys.status(ns), lambda q: _offer(self._status_queries, q)),
         ]
         if self.follow_models:
@@ -154,7 +158,8 @@ class CriticServer:
             self._threads.append(thread)
         # Last, so a client that sees the token finds everything declared.
         self._entities.append(s.liveliness().declare_token(keys.alive_server(ns, self.server_id)))
-        log.info("serving %s as %s on namespace %r", self.model_version, self.server_id, ns)
+        share = "" if self.shard.count == 1 else f", shard {self.shard}"
+        log.info("serving %s as %s on namespace %r%s", self.model_version, self.server_id, ns, share)
         return self
 
     def close(self) -> None:
@@ -190,6 +195,8 @@ class CriticServer:
         except ValueError:
             log.warning("observation on an invalid key %s ignored", sample.key_expr)
             return
+        if not self.shard.owns(actor_id):
+            return  # another replica's actor (see shard.py)
         size = len(sample.payload)
         depth = self._intake.qsize()
         if size > self.max_payload_bytes:

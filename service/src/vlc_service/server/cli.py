@@ -7,7 +7,8 @@ a Zenoh peer listening on tcp/127.0.0.1:7447 (no router needed), namespace "defa
 
     vlc-server                                        # defaults
     vlc-server --checkpoint runs/train/best --device cuda --rerun serve
-    vlc-server --mode client --connect tcp/router-host:7447 --listen   # through a router
+    vlc-server --mode client --connect tcp/router-host:7447           # through a router
+    vlc-server --mode client --connect tcp/127.0.0.1:7447 --shard 1/2  # replica 1 of 2 (shard.py)
 """
 
 from __future__ import annotations
@@ -28,6 +29,7 @@ from vlc_client.rerun_sink import RerunTarget
 from vlc_service import checkpoint, entrypoint
 from vlc_service.rerun_log import RewardLog
 from vlc_service.server.app import Batching, CriticServer
+from vlc_service.server.shard import Shard
 from vlc_service.streaming import Limits, LoadedModel
 
 
@@ -41,8 +43,10 @@ class Args:
     """Bus namespace: keys live under vlc/<namespace>/."""
     server_id: str = ""
     """This server's name on the bus (liveliness token, status); default: <host>-<pid>."""
-    bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig(listen=(DEFAULT_ENDPOINT,))
-    """Where to join the bus."""
+    bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig()
+    """Where to join the bus (a peer with no --listen and no --zenoh-config listens on tcp/127.0.0.1:7447)."""
+    shard: str = "0/1"
+    """I/N: answer only the actors of replica I of N (crc32(actor id) mod N == I), for replicas behind a router."""
     batching: Annotated[Batching, tyro.conf.OmitArgPrefixes] = Batching()
     """Dynamic batching across streams."""
     limits: Annotated[Limits, tyro.conf.OmitArgPrefixes] = Limits()
@@ -64,6 +68,7 @@ class Args:
 
     def __post_init__(self) -> None:
         RerunTarget.parse(self.rerun)
+        Shard.parse(self.shard)
         if self.max_payload_bytes < 1024:
             raise ValueError(f"--max-payload-bytes must be >= 1024, got {self.max_payload_bytes}")
         if self.duration_s < 0:
@@ -89,20 +94,30 @@ def build(args: Args, session) -> CriticServer:
         follow_models=args.follow_models,
         rerun=rerun,
         device=args.device,
+        shard=Shard.parse(args.shard),
     )
+
+
+def bus_of(args: Args) -> BusConfig:
+    """The server's bus: a plain peer listens on the well-known endpoint the actors connect to."""
+    bus = args.bus
+    if bus.mode == "peer" and not bus.listen and bus.zenoh_config is None:
+        bus = dataclasses.replace(bus, listen=(DEFAULT_ENDPOINT,))
+    return bus
 
 
 def main(args: Args) -> None:
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if args.threads:
         torch.set_num_threads(args.threads)
-    session = open_session(args.bus)
+    bus = bus_of(args)
+    session = open_session(bus)
     stop = threading.Event()
     try:
         server = build(args, session)
         previous = {sig: signal.signal(sig, lambda *_: stop.set()) for sig in (signal.SIGINT, signal.SIGTERM)}
         with server:
-            where = ", ".join(args.bus.listen + args.bus.connect) or "Zenoh defaults"
+            where = ", ".join(bus.listen + bus.connect) or "Zenoh defaults"
             print(
                 f"vlc-server: serving {server.model_version} as {server.server_id} "
                 f"on {where}, namespace {args.namespace!r}; Ctrl-C stops",
