@@ -43,3 +43,13 @@ def test_a_missing_or_bad_config_file_is_a_clear_error(tmp_path):
 def test_an_unparsable_endpoint_is_a_clear_error():
     with pytest.raises(ValueError, match="cannot open a Zenoh peer session on tcp/not-an-endpoint"):
         open_session(BusConfig(listen=("tcp/not-an-endpoint",)))
+
+
+def test_a_default_endpoint_never_overrides_what_was_given(tmp_path):
+    from vlc_client.bus import DEFAULT_ENDPOINT
+
+    assert BusConfig().or_default(connect=(DEFAULT_ENDPOINT,)).connect == (DEFAULT_ENDPOINT,)
+    given = BusConfig(connect=("tcp/127.0.0.1:9000",))
+    assert given.or_default(connect=(DEFAULT_ENDPOINT,)) == given
+    from_file = BusConfig(zenoh_config=tmp_path / "z.json5")
+    assert from_file.or_default(connect=(DEFAULT_ENDPOINT,)) == from_file  # the file's endpoints stand

@@ -39,6 +39,16 @@ class BusConfig:
     multicast: bool = False
     """Multicast scouting (off: nothing is discovered beyond the endpoints given)."""
 
+    def or_default(self, listen: tuple[str, ...] = (), connect: tuple[str, ...] = ()) -> BusConfig:
+        """This config, or the given endpoints when it names none (no --listen, --connect or --zenoh-config).
+
+        How each command gets its well-known endpoint without letting a default override a
+        config file: the server listens on DEFAULT_ENDPOINT, actors and the trainer connect to it.
+        """
+        if self.listen or self.connect or self.zenoh_config is not None:
+            return self
+        return dataclasses.replace(self, listen=listen, connect=connect)
+
     def to_zenoh(self) -> zenoh.Config:
         if self.zenoh_config is not None:
             if not self.zenoh_config.is_file():

@@ -28,8 +28,8 @@ class Publishing:
     """Bus namespace of the servers to hand models to (vlc/<ns>/model/...)."""
     publish_hold_s: float = 0.0
     """After training, keep serving the last model this long for late-joining servers (-1: until Ctrl-C)."""
-    bus: BusConfig = BusConfig(connect=(DEFAULT_ENDPOINT,))
-    """Where to join the bus (default: the local vlc-server's endpoint)."""
+    bus: BusConfig = BusConfig()
+    """Where to join the bus (no --listen, --connect or --zenoh-config: connect to tcp/127.0.0.1:7447)."""
 
 
 class TrainingPublisher:
@@ -37,7 +37,7 @@ class TrainingPublisher:
 
     def __init__(self, config: Publishing) -> None:
         self.config = config
-        self.session = open_session(config.bus)
+        self.session = open_session(config.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
         source = f"vlc-train@{socket.gethostname()}:{os.getpid()}"
         self.publisher = CheckpointPublisher(self.session, config.namespace, source=source)
         self.published: list[str] = []

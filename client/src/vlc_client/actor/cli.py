@@ -72,8 +72,8 @@ class Args:
     """Bus namespace of the server."""
     actor_id: str = ""
     """This actor's name on the bus; default <task>-<seed>-<host>-<pid>."""
-    bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig(connect=(DEFAULT_ENDPOINT,))
-    """Where to join the bus."""
+    bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig()
+    """Where to join the bus (no --listen, --connect or --zenoh-config: connect to tcp/127.0.0.1:7447)."""
     server_wait_s: float = 30.0
     """How long to wait for a vlc-server to appear (vlc mode)."""
     reward_timeout_s: float = 10.0
@@ -185,7 +185,7 @@ def main(args: Args) -> dict:
     session = client = camera = None
     env = train.env
     if args.reward == "vlc":
-        session = open_session(args.bus)
+        session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
         client = RewardClient(
             session, actor_id, args.namespace, timeout=args.reward_timeout_s, wait_for_server=args.server_wait_s
         )

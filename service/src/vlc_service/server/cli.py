@@ -100,10 +100,7 @@ def build(args: Args, session) -> CriticServer:
 
 def bus_of(args: Args) -> BusConfig:
     """The server's bus: a plain peer listens on the well-known endpoint the actors connect to."""
-    bus = args.bus
-    if bus.mode == "peer" and not bus.listen and bus.zenoh_config is None:
-        bus = dataclasses.replace(bus, listen=(DEFAULT_ENDPOINT,))
-    return bus
+    return args.bus.or_default(listen=(DEFAULT_ENDPOINT,)) if args.bus.mode == "peer" else args.bus
 
 
 def main(args: Args) -> None:
