@@ -142,7 +142,10 @@ def load_records(args: Args) -> tuple[dict[str, Any], list[tuple[Dataset, Episod
     for root in args.data:
         data = Dataset(root)
         infos.append(data.info)
-        records += [(data, r) for r in data if r.task in tasks]
+        cut = [r for r in data if r.cut]
+        if cut:  # recorded episodes that stopped before their end: outcome unknown
+            print(f"vlc-train: left out {len(cut)} cut-off episode(s) of {root}", file=sys.stderr)
+        records += [(data, r) for r in data if r.task in tasks and not r.cut]
     renders = {json.dumps(i["render"], sort_keys=True) for i in infos}
     if len(renders) > 1:
         raise DatasetError(f"the datasets were rendered differently: {sorted(renders)}")

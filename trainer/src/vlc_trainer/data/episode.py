@@ -56,6 +56,10 @@ class EpisodeRecord:
     scene_mt1_seed: int  # the scene: task scene_index of MT1(task, seed=scene_mt1_seed)
     scene_index: int
     sha256: str = ""  # of the episode file; empty while it is being written
+    # Recorded from the bus (vlc-record): where it came from, and whether it was cut off before
+    # its end (then its outcome is unknown and vlc-train leaves it out).
+    source: str = ""
+    cut: bool = False
 
     def to_json(self) -> str:
         return json.dumps(dataclasses.asdict(self), sort_keys=True)
@@ -63,7 +67,8 @@ class EpisodeRecord:
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> EpisodeRecord:
         names = [f.name for f in dataclasses.fields(cls)]
-        missing = [n for n in names if n not in data and n != "sha256"]
+        optional = {f.name for f in dataclasses.fields(cls) if f.default is not dataclasses.MISSING}
+        missing = [n for n in names if n not in data and n not in optional]
         if missing:
             raise DatasetError(f"record lacks field(s) {', '.join(missing)}")
         return cls(**{n: data[n] for n in names if n in data})
