@@ -96,3 +96,11 @@ def test_rl_bench_runs_real_actors_and_plots_their_curves(tmp_path):
     results = json.loads((tmp_path / "rl" / "results.json").read_text())
     assert [s for s, _ in results["runs"]["reach-v3/vlc"][0]] == [30, 60]
     assert (tmp_path / "rl" / "curves.png").stat().st_size > 0
+    # --report-only rebuilds the report from what is on disk; an unfinished run is left out, and named.
+    metrics = tmp_path / "rl" / "reach-v3-sparse-0" / "metrics.jsonl"
+    metrics.write_text("".join(line + "\n" for line in metrics.read_text().splitlines() if '"step": 60' not in line))
+    again = subprocess.run([str(exe), *argv, "--report-only"], capture_output=True, text=True, timeout=120)
+    assert again.returncode == 0, again.stderr
+    assert "unfinished (left out): reach-v3/sparse/0 (to step 30)" in again.stdout
+    results = json.loads((tmp_path / "rl" / "results.json").read_text())
+    assert results["runs"]["reach-v3/sparse"] == [] and len(results["runs"]["reach-v3/vlc"]) == 1

@@ -55,6 +55,8 @@ class RLBench:
     """The critic (default: the shipped models/vlc-mw50)."""
     out: pathlib.Path = pathlib.Path("runs/bench-rl")
     """Where runs, results.json and curves.png go."""
+    report_only: bool = False
+    """Run nothing: rebuild results.json, curves.png and the table from the runs already in --out."""
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
@@ -76,6 +78,8 @@ def curves(run_dir: pathlib.Path) -> list[tuple[int, float]]:
 
 def run(bench: RLBench) -> dict[str, Any]:
     bench.out.mkdir(parents=True, exist_ok=True)
+    if bench.report_only:
+        return report(bench, failed=[], wall_s=None)
     endpoint = free_loopback_endpoint()
     server = None
     if "vlc" in bench.rewards:
@@ -113,12 +117,26 @@ def run(bench: RLBench) -> dict[str, Any]:
         if server is not None:
             server.terminate()
             server.wait(timeout=30)
+    return report(bench, failed, round(time.monotonic() - started))
+
+
+def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
+    """results.json, curves.png and the table from the runs' metrics; unfinished runs are listed apart."""
     results: dict[str, Any] = {"config": json.loads(json.dumps(dataclasses.asdict(bench), default=str)), "runs": {}}
+    unfinished = []
     for t in bench.tasks:
         for r in bench.rewards:
-            results["runs"][f"{t}/{r}"] = [curves(bench.out / f"{t}-{r}-{s}") for s in range(bench.seeds)]
+            runs = []
+            for s in range(bench.seeds):
+                curve = curves(bench.out / f"{t}-{r}-{s}")
+                if curve and curve[-1][0] == bench.steps:
+                    runs.append(curve)
+                elif curve:
+                    unfinished.append({"run": f"{t}/{r}/{s}", "curve": curve})
+            results["runs"][f"{t}/{r}"] = runs
+    results["unfinished"] = unfinished
     results["failed"] = [list(j) for j in failed]
-    results["wall_s"] = round(time.monotonic() - started)
+    results["wall_s"] = wall_s
     (bench.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
     plot(bench, results)
     print_table(bench, results)
@@ -143,12 +161,14 @@ def plot(bench: RLBench, results: dict[str, Any]) -> None:
     fig, axes = plt.subplots(1, len(bench.tasks), figsize=(5 * len(bench.tasks), 3.6), squeeze=False)
     for ax, task in zip(axes[0], bench.tasks, strict=True):
         for reward in bench.rewards:
-            curve = mean_curve(results["runs"][f"{task}/{reward}"])
+            runs = results["runs"][f"{task}/{reward}"]
+            curve = mean_curve(runs)
             if curve:
-                ax.plot([s for s, _ in curve], [100 * v for _, v in curve], marker="o", label=reward)
+                label = f"{reward} ({len(runs)} seed{'s' if len(runs) != 1 else ''})"
+                ax.plot([s for s, _ in curve], [100 * v for _, v in curve], marker="o", label=label)
         ax.set_title(task)
         ax.set_xlabel("environment steps")
-        ax.set_ylabel(f"success rate, % (mean of {bench.seeds} seeds)")
+        ax.set_ylabel("success rate, % (mean over finished seeds)")
         ax.set_ylim(-5, 105)
         ax.grid(alpha=0.3)
         ax.legend()
@@ -158,8 +178,8 @@ def plot(bench: RLBench, results: dict[str, Any]) -> None:
 
 
 def print_table(bench: RLBench, results: dict[str, Any]) -> None:
-    print(f"\n## SAC success rate after {bench.steps} env steps ({bench.seeds} seeds, {bench.eval_episodes} eval "
-          f"episodes each; mean final / mean best)")  # fmt: skip
+    print(f"\n## SAC success rate after {bench.steps} env steps (mean over finished seeds, {bench.eval_episodes} "
+          f"eval episodes each; final / best [seeds])")  # fmt: skip
     print("| task | " + " | ".join(bench.rewards) + " |")
     print("|---|" + "---|" * len(bench.rewards))
     for task in bench.tasks:
@@ -171,6 +191,8 @@ def print_table(bench: RLBench, results: dict[str, Any]) -> None:
                 continue
             final = statistics.mean(run[-1][1] for run in runs)
             best = statistics.mean(max(rate for _, rate in run) for run in runs)
-            cells.append(f"{final:.0%} / {best:.0%}")
+            cells.append(f"{final:.0%} / {best:.0%} [{len(runs)}]")
         print(f"| {task} | " + " | ".join(cells) + " |")
-    print(f"curves: {bench.out / 'curves.png'}; wall {results['wall_s']} s; failed runs: {results['failed'] or 'none'}")
+    unfinished = ", ".join(f"{u['run']} (to step {u['curve'][-1][0]})" for u in results["unfinished"]) or "none"
+    print(f"curves: {bench.out / 'curves.png'}; wall {results['wall_s']} s; failed runs: {results['failed'] or 'none'}; "
+          f"unfinished (left out): {unfinished}")  # fmt: skip
