@@ -1,45 +1,247 @@
-"""Reward curves to Rerun: one series per episode, at an entity path that mirrors the bus key.
+"""The live view of a running critic in Rerun: reward curves, cameras, server health.
 
-    vlc/<ns>/reward/<actor_id>/<episode_id>     reward on the `step` timeline
-    vlc/<ns>/score/<actor_id>/<episode_id>      the raw critic score
+Entities (one recording, `vlc-<ns>`, shared with actors that log to it):
 
-`--rerun` takes one of: off, serve (a gRPC server plus a browser viewer on this host; the URL
-is printed), save:PATH.rrd, connect:URL (stream to a running viewer, e.g.
-rerun+http://127.0.0.1:9876/proxy); see vlc_client.rerun_sink.
+    vlc/<ns>/reward/<actor>/<episode>     reward on the `step` timeline (the bus key, per episode)
+    vlc/<ns>/camera/<actor>               the actor's latest frame, every --rerun-frame-every steps
+    vlc/<ns>/server/<id>/health           a table of the server's health, refreshed every second
+    vlc/<ns>/server/<id>/events           model loads and rejections (text events)
+    vlc/<ns>/server/<id>/<measure>        the same health figures as scalars, on the `server_s` timeline
+    vlc/<ns>/actor/<actor>/...            what vlc-actor logs (success rate on `step` = env steps)
+
+The blueprint sent with the recording gives one time-series view per actor in which its
+episodes overlay (x: step within the episode): the latest episode wide and yellow, finished
+ones thin and green when they succeeded (the success flag actors send), red when they did
+not, grey when unknown; beside them each actor's camera (titled with its caption), the health
+table, the events and the actors' success rate. It is re-sent when an actor or a caption
+appears (at most `max_actors` actors get views).
+
+Bounded cost: Zenoh's and the scorer's threads only enqueue (a bounded queue: what does not
+fit is dropped and counted, never waited for); one thread of its own does the logging. A
+camera frame every `frame_every` steps, shrunk to at most 64 px; per actor only the last
+`keep_episodes` episodes stay visible (older ones are cleared from the view).
 """
 
 from __future__ import annotations
 
+import collections
+import dataclasses
 import logging
+import queue
+import threading
+import time
+
+import numpy as np
 
 from vlc_client.rerun_sink import RerunTarget, open_recording
 
 log = logging.getLogger("vlc.rerun")
 
+LATEST = (255, 200, 0)  # the episode being played
+SUCCEEDED = (40, 180, 70)
+FAILED = (220, 50, 50)
+UNKNOWN = (150, 150, 150)
+
+
+@dataclasses.dataclass(frozen=True)
+class RerunLimits:
+    """What the live view may cost."""
+
+    frame_every: int = 10
+    """Log an actor's camera frame every this many steps (0: never)."""
+    keep_episodes: int = 10
+    """Episodes per actor kept visible; older ones are cleared from the view."""
+    max_actors: int = 8
+    """Actors that get views in the blueprint (all are logged)."""
+    max_queue: int = 8192
+    """Steps waiting to be logged; beyond it they are dropped (counted), the server never waits."""
+
+    def __post_init__(self) -> None:
+        if self.frame_every < 0 or self.keep_episodes < 1 or self.max_actors < 1 or self.max_queue < 1:
+            raise ValueError(f"Rerun limits must be positive, got {self}")
+
+
+@dataclasses.dataclass
+class Step:
+    """One scored observation, as the log needs it."""
+
+    actor_id: str
+    episode_id: str
+    step: int
+    caption: str
+    reward: float
+    last: bool
+    success: bool | None
+    frame: np.ndarray | None  # (H, W, 3) uint8, only on the steps that log a frame
+
+
+@dataclasses.dataclass
+class ActorView:
+    caption: str = ""
+    episodes: collections.deque = dataclasses.field(default_factory=collections.deque)  # ids, oldest first
+    succeeded: dict[str, bool | None] = dataclasses.field(default_factory=dict)
+
 
 class RewardLog:
-    """Logs rewards to a Rerun recording of its own (never the process-global one)."""
+    """Logs to a Rerun recording of its own (never the process-global one), on its own thread."""
 
     def __init__(
-        self, target: RerunTarget, application: str = "vlc-server", namespace: str = "default", web_port=None
+        self,
+        target: RerunTarget,
+        application: str = "vlc-server",
+        namespace: str = "default",
+        web_port: int | None = None,
+        server_id: str = "server",
+        limits: RerunLimits | None = None,
     ) -> None:
         import rerun as rr
+        import rerun.blueprint as rrb
 
-        self.rr = rr
+        self.rr, self.rrb = rr, rrb
+        self.namespace, self.server_id = namespace, server_id
+        self.limits = limits or RerunLimits()
         self.recording, self.url = open_recording(target, application, namespace, web_port)
+        self.dropped = 0
+        self._actors: dict[str, ActorView] = {}
+        self._queue: queue.Queue = queue.Queue(maxsize=self.limits.max_queue)
+        self._started = time.monotonic()
+        self._thread = threading.Thread(target=self._run, name="vlc-rerun", daemon=True)
+        self._thread.start()
+        self._send_blueprint()
 
-    def reward(self, namespace: str, actor_id: str, episode_id: str, step: int, reward: float, score: float) -> None:
-        rec = self.recording
-        rec.set_time("step", sequence=step)
-        rec.log(f"vlc/{namespace}/reward/{actor_id}/{episode_id}", self.rr.Scalars(reward))
-        rec.log(f"vlc/{namespace}/score/{actor_id}/{episode_id}", self.rr.Scalars(score))
+    # -- called by the server: never blocks -------------------------------------------------
 
-    def event(self, path: str, text: str) -> None:
-        self.recording.log(path, self.rr.TextLog(text), static=False)
+    def wants_frame(self, step: int, last: bool) -> bool:
+        every = self.limits.frame_every
+        return bool(every) and (step % every == 0 or last)
+
+    def steps(self, steps: list[Step]) -> None:
+        self._offer(("steps", steps))
+
+    def health(self, figures: dict[str, float], model_version: str) -> None:
+        self._offer(("health", (figures, model_version)))
+
+    def event(self, text: str) -> None:
+        self._offer(("event", text))
+
+    def _offer(self, item) -> None:
+        try:
+            self._queue.put_nowait(item)
+        except queue.Full:
+            self.dropped += len(item[1]) if item[0] == "steps" else 1
+
+    # -- the logging thread -----------------------------------------------------------------
+
+    def _run(self) -> None:
+        while True:
+            kind, payload = self._queue.get()
+            if kind == "stop":
+                return
+            try:
+                if kind == "steps":
+                    for step in payload:
+                        self._log_step(step)
+                elif kind == "health":
+                    self._log_health(*payload)
+                else:
+                    self._log_event(payload)
+            except Exception:  # the view must never take the server down
+                log.exception("logging to Rerun failed")
+
+    def _log_step(self, s: Step) -> None:
+        rr, rec, ns = self.rr, self.recording, self.namespace
+        view = self._actors.get(s.actor_id)
+        if view is None or view.caption != s.caption:
+            view = self._actors.setdefault(s.actor_id, ActorView())
+            view.caption = s.caption
+            self._send_blueprint()
+        path = f"vlc/{ns}/reward/{s.actor_id}/{s.episode_id}"
+        if s.episode_id not in view.succeeded:
+            self._new_episode(view, s.actor_id, s.episode_id)
+        if s.success:
+            view.succeeded[s.episode_id] = True
+        elif s.success is False and view.succeeded[s.episode_id] is None:
+            view.succeeded[s.episode_id] = False
+        rec.set_time("step", sequence=s.step)
+        rec.log(path, rr.Scalars(s.reward))
+        if s.frame is not None:
+            rec.log(f"vlc/{ns}/camera/{s.actor_id}", rr.Image(shrink(s.frame)))
+        if s.last:
+            self._style(s.actor_id, s.episode_id, view.succeeded[s.episode_id], latest=False)
+
+    def _new_episode(self, view: ActorView, actor_id: str, episode_id: str) -> None:
+        if view.episodes:  # the previous latest is finished, whether or not its last step came
+            previous = view.episodes[-1]
+            self._style(actor_id, previous, view.succeeded.get(previous), latest=False)
+        view.episodes.append(episode_id)
+        view.succeeded[episode_id] = None
+        self._style(actor_id, episode_id, None, latest=True)
+        while len(view.episodes) > self.limits.keep_episodes:
+            old = view.episodes.popleft()
+            view.succeeded.pop(old, None)
+            self.recording.log(f"vlc/{self.namespace}/reward/{actor_id}/{old}", self.rr.Clear(recursive=True))
+
+    def _style(self, actor_id: str, episode_id: str, succeeded: bool | None, latest: bool) -> None:
+        if latest:
+            color, width, name = LATEST, 3.0, f"{episode_id} (latest)"
+        else:
+            color = {True: SUCCEEDED, False: FAILED, None: UNKNOWN}[succeeded]
+            outcome = {True: "success", False: "failure", None: "outcome unknown"}[succeeded]
+            width, name = 1.5, f"{episode_id} ({outcome})"
+        path = f"vlc/{self.namespace}/reward/{actor_id}/{episode_id}"
+        self.recording.log(path, self.rr.SeriesLines(colors=[color], widths=[width], names=[name]), static=True)
+
+    def _log_health(self, figures: dict[str, float], model_version: str) -> None:
+        rr, rec = self.rr, self.recording
+        base = f"vlc/{self.namespace}/server/{self.server_id}"
+        rows = "\n".join(f"| {name.replace('_', ' ')} | {value:g} |" for name, value in figures.items())
+        table = f"| model | {model_version} |\n|---|---|\n{rows}\n| rerun steps dropped | {self.dropped} |"
+        rec.log(f"{base}/health", rr.TextDocument(table, media_type=rr.MediaType.MARKDOWN), static=True)
+        rec.set_time("server_s", duration=time.monotonic() - self._started)
+        for name, value in figures.items():
+            rec.log(f"{base}/{name}", rr.Scalars(value))
+
+    def _log_event(self, text: str) -> None:
+        stamp = time.strftime("%H:%M:%S")
+        self.recording.set_time("server_s", duration=time.monotonic() - self._started)
+        self.recording.log(f"vlc/{self.namespace}/server/{self.server_id}/events", self.rr.TextLog(f"{stamp} {text}"))
+
+    def _send_blueprint(self) -> None:
+        self.recording.send_blueprint(self.blueprint())
+
+    def blueprint(self):
+        """One reward view per actor (episodes overlaid), cameras, health, events, success rate."""
+        rrb, ns = self.rrb, self.namespace
+        actors = list(self._actors.items())[: self.limits.max_actors]
+        rewards = [
+            rrb.TimeSeriesView(origin=f"vlc/{ns}/reward/{a}", name=f"{a}: reward per step, one line per episode")
+            for a, _ in actors
+        ] or [rrb.TimeSeriesView(origin=f"vlc/{ns}/reward", name="rewards (no actor yet)")]
+        cameras = [rrb.Spatial2DView(origin=f"vlc/{ns}/camera/{a}", name=f"{a}: {v.caption}") for a, v in actors]
+        side = [
+            *([rrb.Grid(*cameras)] if cameras else []),
+            rrb.TextDocumentView(origin=f"vlc/{ns}/server/{self.server_id}/health", name="server health"),
+            rrb.TextLogView(origin=f"vlc/{ns}/server", name="server events (model versions)"),
+            rrb.TimeSeriesView(
+                origin=f"vlc/{ns}/actor",
+                contents="$origin/*/eval_success_rate",
+                name="actors: eval success rate over env steps",
+            ),  # fmt: skip
+        ]
+        layout = rrb.Horizontal(rrb.Vertical(*rewards), rrb.Vertical(*side), column_shares=[3, 2])
+        return rrb.Blueprint(layout, rrb.TimePanel(timeline="step"), collapse_panels=True)
 
     def close(self) -> None:
+        self._queue.put(("stop", None))
+        self._thread.join(timeout=10)
         try:
             self.recording.flush(timeout_sec=5.0)
             self.recording.disconnect()
         except Exception as err:  # the viewer may be gone; closing must not fail the server's exit
             log.warning("closing the Rerun recording: %s", err)
+
+
+def shrink(frame: np.ndarray, most: int = 64) -> np.ndarray:
+    """(H, W, 3) -> at most `most` px on a side, by striding (cheap; a preview, not data)."""
+    k = max(1, -(-max(frame.shape[:2]) // most))
+    return np.ascontiguousarray(frame[::k, ::k])  # (H / k, W / k, 3)

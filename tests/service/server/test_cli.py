@@ -15,6 +15,7 @@ from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Reward
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
+from vlc_service.rerun_log import RerunLimits
 from vlc_service.server.cli import Args, main
 
 SERVER = [sys.executable, "-m", "vlc_service.server.cli"]
@@ -93,7 +94,28 @@ def test_the_server_process_answers_an_actor_and_stops_cleanly_on_sigterm(tmp_pa
     assert "vlc-server: serving vlc-" in out and "6 observations, 6 rewards, 0 errors" in out
 
 
-def test_main_with_tiny_settings_logs_rewards_to_a_rerun_file(tmp_path, endpoint, kit):
+def rrd_contents(path):
+    """({entity: {column: [values of its static or temporal rows]}}, [(view class, name, origin)])."""
+    reader = RrdReader(path)
+    data = {}
+    for chunk in reader.stream():
+        batch = chunk.to_record_batch()
+        columns = data.setdefault(str(chunk.entity_path), {})
+        for name in batch.schema.names:
+            if ":" in name:  # Archetype:component
+                columns.setdefault(name, []).extend(batch.column(name).to_pylist())
+    views = []
+    for store in reader.blueprints():
+        for chunk in reader.stream(store=store):
+            batch = chunk.to_record_batch()
+            if "ViewBlueprint:class_identifier" in batch.schema.names:
+                row = {n: batch.column(n).to_pylist()[0] for n in batch.schema.names if n.startswith("ViewBlueprint:")}
+                views.append((row["ViewBlueprint:class_identifier"][0], row.get("ViewBlueprint:display_name", [""])[0],
+                              row.get("ViewBlueprint:space_origin", [""])[0]))  # fmt: skip
+    return data, views
+
+
+def test_main_with_tiny_settings_logs_the_live_view_to_a_rerun_file(tmp_path, endpoint, kit):
     rrd = tmp_path / "rewards.rrd"
     args = Args(
         checkpoint=tiny_checkpoint(tmp_path),
@@ -102,6 +124,7 @@ def test_main_with_tiny_settings_logs_rewards_to_a_rerun_file(tmp_path, endpoint
         bus=BusConfig(listen=(endpoint,)),
         follow_models=False,
         rerun=f"save:{rrd}",
+        rerun_view=RerunLimits(frame_every=10),
         duration_s=6.0,
     )
     got = []
@@ -112,8 +135,12 @@ def test_main_with_tiny_settings_logs_rewards_to_a_rerun_file(tmp_path, endpoint
             kit.wait_for_server(session, "inproc", timeout=5)
             a = kit.Actor(session, "arm-1")
             for t, frame in enumerate(kit.frames(5)):
-                a.send("ep-7", t, frame)
-            got.extend(a.answers(5))
+                obs = a.observation("ep-7", t, frame, last=t == 4)
+                obs.success = t == 4
+                a.send_raw(obs.SerializeToString())
+            for t, frame in enumerate(kit.frames(3)):
+                a.send("ep-8", t, frame)
+            got.extend(a.answers(8))
         finally:
             session.close()
 
@@ -123,8 +150,15 @@ def test_main_with_tiny_settings_logs_rewards_to_a_rerun_file(tmp_path, endpoint
     main(args)
     thread.join()
     assert time.monotonic() - started < 30
-    assert [m.step for m in got] == list(range(5))
-    rows = {}
-    for chunk in RrdReader(rrd).stream():
-        rows[str(chunk.entity_path)] = rows.get(str(chunk.entity_path), 0) + chunk.num_rows
-    assert rows[f"/vlc/{kit.NS}/reward/arm-1/ep-7"] == 5  # one point per step, at the bus key's path
+    assert [m.step for m in got] == [0, 1, 2, 3, 4, 0, 1, 2]
+    data, views = rrd_contents(rrd)
+    done, playing = data[f"/vlc/{kit.NS}/reward/arm-1/ep-7"], data[f"/vlc/{kit.NS}/reward/arm-1/ep-8"]
+    assert len(done["Scalars:scalars"]) == 5 and len(playing["Scalars:scalars"]) == 3  # a point per step
+    assert done["SeriesLines:names"][-1] == ["ep-7 (success)"]  # styled by the flag of its last step
+    assert playing["SeriesLines:names"][-1] == ["ep-8 (latest)"]
+    assert len(data[f"/vlc/{kit.NS}/camera/arm-1"]["Image:buffer"]) == 3  # steps 0 and 4 of ep-7, 0 of ep-8
+    (table,) = set(map(str, data[f"/vlc/{kit.NS}/server/inproc/health"]["TextDocument:text"][-1:]))
+    assert "latency p50 ms" in table and "vlc-" in table
+    assert ("TimeSeries", "arm-1: reward per step, one line per episode", f"vlc/{kit.NS}/reward/arm-1") in views
+    assert ("2D", f"arm-1: {kit.CAPTION}", f"vlc/{kit.NS}/camera/arm-1") in views
+    assert {"TextDocument", "TextLog"} <= {v[0] for v in views}

@@ -136,6 +136,7 @@ class MetricsLog:
         if self.rerun is None:
             return
         self.rerun.set_time("env_step", sequence=record["step"])
+        self.rerun.set_time("step", sequence=record["step"])  # so the server's view shows it on its timeline
         for name in ("return", "success", "eval_success_rate"):
             if name in record:
                 self.rerun.log(f"{self.prefix}/{name}", self.rr.Scalars(float(record[name])))

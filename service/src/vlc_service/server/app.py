@@ -45,7 +45,7 @@ from vlc_client.proto import (
     Status,
 )
 from vlc_service import checkpoint, checkpoint_bus
-from vlc_service.rerun_log import RewardLog
+from vlc_service.rerun_log import RewardLog, Step
 from vlc_service.server.shard import Shard
 from vlc_service.server.stats import ServerStats
 from vlc_service.server.wire import Identity, decode_observation, peek_identity
@@ -101,7 +101,7 @@ class CriticServer:
     ) -> None:
         self.session = session
         self.namespace = keys.check_name(namespace, "namespace")
-        self.server_id = keys.check_name(server_id or f"{socket.gethostname()}-{os.getpid()}", "server id")
+        self.server_id = keys.check_name(server_id or default_server_id(), "server id")
         self.scorer = StreamingScorer(model, limits or Limits())
         self.batching = batching = batching or Batching()
         self.max_payload_bytes = max_payload_bytes
@@ -262,31 +262,46 @@ class CriticServer:
                 evicted = self.scorer.evict_idle()
                 if evicted:
                     log.info("evicted %d idle episodes", evicted)
+                if self.rerun is not None:
+                    self.rerun.health(self._health(), self.model_version)
 
     def _handle(self, batch: list[Arrival]) -> None:
         self.stats.received(len(batch))
         answers: list[tuple[Identity, int, Scored | Rejected | None]] = []
         items: list[StepInput] = []
+        flags: list[bool | None] = []  # each item's success flag, for the live view
         for arrival in batch:
             if arrival.payload is None:
                 answers.append((arrival.identity, arrival.t_ns, arrival.rejection))
                 continue
-            identity, decoded, _ = decode_observation(arrival.actor_id, arrival.payload)
+            identity, decoded, obs = decode_observation(arrival.actor_id, arrival.payload)
             if isinstance(decoded, Rejected):
                 answers.append((identity, arrival.t_ns, decoded))
             else:
                 answers.append((identity, arrival.t_ns, None))
                 items.append(decoded)
+                flags.append(obs.success if obs.HasField("success") else None)
         if items:
             self.stats.batch(len(items))
         try:
-            outcomes = iter(self.scorer.process(items)) if items else iter(())
+            scored = list(self.scorer.process(items)) if items else []
         except Exception as err:
             log.exception("scoring a batch of %d failed", len(items))
             failure = Rejected(ErrorCode.ERROR_CODE_INTERNAL, f"the critic failed on this batch: {err}")
-            outcomes = iter([failure] * len(items))
+            scored = [failure] * len(items)
+        outcomes = iter(scored)
         for identity, t_ns, outcome in answers:
             self._outbox.put((identity, t_ns, outcome if outcome is not None else next(outcomes)))
+        if self.rerun is not None and items:
+            self._to_rerun(items, flags, scored)
+
+    def _to_rerun(self, items: list[StepInput], flags: list[bool | None], scored: list) -> None:
+        wants = self.rerun.wants_frame
+        self.rerun.steps([
+            Step(item.actor_id, item.episode_id, item.step, item.caption, outcome.reward, item.last, flag,
+                 item.frame if wants(item.step, item.last) else None)
+            for item, flag, outcome in zip(items, flags, scored, strict=True) if isinstance(outcome, Scored)
+        ])  # fmt: skip
 
     def _send_loop(self) -> None:
         """Publishes answers in the order the worker produced them, while it scores the next batch."""
@@ -315,8 +330,6 @@ class CriticServer:
             )
             self.stats.answered(server_us, ok=True)  # counted first: a status query may follow the answer
             self._publishers_of(who.actor_id)[0].put(message.SerializeToString())
-            if self.rerun is not None:
-                self.rerun.reward(self.namespace, who.actor_id, who.episode_id, who.step, outcome.reward, outcome.score)
         else:
             message = Error(
                 actor_id=who.actor_id,
@@ -363,6 +376,18 @@ class CriticServer:
                 log.exception("query on %s failed", query.key_expr)
             finally:
                 query.drop()
+
+    def _health(self) -> dict[str, float]:
+        stats = self.stats
+        return {
+            "mean_batch_size": round(stats.mean_batch(), 2),
+            "queue_depth": self._intake.qsize(),
+            "latency_p50_ms": round(stats.latency_ms(50), 2),
+            "latency_p99_ms": round(stats.latency_ms(99), 2),
+            "live_episodes": self.scorer.live_episodes,
+            "observations": stats.observations,
+            "errors": stats.errors,
+        }
 
     def _answer_status(self, query: zenoh.Query) -> None:
         stats = self.stats
@@ -490,13 +515,17 @@ class CriticServer:
 
     def _event(self, text: str) -> None:
         if self.rerun is not None:
-            self.rerun.event(f"vlc/{self.namespace}/server/{self.server_id}/events", text)
+            self.rerun.event(text)
 
 
 class _BadRequest(Exception):
     def __init__(self, code: int, message: str) -> None:
         super().__init__(message)
         self.code, self.message = code, message
+
+
+def default_server_id() -> str:
+    return f"{socket.gethostname()}-{os.getpid()}"
 
 
 def _offer(target: queue.Queue, query: zenoh.Query) -> None:

@@ -27,8 +27,8 @@ import tyro
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from vlc_client.rerun_sink import RerunTarget
 from vlc_service import checkpoint, entrypoint
-from vlc_service.rerun_log import RewardLog
-from vlc_service.server.app import Batching, CriticServer
+from vlc_service.rerun_log import RerunLimits, RewardLog
+from vlc_service.server.app import Batching, CriticServer, default_server_id
 from vlc_service.server.shard import Shard
 from vlc_service.streaming import Limits, LoadedModel
 
@@ -58,7 +58,9 @@ class Args:
     follow_models: bool = True
     """Hot-swap to checkpoints announced on vlc/<ns>/model/announce (and the latest one at start)."""
     rerun: str = "off"
-    """Reward curves to Rerun: off, serve (browser viewer; prints its URL), save:PATH.rrd, connect:URL."""
+    """The live view in Rerun: off, serve (browser viewer; prints its URL), save:PATH.rrd, connect:URL."""
+    rerun_view: RerunLimits = RerunLimits()
+    """What the Rerun view may cost (decimation and limits)."""
     threads: int = 0
     """Torch CPU threads (0: torch's default)."""
     duration_s: float = 0.0
@@ -79,14 +81,16 @@ def build(args: Args, session) -> CriticServer:
     """The server for `args` on `session` (loads the checkpoint, opens Rerun); not started."""
     model, config = checkpoint.load(args.checkpoint, device=args.device)
     target = RerunTarget.parse(args.rerun)
-    rerun = RewardLog(target, namespace=args.namespace) if target.kind != "off" else None
+    server_id = args.server_id or default_server_id()
+    rerun = RewardLog(target, namespace=args.namespace, server_id=server_id, limits=args.rerun_view) if (
+        target.kind != "off") else None  # fmt: skip
     if rerun is not None:
         print(f"vlc-server: rewards to Rerun: {rerun.url}", flush=True)
     return CriticServer(
         session,
         LoadedModel(model, config["version"], config),
         namespace=args.namespace,
-        server_id=args.server_id or None,
+        server_id=server_id,
         limits=args.limits,
         batching=args.batching,
         max_payload_bytes=args.max_payload_bytes,
