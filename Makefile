@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model clean
+.PHONY: install install-browser screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model clean
 
 install: $(STAMP)
 
@@ -29,10 +29,18 @@ demo-data: install
 	$(PY) -m vlc_trainer.data.preview runs/demo-data
 	@echo "demo data: runs/demo-data (format: README.md); look at the frames in runs/demo-data/preview.png"
 
-test: install
+test: install install-browser
 	$(PY) -m pytest -m "not slow" tests
 
-test-all: install
+# Debian's chromium and playwright-core (tests/browser), for the browser check of the Rerun view.
+install-browser:
+	scripts/install-browser-deps.sh
+
+# The browser check, keeping its screenshot of the live Rerun view for the README.
+screenshot: install install-browser
+	VLC_SCREENSHOT_OUT=docs/rerun-view.png $(PY) -m pytest tests/browser -p no:cacheprovider
+
+test-all: install install-browser
 	$(PY) -m pytest tests
 
 lint: install

@@ -88,7 +88,6 @@ class RewardLog:
     def __init__(
         self,
         target: RerunTarget,
-        application: str = "vlc-server",
         namespace: str = "default",
         web_port: int | None = None,
         server_id: str = "server",
@@ -100,7 +99,7 @@ class RewardLog:
         self.rr, self.rrb = rr, rrb
         self.namespace, self.server_id = namespace, server_id
         self.limits = limits or RerunLimits()
-        self.recording, self.url = open_recording(target, application, namespace, web_port)
+        self.recording, self.url = open_recording(target, namespace, web_port)
         self.dropped = 0
         self._actors: dict[str, ActorView] = {}
         self._queue: queue.Queue = queue.Queue(maxsize=self.limits.max_queue)

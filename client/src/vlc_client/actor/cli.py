@@ -128,7 +128,7 @@ class MetricsLog:
             import rerun as rr
 
             self.rr = rr
-            self.rerun, where = open_recording(target, "vlc-actor", namespace)
+            self.rerun, where = open_recording(target, namespace)
             print(f"vlc-actor: metrics to Rerun: {where}", flush=True)
 
     def write(self, record: dict) -> None:

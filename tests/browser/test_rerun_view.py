@@ -1,0 +1,84 @@
+"""The live view, checked in a real browser: vlc-server --rerun serve with the shipped model,
+one real vlc-actor for four and a half episodes (so the latest is half drawn), then the Rerun web viewer in headless Chromium
+(tests/browser/screenshot.mjs, playwright-core). The viewer draws everything on a WebGL
+canvas, so what is drawn is read from the screenshot's pixels: the page is not blank, and the
+reward plot holds the colours the server gives its series (the latest episode in yellow,
+finished ones in red or green) - a loading page or an empty plot has none of them.
+
+`make screenshot` runs this test and keeps the screenshot as docs/rerun-view.png."""
+
+import os
+import pathlib
+import shutil
+import subprocess
+import sys
+import time
+
+import numpy as np
+import pytest
+
+from vlc_client.bus import free_loopback_endpoint
+from vlc_service.rerun_log import FAILED, LATEST, SUCCEEDED
+
+HERE = pathlib.Path(__file__).parent
+CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
+
+pytestmark = pytest.mark.skipif(
+    not (pathlib.Path(CHROMIUM).exists() and (HERE / "node_modules" / "playwright-core").is_dir()),
+    reason="needs Debian's chromium and tests/browser/node_modules: run `make install-browser`",
+)
+
+
+def free_port():
+    return int(free_loopback_endpoint().rsplit(":", 1)[1])
+
+
+def near(image, color, tolerance=45):
+    """Pixels within `tolerance` of `color` on every channel: (H, W) bool."""
+    return (np.abs(image[..., :3].astype(int) - np.array(color)) <= tolerance).all(axis=-1)
+
+
+def test_the_reward_view_draws_in_a_real_browser(tmp_path):
+    from PIL import Image
+
+    web, grpc, endpoint = free_port(), free_port(), free_loopback_endpoint()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "vlc_service.server.cli", "--listen", endpoint, "--namespace", "browser",
+         "--server-id", "browser", "--no-follow-models", "--rerun", f"serve:{web}:{grpc}",
+         "--rerun-view.frame-every", "5"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    )  # fmt: skip
+    try:
+        url = None
+        for line in server.stdout:
+            if "rewards to Rerun:" in line:
+                url = line.split("rewards to Rerun:", 1)[1].strip()
+            if "vlc-server: serving" in line:
+                break
+        assert url and url.startswith(f"http://127.0.0.1:{web}/"), url
+        actor = subprocess.run(
+            [sys.executable, "-m", "vlc_client.actor.cli", "--task", "reach-v3", "--reward", "vlc", "--connect",
+             endpoint, "--namespace", "browser", "--actor-id", "reach-0", "--total-steps", "270",
+             "--max-episode-steps", "60", "--learning-starts", "269", "--eval-every", "135", "--eval-episodes", "1",
+             "--out", str(tmp_path / "actor"), "--rerun", f"connect:rerun+http://127.0.0.1:{grpc}/proxy"],
+            capture_output=True, text=True, timeout=300,
+        )  # fmt: skip
+        assert actor.returncode == 0, actor.stderr[-2000:]
+        time.sleep(1.5)  # the server's health table refreshes every second
+        shot = tmp_path / "rerun-view.png"
+        browser = subprocess.run(["node", str(HERE / "screenshot.mjs"), url, str(shot), "45"],
+                                 capture_output=True, text=True, timeout=240)  # fmt: skip
+        assert browser.returncode == 0, browser.stderr[-2000:]
+    finally:
+        server.terminate()
+        server.wait(timeout=30)
+    if os.environ.get("VLC_SCREENSHOT_OUT"):
+        shutil.copy(shot, os.environ["VLC_SCREENSHOT_OUT"])
+    image = np.asarray(Image.open(shot).convert("RGB"))  # (H, W, 3)
+    assert image.std() > 10, "a blank page"
+    H, W = image.shape[:2]
+    left = image[int(0.05 * H) : int(0.6 * H), : int(0.55 * W)]  # the reward plot, above its legend
+    latest = int(near(left, LATEST).sum())
+    finished = int(near(left, FAILED).sum() + near(left, SUCCEEDED).sum())
+    assert latest > 40, f"no latest-episode line drawn ({latest} yellow pixels)"
+    assert finished > 40, f"no finished-episode lines drawn ({finished} red/green pixels)"
