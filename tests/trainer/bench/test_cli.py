@@ -47,7 +47,7 @@ def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     argv = ["serve", "--checkpoint", str(tmp_path / "tiny"), "--actors", "1", "2", "--steps", "5", "--repeats", "1",
-            "--long-steps", "30", "--memory-episodes", "3", "--memory-steps", "4",
+            "--long-steps", "30", "--memory-episodes", "3", "--memory-steps", "4", "--rerun-actors", "2",
             "--json-out", str(tmp_path / "serve.json")]  # fmt: skip
     done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
@@ -55,6 +55,9 @@ def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     results = json.loads((tmp_path / "serve.json").read_text())
     assert [r["actors"] for r in results["rows"]] == [1, 2]
     assert all(r["bus_steps_per_s"] > 0 and r["floor_p50_ms"] > 0 for r in results["rows"])
+    rerun = results["rerun"]  # the live view's cost: a fresh server per --rerun mode
+    assert set(rerun["steps_per_s"]) == {"off", "save", "serve"} and set(rerun["cost_vs_off_pct"]) == {"save", "serve"}
+    assert "Rerun view, 2 actors closed loop" in done.stdout
 
 
 def test_actor_bench_runs_the_three_modes_against_a_real_server(tmp_path):

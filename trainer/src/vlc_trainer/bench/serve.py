@@ -14,8 +14,11 @@ loopback. Compared in the same run:
              every step, one call per actor, and one call for all actors; ratios are taken
              against whichever of the two is faster.
 
-Plus the latency at step 10 vs step 490 of a 500-step episode, and the server's resident
-memory per live episode (RSS growth over many open episodes, from /proc).
+Plus the latency at step 10 vs step 490 of a 500-step episode, the server's resident
+memory per live episode (RSS growth over many open episodes, from /proc), and what the live
+Rerun view costs: steps/s of --rerun-actors closed-loop actors against a server with
+`--rerun off`, `save:` (an .rrd in a temporary directory) and `serve` (no viewer attached),
+a fresh server per mode and repeat, the modes interleaved (--rerun-only runs just that part).
 """
 
 from __future__ import annotations
@@ -72,6 +75,12 @@ class ServeBench:
     """Observations in flight per actor in the pipelined runs (as vlc-actor --pipeline)."""
     batch_delay_ms: float = 2.0
     """The server's --batch-delay-ms."""
+    rerun_modes: tuple[str, ...] = ("off", "save", "serve")
+    """--rerun modes compared for the cost of the live view (empty: skip)."""
+    rerun_actors: int = 16
+    """Actors in the Rerun-cost runs."""
+    rerun_only: bool = False
+    """Run only the Rerun-cost comparison."""
     json_out: pathlib.Path | None = None
     """Also write the results as JSON here."""
 
@@ -178,12 +187,55 @@ def pct(data: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(data) * 1000, q))
 
 
-def start_server(bench: ServeBench, endpoint: str) -> subprocess.Popen:
+def start_server(bench: ServeBench, endpoint: str, rerun: str = "off") -> subprocess.Popen:
     argv = [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint),
             "--listen", endpoint, "--namespace", NS, "--server-id", "bench", "--threads", str(bench.threads),
             "--no-follow-models", "--log-level", "warning", "--batch-delay-ms", str(bench.batch_delay_ms),
-            "--max-episodes", str(max(1024, bench.memory_episodes + 64))]  # fmt: skip
+            "--max-episodes", str(max(1024, bench.memory_episodes + 64)), "--rerun", rerun]  # fmt: skip
     return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+
+
+def stop_server(server: subprocess.Popen) -> None:
+    server.send_signal(signal.SIGTERM)
+    try:
+        server.wait(timeout=20)
+    except subprocess.TimeoutExpired:
+        server.kill()
+
+
+def rerun_cost(bench: ServeBench, frames: np.ndarray) -> dict[str, Any]:
+    """Closed-loop steps/s of --rerun-actors actors per --rerun mode: medians, and the cost vs off."""
+    import tempfile
+
+    rates: dict[str, list[float]] = {mode: [] for mode in bench.rerun_modes}
+    with tempfile.TemporaryDirectory(prefix="vlc-bench-rerun-") as tmp:
+        for r in range(bench.repeats):
+            for mode in bench.rerun_modes:
+                spec = {"save": f"save:{tmp}/r{r}.rrd", "serve": "serve:{}:{}".format(
+                    *(free_loopback_endpoint().rsplit(":", 1)[1] for _ in range(2)))}.get(mode, mode)  # fmt: skip
+                endpoint = free_loopback_endpoint()
+                server = start_server(bench, endpoint, spec)
+                session = open_session(BusConfig(connect=(endpoint,)))
+                try:
+                    wait_for_server(session, server)
+                    pool = [SimActor(session, f"rr-{i}") for i in range(bench.rerun_actors)]
+                    time.sleep(0.3)
+                    run_actors(pool, frames, 20, f"warm-{mode}-{r}")
+                    rates[mode].append(run_actors(pool, frames, bench.steps, f"{mode}-{r}")[1])
+                    for actor in pool:
+                        actor.close()
+                finally:
+                    session.close()
+                    stop_server(server)
+                print(f"  rerun {mode}, repeat {r}: {rates[mode][-1]:.1f} steps/s", flush=True)
+    medians = {mode: round(statistics.median(v), 1) for mode, v in rates.items()}
+    base = medians.get("off")
+    return {
+        "actors": bench.rerun_actors,
+        "steps_per_s": medians,
+        "all": {mode: [round(x, 1) for x in v] for mode, v in rates.items()},
+        "cost_vs_off_pct": {m: round(100 * (1 - v / base), 1) for m, v in medians.items() if base and m != "off"},
+    }
 
 
 def wait_for_server(session: zenoh.Session, server: subprocess.Popen, timeout: float = 120) -> None:
@@ -210,6 +262,11 @@ def run(bench: ServeBench) -> dict[str, Any]:
         "rows": [],
     }
 
+    if bench.rerun_only:
+        results["rerun"] = rerun_cost(bench, frames)
+        print_rerun(results["rerun"])
+        write_json(bench.json_out, results)
+        return results
     endpoint = free_loopback_endpoint()
     server = start_server(bench, endpoint)
     session = open_session(BusConfig(connect=(endpoint,)))
@@ -276,14 +333,21 @@ def run(bench: ServeBench) -> dict[str, Any]:
             actor.close()
     finally:
         session.close()
-        server.send_signal(signal.SIGTERM)
-        try:
-            server.wait(timeout=20)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop_server(server)
+    if bench.rerun_modes:
+        results["rerun"] = rerun_cost(bench, frames)
     print_table(results)
+    if "rerun" in results:
+        print_rerun(results["rerun"])
     write_json(bench.json_out, results)
     return results
+
+
+def print_rerun(rerun: dict[str, Any]) -> None:
+    cells = ", ".join(f"{m} {v}" for m, v in rerun["steps_per_s"].items())
+    costs = ", ".join(f"{m} {v}%" for m, v in rerun["cost_vs_off_pct"].items())
+    print(f"\nRerun view, {rerun['actors']} actors closed loop, steps/s (medians): {cells}; cost vs off: {costs} "
+          "(goal <= 5%)")  # fmt: skip
 
 
 def write_json(path: pathlib.Path | None, results: dict[str, Any]) -> None:
