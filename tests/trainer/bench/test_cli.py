@@ -107,3 +107,9 @@ def test_rl_bench_runs_real_actors_and_plots_their_curves(tmp_path):
     assert "unfinished (left out): reach-v3/sparse/0 (to step 30)" in again.stdout
     results = json.loads((tmp_path / "rl" / "results.json").read_text())
     assert results["runs"]["reach-v3/sparse"] == [] and len(results["runs"]["reach-v3/vlc"]) == 1
+    # Rerun the bench: the finished vlc run is kept, the cut sparse one starts over and finishes.
+    resumed = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=300)
+    assert resumed.returncode == 0, resumed.stderr
+    assert "kept 1 finished run(s)" in resumed.stdout and "started reach-v3 / sparse / seed 0" in resumed.stdout
+    results = json.loads((tmp_path / "rl" / "results.json").read_text())
+    assert [s for s, _ in results["runs"]["reach-v3/sparse"][0]] == [30, 60] and not results["unfinished"]

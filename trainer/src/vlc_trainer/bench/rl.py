@@ -16,6 +16,7 @@ import dataclasses
 import json
 import os
 import pathlib
+import shutil
 import signal
 import statistics
 import subprocess
@@ -57,6 +58,8 @@ class RLBench:
     """Where runs, results.json and curves.png go."""
     report_only: bool = False
     """Run nothing: rebuild results.json, curves.png and the table from the runs already in --out."""
+    resume: bool = True
+    """Keep the runs in --out that reached --steps and run only the others (unfinished ones start over)."""
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
@@ -70,6 +73,11 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
     return argv
 
 
+def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
+    curve = curves(bench.out / f"{task}-{reward}-{seed}")
+    return bool(curve) and curve[-1][0] == bench.steps
+
+
 def curves(run_dir: pathlib.Path) -> list[tuple[int, float]]:
     path = run_dir / "metrics.jsonl"
     lines = [json.loads(x) for x in path.read_text().splitlines()] if path.exists() else []
@@ -80,15 +88,22 @@ def run(bench: RLBench) -> dict[str, Any]:
     bench.out.mkdir(parents=True, exist_ok=True)
     if bench.report_only:
         return report(bench, failed=[], wall_s=None)
+    jobs = [(t, r, s) for s in range(bench.seeds) for t in bench.tasks for r in bench.rewards]
+    if bench.resume:
+        done = [j for j in jobs if finished(bench, *j)]
+        if done:
+            print(f"  kept {len(done)} finished run(s) in {bench.out}", flush=True)
+        jobs = [j for j in jobs if j not in done]
+    for job in jobs:  # a run that did not finish starts over: its metrics file is appended to
+        shutil.rmtree(bench.out / f"{job[0]}-{job[1]}-{job[2]}", ignore_errors=True)
     endpoint = free_loopback_endpoint()
     server = None
-    if "vlc" in bench.rewards:
+    if any(r == "vlc" for _, r, _ in jobs):
         server = subprocess.Popen(
             [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint),
              "--listen", endpoint, "--namespace", "bench-rl", "--threads", "1", "--no-follow-models",
              "--log-level", "warning"], stdout=subprocess.DEVNULL,
         )  # fmt: skip
-    jobs = [(t, r, s) for s in range(bench.seeds) for t in bench.tasks for r in bench.rewards]
     running: list[tuple[tuple[str, str, int], subprocess.Popen, Any]] = []
     failed = []
     started = time.monotonic()
