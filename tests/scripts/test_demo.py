@@ -45,5 +45,5 @@ def test_ctrl_c_stops_every_process_of_the_demo(tmp_path):
     time.sleep(3)
     os.killpg(demo.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
     out, _ = demo.communicate(timeout=60)
-    assert demo.returncode == 130 and "interrupted" in out
+    assert demo.returncode == 130 and "interrupted" in out, out[-3000:]
     assert not [k for k in kids if pathlib.Path(f"/proc/{k}").exists()]

@@ -58,6 +58,13 @@ def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     rerun = results["rerun"]  # the live view's cost: a fresh server per --rerun mode
     assert set(rerun["steps_per_s"]) == {"off", "save", "serve"} and set(rerun["cost_vs_off_pct"]) == {"save", "serve"}
     assert "Rerun view, 2 actors closed loop" in done.stdout
+    # The same with the actors in processes of their own.
+    argv = argv[:-2] + ["--actor-processes", "2", "--rerun-modes", "--json-out", str(tmp_path / "procs.json")]
+    done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    results = json.loads((tmp_path / "procs.json").read_text())
+    assert results["actor_processes"] == 2 and all(r["bus_steps_per_s"] > 0 for r in results["rows"])
+    assert "actors in 2 processes" in done.stdout and "rerun" not in results
 
 
 def test_actor_bench_runs_the_three_modes_against_a_real_server(tmp_path):

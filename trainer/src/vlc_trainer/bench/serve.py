@@ -75,6 +75,8 @@ class ServeBench:
     """Observations in flight per actor in the pipelined runs (as vlc-actor --pipeline)."""
     batch_delay_ms: float = 2.0
     """The server's --batch-delay-ms."""
+    actor_processes: int = 0
+    """Run the simulated actors in this many processes of their own (0: threads of this process)."""
     rerun_modes: tuple[str, ...] = ("off", "save", "serve")
     """--rerun modes compared for the cost of the live view (empty: skip)."""
     rerun_actors: int = 16
@@ -146,6 +148,65 @@ def run_actors(
     if errors:
         raise errors[0]
     return [x for r in results for x in r], len(actors) * steps / wall
+
+
+class ActorProcesses:
+    """Simulated actors spread over worker processes (actor i in worker i mod P), so that their
+    Python does not share one interpreter lock: closer to real actors, one process each."""
+
+    def __init__(self, endpoint: str, count: int, processes: int, image_size: int) -> None:
+        import multiprocessing
+
+        context = multiprocessing.get_context("spawn")  # Zenoh: never fork after a session opened
+        self.results = context.Queue()
+        self.commands = [context.Queue() for _ in range(processes)]
+        self.workers = [
+            context.Process(target=_actor_worker, args=(endpoint, list(range(w, count, processes)), image_size,
+                                                        self.commands[w], self.results), daemon=True)
+            for w in range(processes)
+        ]  # fmt: skip
+        for worker in self.workers:
+            worker.start()
+        for _ in self.workers:
+            self.results.get(timeout=120)  # each says it is ready
+
+    def run(self, n: int, steps: int, tag: str, depth: int = 0) -> tuple[list[float], float]:
+        for commands in self.commands:
+            commands.put((n, steps, tag, depth))
+        replies = [self.results.get(timeout=600) for _ in self.workers]
+        errors = [r["error"] for r in replies if r.get("error")]
+        if errors:
+            raise RuntimeError(f"an actor process failed: {errors[0]}")
+        spans = [r for r in replies if r["steps"]]
+        wall = max(r["end"] for r in spans) - min(r["start"] for r in spans)
+        return [x for r in spans for x in r["latencies"]], sum(r["steps"] for r in spans) / wall
+
+    def close(self) -> None:
+        for commands in self.commands:
+            commands.put(None)
+        for worker in self.workers:
+            worker.join(timeout=30)
+
+
+def _actor_worker(endpoint: str, ids: list[int], image_size: int, commands, results) -> None:
+    session = open_session(BusConfig(connect=(endpoint,)))
+    actors = [(i, SimActor(session, f"sim-{i}")) for i in ids]
+    frames = np.random.default_rng(0).integers(0, 256, (64, image_size, image_size, 3), dtype=np.uint8)
+    time.sleep(0.3)  # subscriptions reach the server
+    results.put({"ready": True})
+    while (command := commands.get()) is not None:
+        n, steps, tag, depth = command
+        mine = [a for i, a in actors if i < n]
+        try:
+            start = time.perf_counter()
+            latencies, _ = run_actors(mine, frames, steps, tag, depth) if mine else ([], 0.0)
+            results.put({"steps": len(mine) * steps, "latencies": latencies, "start": start,
+                         "end": time.perf_counter()})  # fmt: skip
+        except Exception as err:
+            results.put({"error": repr(err), "steps": 0})
+    for _, actor in actors:
+        actor.close()
+    session.close()
 
 
 def in_process_floor(model: LoadedModel, frames: np.ndarray, actors: int, steps: int) -> tuple[list[float], float]:
@@ -259,6 +320,7 @@ def run(bench: ServeBench) -> dict[str, Any]:
         "model": model.version,
         "threads": bench.threads,
         "batch_delay_ms": bench.batch_delay_ms,
+        "actor_processes": bench.actor_processes,
         "rows": [],
     }
 
@@ -272,16 +334,27 @@ def run(bench: ServeBench) -> dict[str, Any]:
     session = open_session(BusConfig(connect=(endpoint,)))
     try:
         wait_for_server(session, server)
-        pool = [SimActor(session, f"sim-{i}") for i in range(max(bench.actors))]
+        if bench.actor_processes:  # the workers hold sim-0..; this one is for the long and memory runs
+            pool = [SimActor(session, "sim-main")]
+        else:
+            pool = [SimActor(session, f"sim-{i}") for i in range(max(bench.actors))]
+        workers = (ActorProcesses(endpoint, max(bench.actors), bench.actor_processes, size)
+                   if bench.actor_processes else None)  # fmt: skip
+
+        def actors_run(n: int, tag: str, depth: int = 0) -> tuple[list[float], float]:
+            if workers is not None:
+                return workers.run(n, bench.steps, tag, depth)
+            return run_actors(pool[:n], frames, bench.steps, tag, depth)
+
         time.sleep(0.3)  # subscriptions reach the server
         run_actors(pool[:1], frames, 30, "warm")
         in_process_floor(model, frames, 1, 30)
         for n in bench.actors:
             bus, piped, floor, slow, slow_b = [], [], [], [], []
             for r in range(bench.repeats):
-                lat, rate = run_actors(pool[:n], frames, bench.steps, f"n{n}-r{r}")
+                lat, rate = actors_run(n, f"n{n}-r{r}")
                 bus.append((pct(lat, 50), pct(lat, 99), rate))
-                piped.append(run_actors(pool[:n], frames, bench.steps, f"p{n}-r{r}", depth=bench.pipeline)[1])
+                piped.append(actors_run(n, f"p{n}-r{r}", depth=bench.pipeline)[1])
                 lat, rate = in_process_floor(model, frames, n, bench.steps)
                 floor.append((pct(lat, 50), pct(lat, 99), rate))
                 slow.append(re_encode(model, frames, n, min(bench.steps, 60), batched=False))
@@ -331,6 +404,8 @@ def run(bench: ServeBench) -> dict[str, Any]:
         }
         for actor in pool:
             actor.close()
+        if workers is not None:
+            workers.close()
     finally:
         session.close()
         stop_server(server)
@@ -358,8 +433,9 @@ def write_json(path: pathlib.Path | None, results: dict[str, Any]) -> None:
 
 
 def print_table(results: dict[str, Any]) -> None:
+    where = f"in {results['actor_processes']} processes" if results.get("actor_processes") else "as threads"
     print(f"\n## vlc-server ({results['model']}, {results['threads']} torch thread(s), "
-          f"--batch-delay-ms {results['batch_delay_ms']}; medians)")  # fmt: skip
+          f"--batch-delay-ms {results['batch_delay_ms']}, actors {where}; medians)")  # fmt: skip
     print("| actors | bus p50 / p99 ms | floor p50 / p99 ms | bus steps/s: closed loop / pipelined | floor steps/s "
           "| re-encode steps/s: per actor / batched | bus (closed / pipelined) vs the faster re-encode |")  # fmt: skip
     print("|---|---|---|---|---|---|---|")
