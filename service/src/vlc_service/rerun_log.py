@@ -19,7 +19,9 @@ appears (at most `max_actors` actors get views).
 Bounded cost: Zenoh's and the scorer's threads only enqueue (a bounded queue: what does not
 fit is dropped and counted, never waited for); one thread of its own does the logging. A
 camera frame every `frame_every` steps, shrunk to at most 64 px; per actor only the last
-`keep_episodes` episodes stay visible (older ones are cleared from the view).
+`keep_episodes` episodes stay visible (older ones are hidden: a click on the legend shows
+them). What the viewer holds is bounded by its own memory limit (`rerun --memory-limit`;
+the `serve` gRPC server keeps at most 1 GiB), which drops the oldest data first.
 """
 
 from __future__ import annotations
@@ -50,7 +52,7 @@ class RerunLimits:
     frame_every: int = 10
     """Log an actor's camera frame every this many steps (0: never)."""
     keep_episodes: int = 10
-    """Episodes per actor kept visible; older ones are cleared from the view."""
+    """Episodes per actor kept visible; older ones are hidden (still in the legend)."""
     max_actors: int = 8
     """Actors that get views in the blueprint (all are logged)."""
     max_queue: int = 8192
@@ -176,11 +178,12 @@ class RewardLog:
         view.succeeded[episode_id] = None
         self._style(actor_id, episode_id, None, latest=True)
         while len(view.episodes) > self.limits.keep_episodes:
+            # Hidden, not cleared: a Clear does not remove points from a time-series plot (a
+            # range query); the series stays in the legend, where a click shows it again.
             old = view.episodes.popleft()
-            view.succeeded.pop(old, None)
-            self.recording.log(f"vlc/{self.namespace}/reward/{actor_id}/{old}", self.rr.Clear(recursive=True))
+            self._style(actor_id, old, view.succeeded.pop(old, None), latest=False, visible=False)
 
-    def _style(self, actor_id: str, episode_id: str, succeeded: bool | None, latest: bool) -> None:
+    def _style(self, actor_id: str, episode_id: str, succeeded: bool | None, latest: bool, visible=True) -> None:
         if latest:
             color, width, name = LATEST, 3.0, f"{episode_id} (latest)"
         else:
@@ -188,7 +191,8 @@ class RewardLog:
             outcome = {True: "success", False: "failure", None: "outcome unknown"}[succeeded]
             width, name = 1.5, f"{episode_id} ({outcome})"
         path = f"vlc/{self.namespace}/reward/{actor_id}/{episode_id}"
-        self.recording.log(path, self.rr.SeriesLines(colors=[color], widths=[width], names=[name]), static=True)
+        lines = self.rr.SeriesLines(colors=[color], widths=[width], names=[name], visible_series=[visible])
+        self.recording.log(path, lines, static=True)
 
     def _log_health(self, figures: dict[str, float], model_version: str) -> None:
         rr, rec = self.rr, self.recording

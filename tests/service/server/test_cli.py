@@ -124,7 +124,7 @@ def test_main_with_tiny_settings_logs_the_live_view_to_a_rerun_file(tmp_path, en
         bus=BusConfig(listen=(endpoint,)),
         follow_models=False,
         rerun=f"save:{rrd}",
-        rerun_view=RerunLimits(frame_every=10),
+        rerun_view=RerunLimits(frame_every=10, keep_episodes=1),
         duration_s=6.0,
     )
     got = []
@@ -155,6 +155,7 @@ def test_main_with_tiny_settings_logs_the_live_view_to_a_rerun_file(tmp_path, en
     done, playing = data[f"/vlc/{kit.NS}/reward/arm-1/ep-7"], data[f"/vlc/{kit.NS}/reward/arm-1/ep-8"]
     assert len(done["Scalars:scalars"]) == 5 and len(playing["Scalars:scalars"]) == 3  # a point per step
     assert done["SeriesLines:names"][-1] == ["ep-7 (success)"]  # styled by the flag of its last step
+    assert done["SeriesLines:visible_series"][-1] == [False]  # beyond keep_episodes=1: hidden
     assert playing["SeriesLines:names"][-1] == ["ep-8 (latest)"]
     assert len(data[f"/vlc/{kit.NS}/camera/arm-1"]["Image:buffer"]) == 3  # steps 0 and 4 of ep-7, 0 of ep-8
     (table,) = set(map(str, data[f"/vlc/{kit.NS}/server/inproc/health"]["TextDocument:text"][-1:]))
