@@ -45,16 +45,18 @@ def test_router_server_actor_and_trainer_hand_over_a_model(tiny_dataset, tmp_pat
                       progress=False))  # fmt: skip
     old = checkpoint.read_config(first["best"])["version"]
     logs = tmp_path / "server.log"
-    router = subprocess.Popen([sys.executable, "-m", "vlc_service.router", "--listen", endpoint],
-                              stdout=subprocess.PIPE, text=True)  # fmt: skip
-    assert "vlc-router: routing on" in router.stdout.readline()  # clients cannot join before it is up
-    server = subprocess.Popen(
-        [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", first["best"], "--mode", "client",
-         "--connect", endpoint, "--namespace", kit.NS, "--server-id", "e2e"], stderr=logs.open("w"),
-    )  # fmt: skip
-    session = open_session(BusConfig(mode="client", connect=(endpoint,)))
-    actor = None
-    try:
+    processes, session, actor = [], None, None
+    try:  # from the first process on: whatever fails, nothing is left running
+        router = subprocess.Popen([sys.executable, "-m", "vlc_service.router", "--listen", endpoint],
+                                  stdout=subprocess.PIPE, text=True)  # fmt: skip
+        processes.append(router)
+        assert "vlc-router: routing on" in router.stdout.readline()  # clients cannot join before it is up
+        server = subprocess.Popen(
+            [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", first["best"], "--mode", "client",
+             "--connect", endpoint, "--namespace", kit.NS, "--server-id", "e2e"], stderr=logs.open("w"),
+        )  # fmt: skip
+        processes.insert(0, server)
+        session = open_session(BusConfig(mode="client", connect=(endpoint,)))
         wait_until(lambda: status(session, kit.NS) is not None, "the server behind the router")
         actor = kit.Actor(session, "actor-e2e")
         video = kit.frames(8)
@@ -88,8 +90,12 @@ def test_router_server_actor_and_trainer_hand_over_a_model(tiny_dataset, tmp_pat
     finally:
         if actor is not None:
             actor.close()
-        session.close()
-        for process in (server, router):
+        if session is not None:
+            session.close()
+        for process in processes:  # the server first, then the router
             process.terminate()
-            process.wait(timeout=30)
-    assert server.returncode == 0 and router.returncode == 0
+            try:
+                process.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                process.kill()
+    assert [p.returncode for p in processes] == [0, 0]

@@ -16,7 +16,8 @@ not, grey when unknown; beside them each actor's camera (titled with its caption
 table, the events and the actors' success rate. It is re-sent when an actor or a caption
 appears (at most `max_actors` actors get views).
 
-Bounded cost: Zenoh's and the scorer's threads only enqueue (a bounded queue: what does not
+Bounded cost: a reward point every `reward_every` steps (2: half the logging, the same curve
+to the eye), Zenoh's and the scorer's threads only enqueue (a bounded queue: what does not
 fit is dropped and counted, never waited for); one thread of its own does the logging. A
 camera frame every `frame_every` steps, shrunk to at most 64 px; per actor only the last
 `keep_episodes` episodes stay visible (older ones are hidden: a click on the legend shows
@@ -49,6 +50,8 @@ UNKNOWN = (150, 150, 150)
 class RerunLimits:
     """What the live view may cost."""
 
+    reward_every: int = 2
+    """Log a reward point every this many steps (and every episode's first and last): the curve's resolution."""
     frame_every: int = 10
     """Log an actor's camera frame every this many steps (0: never)."""
     keep_episodes: int = 10
@@ -59,7 +62,13 @@ class RerunLimits:
     """Steps waiting to be logged; beyond it they are dropped (counted), the server never waits."""
 
     def __post_init__(self) -> None:
-        if self.frame_every < 0 or self.keep_episodes < 1 or self.max_actors < 1 or self.max_queue < 1:
+        if (
+            self.reward_every < 1
+            or self.frame_every < 0
+            or self.keep_episodes < 1
+            or self.max_actors < 1
+            or self.max_queue < 1
+        ):
             raise ValueError(f"Rerun limits must be positive, got {self}")
 
 
@@ -112,9 +121,11 @@ class RewardLog:
 
     # -- called by the server: never blocks -------------------------------------------------
 
+    def wants_step(self, step: int, last: bool) -> bool:
+        return every_nth(step, last, self.limits.reward_every)
+
     def wants_frame(self, step: int, last: bool) -> bool:
-        every = self.limits.frame_every
-        return bool(every) and (step % every == 0 or last)
+        return bool(self.limits.frame_every) and every_nth(step, last, self.limits.frame_every)
 
     def steps(self, steps: list[Step]) -> None:
         self._offer(("steps", steps))
@@ -242,6 +253,11 @@ class RewardLog:
             self.recording.disconnect()
         except Exception as err:  # the viewer may be gone; closing must not fail the server's exit
             log.warning("closing the Rerun recording: %s", err)
+
+
+def every_nth(step: int, last: bool, every: int) -> bool:
+    """Decimation that keeps an episode's first (step 0) and last steps."""
+    return step % every == 0 or last
 
 
 def shrink(frame: np.ndarray, most: int = 64) -> np.ndarray:

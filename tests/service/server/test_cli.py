@@ -124,7 +124,7 @@ def test_main_with_tiny_settings_logs_the_live_view_to_a_rerun_file(tmp_path, en
         bus=BusConfig(listen=(endpoint,)),
         follow_models=False,
         rerun=f"save:{rrd}",
-        rerun_view=RerunLimits(frame_every=10, keep_episodes=1),
+        rerun_view=RerunLimits(reward_every=1, frame_every=10, keep_episodes=1),
         duration_s=6.0,
     )
     got = []
@@ -163,3 +163,9 @@ def test_main_with_tiny_settings_logs_the_live_view_to_a_rerun_file(tmp_path, en
     assert ("TimeSeries", "arm-1: reward per step, one line per episode", f"vlc/{kit.NS}/reward/arm-1") in views
     assert ("2D", f"arm-1: {kit.CAPTION}", f"vlc/{kit.NS}/camera/arm-1") in views
     assert {"TextDocument", "TextLog"} <= {v[0] for v in views}
+
+
+def test_the_view_decimates_but_keeps_every_episode_s_first_and_last_step():
+    from vlc_service.rerun_log import every_nth
+
+    assert [t for t in range(10) if every_nth(t, last=t == 7, every=3)] == [0, 3, 6, 7, 9]

@@ -296,12 +296,15 @@ class CriticServer:
             self._to_rerun(items, flags, scored)
 
     def _to_rerun(self, items: list[StepInput], flags: list[bool | None], scored: list) -> None:
-        wants = self.rerun.wants_frame
-        self.rerun.steps([
+        rerun = self.rerun
+        steps = [
             Step(item.actor_id, item.episode_id, item.step, item.caption, outcome.reward, item.last, flag,
-                 item.frame if wants(item.step, item.last) else None)
-            for item, flag, outcome in zip(items, flags, scored, strict=True) if isinstance(outcome, Scored)
-        ])  # fmt: skip
+                 item.frame if rerun.wants_frame(item.step, item.last) else None)
+            for item, flag, outcome in zip(items, flags, scored, strict=True)
+            if isinstance(outcome, Scored) and (rerun.wants_step(item.step, item.last) or flag)
+        ]  # fmt: skip
+        if steps:
+            rerun.steps(steps)
 
     def _send_loop(self) -> None:
         """Publishes answers in the order the worker produced them, while it scores the next batch."""
