@@ -23,6 +23,14 @@ def children_of(pid: int) -> list[int]:
     return found
 
 
+def interruptible():
+    """Ctrl-C reaches the child even when the tests run from a background shell job, whose
+    children inherit SIGINT ignored (POSIX), and Python then never raises KeyboardInterrupt."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_the_demo_runs_server_and_two_actors_and_reports(tmp_path):
     run = subprocess.run(DEMO + ["--steps", "60", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
@@ -36,6 +44,7 @@ def test_ctrl_c_stops_every_process_of_the_demo(tmp_path):
     demo = subprocess.Popen(
         DEMO + ["--steps", "100000", "--out", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
+        preexec_fn=interruptible,
     )  # fmt: skip
     deadline = time.monotonic() + 120
     while len(children_of(demo.pid)) < 3:  # the server and both actors

@@ -33,6 +33,14 @@ def arrays(root):
     return {r.id: data.load(r) for r in data}
 
 
+def interruptible():
+    """Ctrl-C reaches the child even when the tests run from a background shell job, whose
+    children inherit SIGINT ignored (POSIX), and Python then never raises KeyboardInterrupt."""
+    import signal
+
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def test_every_episode_is_labelled_by_its_own_outcome(tiny_dataset):
     data = Dataset(tiny_dataset)
     assert len(data) == 6 and data.tasks == ["drawer-open-v3", "reach-v3"]
@@ -165,7 +173,14 @@ def test_ctrl_c_keeps_finished_episodes_and_a_rerun_finishes(tmp_path):
     argv = [str(exe), "--tasks", "reach-v3", "--successes", "6", "--failures", "0", "--resolution", "24",
             "--workers", "2", "--out", str(out), "--no-progress"]  # fmt: skip
     # A new session, signalled as a whole: what Ctrl-C in a terminal does to the process group.
-    proc = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, start_new_session=True)
+    proc = subprocess.Popen(
+        argv,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+        start_new_session=True,
+        preexec_fn=interruptible,
+    )
     deadline = time.monotonic() + 120
     while time.monotonic() < deadline and not (out / "manifest.jsonl").exists():
         time.sleep(0.2)
