@@ -11,7 +11,7 @@ export MUJOCO_GL ?= egl
 install: $(STAMP)
 
 # Re-runs when the lock or a package definition changes; otherwise a no-op.
-$(STAMP): requirements.lock client/pyproject.toml service/pyproject.toml trainer/pyproject.toml scripts/install-system-deps.sh
+$(STAMP): requirements.lock client/pyproject.toml service/pyproject.toml trainer/pyproject.toml scripts/install-system-deps.sh scripts/apt-install.sh
 	scripts/install-system-deps.sh
 	@$(PYTHON) -c 'import sys; assert (3, 10) <= sys.version_info[:2] < (3, 14), "need Python 3.10-3.13 (metaworld), found " + sys.version' 
 	test -x $(PY) || $(PYTHON) -m venv $(VENV)

@@ -17,7 +17,9 @@ table, the events and the actors' success rate. It is re-sent when an actor or a
 appears (at most `max_actors` actors get views).
 
 Bounded cost: a reward point every `reward_every` steps (2: half the logging, the same curve
-to the eye), Zenoh's and the scorer's threads only enqueue (a bounded queue: what does not
+to the eye), gathered for `flush_s` and sent as one column per episode (a few calls a second
+instead of one per point: the viewer lags by that much, the server's interpreter is spared);
+Zenoh's and the scorer's threads only enqueue (a bounded queue: what does not
 fit is dropped and counted, never waited for); one thread of its own does the logging. A
 camera frame every `frame_every` steps, shrunk to at most 64 px; per actor only the last
 `keep_episodes` episodes stay visible (older ones are hidden: a click on the legend shows
@@ -59,7 +61,9 @@ class RerunLimits:
     max_actors: int = 8
     """Actors that get views in the blueprint (all are logged)."""
     max_queue: int = 8192
-    """Steps waiting to be logged; beyond it they are dropped (counted), the server never waits."""
+    """Batches of steps waiting to be logged; beyond it they are dropped (counted), the server never waits."""
+    flush_s: float = 0.5
+    """Reward points are gathered this long, then sent as one column per episode (fewer, larger log calls)."""
 
     def __post_init__(self) -> None:
         if (
@@ -68,6 +72,7 @@ class RerunLimits:
             or self.keep_episodes < 1
             or self.max_actors < 1
             or self.max_queue < 1
+            or not 0 <= self.flush_s <= 10
         ):
             raise ValueError(f"Rerun limits must be positive, got {self}")
 
@@ -145,41 +150,57 @@ class RewardLog:
     # -- the logging thread -----------------------------------------------------------------
 
     def _run(self) -> None:
+        pending: list[Step] = []  # steps gathered for the next flush
+        deadline = None  # when they must be sent
         while True:
-            kind, payload = self._queue.get()
-            if kind == "stop":
-                return
+            timeout = None if deadline is None else max(0.0, deadline - time.monotonic())
+            try:
+                kind, payload = self._queue.get(timeout=timeout)
+            except queue.Empty:
+                kind, payload = "flush", None
             try:
                 if kind == "steps":
-                    for step in payload:
-                        self._log_step(step)
-                elif kind == "health":
+                    pending.extend(payload)
+                    deadline = deadline or time.monotonic() + self.limits.flush_s
+                if pending and (kind != "steps" or time.monotonic() >= deadline):
+                    steps, pending, deadline = pending, [], None
+                    self._log_steps(steps)
+                if kind == "health":
                     self._log_health(*payload)
-                else:
+                elif kind == "event":
                     self._log_event(payload)
             except Exception:  # the view must never take the server down
                 log.exception("logging to Rerun failed")
+            if kind == "stop":
+                return
 
-    def _log_step(self, s: Step) -> None:
+    def _log_steps(self, steps: list[Step]) -> None:
+        """Bookkeeping and frames step by step; the reward points as one column per episode."""
         rr, rec, ns = self.rr, self.recording, self.namespace
-        view = self._actors.get(s.actor_id)
-        if view is None or view.caption != s.caption:
-            view = self._actors.setdefault(s.actor_id, ActorView())
-            view.caption = s.caption
-            self._send_blueprint()
-        path = f"vlc/{ns}/reward/{s.actor_id}/{s.episode_id}"
-        if s.episode_id not in view.succeeded:
-            self._new_episode(view, s.actor_id, s.episode_id)
-        if s.success:
-            view.succeeded[s.episode_id] = True
-        elif s.success is False and view.succeeded[s.episode_id] is None:
-            view.succeeded[s.episode_id] = False
-        rec.set_time("step", sequence=s.step)
-        rec.log(path, rr.Scalars(s.reward))
-        if s.frame is not None:
-            rec.log(f"vlc/{ns}/camera/{s.actor_id}", rr.Image(shrink(s.frame)))
-        if s.last:
-            self._style(s.actor_id, s.episode_id, view.succeeded[s.episode_id], latest=False)
+        points: dict[str, tuple[list[int], list[float]]] = {}
+        for s in steps:
+            view = self._actors.get(s.actor_id)
+            if view is None or view.caption != s.caption:
+                view = self._actors.setdefault(s.actor_id, ActorView())
+                view.caption = s.caption
+                self._send_blueprint()
+            if s.episode_id not in view.succeeded:
+                self._new_episode(view, s.actor_id, s.episode_id)
+            if s.success:
+                view.succeeded[s.episode_id] = True
+            elif s.success is False and view.succeeded[s.episode_id] is None:
+                view.succeeded[s.episode_id] = False
+            index, values = points.setdefault(f"vlc/{ns}/reward/{s.actor_id}/{s.episode_id}", ([], []))
+            index.append(s.step)
+            values.append(s.reward)
+            if s.frame is not None:
+                rec.set_time("step", sequence=s.step)
+                rec.log(f"vlc/{ns}/camera/{s.actor_id}", rr.Image(shrink(s.frame)))
+            if s.last:
+                self._style(s.actor_id, s.episode_id, view.succeeded[s.episode_id], latest=False)
+        for path, (index, values) in points.items():
+            rec.send_columns(path, indexes=[rr.TimeColumn("step", sequence=index)],
+                             columns=rr.Scalars.columns(scalars=values))  # fmt: skip
 
     def _new_episode(self, view: ActorView, actor_id: str, episode_id: str) -> None:
         if view.episodes:  # the previous latest is finished, whether or not its last step came
