@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from vlc_trainer.losses import contrastive_loss, ranking_loss, vlc_loss
+from vlc_trainer.losses import contrastive_loss, failure_rise_loss, ranking_loss, vlc_loss
 
 
 def test_contrastive_by_hand():
@@ -62,3 +62,16 @@ def test_gradients_flow_through_both_terms():
     scores = torch.randn(3, 5, 6, requires_grad=True)
     vlc_loss(scores, torch.tensor(2.0)).get("loss").backward()
     assert scores.grad is not None and scores.grad[:, :, :-1].abs().sum() > 0  # ranking reaches early steps
+
+
+def test_failure_rise_by_hand_and_off_by_default():
+    failures = torch.tensor([[[0.0, 1.0, 1.0, 3.0]], [[2.0, 1.0, 0.0, 0.0]]])  # (C=2, F=1, T=4)
+    assert failure_rise_loss(failures).item() == pytest.approx((1 + 0 + 2 + 0 + 0 + 0) / 6)
+    pair = torch.zeros(2, 3, 4)  # 2 captions, 2 successes, 1 failure
+    pair[:, 2] = failures[:, 0]
+    paper = vlc_loss(pair, 1.0)
+    assert paper["failure_rise"].item() == pytest.approx(0.5)
+    assert paper["loss"].item() == pytest.approx((paper["contrastive"] + 33 * paper["ranking"]).item())
+    with_term = vlc_loss(pair, 1.0, beta=2.0)
+    assert with_term["loss"].item() == pytest.approx(paper["loss"].item() + 2 * 0.5)
+    assert failure_rise_loss(torch.zeros(2, 0, 4)).item() == 0.0  # a batch without failures

@@ -8,6 +8,10 @@ and F failure videos follow as extra columns, so the score matrix is (C, C + F):
   for the C successes (a failure has no caption to pick).
 - ranking: mean over matched successes and steps of max(0, S_t - S_{t+1}): a successful
   video's score should not fall. Failures never enter it.
+- failure rise (not in the paper, off by default: beta = 0): mean over failures, captions and
+  steps of max(0, S_{t+1} - S_t): a failure's score should not climb under any caption. The
+  ranking term alone teaches "later = higher" even on failures (DESIGN.md); this is the
+  experiment of holding them flat.
 """
 
 from __future__ import annotations
@@ -33,15 +37,22 @@ def ranking_loss(matched: torch.Tensor) -> torch.Tensor:
     return F.relu(matched[:, :-1] - matched[:, 1:]).mean()  # () over C x (T - 1) pairs
 
 
-def vlc_loss(pair_scores: torch.Tensor, scale: torch.Tensor | float, alpha: float = ALPHA) -> dict[str, torch.Tensor]:
+def failure_rise_loss(failures: torch.Tensor) -> torch.Tensor:
+    """failures (C, F, T): prefix scores of the failures under every caption -> mean rise."""
+    if failures.shape[1] == 0:
+        return failures.sum()  # () zero, still on the graph
+    return F.relu(failures[..., 1:] - failures[..., :-1]).mean()  # () over C x F x (T - 1)
+
+
+def vlc_loss(
+    pair_scores: torch.Tensor, scale: torch.Tensor | float, alpha: float = ALPHA, beta: float = 0.0
+) -> dict[str, torch.Tensor]:
     """pair_scores (C, C + F, T) from `Critic.pairwise_scores` -> the loss and its parts."""
     C = pair_scores.shape[0]
     contrastive, video_to_text = contrastive_loss(pair_scores[:, :, -1], scale)  # final step
     idx = torch.arange(C, device=pair_scores.device)
     ranking = ranking_loss(pair_scores[idx, idx])  # (C, T): the diagonal, successes only
-    return {
-        "loss": contrastive + alpha * ranking,
-        "contrastive": contrastive,
-        "video_to_text": video_to_text,
-        "ranking": ranking,
-    }
+    rise = failure_rise_loss(pair_scores[:, C:])  # (C, F, T): the failure columns
+    loss = contrastive + alpha * ranking + (beta * rise if beta else 0.0)
+    return {"loss": loss, "contrastive": contrastive, "video_to_text": video_to_text, "ranking": ranking,
+            "failure_rise": rise}  # fmt: skip

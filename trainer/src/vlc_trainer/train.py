@@ -68,6 +68,8 @@ class Args:
     """Linear warm-up steps, then cosine decay to zero."""
     alpha: float = 33.0
     """Weight of the ranking term (paper: 33)."""
+    beta: float = 0.0
+    """Weight of a term not in the paper: a failure's score rising under any caption (0: the paper's loss)."""
     augment: bool = True
     """Per-clip crop and colour augmentation."""
     val_fraction: float = 0.1
@@ -243,7 +245,7 @@ def main(args: Args) -> dict[str, Any]:
             group["lr"] = args.lr * group["lr_scale"] * lr_at(step, args)
         batch = sampler.sample()
         pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)
-        losses = vlc_loss(pair_scores, scale, args.alpha)
+        losses = vlc_loss(pair_scores, scale, args.alpha, args.beta)
         optimizer.zero_grad(set_to_none=True)
         losses["loss"].backward()
         optimizer.step()

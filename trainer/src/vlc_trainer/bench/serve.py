@@ -18,7 +18,9 @@ Plus the latency at step 10 vs step 490 of a 500-step episode, the server's resi
 memory per live episode (RSS growth over many open episodes, from /proc), and what the live
 Rerun view costs: steps/s of --rerun-actors closed-loop actors against a server with
 `--rerun off`, `save:` (an .rrd in a temporary directory) and `serve` (no viewer attached),
-a fresh server per mode and repeat, the modes interleaved (--rerun-only runs just that part).
+a fresh server per mode and repeat, the modes interleaved (--rerun-only runs just that part),
+and the server's own CPU time per step in each mode (all its threads, from /proc: the cost
+itself, which the throughput of a shared 2-core machine shows only through its noise).
 """
 
 from __future__ import annotations
@@ -26,6 +28,7 @@ from __future__ import annotations
 import collections
 import dataclasses
 import json
+import os
 import pathlib
 import signal
 import statistics
@@ -244,6 +247,12 @@ def rss_bytes(pid: int) -> int:
     raise RuntimeError(f"no VmRSS for pid {pid}")
 
 
+def cpu_seconds(pid: int) -> float:
+    """User + system CPU time of a process, all its threads (Rerun's included), from /proc."""
+    fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+
+
 def pct(data: list[float], q: float) -> float:
     return float(np.percentile(np.asarray(data) * 1000, q))
 
@@ -269,6 +278,7 @@ def rerun_cost(bench: ServeBench, frames: np.ndarray) -> dict[str, Any]:
     import tempfile
 
     rates: dict[str, list[float]] = {mode: [] for mode in bench.rerun_modes}
+    cpu: dict[str, list[float]] = {mode: [] for mode in bench.rerun_modes}  # server CPU ms per step
     with tempfile.TemporaryDirectory(prefix="vlc-bench-rerun-") as tmp:
         for r in range(bench.repeats):
             for mode in bench.rerun_modes:
@@ -282,20 +292,30 @@ def rerun_cost(bench: ServeBench, frames: np.ndarray) -> dict[str, Any]:
                     pool = [SimActor(session, f"rr-{i}") for i in range(bench.rerun_actors)]
                     time.sleep(0.3)
                     run_actors(pool, frames, 20, f"warm-{mode}-{r}")
+                    before = cpu_seconds(server.pid)
                     rates[mode].append(run_actors(pool, frames, bench.steps, f"{mode}-{r}")[1])
+                    cpu[mode].append(1000 * (cpu_seconds(server.pid) - before) / (bench.steps * len(pool)))
                     for actor in pool:
                         actor.close()
                 finally:
                     session.close()
                     stop_server(server)
-                print(f"  rerun {mode}, repeat {r}: {rates[mode][-1]:.1f} steps/s", flush=True)
+                print(f"  rerun {mode}, repeat {r}: {rates[mode][-1]:.1f} steps/s, "
+                      f"server CPU {cpu[mode][-1]:.3f} ms/step", flush=True)  # fmt: skip
     medians = {mode: round(statistics.median(v), 1) for mode, v in rates.items()}
-    base = medians.get("off")
+    cpu_medians = {mode: round(statistics.median(v), 4) for mode, v in cpu.items()}
+    base, cpu_base = medians.get("off"), cpu_medians.get("off")
     return {
         "actors": bench.rerun_actors,
         "steps_per_s": medians,
         "all": {mode: [round(x, 1) for x in v] for mode, v in rates.items()},
         "cost_vs_off_pct": {m: round(100 * (1 - v / base), 1) for m, v in medians.items() if base and m != "off"},
+        # The server's own CPU time per step (all threads): the cost itself, far less noisy
+        # than throughput on a shared machine.
+        "server_cpu_ms_per_step": cpu_medians,
+        "cpu_cost_vs_off_pct": {
+            m: round(100 * (v / cpu_base - 1), 1) for m, v in cpu_medians.items() if cpu_base and m != "off"
+        },
     }
 
 
@@ -423,6 +443,9 @@ def print_rerun(rerun: dict[str, Any]) -> None:
     costs = ", ".join(f"{m} {v}%" for m, v in rerun["cost_vs_off_pct"].items())
     print(f"\nRerun view, {rerun['actors']} actors closed loop, steps/s (medians): {cells}; cost vs off: {costs} "
           "(goal <= 5%)")  # fmt: skip
+    cells = ", ".join(f"{m} {v}" for m, v in rerun["server_cpu_ms_per_step"].items())
+    costs = ", ".join(f"{m} +{v}%" for m, v in rerun["cpu_cost_vs_off_pct"].items())
+    print(f"Server CPU ms per step (medians, all its threads): {cells}; extra vs off: {costs}")
 
 
 def write_json(path: pathlib.Path | None, results: dict[str, Any]) -> None:
