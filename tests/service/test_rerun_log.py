@@ -21,6 +21,13 @@ def scalars_by_entity(path) -> dict[str, list[tuple[int, float]]]:
     return {entity: sorted(rows) for entity, rows in points.items()}
 
 
+def counted_sends(view: RewardLog) -> list[str]:
+    """The entity of every send_columns call the view makes from now on (the calls still go through)."""
+    calls, send = [], view.recording.send_columns
+    view.recording.send_columns = lambda path, **kw: (calls.append(path), send(path, **kw))
+    return calls
+
+
 def step(actor: str, episode: str, t: int, last: bool = False) -> Step:
     return Step(actor, episode, t, "reach the goal", reward=t / 10, last=last, success=None, frame=None)
 
@@ -28,9 +35,7 @@ def step(actor: str, episode: str, t: int, last: bool = False) -> Step:
 def test_points_offered_in_many_batches_are_sent_as_one_column_per_episode(tmp_path):
     rrd = tmp_path / "view.rrd"
     view = RewardLog(RerunTarget.parse(f"save:{rrd}"), namespace="t", limits=RerunLimits(flush_s=5.0))
-    calls = []
-    send = view.recording.send_columns
-    view.recording.send_columns = lambda path, **kw: (calls.append(path), send(path, **kw))
+    calls = counted_sends(view)
     for t in range(20):  # two actors, one batch per step, as the server offers them
         view.steps([step("arm-1", "ep-1", t, last=t == 19), step("arm-2", "ep-2", t)])
     view.close()  # within flush_s: the close sends what was gathered
@@ -44,9 +49,7 @@ def test_points_offered_in_many_batches_are_sent_as_one_column_per_episode(tmp_p
 def test_a_short_flush_interval_sends_while_the_episode_runs(tmp_path):
     rrd = tmp_path / "view.rrd"
     view = RewardLog(RerunTarget.parse(f"save:{rrd}"), namespace="t", limits=RerunLimits(flush_s=0.0))
-    calls = []
-    send = view.recording.send_columns
-    view.recording.send_columns = lambda path, **kw: (calls.append(path), send(path, **kw))
+    calls = counted_sends(view)
     frame = np.zeros((96, 96, 3), np.uint8)
     for t in range(3):
         view.steps([Step("arm-1", "ep-1", t, "reach the goal", 0.5, t == 2, t == 2 or None, frame)])

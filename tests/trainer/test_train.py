@@ -105,6 +105,12 @@ def test_loss_curves_to_rerun(tiny_dataset, tmp_path):
         args(tiny_dataset, tmp_path / "run", rerun="file.rrd")
 
 
+def test_a_negative_beta_is_refused_before_any_work(tiny_dataset, tmp_path):
+    with pytest.raises(ValueError, match="--beta must be >= 0"):
+        args(tiny_dataset, tmp_path / "run", beta=-1.0)
+    assert not (tmp_path / "run").exists()
+
+
 def test_publish_hands_each_selected_checkpoint_to_a_following_server(tiny_dataset, tmp_path, endpoint, sessions, kit):
     from vlc_client import keys
     from vlc_client.bus import BusConfig

@@ -53,6 +53,6 @@ def vlc_loss(
     idx = torch.arange(C, device=pair_scores.device)
     ranking = ranking_loss(pair_scores[idx, idx])  # (C, T): the diagonal, successes only
     rise = failure_rise_loss(pair_scores[:, C:])  # (C, F, T): the failure columns
-    loss = contrastive + alpha * ranking + (beta * rise if beta else 0.0)
+    loss = contrastive + alpha * ranking + beta * rise
     return {"loss": loss, "contrastive": contrastive, "video_to_text": video_to_text, "ranking": ranking,
             "failure_rise": rise}  # fmt: skip

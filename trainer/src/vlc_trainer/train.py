@@ -103,6 +103,8 @@ class Args:
             raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
         if self.publishing.publish_hold_s < 0 and self.publishing.publish_hold_s != -1:
             raise ValueError(f"--publish-hold-s must be >= 0 or -1, got {self.publishing.publish_hold_s}")
+        if self.beta < 0:
+            raise ValueError(f"--beta must be >= 0, got {self.beta}")
         if self.text_lr_scale <= 0:
             raise ValueError(f"--text-lr-scale must be > 0, got {self.text_lr_scale}")
         if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):

@@ -19,8 +19,8 @@ memory per live episode (RSS growth over many open episodes, from /proc), and wh
 Rerun view costs: steps/s of --rerun-actors closed-loop actors against a server with
 `--rerun off`, `save:` (an .rrd in a temporary directory) and `serve` (no viewer attached),
 a fresh server per mode and repeat, the modes interleaved (--rerun-only runs just that part),
-and the server's own CPU time per step in each mode (all its threads, from /proc: the cost
-itself, which the throughput of a shared 2-core machine shows only through its noise).
+and the server's own CPU time per step in each mode (all its threads, from /proc: what the
+view costs the server, which its throughput on two shared cores can hide).
 """
 
 from __future__ import annotations
@@ -310,8 +310,8 @@ def rerun_cost(bench: ServeBench, frames: np.ndarray) -> dict[str, Any]:
         "steps_per_s": medians,
         "all": {mode: [round(x, 1) for x in v] for mode, v in rates.items()},
         "cost_vs_off_pct": {m: round(100 * (1 - v / base), 1) for m, v in medians.items() if base and m != "off"},
-        # The server's own CPU time per step (all threads): the cost itself, far less noisy
-        # than throughput on a shared machine.
+        # The server's own CPU time per step (all threads): what the view costs it, even where
+        # idle cores keep the throughput up.
         "server_cpu_ms_per_step": cpu_medians,
         "cpu_cost_vs_off_pct": {
             m: round(100 * (v / cpu_base - 1), 1) for m, v in cpu_medians.items() if cpu_base and m != "off"
@@ -444,7 +444,7 @@ def print_rerun(rerun: dict[str, Any]) -> None:
     print(f"\nRerun view, {rerun['actors']} actors closed loop, steps/s (medians): {cells}; cost vs off: {costs} "
           "(goal <= 5%)")  # fmt: skip
     cells = ", ".join(f"{m} {v}" for m, v in rerun["server_cpu_ms_per_step"].items())
-    costs = ", ".join(f"{m} +{v}%" for m, v in rerun["cpu_cost_vs_off_pct"].items())
+    costs = ", ".join(f"{m} {v:+}%" for m, v in rerun["cpu_cost_vs_off_pct"].items())
     print(f"Server CPU ms per step (medians, all its threads): {cells}; extra vs off: {costs}")
 
 
