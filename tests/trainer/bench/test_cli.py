@@ -57,8 +57,7 @@ def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     assert all(r["bus_steps_per_s"] > 0 and r["floor_p50_ms"] > 0 for r in results["rows"])
     rerun = results["rerun"]  # the live view's cost: a fresh server per --rerun mode
     assert set(rerun["steps_per_s"]) == {"off", "save", "serve"} and set(rerun["cost_vs_off_pct"]) == {"save", "serve"}
-    cpu = rerun["server_cpu_ms_per_step"].values()  # in clock ticks (10 ms): 10 tiny steps may read 0
-    assert all(v >= 0 for v in cpu) and sum(cpu) > 0
+    assert all(v > 0 for v in rerun["server_cpu_ms_per_step"].values())  # the server did work in every mode
     assert set(rerun["cpu_cost_vs_off_pct"]) == {"save", "serve"}
     assert "Rerun view, 2 actors closed loop" in done.stdout and "Server CPU ms per step" in done.stdout
     # The same with the actors in processes of their own.

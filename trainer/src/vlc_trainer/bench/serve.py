@@ -28,7 +28,6 @@ from __future__ import annotations
 import collections
 import dataclasses
 import json
-import os
 import pathlib
 import signal
 import statistics
@@ -248,9 +247,17 @@ def rss_bytes(pid: int) -> int:
 
 
 def cpu_seconds(pid: int) -> float:
-    """User + system CPU time of a process, all its threads (Rerun's included), from /proc."""
-    fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime
+    """CPU time of a process's live threads (Rerun's included), to the nanosecond, from /proc.
+
+    Per-thread schedstat rather than /proc/PID/stat, whose 10 ms ticks read 0 over a short run.
+    """
+    total = 0
+    for task in pathlib.Path(f"/proc/{pid}/task").iterdir():
+        try:
+            total += int((task / "schedstat").read_text().split()[0])  # ns on the CPU
+        except (FileNotFoundError, ProcessLookupError):  # the thread ended meanwhile
+            pass
+    return total / 1e9
 
 
 def pct(data: list[float], q: float) -> float:
