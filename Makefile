@@ -73,15 +73,21 @@ serve: install
 
 # The shipped checkpoints, from scratch (CPU-sized recipe; BENCHMARKS.md has the time of each step).
 # models/vlc-mw50: all 50 tasks, for serving. models/vlc-mw40: MW10 held out, for the held-out figures.
+# The two trainings run side by side on one core each: about 25% less wall time than one after another
+# on two threads each (BENCHMARKS.md). MW50 shows its progress bar; MW40 writes runs/train-mw40.log.
 TRAIN_DATA ?= data/mw50-train
 EVAL_DATA ?= data/mw50-eval
 TRAIN_STEPS ?= 5000
 BIN := $(VENV)/bin
+TRAIN := $(BIN)/vlc-train --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1
 model: install
 	$(BIN)/vlc-datagen --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
 	$(BIN)/vlc-datagen --tasks mw50 --scenes 4 --successes 4 --failures 20 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
+	@mkdir -p runs && echo "make model: training MW40 in the background (tail -f runs/train-mw40.log) beside MW50"
+	$(TRAIN) --tasks mw40 --out runs/train-mw40 > runs/train-mw40.log 2>&1 & mw40=$$!; \
+	  $(TRAIN) --tasks mw50 --out runs/train-mw50 || { kill $$mw40; exit 1; }; \
+	  wait $$mw40 || { echo "make model: the MW40 training failed: runs/train-mw40.log"; exit 1; }
 	for set in mw50 mw40; do \
-	  $(BIN)/vlc-train --data $(TRAIN_DATA) --tasks $$set --steps $(TRAIN_STEPS) --out runs/train-$$set || exit 1; \
 	  mkdir -p models/vlc-$$set && cp runs/train-$$set/best/config.json runs/train-$$set/best/model.safetensors models/vlc-$$set/; \
 	  $(BIN)/vlc-eval --checkpoint models/vlc-$$set --data $(EVAL_DATA) --tasks $$set --out models/vlc-$$set --name eval-$$set || exit 1; \
 	done
