@@ -6,6 +6,7 @@ import numpy as np
 import pytest
 
 from vlc_trainer.data import Dataset, DatasetError, read_episode
+from vlc_trainer.datagen.cli import plan
 
 
 def rewrite_line(root, number, **changes):
@@ -35,6 +36,15 @@ def test_reader_api(tiny_dataset):
     assert data.select(policies=["expert-stopped"], success=True) == []
     with pytest.raises(KeyError, match="no episode 'nope'"):
         data["nope"]
+
+
+def test_records_come_in_plan_order_whatever_order_workers_finished_in(tiny_dataset, dataset_copy, tiny_args):
+    planned = [job.episode_id for job in plan(tiny_args(tiny_dataset))]
+    assert [r.id for r in Dataset(tiny_dataset)] == planned
+    path = dataset_copy / "manifest.jsonl"
+    lines = path.read_text().splitlines()
+    path.write_text("\n".join(lines[::-1]) + "\n")  # as if the last episode had finished first
+    assert [r.id for r in Dataset(dataset_copy)] == planned
 
 
 def test_corrupted_episode_file_is_named(dataset_copy):

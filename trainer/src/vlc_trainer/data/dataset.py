@@ -67,6 +67,11 @@ def read_manifest(root: pathlib.Path, drop_torn_tail: bool = False) -> list[Epis
     return list(records.values())
 
 
+def generation_order(record: EpisodeRecord) -> tuple[str, int, int, str]:
+    """vlc-datagen's plan order (`datagen.cli.plan`): task, scene, episode id."""
+    return (record.task, record.scene_mt1_seed, record.scene_index, record.id)
+
+
 class Dataset:
     """Read access to a dataset directory, as the trainer and evaluation use it.
 
@@ -78,7 +83,9 @@ class Dataset:
     def __init__(self, root: str | os.PathLike[str]) -> None:
         self.root = pathlib.Path(root)
         self.info = read_info(self.root)
-        self.records = read_manifest(self.root)
+        # The manifest lists episodes as workers finished them; reading them in the order they
+        # were planned makes training on a dataset independent of how many workers made it.
+        self.records = sorted(read_manifest(self.root), key=generation_order)
         self._by_id = {r.id: r for r in self.records}
 
     def __len__(self) -> int:

@@ -120,6 +120,7 @@ def plan(args: Args) -> list[Job]:
                 number = i % args.scenes if args.scenes else i * len(KINDS) + kind
                 seed = worker.episode_seed(args.seed, task, policy.name, i)
                 jobs.append(Job(task, policy, i, Scene.numbered(task, args.seed, number), seed))
+    # The order a Dataset reads its records in (data.dataset.generation_order).
     return sorted(jobs, key=lambda j: (j.task, j.scene.mt1_seed, j.scene.index, j.episode_id))
 
 
