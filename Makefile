@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install install-browser screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model clean
+.PHONY: install install-browser screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model model-cards clean
 
 install: $(STAMP)
 
@@ -92,9 +92,26 @@ model: install
 	  $(BIN)/vlc-eval --checkpoint models/vlc-$$set --data $(EVAL_DATA) --tasks $$set --out models/vlc-$$set --name eval-$$set || exit 1; \
 	done
 	$(BIN)/vlc-eval --checkpoint models/vlc-mw40 --data $(EVAL_DATA) --tasks mw10 --out models/vlc-mw40 --name eval-mw10
+	$(MAKE) --no-print-directory model-cards
+
+# The model cards from the checkpoints, evaluations and runs above (models/notes-*.md: the remarks).
+model-cards: install
 	for set in mw50 mw40; do \
-	  $(PY) -m vlc_trainer.model_card models/vlc-$$set --run runs/train-$$set --recipe "make model" --notes models/notes-$$set.md; \
+	  recipe=$$(sed "s/SET/$$set/g" <<< "$$MODEL_RECIPE"); \
+	  [ $$set = mw40 ] && recipe+=$$'\n'"$$MW10_RECIPE"; \
+	  $(PY) -m vlc_trainer.model_card models/vlc-$$set --run runs/train-$$set --recipe "$$recipe" --notes models/notes-$$set.md; \
 	done
+
+# What the model cards quote as their recipe (SET: mw50 or mw40).
+define MODEL_RECIPE
+# make model runs all of this, the two trainings side by side (BENCHMARKS.md: its time here)
+vlc-datagen --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
+vlc-datagen --tasks mw50 --scenes 4 --successes 4 --failures 20 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
+vlc-train --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1 --tasks SET --out runs/train-SET
+vlc-eval --checkpoint models/vlc-SET --data $(EVAL_DATA) --tasks SET --out models/vlc-SET --name eval-SET
+endef
+MW10_RECIPE := vlc-eval --checkpoint models/vlc-mw40 --data $(EVAL_DATA) --tasks mw10 --out models/vlc-mw40 --name eval-mw10
+export MODEL_RECIPE MW10_RECIPE
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache
