@@ -79,19 +79,24 @@ TRAIN_DATA ?= data/mw50-train
 EVAL_DATA ?= data/mw50-eval
 TRAIN_STEPS ?= 5000
 BIN := $(VENV)/bin
-TRAIN := $(BIN)/vlc-train --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1
+# One definition of each command's arguments, for make model and the recipe the cards quote.
+TRAIN_DATAGEN := --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
+EVAL_DATAGEN := --tasks mw50 --scenes 4 --successes 4 --failures 20 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
+TRAIN_ARGS := --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1
+eval_args = --checkpoint models/vlc-$(1) --data $(EVAL_DATA) --tasks $(2) --out models/vlc-$(1) --name eval-$(2)
+TRAIN := $(BIN)/vlc-train $(TRAIN_ARGS)
 model: install
-	$(BIN)/vlc-datagen --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
-	$(BIN)/vlc-datagen --tasks mw50 --scenes 4 --successes 4 --failures 20 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
+	$(BIN)/vlc-datagen $(TRAIN_DATAGEN)
+	$(BIN)/vlc-datagen $(EVAL_DATAGEN)
 	@mkdir -p runs && echo "make model: training MW40 in the background (tail -f runs/train-mw40.log) beside MW50"
 	$(TRAIN) --tasks mw40 --out runs/train-mw40 > runs/train-mw40.log 2>&1 & mw40=$$!; \
 	  $(TRAIN) --tasks mw50 --out runs/train-mw50 || { kill $$mw40; exit 1; }; \
 	  wait $$mw40 || { echo "make model: the MW40 training failed: runs/train-mw40.log"; exit 1; }
 	for set in mw50 mw40; do \
 	  mkdir -p models/vlc-$$set && cp runs/train-$$set/best/config.json runs/train-$$set/best/model.safetensors models/vlc-$$set/; \
-	  $(BIN)/vlc-eval --checkpoint models/vlc-$$set --data $(EVAL_DATA) --tasks $$set --out models/vlc-$$set --name eval-$$set || exit 1; \
+	  $(BIN)/vlc-eval $(call eval_args,$$set,$$set) || exit 1; \
 	done
-	$(BIN)/vlc-eval --checkpoint models/vlc-mw40 --data $(EVAL_DATA) --tasks mw10 --out models/vlc-mw40 --name eval-mw10
+	$(BIN)/vlc-eval $(call eval_args,mw40,mw10)
 	$(MAKE) --no-print-directory model-cards
 
 # The model cards from the checkpoints, evaluations and runs above (models/notes-*.md: the remarks).
@@ -105,12 +110,12 @@ model-cards: install
 # What the model cards quote as their recipe (SET: mw50 or mw40).
 define MODEL_RECIPE
 # make model runs all of this, the two trainings side by side (BENCHMARKS.md: its time here)
-vlc-datagen --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
-vlc-datagen --tasks mw50 --scenes 4 --successes 4 --failures 20 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
-vlc-train --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1 --tasks SET --out runs/train-SET
-vlc-eval --checkpoint models/vlc-SET --data $(EVAL_DATA) --tasks SET --out models/vlc-SET --name eval-SET
+vlc-datagen $(TRAIN_DATAGEN)
+vlc-datagen $(EVAL_DATAGEN)
+vlc-train $(TRAIN_ARGS) --tasks SET --out runs/train-SET
+vlc-eval $(call eval_args,SET,SET)
 endef
-MW10_RECIPE := vlc-eval --checkpoint models/vlc-mw40 --data $(EVAL_DATA) --tasks mw10 --out models/vlc-mw40 --name eval-mw10
+MW10_RECIPE := vlc-eval $(call eval_args,mw40,mw10)
 export MODEL_RECIPE MW10_RECIPE
 
 clean:
