@@ -2,7 +2,7 @@
 
 Starts vlc-server with the shipped model (rewards to runs/demo.rrd) and two SAC actors on two
 Meta-World tasks, all separate processes talking only over a Zenoh bus on loopback; then
-prints what happened and how to look at it. Ctrl-C stops everything (policies are saved).
+prints what happened and how to look at it. Ctrl-C or SIGTERM stops everything (policies are saved).
 """
 
 from __future__ import annotations
@@ -18,6 +18,7 @@ import sys
 import time
 
 from vlc_client.bus import free_loopback_endpoint  # noqa: E402
+from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
 
 BIN = pathlib.Path(sys.executable).parent
 
@@ -54,6 +55,7 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=1500, help="environment steps per actor")
     parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs"), help="where runs/demo.rrd goes")
     args = parser.parse_args()
+    stop_once_on_sigterm_or_ctrl_c()  # a second Ctrl-C, or a stop from outside, cannot cut the clean-up short
     tasks = args.tasks.split(",")
     args.out.mkdir(parents=True, exist_ok=True)
     rrd = args.out / "demo.rrd"

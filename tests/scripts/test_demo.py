@@ -7,6 +7,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 DEMO = [sys.executable, str(pathlib.Path(__file__).parents[2] / "scripts" / "demo.py")]
 
 
@@ -40,7 +42,8 @@ def test_the_demo_runs_server_and_two_actors_and_reports(tmp_path):
     assert (tmp_path / "demo-reach-v3.rrd").stat().st_size > 0
 
 
-def test_ctrl_c_stops_every_process_of_the_demo(tmp_path):
+@pytest.mark.parametrize("stop", ["ctrl-c", "sigterm"])
+def test_ctrl_c_or_sigterm_stops_every_process_of_the_demo_and_the_policies_are_saved(tmp_path, stop):
     demo = subprocess.Popen(
         DEMO + ["--steps", "100000", "--out", str(tmp_path)],
         stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, start_new_session=True,
@@ -51,8 +54,16 @@ def test_ctrl_c_stops_every_process_of_the_demo(tmp_path):
         assert time.monotonic() < deadline and demo.poll() is None
         time.sleep(0.5)
     kids = children_of(demo.pid)
-    time.sleep(3)
-    os.killpg(demo.pid, signal.SIGINT)  # what a terminal's Ctrl-C does
+    metrics = [tmp_path / f"demo-{task}" / "metrics.jsonl" for task in ("reach-v3", "button-press-topdown-v3")]
+    while not all(m.exists() and "return" in m.read_text() for m in metrics):  # both actors are learning
+        assert time.monotonic() < deadline + 60 and demo.poll() is None
+        time.sleep(0.5)
+    if stop == "ctrl-c":
+        os.killpg(demo.pid, signal.SIGINT)  # what a terminal's Ctrl-C does: every process gets it
+    else:
+        demo.send_signal(signal.SIGTERM)  # kill, a supervisor: the demo alone gets it and stops the rest
     out, _ = demo.communicate(timeout=60)
     assert demo.returncode == 130 and "interrupted" in out, out[-3000:]
     assert not [k for k in kids if pathlib.Path(f"/proc/{k}").exists()]
+    assert (tmp_path / "demo-reach-v3" / "policy.json").exists()
+    assert (tmp_path / "demo-button-press-topdown-v3" / "policy.json").exists()

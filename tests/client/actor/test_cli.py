@@ -111,6 +111,23 @@ def test_the_server_killed_mid_run_stops_the_actor_within_seconds(tmp_path, endp
     assert (tmp_path / "a" / "policy.safetensors").exists()  # nothing lost
 
 
+def test_sigterm_stops_the_actor_like_ctrl_c_and_saves_its_policy(tmp_path):
+    actor = subprocess.Popen(
+        ACTOR + TINY_RUN[:2] + ["--total-steps", "100000", "--max-episode-steps", "50", "--reward", "sparse",
+                                "--out", str(tmp_path / "a")],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    try:
+        wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)
+        actor.send_signal(signal.SIGTERM)  # how make demo, vlc-bench rl, docker stop end it
+        _, err = actor.communicate(timeout=30)
+    finally:
+        actor.kill()
+    assert actor.returncode == 130 and "interrupted (policy saved)" in err
+    assert (tmp_path / "a" / "policy.safetensors").exists()
+    assert json.loads((tmp_path / "a" / "policy.json").read_text())["steps"] >= 50
+
+
 def test_a_transition_is_never_trained_on_before_its_reward_is_in():
     import numpy as np
 

@@ -31,6 +31,7 @@ from vlc_client.actor.sac import SAC, ReplayBuffer, SACConfig
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from vlc_client.rerun_sink import RerunTarget, open_recording
 from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
+from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
 
 # What losing the critic looks like from here: nobody alive, or nobody answering in time.
 LOST = (NoServerError, RewardTimeout, concurrent.futures.TimeoutError)
@@ -322,6 +323,7 @@ def _jsonable(args: Args) -> dict:
 
 
 def cli() -> None:
+    stop_once_on_sigterm_or_ctrl_c()  # a supervisor's stop saves the policy too
     try:
         main(tyro.cli(Args, description=__doc__))
     except (ValueError, NoServerError, RewardTimeout, CriticError) as err:

@@ -9,8 +9,11 @@ vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (
 
 from __future__ import annotations
 
+import sys
+
 import tyro
 
+from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
 from vlc_trainer.bench.actor import ActorBench
 from vlc_trainer.bench.actor import run as run_actor
 from vlc_trainer.bench.datagen import DatagenBench
@@ -35,9 +38,14 @@ def cli() -> None:
     config = tyro.extras.subcommand_cli_from_dict(
         {name: cls for name, (cls, _) in BENCHES.items()}, description=__doc__
     )
-    for cls, run in BENCHES.values():
-        if isinstance(config, cls):
-            run(config)
+    stop_once_on_sigterm_or_ctrl_c()  # a bench stopped by `kill` still stops its servers and actors
+    try:
+        for cls, run in BENCHES.values():
+            if isinstance(config, cls):
+                run(config)
+    except KeyboardInterrupt:
+        print("vlc-bench: interrupted", file=sys.stderr)
+        raise SystemExit(130) from None
 
 
 if __name__ == "__main__":

@@ -127,8 +127,16 @@ def run(bench: RLBench) -> dict[str, Any]:
                     print(f"  done {job[0]} / {job[1]} / seed {job[2]}: exit {process.returncode} "
                           f"({time.monotonic() - started:.0f} s)", flush=True)  # fmt: skip
     finally:
-        for _, process, _ in running:
-            process.send_signal(signal.SIGINT)
+        for _, process, _ in running:  # SIGTERM, not SIGINT: a background job's children ignore SIGINT
+            process.send_signal(signal.SIGTERM)
+        for job, process, log in running:
+            try:
+                process.wait(timeout=30)  # the actor saves its policy on the way out
+            except subprocess.TimeoutExpired:
+                process.kill()
+                process.wait()
+            log.close()
+            print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: it starts over next time)", flush=True)
         if server is not None:
             server.terminate()
             server.wait(timeout=30)

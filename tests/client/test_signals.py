@@ -1,0 +1,40 @@
+"""The first SIGTERM or Ctrl-C stops a process like Ctrl-C; the ones after it cannot cut its clean-up short."""
+
+import os
+import signal
+
+import pytest
+
+from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
+
+
+@pytest.fixture
+def restored_handlers():
+    saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+    yield
+    for sig, handler in saved.items():
+        signal.signal(sig, handler)
+
+
+def test_first_sigterm_raises_keyboard_interrupt_and_later_signals_are_ignored(restored_handlers):
+    stop_once_on_sigterm_or_ctrl_c()
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGTERM)
+    os.kill(os.getpid(), signal.SIGTERM)  # during the clean-up: no second interrupt
+    os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN and signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+
+
+def test_ctrl_c_first_also_stops_once(restored_handlers):
+    stop_once_on_sigterm_or_ctrl_c()
+    with pytest.raises(KeyboardInterrupt):
+        os.kill(os.getpid(), signal.SIGINT)
+    os.kill(os.getpid(), signal.SIGTERM)  # the parent's stop that follows a Ctrl-C
+    assert signal.getsignal(signal.SIGTERM) is signal.SIG_IGN
+
+
+def test_an_ignored_sigint_stays_ignored(restored_handlers):
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # how a non-interactive shell starts a background job
+    stop_once_on_sigterm_or_ctrl_c()
+    os.kill(os.getpid(), signal.SIGINT)
+    assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and callable(signal.getsignal(signal.SIGTERM))
