@@ -10,7 +10,10 @@ from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
 
 @pytest.fixture
 def restored_handlers():
+    """Python's own Ctrl-C handler to start from, as in a foreground process (tests started by a
+    background job inherit SIGINT ignored), and the test runner's handlers back afterwards."""
     saved = {sig: signal.getsignal(sig) for sig in (signal.SIGTERM, signal.SIGINT)}
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     yield
     for sig, handler in saved.items():
         signal.signal(sig, handler)
