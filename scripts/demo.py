@@ -12,13 +12,12 @@ import json
 import os
 import pathlib
 import shutil
-import signal
 import subprocess
 import sys
 import time
 
 from vlc_client.bus import free_loopback_endpoint  # noqa: E402
-from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
+from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c, stop_processes
 
 BIN = pathlib.Path(sys.executable).parent
 
@@ -117,14 +116,7 @@ def main() -> None:
         print("\ndemo: interrupted; stopping every process", flush=True)
         codes, final = None, None
     finally:
-        for child in reversed(children):
-            if child.poll() is None:
-                child.send_signal(signal.SIGTERM)
-        for child in children:
-            try:
-                child.wait(timeout=20)
-            except subprocess.TimeoutExpired:
-                child.kill()
+        stop_processes(reversed(children), timeout=20)  # the actors first
     if codes is None:
         raise SystemExit(130)
     print(f"\ndemo: done in {time.monotonic() - started:.0f} s")

@@ -41,3 +41,26 @@ def test_an_ignored_sigint_stays_ignored(restored_handlers):
     stop_once_on_sigterm_or_ctrl_c()
     os.kill(os.getpid(), signal.SIGINT)
     assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN and callable(signal.getsignal(signal.SIGTERM))
+
+
+def test_stop_processes_lets_children_save_and_kills_the_ones_that_do_not_stop(tmp_path):
+    import subprocess
+    import sys
+    import time
+
+    from vlc_client.signals import stop_processes
+
+    saves = ("import signal, sys, time, pathlib\n"
+             "signal.signal(signal.SIGTERM, lambda *_: (pathlib.Path(sys.argv[1]).write_text('saved'), sys.exit(0)))\n"
+             "print('up', flush=True); time.sleep(60)")  # fmt: skip
+    stuck = (
+        "import signal, time; signal.signal(signal.SIGTERM, signal.SIG_IGN); print('up', flush=True); time.sleep(60)"
+    )
+    children = [subprocess.Popen([sys.executable, "-c", code, str(tmp_path / "saved")], stdout=subprocess.PIPE, text=True)
+                for code in (saves, stuck)]  # fmt: skip
+    for child in children:
+        assert child.stdout.readline() == "up\n"  # handlers are in place
+    started = time.monotonic()
+    stop_processes(children, timeout=2)
+    assert children[0].returncode == 0 and (tmp_path / "saved").read_text() == "saved"
+    assert children[1].returncode == -9 and time.monotonic() - started < 10

@@ -6,11 +6,15 @@ its policy and a parent would leave its children behind. Ctrl-C often arrives to
 supervisor's SIGTERM (the terminal signals the whole process group, the parent then stops its
 children), and a second KeyboardInterrupt raised inside the first one's clean-up would cut the
 saving short. So the first of either signal stops the process, and later ones are ignored.
+A parent stops its children with `stop_processes`: SIGTERM, time to save, then SIGKILL.
 """
 
 from __future__ import annotations
 
 import signal
+import subprocess
+import time
+from collections.abc import Iterable
 
 
 def stop_once_on_sigterm_or_ctrl_c() -> None:
@@ -30,3 +34,19 @@ def stop_once_on_sigterm_or_ctrl_c() -> None:
 
     for sig in handled:
         signal.signal(sig, stop)
+
+
+def stop_processes(processes: Iterable[subprocess.Popen], timeout: float = 30.0) -> None:
+    """SIGTERM to each process still running, then wait for all (they save on the way out);
+    whatever still runs `timeout` seconds later is killed."""
+    processes = list(processes)
+    for process in processes:
+        if process.poll() is None:
+            process.send_signal(signal.SIGTERM)
+    deadline = time.monotonic() + timeout
+    for process in processes:
+        try:
+            process.wait(timeout=max(0.0, deadline - time.monotonic()))
+        except subprocess.TimeoutExpired:
+            process.kill()
+            process.wait()

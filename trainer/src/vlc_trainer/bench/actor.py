@@ -18,6 +18,7 @@ import time
 from typing import Any
 
 from vlc_client.bus import free_loopback_endpoint
+from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
 from vlc_trainer.bench.serve import write_json
 
@@ -113,8 +114,7 @@ def run(bench: ActorBench) -> dict[str, Any]:
             agent.update(buffer.sample(256))
         results["sac_update_ms"] = round((time.perf_counter() - started) / 50 * 1000, 2)
     finally:
-        server.terminate()
-        server.wait(timeout=30)
+        stop_processes([server])
     print_table(results)
     write_json(bench.json_out, results)
     return results

@@ -17,7 +17,6 @@ import json
 import os
 import pathlib
 import shutil
-import signal
 import statistics
 import subprocess
 import sys
@@ -25,6 +24,7 @@ import time
 from typing import Any
 
 from vlc_client.bus import free_loopback_endpoint
+from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
 
 
@@ -127,19 +127,12 @@ def run(bench: RLBench) -> dict[str, Any]:
                     print(f"  done {job[0]} / {job[1]} / seed {job[2]}: exit {process.returncode} "
                           f"({time.monotonic() - started:.0f} s)", flush=True)  # fmt: skip
     finally:
-        for _, process, _ in running:  # SIGTERM, not SIGINT: a background job's children ignore SIGINT
-            process.send_signal(signal.SIGTERM)
-        for job, process, log in running:
-            try:
-                process.wait(timeout=30)  # the actor saves its policy on the way out
-            except subprocess.TimeoutExpired:
-                process.kill()
-                process.wait()
+        stop_processes(process for _, process, _ in running)  # the actors save their policies
+        for job, _, log in running:
             log.close()
             print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: it starts over next time)", flush=True)
         if server is not None:
-            server.terminate()
-            server.wait(timeout=30)
+            stop_processes([server])
     return report(bench, failed, round(time.monotonic() - started))
 
 

@@ -29,7 +29,6 @@ import collections
 import dataclasses
 import json
 import pathlib
-import signal
 import statistics
 import subprocess
 import sys
@@ -45,6 +44,7 @@ from vlc_client import keys
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.proto import Status
 from vlc_client.reward_client import RewardClient
+from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
 from vlc_service.model.critic import window
 from vlc_service.streaming import LoadedModel, StepInput, StreamingScorer
@@ -272,14 +272,6 @@ def start_server(bench: ServeBench, endpoint: str, rerun: str = "off") -> subpro
     return subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
 
 
-def stop_server(server: subprocess.Popen) -> None:
-    server.send_signal(signal.SIGTERM)
-    try:
-        server.wait(timeout=20)
-    except subprocess.TimeoutExpired:
-        server.kill()
-
-
 def rerun_cost(bench: ServeBench, frames: np.ndarray) -> dict[str, Any]:
     """Closed-loop steps/s of --rerun-actors actors per --rerun mode: medians, and the cost vs off."""
     import tempfile
@@ -306,7 +298,7 @@ def rerun_cost(bench: ServeBench, frames: np.ndarray) -> dict[str, Any]:
                         actor.close()
                 finally:
                     session.close()
-                    stop_server(server)
+                    stop_processes([server], timeout=20)
                 print(f"  rerun {mode}, repeat {r}: {rates[mode][-1]:.1f} steps/s, "
                       f"server CPU {cpu[mode][-1]:.3f} ms/step", flush=True)  # fmt: skip
     medians = {mode: round(statistics.median(v), 1) for mode, v in rates.items()}
@@ -435,7 +427,7 @@ def run(bench: ServeBench) -> dict[str, Any]:
             workers.close()
     finally:
         session.close()
-        stop_server(server)
+        stop_processes([server], timeout=20)
     if bench.rerun_modes:
         results["rerun"] = rerun_cost(bench, frames)
     print_table(results)
