@@ -143,3 +143,12 @@ def test_rl_bench_stopped_with_sigterm_stops_its_actors_and_lets_them_save(tmp_p
         bench.kill()
     assert bench.returncode == 130 and "stopped reach-v3 / sparse / seed 0" in out, err
     assert json.loads((tmp_path / "rl" / "reach-v3-sparse-0" / "policy.json").read_text())["steps"] >= 20
+
+
+def test_rl_bench_answers_bad_settings_with_a_clear_error_before_running_anything(tmp_path):
+    exe = pathlib.Path(sys.executable).with_name("vlc-bench")
+    for bad, says in ((["--tasks", "rech-v3"], "did you mean"), (["--seeds", "0"], "must be >= 1"),
+                      (["--rewards", "bogus"], "bogus")):  # fmt: skip
+        done = subprocess.run([str(exe), "rl", *bad, "--out", str(tmp_path / "rl")], capture_output=True, text=True, timeout=60)  # fmt: skip
+        assert done.returncode == 2 and says in done.stderr, done.stderr
+    assert not (tmp_path / "rl").exists()

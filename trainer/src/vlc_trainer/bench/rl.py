@@ -21,10 +21,11 @@ import statistics
 import subprocess
 import sys
 import time
-from typing import Any
+from typing import Any, Literal
 
 from vlc_client.bus import free_loopback_endpoint
 from vlc_client.signals import stop_processes
+from vlc_client.sim.tasks import caption_of
 from vlc_service import checkpoint
 
 
@@ -34,7 +35,7 @@ class RLBench:
 
     tasks: tuple[str, ...] = ("reach-v3", "button-press-topdown-v3")
     """Meta-World tasks (easy ones: a CPU budget)."""
-    rewards: tuple[str, ...] = ("vlc", "sparse", "dense")
+    rewards: tuple[Literal["vlc", "sparse", "dense"], ...] = ("vlc", "sparse", "dense")
     """Reward modes of vlc-actor."""
     seeds: int = 3
     """Seeds per task and reward."""
@@ -60,6 +61,19 @@ class RLBench:
     """Run nothing: rebuild results.json, curves.png and the table from the runs already in --out."""
     resume: bool = True
     """Keep the runs in --out that reached --steps and run only the others (unfinished ones start over)."""
+
+    def __post_init__(self) -> None:
+        for task in self.tasks:
+            caption_of(task)  # an unknown task: ValueError naming close matches
+        if not self.tasks or not self.rewards:
+            raise ValueError("--tasks and --rewards need at least one name each")
+        if (
+            min(self.seeds, self.steps, self.episode_steps, self.parallel, self.eval_episodes) < 1
+            or self.eval_every < 0
+        ):
+            raise ValueError(
+                "--seeds, --steps, --episode-steps, --parallel, --eval-episodes must be >= 1, --eval-every >= 0"
+            )
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
