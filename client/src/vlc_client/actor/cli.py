@@ -180,6 +180,7 @@ def main(args: Args) -> dict:
     space = train.env.action_space
     space.seed(args.seed)
     obs_dim, act_dim = train.env.observation_space.shape[0], space.shape[0]
+    # Before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's (EGL) is loaded.
     agent = SAC(obs_dim, act_dim, space.low, space.high, args.sac, args.seed)
     buffer = ReplayBuffer(obs_dim, act_dim, min(args.buffer_size, args.total_steps), args.seed)
 
@@ -279,6 +280,7 @@ def main(args: Args) -> dict:
                 lose(err)
                 obs, episode_return, episode_success = new_episode(), 0.0, False
                 continue
+            summary["steps"] = step  # counted now: a stop during the update or eval below still saves it
             obs = next_obs
             episode_return += reward
             episode_success |= bool(info.get("success", False))
@@ -297,7 +299,6 @@ def main(args: Args) -> dict:
                     f"vlc-actor: step {step}: eval success {rate:.0%} ({time.perf_counter() - started:.0f} s)",
                     flush=True,
                 )
-            summary["steps"] = step
     finally:
         metrics.close()
         save_file(agent.state_dict(), str(out / "policy.safetensors"))
