@@ -14,7 +14,7 @@ import dataclasses
 
 import numpy as np
 import torch
-from torchvision.transforms import v2
+from torchvision.transforms import v2  # at import, not lazily: it loads Triton, which segfaults after an EGL frame
 
 from vlc_trainer.data import Dataset, EpisodeRecord
 
