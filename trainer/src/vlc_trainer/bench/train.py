@@ -15,7 +15,6 @@ import torch
 
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.losses import vlc_loss
-from vlc_trainer.train import PairScorer
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,6 +34,8 @@ class TrainBench:
 
 
 def run(bench: TrainBench) -> dict[str, Any]:
+    from vlc_trainer.train import PairScorer  # here: its torchvision import costs every vlc-bench seconds
+
     torch.manual_seed(0)
     critic = Critic(ModelConfig()).train()
     scorer = PairScorer(critic)
