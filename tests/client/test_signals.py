@@ -2,10 +2,13 @@
 
 import os
 import signal
+import subprocess
+import sys
+import time
 
 import pytest
 
-from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
+from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c, stop_processes
 
 
 @pytest.fixture
@@ -44,12 +47,6 @@ def test_an_ignored_sigint_stays_ignored(restored_handlers):
 
 
 def test_stop_processes_lets_children_save_and_kills_the_ones_that_do_not_stop(tmp_path):
-    import subprocess
-    import sys
-    import time
-
-    from vlc_client.signals import stop_processes
-
     saves = ("import signal, sys, time, pathlib\n"
              "signal.signal(signal.SIGTERM, lambda *_: (pathlib.Path(sys.argv[1]).write_text('saved'), sys.exit(0)))\n"
              "print('up', flush=True); time.sleep(60)")  # fmt: skip
