@@ -66,3 +66,33 @@ def test_config_that_does_not_fit_the_weights(saved):
         checkpoint.load(path)
     with pytest.raises(checkpoint.CheckpointError, match="is not a checkpoint"):
         checkpoint.load(path.parent / "nothing-here")
+
+
+TOWER = dict(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32, heads=2)
+
+
+def test_a_tower_checkpoint_records_its_tower_and_keeps_its_weights_out(tmp_path):
+    model = Critic(ModelConfig(**TOWER)).eval()
+    checkpoint.save(tmp_path / "ckpt", model)
+    config = checkpoint.read_config(tmp_path / "ckpt")
+    assert config["tower"] == {"name": "efficientnet-lite0", "sha256": model.tower.identity()["sha256"]}
+    assert (tmp_path / "ckpt" / checkpoint.WEIGHTS_FILE).stat().st_size < 1_000_000  # not the 18.8 MB tower
+    loaded, _ = checkpoint.load(tmp_path / "ckpt")
+    videos, captions = model.fake_batch(1)
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(videos, captions), model(videos, captions))
+
+
+@pytest.mark.parametrize(
+    "tower, reason",
+    [({"name": "efficientnet-lite0", "sha256": "0" * 64}, "trained on the tower efficientnet-lite0 sha256 000000"),
+     (None, "does not record the tower")],
+)  # fmt: skip
+def test_a_head_trained_on_another_tower_is_refused(tmp_path, tower, reason):
+    checkpoint.save(tmp_path / "ckpt", Critic(ModelConfig(**TOWER)))
+    path = tmp_path / "ckpt" / checkpoint.CONFIG_FILE
+    config = json.loads(path.read_text())
+    config["tower"] = tower
+    path.write_text(json.dumps(config))
+    with pytest.raises(checkpoint.CheckpointError, match=reason):
+        checkpoint.load(tmp_path / "ckpt")

@@ -33,8 +33,50 @@ def test_eval_writes_its_table(eval_data, tmp_path):
     for key in ("selection", "selection_motion", "robust", "auc"):
         value = summary["mean"][key]
         assert np.isnan(value) or 0.0 <= value <= 1.0, key
+    for key in ("voc_success", "voc_failure", "reward_alignment"):
+        value = summary["mean"][key]
+        assert np.isnan(value) or -1.0 <= value <= 1.0, key
+    low, high = summary["ci95"]["selection"]
+    assert np.isnan(summary["mean"]["selection"]) or low <= summary["mean"]["selection"] <= high
+    assert not np.isnan(summary["mean"]["reward_alignment"])  # noisy episodes and their dense rewards
     assert json.loads((tmp_path / "ev" / "eval.json").read_text())["version"] == summary["version"]
     assert "| selection, 1 success vs ≤5 failures" in (tmp_path / "ev" / "eval.md").read_text()
+
+
+def test_a_tower_checkpoint_is_scored_from_cached_features_as_from_frames(eval_data, tmp_path):
+    import shutil
+
+    torch.manual_seed(0)
+    config = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16,
+                         width=32, heads=2)  # fmt: skip
+    checkpoint.save(tmp_path / "ckpt", Critic(config))
+    data = tmp_path / "data"
+    shutil.copytree(eval_data, data)
+    summary = main(Args(checkpoint=tmp_path / "ckpt", data=data, progress=False))
+    assert any((data / "features").iterdir())  # the eval set's tower cache, built on first use
+    critic, _ = checkpoint.load(tmp_path / "ckpt")
+    from vlc_trainer.clips import FrameStore
+    from vlc_trainer.data import Dataset
+    from vlc_trainer.eval import Scorer
+    from vlc_trainer.features import FeatureStore, build_caches
+
+    dataset = Dataset(data)
+    pairs = [(dataset, r) for r in dataset]
+    cached = Scorer(critic, FrameStore(pairs), FeatureStore(pairs, build_caches(critic, pairs, progress=False)))
+    fresh = Scorer(critic, FrameStore(pairs))
+    record = dataset.records[0]
+    np.testing.assert_allclose(cached.per_step(record), fresh.per_step(record), atol=2e-2)
+    assert summary["episodes"] == 16
+
+
+def test_bootstrap_interval_by_hand():
+    from vlc_trainer.metrics import bootstrap_ci
+
+    rng = np.random.default_rng(0)
+    assert bootstrap_ci([[1.0, 1.0], [0.0, 0.0]], rng) == (0.5, 0.5)  # no spread within tasks
+    low, high = bootstrap_ci([[0.0, 1.0] * 20], rng)
+    assert 0.3 < low < 0.5 < high < 0.7
+    assert np.isnan(bootstrap_ci([[], [float("nan")]], rng)[0])
 
 
 def test_eval_refuses_data_of_another_size(eval_data, tmp_path):

@@ -75,3 +75,30 @@ def test_failure_rise_by_hand_and_off_by_default():
     with_term = vlc_loss(pair, 1.0, beta=2.0)
     assert with_term["loss"].item() == pytest.approx(paper["loss"].item() + 2 * 0.5)
     assert failure_rise_loss(torch.zeros(2, 0, 4)).item() == 0.0  # a batch without failures
+
+
+def test_rewind_by_hand():
+    from vlc_trainer.losses import rewind_loss
+
+    turns = torch.tensor([2])
+    falling = torch.tensor([[0.0, 1.0, 0.5, 0.2]])  # rises to the peak at t=1, then falls
+    assert rewind_loss(falling, turns).item() == 0.0
+    rising = torch.tensor([[0.0, 1.0, 1.5, 2.5]])  # keeps rising while time runs backwards
+    assert rewind_loss(rising, turns).item() == pytest.approx((0.5 + 1.0) / 2)
+    early = torch.tensor([[1.0, 0.0, 0.0, 0.0]])  # a fall before the turn is not this term's business
+    assert rewind_loss(early, turns).item() == 0.0
+
+
+def test_rewound_columns_are_negatives_and_their_own_caption_must_fall():
+    C, F, R, T = 2, 1, 1, 4
+    scores = torch.zeros(C, C + F + R, T)
+    scores[0, 3] = torch.tensor([0.0, 1.0, 2.0, 3.0])  # rewound copy of caption 0's success, still rising
+    with_rewind = vlc_loss(scores, 1.0, gamma=1.0, rewind_captions=[0], rewind_turns=[2])
+    assert with_rewind["rewind"].item() == pytest.approx(1.0)
+    assert with_rewind["failure_rise"].item() == 0.0  # the rewound column is not taken for a failure
+    off = vlc_loss(scores, 1.0, gamma=0.0, rewind_captions=[0], rewind_turns=[2])
+    assert off["loss"].item() == pytest.approx(with_rewind["loss"].item() - 1.0)
+    # As a negative, a rewound clip that outscores the success raises the contrastive term.
+    beaten = scores.clone()
+    beaten[0, 3, -1] = 10.0
+    assert vlc_loss(beaten, 1.0, rewind_captions=[0], rewind_turns=[2])["contrastive"] > off["contrastive"]

@@ -111,6 +111,38 @@ def test_a_negative_beta_is_refused_before_any_work(tiny_dataset, tmp_path):
     assert not (tmp_path / "run").exists()
 
 
+TOWER = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32,
+                    heads=2)  # fmt: skip
+
+
+def test_a_tower_trains_on_cached_features_with_views_noise_and_rewinds(dataset_copy, tmp_path):
+    run = args(dataset_copy, tmp_path / "run", model=TOWER, views=2, feature_noise=0.05, rewinds_per_batch=2)
+    summary = main(run)
+    last = summary["history"][-1]
+    assert last["rewind"] >= 0 and "rewind" in last and last["loss"] > 0
+    caches = list((dataset_copy / "features").iterdir())
+    assert len(caches) == 1 and caches[0].name.startswith("efficientnet-lite0-32px-cut0-v2-")
+    config = checkpoint.read_config(tmp_path / "run" / "best")
+    assert config["tower"]["name"] == "efficientnet-lite0"
+    model, _ = checkpoint.load(tmp_path / "run" / "best")  # serves from frames, as the server will
+    videos, captions = model.fake_batch(1)
+    assert model(videos, captions).shape == (1, 12)
+    # Resuming re-reads the cache (nothing recomputed) and gives the same weights as a straight run.
+    main(args(dataset_copy, tmp_path / "split", model=TOWER, stop_at=2))
+    main(args(dataset_copy, tmp_path / "split", model=TOWER))
+    main(args(dataset_copy, tmp_path / "straight", model=TOWER))
+    a, b = weights(tmp_path / "straight" / "last"), weights(tmp_path / "split" / "last")
+    for key in a:
+        torch.testing.assert_close(a[key], b[key], msg=key)
+
+
+def test_tower_options_are_refused_for_a_cnn(tiny_dataset, tmp_path):
+    with pytest.raises(ValueError, match="cached pretrained-tower features only"):
+        args(tiny_dataset, tmp_path / "run", views=2)
+    with pytest.raises(ValueError, match="--rewinds-per-batch must be >= 0"):
+        args(tiny_dataset, tmp_path / "run", rewinds_per_batch=-1)
+
+
 def test_publish_hands_each_selected_checkpoint_to_a_following_server(tiny_dataset, tmp_path, endpoint, sessions, kit):
     from vlc_client import keys
     from vlc_client.bus import BusConfig

@@ -1,7 +1,11 @@
 """Checkpoints: a directory with `config.json` + `model.safetensors`, never pickle.
 
     DIR/config.json          {"model": ModelConfig, "render": RenderSpec, "version": ..., ...}
-    DIR/model.safetensors    the trained weights (the frozen MiniLM is not among them)
+    DIR/model.safetensors    the trained weights (the frozen MiniLM and frozen tower are not among them)
+
+A pretrained image tower's weights come from its wheel; `config.json` records its name and
+sha256 ("tower"), and loading refuses a checkpoint whose head was trained on another tower's
+features than the one installed here.
 
 The version is derived from the weights: "vlc-" + the first 12 hex digits of the sha256 of
 `model.safetensors`, so two checkpoints with the same version hold the same numbers.
@@ -49,6 +53,8 @@ def save(directory: str | os.PathLike[str], model: Critic, extra: dict[str, Any]
     version = version_of(tmp)
     os.replace(tmp, directory / WEIGHTS_FILE)
     config = {**(extra or {}), "model": model.config.to_dict(), "version": version}
+    if model.tower is not None:
+        config["tower"] = model.tower.identity()
     tmp = directory / f".{CONFIG_FILE}.tmp"
     tmp.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
     os.replace(tmp, directory / CONFIG_FILE)
@@ -88,7 +94,12 @@ def load(directory: str | os.PathLike[str], device: str | torch.device = "cpu") 
         tensors = load_file(str(weights))
     except (SafetensorError, OSError, ValueError) as err:
         raise CheckpointError(f"{weights} is not a valid safetensors file: {err}") from err
-    model = Critic(model_config)
+    try:
+        model = Critic(model_config)
+    except FileNotFoundError as err:  # a pretrained tower's wheel is not installed
+        raise CheckpointError(f"{directory}: {err}") from err
+    if model.tower is not None:
+        check_tower(directory, config.get("tower"), model.tower.identity())
     expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     found = {k: tuple(v.shape) for k, v in tensors.items()}
     if expected != found:
@@ -102,3 +113,14 @@ def load(directory: str | os.PathLike[str], device: str | torch.device = "cpu") 
     model.load_state_dict(tensors, strict=True)
     config["version"] = version
     return model.to(device).eval(), config
+
+
+def check_tower(directory: pathlib.Path, recorded: Any, installed: dict[str, str]) -> None:
+    """A head trained on one tower's features is meaningless on another's: refuse the pair."""
+    if not isinstance(recorded, dict) or "sha256" not in recorded:
+        raise CheckpointError(f"{directory / CONFIG_FILE} does not record the tower its head was trained on")
+    if recorded != installed:
+        raise CheckpointError(
+            f"{directory} was trained on the tower {recorded.get('name')} sha256 {str(recorded.get('sha256'))[:12]}, "
+            f"but this machine has {installed['name']} sha256 {installed['sha256'][:12]}"
+        )

@@ -131,6 +131,37 @@ def test_a_bad_publication_is_rejected_with_a_reason_and_serving_goes_on(
     publisher.close()
 
 
+def test_a_checkpoint_trained_on_another_tower_is_refused_and_serving_goes_on(sessions, serve, kit, tmp_path, caplog):
+    caplog.set_level(logging.INFO, logger="vlc.server")
+    tower = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16,
+                        width=32, heads=2)  # fmt: skip
+    old, new = saved(tmp_path, 0, "old", tower), saved(tmp_path, 1, "new", tower)
+    serve(loaded(old), follow_models=True)
+    announce = checkpoint_bus.describe(new)
+    data = {name: (new / name).read_bytes() for name in checkpoint_bus.FILES}
+    config = json.loads(data[checkpoint.CONFIG_FILE])
+    config["tower"]["sha256"] = "0" * 64  # a head trained on the features of other weights
+    data[checkpoint.CONFIG_FILE] = json.dumps(config).encode()
+    announce.config_json = data[checkpoint.CONFIG_FILE].decode()
+    for entry in announce.files:
+        entry.size, entry.sha256 = len(data[entry.name]), hashlib.sha256(data[entry.name]).hexdigest()
+    publisher = checkpoint_bus.CheckpointPublisher(sessions[1], kit.NS)
+    publisher.announce_raw(announce, data)
+    deadline = time.monotonic() + 10
+    while not any("rejected checkpoint" in r.getMessage() for r in caplog.records):
+        assert time.monotonic() < deadline, "no rejection logged"
+        time.sleep(0.05)
+    (rejection,) = [r.getMessage() for r in caplog.records if "rejected checkpoint" in r.getMessage()]
+    assert "trained on the tower efficientnet-lite0 sha256 000000000000" in rejection
+    actor = kit.Actor(sessions[1])
+    for t, frame in enumerate(kit.frames(3)):
+        actor.send("e", t, frame)
+    answers = actor.answers(3)
+    assert all(isinstance(m, Reward) for m in answers)
+    assert {m.model_version for m in answers} == {checkpoint.read_config(old)["version"]}
+    publisher.close()
+
+
 def test_a_late_joining_server_gets_the_latest_announced_model(sessions, kit, two_checkpoints):
     old, new = two_checkpoints
     publisher = checkpoint_bus.CheckpointPublisher(sessions[1], kit.NS)

@@ -5,12 +5,17 @@
 - Batches: C captions with one successful clip each (never two positives with the same
   caption: they would contradict each other's targets) plus F failure clips, any task.
 - Augmentation: torchvision v2 on the whole (T, 3, H, W) clip at once, so every frame of a
-  clip gets the same crop and colour change.
+  clip gets the same crop and colour change. On cached tower features (`features`), a clip
+  comes from one cached augmented view of its episode, plus optional feature noise.
+- Rewinding (ReWiND, Zhang et al. 2025): a success played forward to a random point and then
+  backwards is an extra negative whose score must fall over the rewound part, so "later" alone
+  no longer earns a higher score.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Callable
 
 import numpy as np
 import torch
@@ -32,6 +37,12 @@ def random_indices(n: int, rng: np.random.Generator, frames: int = FRAMES) -> np
 def even_indices(n: int, frames: int = FRAMES) -> np.ndarray:
     """`frames` indices spread evenly from the first to the last frame."""
     return np.linspace(0, n - 1, frames).round().astype(int)  # (frames,)
+
+
+def pixel_augmentation(size: int) -> Callable[[np.ndarray], np.ndarray]:
+    """`augment` with `clip_augmentation(size)`, as BatchSampler takes it."""
+    transform = clip_augmentation(size)
+    return lambda clip: augment(clip, transform)
 
 
 def clip_augmentation(size: int) -> v2.Transform:
@@ -72,25 +83,63 @@ class FrameStore:
         return self._by_record[id(record)][1]  # (F,): the env step of each frame
 
 
+def rewound_indices(n: int, rng: np.random.Generator, frames: int = FRAMES) -> tuple[np.ndarray, int]:
+    """Forward from frame 0 to a random frame p, then back towards 0: (indices (frames,), turn).
+
+    indices[turn:] run backwards (strictly below indices[turn - 1]); at least 2 frames each way.
+    """
+    if n < 3:
+        raise ValueError(f"rewinding needs an episode of >= 3 frames, got {n}")
+    peak = int(rng.integers(max(2, n // 3), n))  # the frame where time turns
+    back_to = int(round(peak * (1 - rng.uniform(0.25, 0.9))))  # how far it rewinds
+    back_to = min(back_to, peak - 1)
+    path = peak + (peak - back_to)  # frames travelled, forward then back
+    turn = int(np.clip(round(frames * peak / path), 2, frames - 2))  # frames spent going forward
+    forward = np.linspace(0, peak, turn).round().astype(int)  # (turn,), rising to the peak
+    backward = np.linspace(peak, back_to, frames - turn + 1)[1:]  # (frames - turn,), falling
+    backward = np.minimum(np.floor(backward).astype(int), peak - 1)  # strictly below the peak
+    backward = np.minimum.accumulate(backward)  # never rises again
+    return np.concatenate([forward, backward]), turn
+
+
+class FeatureNoise:
+    """Feature-level augmentation for cached features: x + sigma * std(x) * N(0, 1), per clip."""
+
+    def __init__(self, sigma: float, rng: np.random.Generator) -> None:
+        self.sigma, self.rng = sigma, rng
+
+    def __call__(self, clip: np.ndarray) -> np.ndarray:
+        x = clip.astype(np.float32)  # (T, ...)
+        return x + self.sigma * x.std() * self.rng.standard_normal(x.shape, dtype=np.float32)  # (T, ...)
+
+
 @dataclasses.dataclass
 class Batch:
-    videos: np.ndarray  # (C + F, T, H, W, 3) uint8: C matched successes, then F failures
+    videos: np.ndarray  # (C + F + R, T, ...): C matched successes, F failures, R rewound successes
     captions: list[str]  # (C,): caption i belongs to video i
-    ids: list[str]  # (C + F,)
+    ids: list[str]  # (C + F + R,)
+    rewind_captions: list[int] = dataclasses.field(default_factory=list)  # (R,): caption of rewound clip r
+    rewind_turns: list[int] = dataclasses.field(default_factory=list)  # (R,): its first backward frame
 
 
 class BatchSampler:
-    """Draws batches of one success per distinct caption plus failures."""
+    """Draws batches of one success per distinct caption plus failures (and rewound successes).
+
+    `store` is a FrameStore (uint8 frames) or a `features.FeatureStore` (cached features);
+    `augment` maps a clip to an augmented clip; with several cached views, each clip comes
+    from one of them at random.
+    """
 
     def __init__(
         self,
         positives: list[EpisodeRecord],
         negatives: list[EpisodeRecord],
-        store: FrameStore,
+        store,
         captions_per_batch: int,
         failures_per_batch: int,
         rng: np.random.Generator,
-        transform: v2.Transform | None = None,
+        augment: Callable[[np.ndarray], np.ndarray] | None = None,
+        rewinds_per_batch: int = 0,
     ) -> None:
         self.by_caption: dict[str, list[EpisodeRecord]] = {}
         for record in positives:
@@ -99,13 +148,19 @@ class BatchSampler:
             raise ValueError("no successful episodes to train on")
         self.captions = sorted(self.by_caption)
         self.negatives = negatives
-        self.store, self.rng, self.transform = store, rng, transform
+        self.store, self.rng, self.augment = store, rng, augment
+        self.views = getattr(store, "views", 1)
         self.captions_per_batch = min(captions_per_batch, len(self.captions))
         self.failures_per_batch = min(failures_per_batch, len(negatives))
+        self.rewinds_per_batch = min(rewinds_per_batch, self.captions_per_batch)
 
-    def _clip(self, record: EpisodeRecord) -> np.ndarray:
-        clip = self.store.clip(record, random_indices(record.n_frames, self.rng))  # (T, H, W, 3)
-        return augment(clip, self.transform) if self.transform is not None else clip
+    def _clip(self, record: EpisodeRecord, indices: np.ndarray | None = None) -> np.ndarray:
+        indices = random_indices(record.n_frames, self.rng) if indices is None else indices
+        if self.views > 1:
+            clip = self.store.clip(record, indices, int(self.rng.integers(self.views)))  # (T, ...)
+        else:
+            clip = self.store.clip(record, indices)  # (T, H, W, 3) or (T, ...)
+        return self.augment(clip) if self.augment is not None else clip
 
     def sample(self) -> Batch:
         captions = list(self.rng.choice(self.captions, self.captions_per_batch, replace=False))
@@ -116,5 +171,19 @@ class BatchSampler:
             else []
         )
         chosen += [self.negatives[i] for i in picks]
-        videos = np.stack([self._clip(r) for r in chosen])  # (C + F, T, H, W, 3)
-        return Batch(videos, captions, [r.id for r in chosen])
+        clips = [self._clip(r) for r in chosen]
+        rewind_captions, turns = [], []
+        rewound = (
+            self.rng.choice(len(captions), self.rewinds_per_batch, replace=False) if self.rewinds_per_batch else []
+        )
+        for i in rewound:
+            record = chosen[i]
+            if record.n_frames < 3:
+                continue
+            indices, turn = rewound_indices(record.n_frames, self.rng)
+            clips.append(self._clip(record, indices))
+            chosen.append(record)
+            rewind_captions.append(int(i))
+            turns.append(turn)
+        videos = np.stack(clips)  # (C + F + R, T, ...)
+        return Batch(videos, captions, [r.id for r in chosen], rewind_captions, turns)

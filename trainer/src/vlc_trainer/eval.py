@@ -9,7 +9,15 @@ On a held-out dataset made with shared scenes (`vlc-datagen --scenes S --success
 - hard selection: a noisy-policy success against noisy failures of the same scene, cut to
   its length, so neither the expert's style nor the episode's length gives it away.
 - video->text R@1 over the evaluated tasks' captions; strict AUC success vs failure;
-  confusable caption pairs; Spearman(step, score) on successes and on failures.
+  confusable caption pairs.
+- VOC (value-order correlation, as GVL and ReWiND report it): Spearman(step, score) along
+  successes (should be high) and along failures (should be near 0).
+- reward alignment: Spearman, along each noisy-policy episode, between the critic's per-step
+  score and Meta-World's own dense reward: the offline sign of whether SAC can learn from it.
+
+Each headline figure is a mean over tasks with a 95% bootstrap interval (scenes, or episodes,
+resampled within each task). With a pretrained tower, clean frames are scored from the
+dataset's cached tower features (DATA/features/, built on first use).
 
 Beside each selection figure, the "more pixel motion wins" baseline says what is learned.
 
@@ -35,7 +43,8 @@ from vlc_service.model import Critic, window
 from vlc_trainer import entrypoint
 from vlc_trainer.clips import FrameStore, even_indices
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
-from vlc_trainer.metrics import motion, perturb, spearman, strict_auc
+from vlc_trainer.features import FeatureStore, build_caches
+from vlc_trainer.metrics import bootstrap_ci, motion, perturb, spearman, strict_auc
 
 CONFUSABLE = [
     ("faucet-open-v3", "faucet-close-v3"),
@@ -68,10 +77,15 @@ class Args:
 
 
 class Scorer:
-    """Final and per-step scores of stored episodes, with the serving window."""
+    """Final and per-step scores of stored episodes, with the serving window.
 
-    def __init__(self, critic: Critic, store: FrameStore) -> None:
-        self.critic, self.store = critic, store
+    Frames come from `frames` (the motion baseline and the perturbed frames need pixels); with
+    a pretrained tower, clean frames are scored from the dataset's cached tower features
+    (`features`), which equal freshly computed ones (tests/trainer/test_features.py).
+    """
+
+    def __init__(self, critic: Critic, frames: FrameStore, features: FeatureStore | None = None) -> None:
+        self.critic, self.frames, self.features = critic, frames, features
         self.text: dict[str, torch.Tensor] = {}
 
     def caption_tokens(self, captions: list[str]) -> torch.Tensor:
@@ -80,30 +94,37 @@ class Scorer:
                 self.text[c] = self.critic.encode_text([c])[0]
         return torch.stack([self.text[c] for c in captions])  # (K, W)
 
+    def indices(self, record: EpisodeRecord, until_step: int | None = None) -> np.ndarray:
+        """The evaluation clip: 12 frames spread evenly, up to `until_step` if given."""
+        steps = self.frames.steps(record)
+        n = len(steps) if until_step is None else int(np.searchsorted(steps, until_step, side="right"))
+        return even_indices(max(n, 1))  # (12,)
+
+    def pixels(self, record: EpisodeRecord, indices: np.ndarray, rng: np.random.Generator | None = None):
+        clip = self.frames.clip(record, indices)  # (T, H, W, 3)
+        return perturb(clip, rng) if rng is not None else clip
+
+    def frame_features(self, record: EpisodeRecord, indices: np.ndarray, rng=None) -> torch.Tensor:
+        """(T, W): from the cache for clean frames, else through the image encoder."""
+        if self.features is not None and rng is None:
+            return self.critic.frames_from_frozen(torch.from_numpy(self.features.clip(record, indices)))
+        return self.critic.encode_frames(torch.from_numpy(self.pixels(record, indices, rng)))
+
     @torch.no_grad()
-    def final(self, clips: list[np.ndarray], captions: list[str]) -> np.ndarray:
-        """Clips (T, H, W, 3) -> final scores (N, K) under each caption."""
+    def final(self, clips: list[tuple], captions: list[str]) -> np.ndarray:
+        """Clips (record, indices[, rng]) -> final scores (N, K) under each caption."""
         text, out = self.caption_tokens(captions), []
         for start in range(0, len(clips), 32):
-            batch = torch.from_numpy(np.stack(clips[start : start + 32]))  # (n, T, H, W, 3)
-            n, T = batch.shape[:2]
-            feats = self.critic.encode_frames(batch.flatten(0, 1)).view(n, T, -1)  # (n, T, W)
+            feats = torch.stack([self.frame_features(*c) for c in clips[start : start + 32]])  # (n, T, W)
             out.append(self.critic.pairwise_scores(text, feats)[:, :, -1].T.cpu().numpy())  # (n, K)
         return np.concatenate(out)
-
-    def clip(self, record: EpisodeRecord, until_step: int | None = None, rng: np.random.Generator | None = None):
-        steps = self.store.steps(record)
-        n = len(steps) if until_step is None else int(np.searchsorted(steps, until_step, side="right"))
-        clip = self.store.clip(record, even_indices(max(n, 1)))  # (12, H, W, 3)
-        return perturb(clip, rng) if rng is not None else clip
 
     @torch.no_grad()
     def per_step(self, record: EpisodeRecord) -> np.ndarray:
         """The score at every stored frame, as the server computes it (window over the past)."""
-        frames = torch.from_numpy(self.store.clip(record, np.arange(record.n_frames)))  # (F, H, W, 3)
-        feats = self.critic.encode_frames(frames)  # (F, W)
-        windows = torch.stack([feats[window(t)] for t in range(len(frames))])  # (F, 12, W)
-        text = self.caption_tokens([record.caption]).expand(len(frames), -1)  # (F, W)
+        feats = self.frame_features(record, np.arange(record.n_frames))  # (F, W)
+        windows = torch.stack([feats[window(t)] for t in range(len(feats))])  # (F, 12, W)
+        text = self.caption_tokens([record.caption]).expand(len(feats), -1)  # (F, W)
         return self.critic.score(text, windows)[:, -1].cpu().numpy()  # (F,)
 
 
@@ -124,9 +145,9 @@ def selection(scorer: Scorer, groups, hard: bool, cut: bool, rng=None) -> dict[s
         if not wins or not fails:
             continue
         until = wins[0].length if cut or hard else None
-        clips = [scorer.clip(wins[0], rng=rng)] + [scorer.clip(f, until, rng) for f in fails]
+        clips = [(wins[0], scorer.indices(wins[0]), rng)] + [(f, scorer.indices(f, until), rng) for f in fails]
         scores = scorer.final(clips, [caption_of(task)])[:, 0]  # (1 + n,)
-        motions = np.array([motion(c) for c in clips])
+        motions = np.array([motion(scorer.pixels(r, i)) for r, i, _ in clips])
         out[task]["critic"].append(int(scores[0] > scores[1:].max()))
         out[task]["motion"].append(int(motions[0] > motions[1:].max()))
     return out
@@ -143,20 +164,24 @@ def main(args: Args) -> dict[str, Any]:
             f"{args.data} has {data.info['render']['width']} px frames; the model takes {critic.config.image_size}"
         )
     records = [r for r in data if r.task in set(tasks)]
-    scorer = Scorer(critic, FrameStore([(data, r) for r in records]))
+    pairs = [(data, r) for r in records]
+    features = None
+    if critic.tower is not None:  # the tower's features, once per dataset and tower
+        features = FeatureStore(pairs, build_caches(critic, pairs, progress=args.progress))
+    scorer = Scorer(critic, FrameStore(pairs), features)
     groups = scene_groups(records)
     captions = [caption_of(t) for t in tasks]
     bar = tqdm.tqdm(total=6, desc="vlc-eval", disable=not args.progress, file=sys.stderr)
 
-    easy = selection(scorer, groups, hard=False, cut=False)
-    easy_cut = selection(scorer, groups, hard=False, cut=True)
+    tables = {"selection": selection(scorer, groups, hard=False, cut=False),
+              "selection_cut": selection(scorer, groups, hard=False, cut=True)}  # fmt: skip
     bar.update(2)
-    hard = selection(scorer, groups, hard=True, cut=True)
-    robust = selection(scorer, groups, hard=False, cut=False, rng=np.random.default_rng(args.seed))
+    tables["hard"] = selection(scorer, groups, hard=True, cut=True)
+    tables["robust"] = selection(scorer, groups, hard=False, cut=False, rng=np.random.default_rng(args.seed))
     bar.update(2)
 
     successes = [r for r in records if r.success]
-    finals = scorer.final([scorer.clip(r) for r in records], captions)  # (N, K)
+    finals = scorer.final([(r, scorer.indices(r)) for r in records], captions)  # (N, K)
     own = np.array([captions.index(r.caption) for r in records])
     own_score = finals[np.arange(len(records)), own]
     is_success = np.array([r.success for r in records])
@@ -164,37 +189,54 @@ def main(args: Args) -> dict[str, Any]:
     r1 = (finals.argmax(1) == own)[expert]
     bar.update()
 
-    monotone: dict[str, list[float]] = {"success": [], "failure": []}
+    # VOC (value-order correlation): Spearman(score, time) along each episode; reward alignment:
+    # Spearman(critic's score, Meta-World's dense reward) along each noisy-policy episode.
+    voc: dict[str, dict[str, list[float]]] = {k: collections.defaultdict(list) for k in ("success", "failure")}
+    alignment: dict[str, list[float]] = collections.defaultdict(list)
     for r in records:
-        rho = spearman(scorer.store.steps(r), scorer.per_step(r))
-        if not np.isnan(rho):
-            monotone["success" if r.success else "failure"].append(rho)
+        steps, scores = scorer.frames.steps(r), scorer.per_step(r)
+        voc["success" if r.success else "failure"][r.task].append(spearman(steps, scores))
+        if r.policy.startswith("noisy"):
+            dense = dense_rewards(data, r)  # (T,): rewards[s - 1] led to the state of step s
+            after = steps >= 1
+            alignment[r.task].append(spearman(scores[after], dense[steps[after] - 1]))
     bar.update()
     bar.close()
 
-    per_task = {}
+    rng = np.random.default_rng(args.seed)
+    per_task, intervals = {}, {}
     for task in tasks:
         mask = np.array([r.task == task for r in records])
         per_task[task] = {
-            "selection": _mean(easy[task]["critic"]),
-            "selection_motion": _mean(easy[task]["motion"]),
-            "selection_cut": _mean(easy_cut[task]["critic"]),
-            "selection_cut_motion": _mean(easy_cut[task]["motion"]),
-            "scenes": len(easy[task]["critic"]),
-            "hard": _mean(hard[task]["critic"]),
-            "hard_motion": _mean(hard[task]["motion"]),
-            "hard_scenes": len(hard[task]["critic"]),
-            "robust": _mean(robust[task]["critic"]),
+            **{key: _mean(tables[key][task]["critic"]) for key in tables},
+            **{f"{key}_motion": _mean(tables[key][task]["motion"]) for key in ("selection", "selection_cut", "hard")},
+            "scenes": len(tables["selection"][task]["critic"]),
+            "hard_scenes": len(tables["hard"][task]["critic"]),
             "auc": strict_auc(own_score[mask & is_success], own_score[mask & ~is_success]),
             "r1": _mean((finals.argmax(1) == own)[mask & expert]),
+            "voc_success": _nanmean(voc["success"][task]),
+            "voc_failure": _nanmean(voc["failure"][task]),
+            "reward_alignment": _nanmean(alignment[task]),
         }
-    pairs = {}
+    for key in tables:
+        for who in ("critic", "motion"):
+            name = key if who == "critic" else f"{key}_motion"
+            if who == "motion" and key == "robust":
+                continue
+            intervals[name] = bootstrap_ci([tables[key][t][who] for t in tasks], rng)
+    for name, values in (("voc_success", voc["success"]), ("voc_failure", voc["failure"]),
+                         ("reward_alignment", alignment)):  # fmt: skip
+        intervals[name] = bootstrap_ci([values[t] for t in tasks], rng)
+    pairs_acc = {}
     for a, b in CONFUSABLE:
         if a in tasks and b in tasks:
             ia, ib = captions.index(caption_of(a)), captions.index(caption_of(b))
             right = [finals[j, ia] > finals[j, ib] for j, r in enumerate(records) if r.success and r.task == a]
             right += [finals[j, ib] > finals[j, ia] for j, r in enumerate(records) if r.success and r.task == b]
-            pairs[f"{a} / {b}"] = _mean(right)
+            pairs_acc[f"{a} / {b}"] = _mean(right)
+    keys = ("selection", "selection_motion", "selection_cut", "selection_cut_motion", "hard", "hard_motion",
+            "robust", "auc", "r1", "voc_success", "voc_failure", "reward_alignment")  # fmt: skip
+    mean = {key: _nanmean([v[key] for v in per_task.values()]) for key in keys}
     summary = {
         "checkpoint": str(args.checkpoint),
         "version": config["version"],
@@ -202,24 +244,14 @@ def main(args: Args) -> dict[str, Any]:
         "tasks": len(tasks),
         "episodes": len(records),
         "successes": len(successes),
-        "mean": {
-            key: _nanmean([v[key] for v in per_task.values()])
-            for key in (
-                "selection",
-                "selection_motion",
-                "selection_cut",
-                "selection_cut_motion",
-                "hard",
-                "hard_motion",
-                "robust",
-                "auc",
-                "r1",
-            )
-        },
+        "scenes": sum(v["scenes"] for v in per_task.values()),
+        "mean": mean,
+        "ci95": {k: [round(lo, 4), round(hi, 4)] for k, (lo, hi) in intervals.items()},
         "video_to_text_r1": _mean(r1),
-        "spearman_success": _nanmean(monotone["success"]),
-        "spearman_failure": _nanmean(monotone["failure"]),
-        "confusable": pairs,
+        # Pooled over episodes (the per-task means are in "mean"), as earlier tables reported them.
+        "spearman_success": _nanmean([v for t in tasks for v in voc["success"][t]]),
+        "spearman_failure": _nanmean([v for t in tasks for v in voc["failure"][t]]),
+        "confusable": pairs_acc,
         "per_task": per_task,
     }
     table = markdown(summary)
@@ -229,6 +261,12 @@ def main(args: Args) -> dict[str, Any]:
         (args.out / f"{args.name}.json").write_text(json.dumps(summary, indent=2) + "\n")
         (args.out / f"{args.name}.md").write_text(table + "\n")
     return summary
+
+
+def dense_rewards(data: Dataset, record: EpisodeRecord) -> np.ndarray:
+    """Meta-World's own dense reward of each step (T,), without loading the frames."""
+    with np.load(data.root / record.file, allow_pickle=False) as episode:
+        return episode["rewards"]  # (T,)
 
 
 def _mean(values) -> float:
@@ -244,30 +282,42 @@ def _pct(v: float) -> str:
     return "n/a" if np.isnan(v) else f"{100 * v:.0f}%"
 
 
+def _ci(s: dict[str, Any], key: str, pct: bool = True) -> str:
+    value, (low, high) = s["mean"][key], s["ci95"].get(key, (float("nan"), float("nan")))
+    if pct:
+        return f"{_pct(value)} [{_pct(low)}, {_pct(high)}]"
+    return f"{value:.2f} [{low:.2f}, {high:.2f}]"
+
+
 def markdown(s: dict[str, Any]) -> str:
     m = s["mean"]
     lines = [
-        f"Checkpoint `{s['version']}` on `{s['data']}`: {s['tasks']} tasks, {s['episodes']} episodes.",
+        f"Checkpoint `{s['version']}` on `{s['data']}`: {s['tasks']} tasks, {s['episodes']} episodes, "
+        f"{s['scenes']} scenes. Means over tasks, [95% bootstrap interval over scenes or episodes].",
         "",
         "| metric | critic | motion baseline |",
         "|---|---|---|",
-        f"| selection, 1 success vs ≤5 failures, same scene | {_pct(m['selection'])} | {_pct(m['selection_motion'])} |",
-        f"| the same, failures cut to the success's length | {_pct(m['selection_cut'])} | {_pct(m['selection_cut_motion'])} |",
-        f"| hard selection, noisy success vs noisy failures cut to its length | {_pct(m['hard'])} | {_pct(m['hard_motion'])} |",
-        f"| selection, darker + noisy frames | {_pct(m['robust'])} | |",
+        f"| selection, 1 success vs ≤5 failures, same scene | {_ci(s, 'selection')} | {_ci(s, 'selection_motion')} |",
+        f"| the same, failures cut to the success's length | {_ci(s, 'selection_cut')} | {_ci(s, 'selection_cut_motion')} |",
+        f"| hard selection, noisy success vs noisy failures cut to its length | {_ci(s, 'hard')} | {_ci(s, 'hard_motion')} |",
+        f"| selection, darker + noisy frames | {_ci(s, 'robust')} | |",
         f"| strict AUC success vs failure (per task) | {m['auc']:.2f} | |",
         f"| video→text R@1 over {s['tasks']} captions | {_pct(s['video_to_text_r1'])} | |",
-        f"| Spearman(step, score), successes | {s['spearman_success']:.2f} | |",
-        f"| Spearman(step, score), failures | {s['spearman_failure']:.2f} | |",
+        f"| VOC: Spearman(step, score), successes | {_ci(s, 'voc_success', pct=False)} | |",
+        f"| VOC: Spearman(step, score), failures | {_ci(s, 'voc_failure', pct=False)} | |",
+        f"| reward alignment: Spearman(score, Meta-World dense reward), noisy episodes | "
+        f"{_ci(s, 'reward_alignment', pct=False)} | |",
     ]
     if s["confusable"]:
         lines += ["", "| confusable pair (successes ranked above the other caption) | accuracy |", "|---|---|"]
         lines += [f"| {pair} | {_pct(acc)} |" for pair, acc in s["confusable"].items()]
-    lines += ["", "| task | selection | motion | hard (scenes) | robust | AUC | R@1 |", "|---|---|---|---|---|---|---|"]
+    lines += ["", "| task | selection | motion | hard (scenes) | hard motion | AUC | R@1 | VOC s / f | alignment |",
+              "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for task, v in s["per_task"].items():
         lines.append(
             f"| {task} | {_pct(v['selection'])} ({v['scenes']}) | {_pct(v['selection_motion'])} | "
-            f"{_pct(v['hard'])} ({v['hard_scenes']}) | {_pct(v['robust'])} | {v['auc']:.2f} | {_pct(v['r1'])} |"
+            f"{_pct(v['hard'])} ({v['hard_scenes']}) | {_pct(v['hard_motion'])} | {v['auc']:.2f} | {_pct(v['r1'])} | "
+            f"{v['voc_success']:.2f} / {v['voc_failure']:.2f} | {v['reward_alignment']:.2f} |"
         )
     return "\n".join(lines)
 

@@ -12,6 +12,10 @@ and F failure videos follow as extra columns, so the score matrix is (C, C + F):
   steps of max(0, S_{t+1} - S_t): a failure's score should not climb under any caption. The
   ranking term alone teaches "later = higher" even on failures (DESIGN.md); this is the
   experiment of holding them flat.
+- rewind (ReWiND-style, off by default: gamma = 0): R rewound successes (`clips.rewound_indices`)
+  follow the failures as extra columns. They are negatives of the contrastive term like the
+  failures, and under their own caption the score must fall where time runs backwards:
+  mean of max(0, S_{t+1} - S_t) over the rewound steps.
 """
 
 from __future__ import annotations
@@ -44,15 +48,40 @@ def failure_rise_loss(failures: torch.Tensor) -> torch.Tensor:
     return F.relu(failures[..., 1:] - failures[..., :-1]).mean()  # () over C x F x (T - 1)
 
 
+def rewind_loss(rewound: torch.Tensor, turns: torch.Tensor) -> torch.Tensor:
+    """rewound (R, T): scores of rewound clips under their own caption; turns (R,): first backward
+    frame -> mean rise over the backward steps (from the peak at turn - 1 onwards)."""
+    if rewound.shape[0] == 0:
+        return rewound.sum()  # () zero, still on the graph
+    T = rewound.shape[1]
+    rise = F.relu(rewound[:, 1:] - rewound[:, :-1])  # (R, T - 1): rise from t to t + 1
+    backward = torch.arange(1, T, device=rewound.device) >= turns.unsqueeze(1)  # (R, T - 1): t + 1 >= turn
+    return (rise * backward).sum() / backward.sum().clamp(min=1)  # ()
+
+
 def vlc_loss(
-    pair_scores: torch.Tensor, scale: torch.Tensor | float, alpha: float = ALPHA, beta: float = 0.0
+    pair_scores: torch.Tensor,
+    scale: torch.Tensor | float,
+    alpha: float = ALPHA,
+    beta: float = 0.0,
+    gamma: float = 0.0,
+    rewind_captions: list[int] | None = None,
+    rewind_turns: list[int] | None = None,
 ) -> dict[str, torch.Tensor]:
-    """pair_scores (C, C + F, T) from `Critic.pairwise_scores` -> the loss and its parts."""
-    C = pair_scores.shape[0]
+    """pair_scores (C, C + F + R, T) from `Critic.pairwise_scores` -> the loss and its parts.
+
+    The last R columns are rewound clips of the successes of captions `rewind_captions`.
+    """
+    C, V, _ = pair_scores.shape  # captions, videos, frames
+    R = len(rewind_captions or [])
+    device = pair_scores.device
     contrastive, video_to_text = contrastive_loss(pair_scores[:, :, -1], scale)  # final step
-    idx = torch.arange(C, device=pair_scores.device)
+    idx = torch.arange(C, device=device)
     ranking = ranking_loss(pair_scores[idx, idx])  # (C, T): the diagonal, successes only
-    rise = failure_rise_loss(pair_scores[:, C:])  # (C, F, T): the failure columns
-    loss = contrastive + alpha * ranking + beta * rise
+    rise = failure_rise_loss(pair_scores[:, C : V - R])  # (C, F, T): the failure columns
+    own = torch.tensor(rewind_captions or [], dtype=torch.long, device=device)  # (R,)
+    rewound = pair_scores[own, torch.arange(V - R, V, device=device)]  # (R, T): under their own caption
+    rewind = rewind_loss(rewound, torch.tensor(rewind_turns or [], dtype=torch.long, device=device))
+    loss = contrastive + alpha * ranking + beta * rise + gamma * rewind
     return {"loss": loss, "contrastive": contrastive, "video_to_text": video_to_text, "ranking": ranking,
-            "failure_rise": rise}  # fmt: skip
+            "failure_rise": rise, "rewind": rewind}  # fmt: skip

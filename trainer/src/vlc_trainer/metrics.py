@@ -40,3 +40,26 @@ def perturb(clip: np.ndarray, rng: np.random.Generator, brightness: float = 0.6,
     x = clip.astype(np.float32) / 255.0 * brightness  # (T, H, W, 3)
     x = x + rng.uniform(0.0, noise, size=x.shape).astype(np.float32)
     return (np.clip(x, 0.0, 1.0) * 255.0).round().astype(np.uint8)
+
+
+def bootstrap_ci(
+    groups: list[list[float]], rng: np.random.Generator, resamples: int = 2000, level: float = 0.95
+) -> tuple[float, float]:
+    """Percentile interval of the mean of group means, resampling within each group.
+
+    Groups are tasks and their values scenes (or episodes): the headline figures are means over
+    tasks, and what varies from one evaluation set to the next is which scenes each task got.
+    NaNs are dropped; empty groups are left out. (nan, nan) when nothing is left.
+    """
+    groups = [np.asarray([v for v in g if not np.isnan(v)], float) for g in groups]
+    groups = [g for g in groups if len(g)]
+    if not groups:
+        return float("nan"), float("nan")
+    means = np.zeros(resamples)
+    for g in groups:
+        picks = rng.integers(0, len(g), size=(resamples, len(g)))  # (resamples, n)
+        means += g[picks].mean(axis=1)  # (resamples,)
+    means /= len(groups)
+    tail = (1 - level) / 2 * 100
+    low, high = np.percentile(means, [tail, 100 - tail])
+    return float(low), float(high)

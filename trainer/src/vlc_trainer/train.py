@@ -1,7 +1,9 @@
 """vlc-train: train the Video-Language Critic on vlc-datagen datasets.
 
 Contrastive video-caption learning with failures as extra negatives, plus the ranking term
-that makes a success's score rise (paper §3). AdamW with linear warm-up and cosine decay;
+that makes a success's score rise (paper §3). With a pretrained tower (`--model.image-encoder
+efficientnet-lite0`), its frozen features are computed once per dataset and cached beside it
+(DATA/features/), so a training step runs only the temporal model. AdamW with linear warm-up and cosine decay;
 the checkpoint kept in OUT/best is the one with the lowest validation video->text
 cross-entropy (the paper's selection rule); OUT/last holds everything needed to resume.
 
@@ -33,8 +35,9 @@ from vlc_client.sim import resolve_tasks
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer import entrypoint
-from vlc_trainer.clips import BatchSampler, FrameStore, clip_augmentation, even_indices
+from vlc_trainer.clips import BatchSampler, FeatureNoise, FrameStore, even_indices, pixel_augmentation
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
+from vlc_trainer.features import FeatureStore, build_caches
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.publishing import Publishing, TrainingPublisher
 from vlc_trainer.train_state import has_state, load_state, save_state
@@ -71,7 +74,15 @@ class Args:
     beta: float = 0.0
     """Weight of a term not in the paper: a failure's score rising under any caption (0: the paper's loss)."""
     augment: bool = True
-    """Per-clip crop and colour augmentation."""
+    """Per-clip crop and colour augmentation of the frames (CNN and CLIP; a pretrained tower uses --views and --feature-noise)."""
+    views: int = 1
+    """Pretrained towers: cached views per frame; view 0 as rendered, the others one random crop and colour change per episode and view. Each clip comes from one view at random."""
+    feature_noise: float = 0.0
+    """Pretrained towers: Gaussian noise added to cached features, as a share of their std (0 = none)."""
+    rewinds_per_batch: int = 0
+    """Rewound successes per batch (played forward, then backwards: extra negatives whose score must fall while rewinding); 0 = the paper's batch."""
+    gamma: float = 1.0
+    """Weight of the rewind term (with --rewinds-per-batch)."""
     val_fraction: float = 0.1
     """Share of episodes held out (by id) for checkpoint selection."""
     eval_every: int = 250
@@ -96,15 +107,18 @@ class Args:
     """Handing checkpoints to running servers over the bus."""
 
     def __post_init__(self) -> None:
-        for name in ("steps", "captions_per_batch", "eval_every"):
+        for name in ("steps", "captions_per_batch", "eval_every", "views"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if not 0 < self.val_fraction < 1:
             raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
         if self.publishing.publish_hold_s < 0 and self.publishing.publish_hold_s != -1:
             raise ValueError(f"--publish-hold-s must be >= 0 or -1, got {self.publishing.publish_hold_s}")
-        if self.beta < 0:
-            raise ValueError(f"--beta must be >= 0, got {self.beta}")
+        for name in ("beta", "gamma", "feature_noise", "rewinds_per_batch"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        if (self.views > 1 or self.feature_noise) and not self.model.pretrained_tower:
+            raise ValueError("--views and --feature-noise apply to cached pretrained-tower features only")
         if self.text_lr_scale <= 0:
             raise ValueError(f"--text-lr-scale must be > 0, got {self.text_lr_scale}")
         if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
@@ -120,10 +134,17 @@ class PairScorer(nn.Module):
         self.critic = critic
 
     def forward(self, videos: torch.Tensor, captions: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
-        V, T = videos.shape[:2]  # clips, frames
-        feats = self.critic.encode_frames(videos.flatten(0, 1)).view(V, T, -1)  # (V, T, W)
+        feats = clip_features(self.critic, videos)  # (V, T, W)
         text = self.critic.encode_text(captions)  # (C, W)
         return self.critic.pairwise_scores(text, feats), self.critic.clamped_logit_scale()  # (C, V, T), ()
+
+
+def clip_features(critic: Critic, clips: torch.Tensor) -> torch.Tensor:
+    """uint8 frames (V, T, H, W, 3) or cached frozen features (V, T, ...) -> (V, T, width)."""
+    V, T = clips.shape[:2]  # clips, frames
+    flat = clips.flatten(0, 1).to(critic.device)  # (V * T, ...)
+    feats = critic.encode_frames(flat) if clips.dtype == torch.uint8 else critic.frames_from_frozen(flat)
+    return feats.view(V, T, -1)  # (V, T, W)
 
 
 def param_groups(critic: Critic, args: Args) -> list[dict[str, Any]]:
@@ -165,7 +186,9 @@ def load_records(args: Args) -> tuple[dict[str, Any], list[tuple[Dataset, Episod
 
 
 @torch.no_grad()
-def validate(critic: Critic, store: FrameStore, records: list[EpisodeRecord], captions: list[str]) -> dict[str, float]:
+def validate(
+    critic: Critic, store: FrameStore | FeatureStore, records: list[EpisodeRecord], captions: list[str]
+) -> dict[str, float]:
     """Video->text cross-entropy and R@1 of held-out successes over all training captions."""
     successes = [r for r in records if r.success]
     if not successes:
@@ -176,8 +199,8 @@ def validate(critic: Critic, store: FrameStore, records: list[EpisodeRecord], ca
     logits = []
     for start in range(0, len(successes), 32):
         chunk = successes[start : start + 32]
-        videos = np.stack([store.clip(r, even_indices(r.n_frames)) for r in chunk])  # (n, T, H, W, 3)
-        feats = critic.encode_frames(torch.from_numpy(videos).flatten(0, 1)).view(len(chunk), videos.shape[1], -1)
+        videos = np.stack([store.clip(r, even_indices(r.n_frames)) for r in chunk])  # (n, T, H, W, 3) or (n, T, ...)
+        feats = clip_features(critic, torch.from_numpy(videos))  # (n, T, W)
         logits.append(critic.pairwise_scores(text, feats)[:, :, -1].T * critic.clamped_logit_scale())  # (n, K)
     logits_t = torch.cat(logits)  # (N, K)
     critic.train()
@@ -185,6 +208,18 @@ def validate(critic: Critic, store: FrameStore, records: list[EpisodeRecord], ca
         "val_video_to_text": nn.functional.cross_entropy(logits_t, targets).item(),
         "val_r1": (logits_t.argmax(1) == targets).float().mean().item(),
     }
+
+
+def stores(critic: Critic, pairs, args: Args, rng: np.random.Generator, rank: int, world: int):
+    """Frames (and pixel augmentation), or cached tower features (and feature augmentation)."""
+    if not args.model.pretrained_tower:
+        return FrameStore(pairs), pixel_augmentation(args.model.image_size) if args.augment else None
+    if rank == 0:  # one process computes what is missing; the others wait and read
+        build_caches(critic, pairs, args.views, args.progress)
+    if world > 1:
+        dist.barrier()
+    caches = build_caches(critic, pairs, args.views, progress=False)  # complete now: only opens them
+    return FeatureStore(pairs, caches), FeatureNoise(args.feature_noise, rng) if args.feature_noise else None
 
 
 def lr_at(step: int, args: Args) -> float:
@@ -215,9 +250,9 @@ def main(args: Args) -> dict[str, Any]:
         r for r in train if not r.success and (args.negatives == "all" or r.policy.startswith("noisy"))
     ]  # fmt: skip
     captions = sorted({r.caption for r in records})
-    store = FrameStore(pairs)
 
     critic = Critic(args.model).to(device).train()
+    store, augment = stores(critic, pairs, args, rng, rank, world)
     scorer = PairScorer(critic)
     step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
     optimizer = torch.optim.AdamW(param_groups(critic, args), lr=args.lr, weight_decay=args.weight_decay)
@@ -231,8 +266,8 @@ def main(args: Args) -> dict[str, Any]:
         meta = load_state(last, optimizer, rng)
         start_step, best = meta["step"], meta["best"]
     sampler = BatchSampler(
-        positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng,
-        clip_augmentation(args.model.image_size) if args.augment else None,
+        positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
+        args.rewinds_per_batch,
     )  # fmt: skip
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
     publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None
@@ -247,7 +282,8 @@ def main(args: Args) -> dict[str, Any]:
             group["lr"] = args.lr * group["lr_scale"] * lr_at(step, args)
         batch = sampler.sample()
         pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)
-        losses = vlc_loss(pair_scores, scale, args.alpha, args.beta)
+        losses = vlc_loss(pair_scores, scale, args.alpha, args.beta, args.gamma, batch.rewind_captions,
+                          batch.rewind_turns)  # fmt: skip
         optimizer.zero_grad(set_to_none=True)
         losses["loss"].backward()
         optimizer.step()

@@ -6,7 +6,8 @@ import dataclasses
 import json
 from typing import Any
 
-IMAGE_ENCODERS = ("cnn", "clip")
+PRETRAINED_TOWERS = ("efficientnet-lite0", "efficientnet-lite2")  # ImageNet weights from their PyPI wheels
+IMAGE_ENCODERS = ("cnn", "clip", *PRETRAINED_TOWERS)
 TEXT_ENCODERS = ("minilm", "hashed", "clip")
 
 
@@ -15,7 +16,9 @@ class ModelConfig:
     """Architecture of `S_θ(v_1:t, c)`; the defaults are the CPU model shipped in models/."""
 
     image_encoder: str = "cnn"
-    """Per-frame encoder: "cnn" (small, trained from scratch) or "clip" (the ViT tower of --model.clip-path)."""
+    """Per-frame encoder: "efficientnet-lite0" / "efficientnet-lite2" (ImageNet-pretrained, frozen below --model.tower-tune-blocks; its features are cached for training), "cnn" (small, trained from scratch) or "clip" (the ViT tower of --model.clip-path)."""
+    tower_tune_blocks: int = 0
+    """EfficientNet-Lite only: train its top this many blocks and its head conv on cached lower-block features; 0 = the whole tower frozen (cached pooled features)."""
     image_size: int = 96
     """Frames are square, this many pixels (what the renderer must produce)."""
     cnn_channels: tuple[int, ...] = (16, 32, 64, 128)
@@ -54,6 +57,10 @@ class ModelConfig:
             raise ValueError(f"text_tune_layers must be in 0-6 (MiniLM has 6 layers), got {self.text_tune_layers}")
         if self.text_tune_layers and self.text_encoder != "minilm":
             raise ValueError("text_tune_layers applies to the minilm text encoder only")
+        if self.tower_tune_blocks and self.image_encoder not in PRETRAINED_TOWERS:
+            raise ValueError(f"tower_tune_blocks applies to the pretrained towers {PRETRAINED_TOWERS} only")
+        if not 0 <= self.tower_tune_blocks <= 4:
+            raise ValueError(f"tower_tune_blocks must be in 0-4, got {self.tower_tune_blocks}")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
         if not 16 <= self.image_size <= 512:
@@ -65,6 +72,11 @@ class ModelConfig:
     def tiny(cls) -> ModelConfig:
         """A model small enough for unit tests: random, in memory, milliseconds per call."""
         return cls(image_size=32, cnn_channels=(8, 16), text_encoder="hashed", text_dim=16, width=32, heads=2)
+
+    @property
+    def pretrained_tower(self) -> bool:
+        """The image encoder is a pretrained tower whose frozen part the trainer caches."""
+        return self.image_encoder in PRETRAINED_TOWERS
 
     def to_dict(self) -> dict[str, Any]:
         return dataclasses.asdict(self)

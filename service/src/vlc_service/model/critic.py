@@ -14,7 +14,7 @@ import torch
 from torch import nn
 
 from vlc_service.model.config import ModelConfig
-from vlc_service.model.encoders import CLIPTowers, FrameCNN, HashedText, TunedMiniLMTop, minilm
+from vlc_service.model.encoders import CLIPTowers, FrameCNN, HashedText, PretrainedTower, TunedMiniLMTop, minilm
 
 
 class Critic(nn.Module):
@@ -24,6 +24,7 @@ class Critic(nn.Module):
         uses_clip = "clip" in (config.image_encoder, config.text_encoder)
         self.clip = CLIPTowers(config) if uses_clip else None
         self.image = FrameCNN(config) if config.image_encoder == "cnn" else None
+        self.tower = PretrainedTower(config) if config.pretrained_tower else None
         # The frozen MiniLM stays outside the module tree (its weights come from its package);
         # only the projection onto the critic's width is trained and saved, plus the top
         # layers when it is lightly tuned.
@@ -55,9 +56,21 @@ class Critic(nn.Module):
     def encode_frames(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 frames (N, H, W, 3) -> features (N, width), each frame on its own."""
         images = images.to(self.device)
+        if self.tower is not None:
+            return self.tower(self.tower.frozen(images))  # (N, width)
         if self.image is not None:
             return self.image(images)  # (N, width)
         return self.clip.encode_images(images)  # (N, width)
+
+    def encode_frozen(self, images: torch.Tensor) -> torch.Tensor:
+        """The frozen part of the image encoder (what trainers cache): uint8 (N, H, W, 3) -> (N, ...)."""
+        if self.tower is None:
+            raise ValueError(f"the {self.config.image_encoder!r} image encoder has no frozen part to cache")
+        return self.tower.frozen(images.to(self.device))  # (N, 1280) or (N, C, h, w)
+
+    def frames_from_frozen(self, frozen: torch.Tensor) -> torch.Tensor:
+        """Cached frozen features (N, ...) -> frame features (N, width): equals encode_frames."""
+        return self.tower(frozen)  # (N, width)
 
     def encode_text(self, captions: list[str]) -> torch.Tensor:
         """Captions -> caption tokens (B, width)."""

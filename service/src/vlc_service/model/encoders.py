@@ -18,6 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vlc_service.model.config import ModelConfig
+from vlc_service.model.efficientnet import HEAD, EfficientNetLite, pretrained, weights_sha256
 
 
 def to_float(images: torch.Tensor) -> torch.Tensor:
@@ -49,6 +50,66 @@ class FrameCNN(nn.Module):
         x = self.blocks(x)  # (N, C, H / 2^L, W / 2^L)
         x = x.mean(dim=(2, 3))  # (N, C)
         return self.proj(x)  # (N, width)
+
+
+_towers: dict[str, EfficientNetLite] = {}
+
+
+def frozen_tower(name: str) -> EfficientNetLite:
+    """One shared, lazily loaded copy of the pretrained tower per process, never trained."""
+    if name not in _towers:
+        _towers[name] = pretrained(name).requires_grad_(False)
+    return _towers[name]
+
+
+class PretrainedTower(nn.Module):
+    """An ImageNet EfficientNet-Lite: a frozen bottom and, optionally, a tuned top.
+
+    `frozen(images)` is the part that never trains (so trainers compute it once per dataset
+    and cache it): the pooled 1280-d features, or with `tune_blocks` = k the feature map that
+    enters the top k blocks. `forward(frozen)` runs the tuned top, if any, and the projection
+    onto the critic's width. Like MiniLM, the frozen weights come from their wheel, never
+    from a checkpoint; the checkpoint records their sha256 instead (`identity`). BatchNorm
+    stays in eval mode even while the top trains, so a frame's feature never depends on its
+    batch (the server caches per frame).
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.name, self.tune_blocks = config.image_encoder, config.tower_tune_blocks
+        base = frozen_tower(self.name)
+        self.cut = len(base._blocks) - self.tune_blocks  # blocks [0, cut) are frozen
+        if self.tune_blocks:  # trainable copies of the top blocks and the head
+            self.top_blocks = nn.ModuleList(copy.deepcopy(b).requires_grad_(True) for b in base._blocks[self.cut :])
+            self.top_head = nn.ModuleDict(
+                {"conv": copy.deepcopy(base._conv_head), "bn": copy.deepcopy(base._bn1)}
+            ).requires_grad_(True)
+        self.proj = nn.Linear(HEAD, config.width)
+
+    def identity(self) -> dict[str, str]:
+        return {"name": self.name, "sha256": weights_sha256(self.name)}
+
+    @torch.no_grad()
+    def frozen(self, images: torch.Tensor) -> torch.Tensor:
+        """uint8 (N, H, W, 3) -> (N, 1280), or (N, C, h, w) at the cut when the top is tuned."""
+        base = frozen_tower(self.name).to(images.device)
+        x = base.run_blocks(base.stem(base.normalise(images)), stop=self.cut)  # (N, C, h, w)
+        return base.head(x) if not self.tune_blocks else x  # (N, 1280) or (N, C, h, w)
+
+    def forward(self, frozen: torch.Tensor) -> torch.Tensor:
+        x = frozen.to(self.proj.weight.device).float()  # (N, 1280) or (N, C, h, w)
+        if self.tune_blocks:
+            for block in self.top_blocks:
+                x = block(x)  # (N, C_i, h_i, w_i)
+            x = F.relu6(self.top_head["bn"](self.top_head["conv"](x))).mean(dim=(2, 3))  # (N, 1280)
+        return self.proj(x)  # (N, width)
+
+    def train(self, mode: bool = True) -> PretrainedTower:
+        super().train(mode)
+        for module in self.modules():
+            if isinstance(module, nn.BatchNorm2d):
+                module.eval()  # ImageNet statistics, per frame
+        return self
 
 
 class HashedText(nn.Module):

@@ -1,0 +1,60 @@
+"""Clip sampling: rewound clips on a hand-made episode, batches with rewinds, feature noise."""
+
+import numpy as np
+import pytest
+
+from vlc_trainer.clips import BatchSampler, FeatureNoise, rewound_indices
+
+
+@pytest.mark.parametrize("n", [3, 5, 12, 40, 101])
+def test_a_rewound_clip_goes_forward_to_a_peak_then_strictly_back(n):
+    rng = np.random.default_rng(n)
+    for _ in range(200):
+        indices, turn = rewound_indices(n, rng)
+        assert indices.shape == (12,) and 2 <= turn <= 10
+        forward, backward = indices[:turn], indices[turn:]
+        assert forward[0] == 0 and np.all(np.diff(forward) >= 0)  # time runs forward from the start
+        assert backward[0] < forward[-1]  # then turns at the peak
+        assert np.all(np.diff(backward) <= 0) and 0 <= backward.min()  # and only runs back
+        assert indices.max() < n
+
+
+def test_rewinding_needs_three_frames():
+    with pytest.raises(ValueError, match=">= 3 frames"):
+        rewound_indices(2, np.random.default_rng(0))
+
+
+class Record:
+    def __init__(self, id, caption, n_frames):
+        self.id, self.caption, self.n_frames = id, caption, n_frames
+
+
+class FrameNumberStore:
+    """A hand-made store whose "frame" i is the number i: a clip shows which frames it holds."""
+
+    def clip(self, record, indices):
+        return np.asarray(indices, dtype=np.float32)[:, None]  # (T, 1)
+
+
+def test_a_batch_appends_rewound_copies_of_its_successes_after_the_failures():
+    successes = [Record(f"s{i}", f"caption {i}", 30) for i in range(4)]
+    failures = [Record(f"f{i}", "caption 0", 30) for i in range(3)]
+    sampler = BatchSampler(successes, failures, FrameNumberStore(), 4, 3, np.random.default_rng(0),
+                           rewinds_per_batch=2)  # fmt: skip
+    batch = sampler.sample()
+    assert batch.videos.shape == (4 + 3 + 2, 12, 1)
+    assert len(batch.rewind_captions) == len(batch.rewind_turns) == 2
+    for r, (caption, turn) in enumerate(zip(batch.rewind_captions, batch.rewind_turns, strict=True)):
+        frames = batch.videos[7 + r, :, 0]
+        assert batch.ids[7 + r] == batch.ids[caption]  # a rewound copy of that caption's success
+        assert np.all(np.diff(frames[turn:]) <= 0) and frames[turn] < frames[turn - 1]
+    plain = BatchSampler(successes, failures, FrameNumberStore(), 4, 3, np.random.default_rng(0)).sample()
+    assert plain.videos.shape[0] == 7 and plain.rewind_captions == []
+
+
+def test_feature_noise_scales_with_the_features():
+    clip = np.random.default_rng(0).standard_normal((12, 64)).astype(np.float16) * 10
+    noisy = FeatureNoise(0.1, np.random.default_rng(1))(clip)
+    assert noisy.dtype == np.float32
+    ratio = (noisy - clip).std() / clip.astype(np.float32).std()
+    assert 0.08 < ratio < 0.12

@@ -1,0 +1,178 @@
+"""Cached frozen-tower features: a frame's pretrained features are computed once per dataset.
+
+With a frozen image tower, a training step needs only the temporal model, so the tower runs
+once over every stored frame and its output is kept beside the dataset:
+
+    DATA/features/<key>/
+      cache.json          what the features are: tower, its weights' sha256, the cut, frame size,
+                          render spec, views (the key is a hash of exactly this)
+      index.jsonl         one line per finished episode: id, the episode file's sha256, file
+      <task>/<policy>-<index>.npy   float16 (V, F, ...): V views of the episode's F frames
+
+Anything that changes the features (another tower or weights, tuned blocks, resolution, render
+spec, views) gives another key and so another directory: a stale cache is never read. An
+episode whose file changed (its sha256) is recomputed. Building is resumable (finished episodes
+are skipped) and bounded (one episode in memory at a time).
+
+Views: view 0 is the frames as rendered; views 1.. are the same frames under one random crop
+and colour change per (episode, view), the same for every frame of the episode, so a clip cut
+from one view stays consistent over time, as the pixel augmentation of `clips` is.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import pathlib
+import sys
+import zlib
+from typing import Any
+
+import numpy as np
+import torch
+import tqdm
+
+from vlc_service.model import Critic
+from vlc_trainer.clips import augment, clip_augmentation
+from vlc_trainer.data import Dataset, EpisodeRecord
+
+CACHE_DIR = "features"
+BATCH = 64  # frames per tower call
+
+
+def cache_spec(critic: Critic, render: dict[str, Any], views: int) -> dict[str, Any]:
+    """Everything the cached numbers depend on."""
+    config = critic.config
+    if critic.tower is None:
+        raise ValueError(f"the {config.image_encoder!r} image encoder has no frozen part to cache")
+    return {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
+            "image_size": config.image_size, "render": render, "views": views, "format": 1}  # fmt: skip
+
+
+def cache_key(spec: dict[str, Any]) -> str:
+    digest = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:12]
+    return f"{spec['tower']['name']}-{spec['image_size']}px-cut{spec['tune_blocks']}-v{spec['views']}-{digest}"
+
+
+class FeatureCache:
+    """The cache directory of one dataset for one spec."""
+
+    def __init__(self, data: Dataset, spec: dict[str, Any]) -> None:
+        self.data, self.spec = data, spec
+        self.root = data.root / CACHE_DIR / cache_key(spec)
+        self.index = self._read_index()
+
+    def _read_index(self) -> dict[str, str]:
+        path = self.root / "index.jsonl"
+        if not path.exists():
+            return {}
+        index = {}
+        for line in path.read_text().splitlines():
+            try:
+                entry = json.loads(line)
+                index[entry["id"]] = entry["sha256"]
+            except (ValueError, KeyError):
+                continue  # a torn last line: that episode is computed again
+        return index
+
+    def path_of(self, record: EpisodeRecord) -> pathlib.Path:
+        return self.root / pathlib.Path(record.file).relative_to("episodes").with_suffix(".npy")
+
+    def fresh(self, record: EpisodeRecord) -> bool:
+        return self.index.get(record.id) == record.sha256 and self.path_of(record).is_file()
+
+    def missing(self, records: list[EpisodeRecord]) -> list[EpisodeRecord]:
+        return [r for r in records if not self.fresh(r)]
+
+    def build(self, critic: Critic, records: list[EpisodeRecord], progress: bool = True) -> int:
+        """Compute what is missing; returns how many episodes were computed."""
+        todo = self.missing(records)
+        if not todo:
+            return 0
+        self.root.mkdir(parents=True, exist_ok=True)
+        (self.root / "cache.json").write_text(json.dumps(self.spec, indent=2, sort_keys=True) + "\n")
+        frames_total = sum(r.n_frames for r in todo) * self.spec["views"]
+        bar = tqdm.tqdm(total=frames_total, unit="frame", desc=f"features {self.data.root.name}",
+                        disable=not progress, file=sys.stderr)  # fmt: skip
+        with open(self.root / "index.jsonl", "a") as index:
+            for record in todo:
+                frames = self.data.load(record).frames  # (F, H, W, 3) uint8
+                feats = np.stack([encode(critic, view_of(frames, record, v)) for v in range(self.spec["views"])])
+                path = self.path_of(record)  # feats: (V, F, ...) float16
+                path.parent.mkdir(parents=True, exist_ok=True)
+                tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+                with open(tmp, "wb") as f:
+                    np.save(f, feats, allow_pickle=False)
+                os.replace(tmp, path)
+                index.write(json.dumps({"id": record.id, "sha256": record.sha256, "file": record.file}) + "\n")
+                index.flush()
+                self.index[record.id] = record.sha256
+                bar.update(feats.shape[0] * feats.shape[1])
+        bar.close()
+        return len(todo)
+
+    def load(self, record: EpisodeRecord) -> np.ndarray:
+        return np.load(self.path_of(record), allow_pickle=False)  # (V, F, ...) float16
+
+
+def view_of(frames: np.ndarray, record: EpisodeRecord, view: int) -> np.ndarray:
+    """View 0: the frames; view v: one random crop + colour change for the whole episode."""
+    if view == 0:
+        return frames
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(zlib.crc32(f"{record.id}/{view}".encode()))
+        return augment(frames, clip_augmentation(frames.shape[1]))  # (F, H, W, 3)
+
+
+@torch.no_grad()
+def encode(critic: Critic, frames: np.ndarray) -> np.ndarray:
+    """uint8 (F, H, W, 3) -> the tower's frozen features (F, ...) as float16."""
+    chunks = [critic.encode_frozen(torch.from_numpy(np.ascontiguousarray(frames[i : i + BATCH])))
+              for i in range(0, len(frames), BATCH)]  # fmt: skip
+    return torch.cat(chunks).cpu().to(torch.float16).numpy()  # (F, ...)
+
+
+def build_caches(
+    critic: Critic, pairs: list[tuple[Dataset, EpisodeRecord]], views: int = 1, progress: bool = True
+) -> dict[str, FeatureCache]:
+    """One FeatureCache per dataset root, complete for the given records."""
+    by_root: dict[str, tuple[Dataset, list[EpisodeRecord]]] = {}
+    for data, record in pairs:
+        by_root.setdefault(str(data.root), (data, []))[1].append(record)
+    caches = {}
+    for root, (data, records) in by_root.items():
+        cache = FeatureCache(data, cache_spec(critic, data.info["render"], views))
+        cache.build(critic, records, progress)
+        caches[root] = cache
+    return caches
+
+
+class FeatureStore:
+    """Cached features of chosen episodes in memory; `clip` and `steps` as `clips.FrameStore`.
+
+    `clip(record, indices)` gives view 0; `clip(record, indices, view)` another cached view.
+    """
+
+    def __init__(self, pairs: list[tuple[Dataset, EpisodeRecord]], caches: dict[str, FeatureCache]) -> None:
+        loaded = {}
+        for data, record in pairs:
+            key = (str(data.root), record.id)
+            if key not in loaded:
+                loaded[key] = caches[str(data.root)].load(record)  # (V, F, ...)
+        self._by_record = {id(r): loaded[(str(d.root), r.id)] for d, r in pairs}
+        self._steps = {id(r): _frame_steps(d, r) for d, r in pairs}
+        first = next(iter(loaded.values()))
+        self.views = first.shape[0]
+
+    def clip(self, record: EpisodeRecord, indices: np.ndarray, view: int = 0) -> np.ndarray:
+        return self._by_record[id(record)][view][indices]  # (T, ...) float16
+
+    def steps(self, record: EpisodeRecord) -> np.ndarray:
+        return self._steps[id(record)]  # (F,)
+
+
+def _frame_steps(data: Dataset, record: EpisodeRecord) -> np.ndarray:
+    """The env step of each stored frame (the episode's frame_steps), without loading frames."""
+    with np.load(data.root / record.file, allow_pickle=False) as episode:
+        return episode["frame_steps"]  # (F,)
