@@ -58,3 +58,22 @@ def test_feature_noise_scales_with_the_features():
     assert noisy.dtype == np.float32
     ratio = (noisy - clip).std() / clip.astype(np.float32).std()
     assert 0.08 < ratio < 0.12
+
+
+def test_paraphrases_word_each_caption_of_a_batch_at_random():
+    from vlc_client.sim import MW50, caption_of
+    from vlc_trainer.text import paraphrases_of
+
+    assert all(len(paraphrases_of(task)) == 3 for task in MW50)
+    assert all(caption_of(task) not in paraphrases_of(task) for task in MW50)
+    successes = [Record(f"s{i}", f"caption {i}", 30) for i in range(2)]
+    words = {"caption 0": ("caption 0", "zero"), "caption 1": ("caption 1", "one")}
+    sampler = BatchSampler(successes, [], FrameNumberStore(), 2, 0, np.random.default_rng(0),
+                           variants=lambda r: words[r.caption])  # fmt: skip
+    seen = set()
+    for _ in range(30):
+        batch = sampler.sample()
+        for caption, id in zip(batch.captions, batch.ids, strict=False):
+            assert caption in words[f"caption {id[1]}"]  # a wording of its own video's caption
+            seen.add(caption)
+    assert seen == {"caption 0", "zero", "caption 1", "one"}

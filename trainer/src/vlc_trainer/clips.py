@@ -127,7 +127,8 @@ class BatchSampler:
 
     `store` is a FrameStore (uint8 frames) or a `features.FeatureStore` (cached features);
     `augment` maps a clip to an augmented clip; with several cached views, each clip comes
-    from one of them at random.
+    from one of them at random. `variants(record)` lists the wordings of a success's caption
+    (canonical first); each batch then uses one of them at random for each of its captions.
     """
 
     def __init__(
@@ -140,6 +141,7 @@ class BatchSampler:
         rng: np.random.Generator,
         augment: Callable[[np.ndarray], np.ndarray] | None = None,
         rewinds_per_batch: int = 0,
+        variants: Callable[[EpisodeRecord], tuple[str, ...]] | None = None,
     ) -> None:
         self.by_caption: dict[str, list[EpisodeRecord]] = {}
         for record in positives:
@@ -148,7 +150,7 @@ class BatchSampler:
             raise ValueError("no successful episodes to train on")
         self.captions = sorted(self.by_caption)
         self.negatives = negatives
-        self.store, self.rng, self.augment = store, rng, augment
+        self.store, self.rng, self.augment, self.variants = store, rng, augment, variants
         self.views = getattr(store, "views", 1)
         self.captions_per_batch = min(captions_per_batch, len(self.captions))
         self.failures_per_batch = min(failures_per_batch, len(negatives))
@@ -186,4 +188,10 @@ class BatchSampler:
             rewind_captions.append(int(i))
             turns.append(turn)
         videos = np.stack(clips)  # (C + F + R, T, ...)
+        if self.variants is not None:  # another wording of each caption, one per batch
+            captions = [self._wording(r) for r in chosen[: len(captions)]]
         return Batch(videos, captions, [r.id for r in chosen], rewind_captions, turns)
+
+    def _wording(self, record: EpisodeRecord) -> str:
+        words = self.variants(record)
+        return words[int(self.rng.integers(len(words)))]

@@ -40,6 +40,7 @@ from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.features import FeatureStore, build_caches
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.publishing import Publishing, TrainingPublisher
+from vlc_trainer.text import paraphrases_of
 from vlc_trainer.train_state import has_state, load_state, save_state
 
 
@@ -83,6 +84,8 @@ class Args:
     """Rewound successes per batch (played forward, then backwards: extra negatives whose score must fall while rewinding); 0 = the paper's batch."""
     gamma: float = 1.0
     """Weight of the rewind term (with --rewinds-per-batch)."""
+    paraphrases: bool = False
+    """Each batch words each caption as the task's canonical caption or one of its three paraphrases (vlc_trainer/text/paraphrases.tsv), at random; validation keeps the canonical ones."""
     val_fraction: float = 0.1
     """Share of episodes held out (by id) for checkpoint selection."""
     eval_every: int = 250
@@ -267,7 +270,7 @@ def main(args: Args) -> dict[str, Any]:
         start_step, best = meta["step"], meta["best"]
     sampler = BatchSampler(
         positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
-        args.rewinds_per_batch,
+        args.rewinds_per_batch, (lambda r: (r.caption, *paraphrases_of(r.task))) if args.paraphrases else None,
     )  # fmt: skip
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
     publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None
