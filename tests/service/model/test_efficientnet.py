@@ -86,10 +86,17 @@ def test_only_the_tuned_top_and_the_projection_are_trained_and_saved():
     tuned = Critic(tower_config(tower_tune_blocks=1))
     assert not any(k.startswith("tower.") and "proj" not in k for k in frozen.state_dict())
     assert any(k.startswith("tower.top_blocks.0.") for k in tuned.state_dict())
-    tuned.train()
-    batch_norms = [m for m in tuned.tower.modules() if isinstance(m, torch.nn.BatchNorm2d)]
-    assert batch_norms and not any(m.training for m in batch_norms)  # ImageNet statistics even in training
-    assert tuned.tower.proj.training
+    # Folded into the convs: no BatchNorm left to make a frame's feature depend on its batch in training.
+    assert not any(isinstance(m, torch.nn.BatchNorm2d) for m in tuned.tower.modules())
+
+
+@torch.no_grad()
+def test_folding_the_batch_norms_keeps_the_function(lite0):
+    from vlc_service.model.efficientnet import fold_batch_norms
+
+    frames = grace_hopper(96).expand(3, -1, -1, -1)
+    folded = fold_batch_norms(pretrained("efficientnet-lite0"))
+    torch.testing.assert_close(folded.features(frames), lite0.features(frames), atol=1e-4, rtol=1e-4)
 
 
 def test_a_bad_tower_config_names_the_choices():

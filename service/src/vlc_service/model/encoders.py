@@ -18,7 +18,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vlc_service.model.config import ModelConfig
-from vlc_service.model.efficientnet import HEAD, EfficientNetLite, pretrained, weights_sha256
+from vlc_service.model.efficientnet import HEAD, EfficientNetLite, fold_batch_norms, pretrained, weights_sha256
 
 
 def to_float(images: torch.Tensor) -> torch.Tensor:
@@ -56,9 +56,10 @@ _towers: dict[str, EfficientNetLite] = {}
 
 
 def frozen_tower(name: str) -> EfficientNetLite:
-    """One shared, lazily loaded copy of the pretrained tower per process, never trained."""
+    """One shared, lazily loaded copy of the pretrained tower per process, never trained
+    (its BatchNorms folded into the convs: a frame's feature cannot depend on its batch)."""
     if name not in _towers:
-        _towers[name] = pretrained(name).requires_grad_(False)
+        _towers[name] = fold_batch_norms(pretrained(name)).requires_grad_(False)
     return _towers[name]
 
 
@@ -69,9 +70,9 @@ class PretrainedTower(nn.Module):
     and cache it): the pooled 1280-d features, or with `tune_blocks` = k the feature map that
     enters the top k blocks. `forward(frozen)` runs the tuned top, if any, and the projection
     onto the critic's width. Like MiniLM, the frozen weights come from their wheel, never
-    from a checkpoint; the checkpoint records their sha256 instead (`identity`). BatchNorm
-    stays in eval mode even while the top trains, so a frame's feature never depends on its
-    batch (the server caches per frame).
+    from a checkpoint; the checkpoint records their sha256 instead (`identity`). The tuned top
+    starts from the folded copy (no BatchNorm), so even in training a frame's feature never
+    depends on its batch (the server caches per frame).
     """
 
     def __init__(self, config: ModelConfig) -> None:
@@ -81,9 +82,7 @@ class PretrainedTower(nn.Module):
         self.cut = len(base._blocks) - self.tune_blocks  # blocks [0, cut) are frozen
         if self.tune_blocks:  # trainable copies of the top blocks and the head
             self.top_blocks = nn.ModuleList(copy.deepcopy(b).requires_grad_(True) for b in base._blocks[self.cut :])
-            self.top_head = nn.ModuleDict(
-                {"conv": copy.deepcopy(base._conv_head), "bn": copy.deepcopy(base._bn1)}
-            ).requires_grad_(True)
+            self.top_head = copy.deepcopy(base._conv_head).requires_grad_(True)
         self.proj = nn.Linear(HEAD, config.width)
 
     def identity(self) -> dict[str, str]:
@@ -101,15 +100,8 @@ class PretrainedTower(nn.Module):
         if self.tune_blocks:
             for block in self.top_blocks:
                 x = block(x)  # (N, C_i, h_i, w_i)
-            x = F.relu6(self.top_head["bn"](self.top_head["conv"](x))).mean(dim=(2, 3))  # (N, 1280)
+            x = F.relu6(self.top_head(x)).mean(dim=(2, 3))  # (N, 1280): head conv (BN folded), pooling
         return self.proj(x)  # (N, width)
-
-    def train(self, mode: bool = True) -> PretrainedTower:
-        super().train(mode)
-        for module in self.modules():
-            if isinstance(module, nn.BatchNorm2d):
-                module.eval()  # ImageNet statistics, per frame
-        return self
 
 
 class HashedText(nn.Module):
