@@ -94,3 +94,22 @@ def test_a_copied_dataset_keeps_its_cache(data, tmp_path):
     shutil.copytree(data.root, moved)
     copy = Dataset(moved)
     assert FeatureCache(copy, cache_spec(critic, copy.info["render"], views=1)).missing(list(copy)) == []
+
+
+def test_vlc_features_builds_ahead_what_vlc_train_then_finds(dataset_copy):
+    import pathlib
+    import subprocess
+    import sys
+
+    exe = str(pathlib.Path(sys.executable).with_name("vlc-features"))
+    argv = [exe, "--data", str(dataset_copy), "--no-progress", "--threads", "1"]
+    first = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert first.returncode == 0, first.stderr[-2000:]
+    assert json.loads(first.stdout)[str(dataset_copy)]["computed"] == len(Dataset(dataset_copy))
+    again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
+    assert json.loads(again.stdout)[str(dataset_copy)]["computed"] == 0
+    data = Dataset(dataset_copy)
+    assert FeatureCache(data, cache_spec(tower_critic(), data.info["render"], views=1)).missing(list(data)) == []
+    bad = subprocess.run([exe, "--data", str(dataset_copy), "--image-encoder", "cnn"], capture_output=True,
+                         text=True, timeout=120)  # fmt: skip
+    assert bad.returncode == 2 and "efficientnet-lite0" in bad.stderr
