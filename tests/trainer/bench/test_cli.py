@@ -36,7 +36,8 @@ def test_train_bench_prints_clips_per_second():
     ]
     done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
-    assert "| torch threads | clips/s | steps/s |" in done.stdout and "| 1 |" in done.stdout
+    assert "| image encoder | trained parameters | torch threads | clips/s | steps/s |" in done.stdout
+    assert "| cnn | " in done.stdout and "| efficientnet-lite0 | " in done.stdout  # on cached tower features
 
 
 def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):

@@ -1,7 +1,7 @@
 """vlc-bench: the project's benchmarks. Each prints a markdown table for BENCHMARKS.md.
 
 vlc-bench datagen           data-generation throughput, 1 vs 2 workers, MW50 projection
-vlc-bench train             training throughput (clips/s) per torch thread count
+vlc-bench train             training throughput (clips/s) per image encoder and torch thread count
 vlc-bench serve             vlc-server latency and steps/s vs the model in-process
 vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelined
 vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)

@@ -1,7 +1,11 @@
 """`vlc-bench train`: training throughput (clips/s) of the critic on this machine.
 
 Times full optimizer steps (frame encoder, pairwise transformer, VLC loss, AdamW) on random
-uint8 clips, so no dataset is needed; the median over repeats for each thread count.
+uint8 clips, so no dataset is needed; the median over repeats for each thread count. For a
+pretrained tower the step is what vlc-train runs: the temporal model on cached frozen features
+(random float16 of the cache's shape), so the tower's own cost is not in it (it is paid once
+per dataset, by `vlc-features`); `tower_frames_per_s` is that once-per-frame cost, measured in
+the same run.
 """
 
 from __future__ import annotations
@@ -27,6 +31,8 @@ class TrainBench:
     """Failure clips per batch."""
     threads: tuple[int, ...] = (1, 2)
     """Torch thread counts to compare."""
+    encoders: tuple[str, ...] = ("cnn", "efficientnet-lite0")
+    """Image encoders to compare (a pretrained tower trains on cached features)."""
     steps: int = 10
     """Timed steps per repeat (after 2 warm-up steps)."""
     repeats: int = 3
@@ -34,38 +40,61 @@ class TrainBench:
 
 
 def run(bench: TrainBench) -> dict[str, Any]:
+    clips = bench.captions_per_batch + bench.failures_per_batch
+    rows = [row for encoder in bench.encoders for row in measure(encoder, bench)]
+    print(f"\n## training throughput ({clips} clips of 12 frames per step)")
+    print(
+        "| image encoder | trained parameters | torch threads | clips/s | steps/s | tower frames/s (once per dataset) |"
+    )
+    print("|---|---|---|---|---|---|")
+    for row in rows:
+        print(f"| {row['encoder']} | {row['trained_params']:,} | {row['threads']} | {row['clips_per_s']} | "
+              f"{row['clips_per_s'] / clips:.2f} | {row.get('tower_frames_per_s', '')} |")  # fmt: skip
+    return {"clips_per_batch": clips, "rows": rows}
+
+
+def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
+    """Median clips/s of full training steps with one image encoder, per thread count."""
     from vlc_trainer.train import PairScorer  # here: its torchvision import costs every vlc-bench seconds
 
     torch.manual_seed(0)
-    critic = Critic(ModelConfig()).train()
+    clips = bench.captions_per_batch + bench.failures_per_batch
+    critic = Critic(ModelConfig(image_encoder=encoder)).train()
     scorer = PairScorer(critic)
     optimizer = torch.optim.AdamW(critic.parameters(), lr=1e-4)
-    clips = bench.captions_per_batch + bench.failures_per_batch
-    videos, captions = critic.fake_batch(clips)
+    videos, captions = critic.fake_batch(clips)  # (clips, 12, 96, 96, 3) uint8
     captions = captions[: bench.captions_per_batch]
+    inputs = videos
+    if critic.tower is not None:  # what vlc-train feeds it: the cached frozen features
+        with torch.no_grad():
+            inputs = critic.encode_frozen(videos.flatten(0, 1)).half().view(clips, videos.shape[1], -1)
 
     def step() -> None:
-        pair_scores, scale = scorer(videos, captions)
+        pair_scores, scale = scorer(inputs, captions)
         loss = vlc_loss(pair_scores, scale)["loss"]
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
 
-    results = {"params": sum(p.numel() for p in critic.parameters()), "clips_per_batch": clips, "rows": []}
+    rows = []
     for threads in bench.threads:
         torch.set_num_threads(threads)
         for _ in range(2):
             step()
-        rates = []
+        rates, tower = [], []
         for _ in range(bench.repeats):
             start = time.perf_counter()
             for _ in range(bench.steps):
                 step()
             rates.append(bench.steps * clips / (time.perf_counter() - start))
-        results["rows"].append({"threads": threads, "clips_per_s": round(statistics.median(rates), 1)})
-    print(f"\n## training throughput ({results['params']:,} parameters, {clips} clips of 12 frames per step)")
-    print("| torch threads | clips/s | steps/s |")
-    print("|---|---|---|")
-    for row in results["rows"]:
-        print(f"| {row['threads']} | {row['clips_per_s']} | {row['clips_per_s'] / clips:.2f} |")
-    return results
+            if critic.tower is not None:
+                start = time.perf_counter()
+                with torch.no_grad():
+                    critic.encode_frozen(videos[:4].flatten(0, 1))  # 48 frames
+                tower.append(48 / (time.perf_counter() - start))
+        row = {"encoder": encoder, "threads": threads, "trained_params": sum(p.numel() for p in critic.parameters()),
+               "clips_per_s": round(statistics.median(rates), 1)}  # fmt: skip
+        if tower:
+            row["tower_frames_per_s"] = round(statistics.median(tower), 1)
+        rows.append(row)
+    return rows
