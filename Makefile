@@ -73,21 +73,28 @@ serve: install
 
 # The shipped checkpoints, from scratch (CPU-sized recipe; BENCHMARKS.md has the time of each step).
 # models/vlc-mw50: all 50 tasks, for serving. models/vlc-mw40: MW10 held out, for the held-out figures.
-# The two trainings run side by side on one core each: about 25% less wall time than one after another
-# on two threads each (BENCHMARKS.md). MW50 shows its progress bar; MW40 writes runs/train-mw40.log.
-TRAIN_DATA ?= data/mw50-train
-EVAL_DATA ?= data/mw50-eval
-TRAIN_STEPS ?= 5000
+# The frozen EfficientNet-Lite0 tower runs once per frame of each dataset (vlc-features, the two
+# datasets side by side on one core each); the trainings then run only the temporal model on the
+# cached features, side by side. MW50 shows its progress bar; MW40 writes runs/train-mw40.log.
+TRAIN_DATA ?= data/mw50-paper
+EVAL_DATA ?= data/mw50-eval10
+TRAIN_STEPS ?= 8000
 BIN := $(VENV)/bin
+TOWER := efficientnet-lite0
+# What the experiments in models/README.md chose (beyond the paper's loss).
+TRAIN_RECIPE := TBD
 # One definition of each command's arguments, for make model and the recipe the cards quote.
-TRAIN_DATAGEN := --tasks mw50 --successes 12 --failures 12 --stopped 4 --seed 0 --out $(TRAIN_DATA)
-EVAL_DATAGEN := --tasks mw50 --scenes 4 --successes 4 --failures 20 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
-TRAIN_ARGS := --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1
+TRAIN_DATAGEN := --tasks mw50 --successes 40 --failures 32 --stopped 8 --seed 0 --out $(TRAIN_DATA)
+EVAL_DATAGEN := --tasks mw50 --scenes 10 --successes 10 --failures 50 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
+TRAIN_ARGS := --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1 --model.image-encoder $(TOWER) $(TRAIN_RECIPE)
 eval_args = --checkpoint models/vlc-$(1) --data $(EVAL_DATA) --tasks $(2) --out models/vlc-$(1) --name eval-$(2)
 TRAIN := $(BIN)/vlc-train $(TRAIN_ARGS)
 model: install
 	$(BIN)/vlc-datagen $(TRAIN_DATAGEN)
 	$(BIN)/vlc-datagen $(EVAL_DATAGEN)
+	$(BIN)/vlc-features --data $(EVAL_DATA) --image-encoder $(TOWER) --threads 1 --no-progress & ev=$$!; \
+	  $(BIN)/vlc-features --data $(TRAIN_DATA) --image-encoder $(TOWER) --threads 1 || { kill $$ev; exit 1; }; \
+	  wait $$ev || { echo "make model: vlc-features on $(EVAL_DATA) failed"; exit 1; }
 	@mkdir -p runs && echo "make model: training MW40 in the background (tail -f runs/train-mw40.log) beside MW50"
 	$(TRAIN) --tasks mw40 --out runs/train-mw40 > runs/train-mw40.log 2>&1 & mw40=$$!; \
 	  $(TRAIN) --tasks mw50 --out runs/train-mw50 || { kill $$mw40; exit 1; }; \
@@ -112,6 +119,8 @@ define MODEL_RECIPE
 # make model runs all of this, the two trainings side by side (BENCHMARKS.md: its time here)
 vlc-datagen $(TRAIN_DATAGEN)
 vlc-datagen $(EVAL_DATAGEN)
+vlc-features --data $(TRAIN_DATA) --image-encoder $(TOWER)
+vlc-features --data $(EVAL_DATA) --image-encoder $(TOWER)
 vlc-train $(TRAIN_ARGS) --tasks SET --out runs/train-SET
 vlc-eval $(call eval_args,SET,SET)
 endef

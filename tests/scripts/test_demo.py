@@ -33,6 +33,7 @@ def interruptible():
     signal.signal(signal.SIGINT, signal.SIG_DFL)
 
 
+@pytest.mark.slow
 def test_the_demo_runs_server_and_two_actors_and_reports(tmp_path):
     run = subprocess.run(DEMO + ["--steps", "60", "--out", str(tmp_path)], capture_output=True, text=True, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
@@ -42,6 +43,7 @@ def test_the_demo_runs_server_and_two_actors_and_reports(tmp_path):
     assert (tmp_path / "demo-reach-v3.rrd").stat().st_size > 0
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("stop", ["ctrl-c", "sigterm"])
 def test_ctrl_c_or_sigterm_stops_every_process_of_the_demo_and_the_policies_are_saved(tmp_path, stop):
     demo = subprocess.Popen(

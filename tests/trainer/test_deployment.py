@@ -5,6 +5,8 @@ import subprocess
 import sys
 import time
 
+import pytest
+
 from vlc_client import keys
 from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Reward, Status
@@ -39,6 +41,7 @@ def versions(actor, episode, steps, video):
     return {m.model_version for m in answers}
 
 
+@pytest.mark.slow
 def test_router_server_actor_and_trainer_hand_over_a_model(tiny_dataset, tmp_path, endpoint, kit):
     first = main(Args(data=(tiny_dataset,), out=tmp_path / "first", tasks=TASKS, steps=2, captions_per_batch=2,
                       failures_per_batch=2, eval_every=2, val_fraction=0.3, model=ModelConfig.tiny(),

@@ -96,6 +96,7 @@ def test_a_copied_dataset_keeps_its_cache(data, tmp_path):
     assert FeatureCache(copy, cache_spec(critic, copy.info["render"], views=1)).missing(list(copy)) == []
 
 
+@pytest.mark.slow
 def test_vlc_features_builds_ahead_what_vlc_train_then_finds(dataset_copy):
     import pathlib
     import subprocess

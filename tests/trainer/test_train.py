@@ -83,6 +83,7 @@ def test_bad_input(tiny_dataset, tmp_path):
     assert done.returncode == 2 and "is not a VLC dataset" in done.stderr
 
 
+@pytest.mark.slow
 def test_torchrun_ddp_on_two_cpu_processes(tiny_dataset, tmp_path):
     # DDP with the gloo backend, as several GPUs would run it with nccl.
     torchrun = pathlib.Path(sys.executable).with_name("torchrun")

@@ -20,6 +20,7 @@ TINY_RUN = ["--task", "reach-v3", "--total-steps", "200", "--learning-starts", "
             "--eval-every", "0", "--eval-episodes", "1", "--sac.batch-size", "32", "--sac.hidden", "32", "32"]  # fmt: skip
 
 
+@pytest.mark.slow
 def test_main_sparse_with_tiny_settings_trains_evaluates_and_saves(tmp_path):
     args = Args(task="reach-v3", reward="sparse", total_steps=150, learning_starts=50, max_episode_steps=50,
                 eval_every=100, eval_episodes=1, out=tmp_path / "run", rerun=f"save:{tmp_path / 'a.rrd'}",
@@ -68,6 +69,7 @@ def wait_for_episodes(metrics, n, process, timeout=90):
         time.sleep(0.2)
 
 
+@pytest.mark.slow
 @pytest.mark.parametrize("pipeline", ["0", "4"])
 def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, server, pipeline):
     run = subprocess.run(
@@ -83,6 +85,7 @@ def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, s
     assert "205 observations, 205 rewards, 0 errors" in out
 
 
+@pytest.mark.slow
 def test_no_server_is_a_clear_exit_not_a_hang(tmp_path, endpoint):
     started = time.monotonic()
     run = subprocess.run(
@@ -93,6 +96,7 @@ def test_no_server_is_a_clear_exit_not_a_hang(tmp_path, endpoint):
     assert time.monotonic() - started < 60
 
 
+@pytest.mark.slow
 def test_the_server_killed_mid_run_stops_the_actor_within_seconds(tmp_path, endpoint, server):
     actor = subprocess.Popen(
         ACTOR + TINY_RUN[:2] + ["--total-steps", "100000", "--max-episode-steps", "50", "--reward", "vlc",
@@ -111,6 +115,7 @@ def test_the_server_killed_mid_run_stops_the_actor_within_seconds(tmp_path, endp
     assert (tmp_path / "a" / "policy.safetensors").exists()  # nothing lost
 
 
+@pytest.mark.slow
 def test_sigterm_stops_the_actor_like_ctrl_c_and_saves_its_policy(tmp_path):
     actor = subprocess.Popen(
         ACTOR + TINY_RUN[:2] + ["--total-steps", "100000", "--max-episode-steps", "50", "--reward", "sparse",
@@ -147,6 +152,7 @@ def vlc_actor(endpoint, out, *extra):
     return subprocess.Popen([*argv, *extra], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
 
 
+@pytest.mark.slow
 def test_on_server_loss_sparse_goes_on_and_counts_the_sparse_steps(tmp_path, endpoint, server):
     actor = vlc_actor(endpoint, tmp_path / "a", "--total-steps", "600", "--on-server-loss", "sparse")
     try:
@@ -161,6 +167,7 @@ def test_on_server_loss_sparse_goes_on_and_counts_the_sparse_steps(tmp_path, end
     assert summary["steps"] == 600 and summary["critic_losses"] >= 1 and summary["sparse_fallback_steps"] > 0
 
 
+@pytest.mark.slow
 def test_on_server_loss_wait_resumes_when_a_server_comes_back(tmp_path, endpoint, server):
     actor = vlc_actor(endpoint, tmp_path / "a", "--total-steps", "300", "--on-server-loss", "wait")
     replacement = None

@@ -7,7 +7,10 @@ import subprocess
 import sys
 import time
 
+import pytest
 
+
+@pytest.mark.slow
 def test_datagen_bench_prints_its_table(tmp_path):
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     argv = ["datagen", "--tasks", "reach-v3", "--successes", "1", "--failures", "1", "--workers", "1",
@@ -19,6 +22,7 @@ def test_datagen_bench_prints_its_table(tmp_path):
     assert results["throughput"][0]["episodes"] == 2 and results["throughput"][0]["frames_per_s"] > 0
 
 
+@pytest.mark.slow
 def test_train_bench_prints_clips_per_second():
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     argv = [
@@ -40,6 +44,7 @@ def test_train_bench_prints_clips_per_second():
     assert "| cnn | " in done.stdout and "| efficientnet-lite0 | " in done.stdout  # on cached tower features
 
 
+@pytest.mark.slow
 def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     import torch
 
@@ -72,6 +77,7 @@ def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     assert "actors in 2 processes" in done.stdout and "rerun" not in results
 
 
+@pytest.mark.slow
 def test_actor_bench_runs_the_three_modes_against_a_real_server(tmp_path):
     import torch
 
@@ -92,6 +98,7 @@ def test_actor_bench_runs_the_three_modes_against_a_real_server(tmp_path):
     assert results["render_ms"] > 0 and results["sac_update_ms"] > 0
 
 
+@pytest.mark.slow
 def test_rl_bench_runs_real_actors_and_plots_their_curves(tmp_path):
     import torch
 
@@ -127,6 +134,7 @@ def test_rl_bench_runs_real_actors_and_plots_their_curves(tmp_path):
     assert [s for s, _ in results["runs"]["reach-v3/sparse"][0]] == [30, 60] and not results["unfinished"]
 
 
+@pytest.mark.slow
 def test_rl_bench_stopped_with_sigterm_stops_its_actors_and_lets_them_save(tmp_path):
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     argv = ["rl", "--tasks", "reach-v3", "--rewards", "sparse", "--seeds", "1", "--steps", "100000",
@@ -146,6 +154,7 @@ def test_rl_bench_stopped_with_sigterm_stops_its_actors_and_lets_them_save(tmp_p
     assert json.loads((tmp_path / "rl" / "reach-v3-sparse-0" / "policy.json").read_text())["steps"] >= 20
 
 
+@pytest.mark.slow
 def test_rl_bench_answers_bad_settings_with_a_clear_error_before_running_anything(tmp_path):
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     for bad, says in ((["--tasks", "rech-v3"], "did you mean"), (["--seeds", "0"], "must be >= 1"),

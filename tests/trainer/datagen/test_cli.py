@@ -67,6 +67,7 @@ def test_noisy_successes_are_kept_as_successes_of_that_policy(tmp_path, tiny_arg
     assert {r.success for r in Dataset(tmp_path / "d")} == {True, False}
 
 
+@pytest.mark.slow
 def test_same_seed_same_episodes_other_seed_other_scenes(tiny_dataset, tmp_path, tiny_args):
     # Two spawned workers must give exactly what one in-process worker gave.
     main(tiny_args(tmp_path / "again", workers=2))
@@ -164,6 +165,7 @@ def test_cli_unusable_output_directories(tmp_path):
     assert os.listdir(other) == ["mine.txt"] and (other / "mine.txt").read_text() == "keep me"
 
 
+@pytest.mark.slow
 def test_ctrl_c_keeps_finished_episodes_and_a_rerun_finishes(tmp_path):
     import signal
     import time
