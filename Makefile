@@ -78,11 +78,11 @@ serve: install
 # cached features, side by side. MW50 shows its progress bar; MW40 writes runs/train-mw40.log.
 TRAIN_DATA ?= data/mw50-paper
 EVAL_DATA ?= data/mw50-eval10
-TRAIN_STEPS ?= 8000
+TRAIN_STEPS ?= 1200
 BIN := $(VENV)/bin
 TOWER := efficientnet-lite0
-# What the experiments in models/README.md chose (beyond the paper's loss).
-TRAIN_RECIPE := TBD
+# The paper's loss; rewinds + paraphrases measured no better (models/README.md).
+TRAIN_RECIPE := --warmup 60 --eval-every 200
 # One definition of each command's arguments, for make model and the recipe the cards quote.
 TRAIN_DATAGEN := --tasks mw50 --successes 40 --failures 32 --stopped 8 --seed 0 --out $(TRAIN_DATA)
 EVAL_DATAGEN := --tasks mw50 --scenes 10 --successes 10 --failures 50 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
