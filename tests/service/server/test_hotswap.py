@@ -42,6 +42,16 @@ def wait_for_version(session, ns, version, timeout=10.0):
     raise AssertionError(f"server never switched to {version}: still {status(session, ns).model_version}")
 
 
+def wait_for_rejection(caplog, timeout=10.0):
+    """The one "rejected checkpoint" log line of the server, waited for."""
+    deadline = time.monotonic() + timeout
+    while not any("rejected checkpoint" in r.getMessage() for r in caplog.records):
+        assert time.monotonic() < deadline, "no rejection logged"
+        time.sleep(0.05)
+    (rejection,) = [r.getMessage() for r in caplog.records if "rejected checkpoint" in r.getMessage()]
+    return rejection
+
+
 @pytest.fixture
 def two_checkpoints(tmp_path):
     return saved(tmp_path, 0, "old"), saved(tmp_path, 1, "new")
@@ -117,11 +127,7 @@ def test_a_bad_publication_is_rejected_with_a_reason_and_serving_goes_on(
     data = {name: (new / name).read_bytes() for name in checkpoint_bus.FILES}
     data = damage(announce, data)
     publisher.announce_raw(announce, data)
-    deadline = time.monotonic() + 10
-    while not any("rejected checkpoint" in r.getMessage() for r in caplog.records):
-        assert time.monotonic() < deadline, "no rejection logged"
-        time.sleep(0.05)
-    (rejection,) = [r.getMessage() for r in caplog.records if "rejected checkpoint" in r.getMessage()]
+    rejection = wait_for_rejection(caplog)
     assert reason in rejection
     for t, frame in enumerate(kit.frames(3)):
         actor.send("e", t, frame)
@@ -147,11 +153,7 @@ def test_a_checkpoint_trained_on_another_tower_is_refused_and_serving_goes_on(se
         entry.size, entry.sha256 = len(data[entry.name]), hashlib.sha256(data[entry.name]).hexdigest()
     publisher = checkpoint_bus.CheckpointPublisher(sessions[1], kit.NS)
     publisher.announce_raw(announce, data)
-    deadline = time.monotonic() + 10
-    while not any("rejected checkpoint" in r.getMessage() for r in caplog.records):
-        assert time.monotonic() < deadline, "no rejection logged"
-        time.sleep(0.05)
-    (rejection,) = [r.getMessage() for r in caplog.records if "rejected checkpoint" in r.getMessage()]
+    rejection = wait_for_rejection(caplog)
     assert "trained on the tower efficientnet-lite0 sha256 000000000000" in rejection
     actor = kit.Actor(sessions[1])
     for t, frame in enumerate(kit.frames(3)):
