@@ -77,3 +77,30 @@ def test_paraphrases_word_each_caption_of_a_batch_at_random():
             assert caption in words[f"caption {id[1]}"]  # a wording of its own video's caption
             seen.add(caption)
     assert seen == {"caption 0", "zero", "caption 1", "one"}
+
+
+def test_same_task_failures_come_from_the_batch_captions_tasks():
+    successes = [Record(f"s{i}", f"caption {i}", 30) for i in range(10)]
+    failures = [Record(f"f{c}-{j}", f"caption {c}", 30) for c in range(10) for j in range(5)]
+    by_id = {r.id: r for r in failures}
+    for seed in range(20):
+        rng = np.random.default_rng(seed)
+        batch = BatchSampler(successes, failures, FrameNumberStore(), 4, 6, rng, same_task_failures=4).sample()
+        picked = [by_id[i] for i in batch.ids[4:]]
+        assert len(picked) == len(set(batch.ids[4:])) == 6  # 4 hard + 2 random, never the same twice
+        assert [r.caption for r in picked[:4]] == batch.captions  # one of each caption's own task, in turn
+    # With no failures of a caption's task, its share is drawn at random instead.
+    lonely = BatchSampler(successes[:1], failures[5:], FrameNumberStore(), 1, 3, np.random.default_rng(0),
+                          same_task_failures=3).sample()  # fmt: skip
+    assert len(set(lonely.ids[1:])) == 3
+
+
+def test_the_paper_batch_is_unchanged_by_the_same_task_option_at_zero():
+    successes = [Record(f"s{i}", f"caption {i}", 30) for i in range(10)]
+    failures = [Record(f"f{c}-{j}", f"caption {c}", 30) for c in range(10) for j in range(5)]
+    a = BatchSampler(successes, failures, FrameNumberStore(), 4, 6, np.random.default_rng(3)).sample()
+    rng = np.random.default_rng(3)
+    captions = list(rng.choice(sorted(r.caption for r in successes), 4, replace=False))
+    rng.integers(1, size=4)  # one success per caption (each caption has one)
+    expected = [failures[i].id for i in rng.choice(len(failures), 6, replace=False)]
+    assert a.captions == captions and a.ids[4:] == expected

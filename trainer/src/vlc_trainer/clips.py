@@ -129,6 +129,11 @@ class BatchSampler:
     `augment` maps a clip to an augmented clip; with several cached views, each clip comes
     from one of them at random. `variants(record)` lists the wordings of a success's caption
     (canonical first); each batch then uses one of them at random for each of its captions.
+
+    Failures are drawn at random from all tasks (the paper's batch); with `same_task_failures`
+    = k, k of them are failures of the batch's own captions instead, one per caption in turn:
+    hard negatives, which only a critic that tells a success from a failure of the same task
+    (not one task from another) can rank below their caption's success.
     """
 
     def __init__(
@@ -142,6 +147,7 @@ class BatchSampler:
         augment: Callable[[np.ndarray], np.ndarray] | None = None,
         rewinds_per_batch: int = 0,
         variants: Callable[[EpisodeRecord], tuple[str, ...]] | None = None,
+        same_task_failures: int = 0,
     ) -> None:
         self.by_caption: dict[str, list[EpisodeRecord]] = {}
         for record in positives:
@@ -155,6 +161,10 @@ class BatchSampler:
         self.captions_per_batch = min(captions_per_batch, len(self.captions))
         self.failures_per_batch = min(failures_per_batch, len(negatives))
         self.rewinds_per_batch = min(rewinds_per_batch, self.captions_per_batch)
+        self.same_task_failures = min(same_task_failures, self.failures_per_batch)
+        self.failures_of: dict[str, list[int]] = {}  # caption -> indices into negatives
+        for i, record in enumerate(negatives):
+            self.failures_of.setdefault(record.caption, []).append(i)
 
     def _clip(self, record: EpisodeRecord, indices: np.ndarray | None = None) -> np.ndarray:
         indices = random_indices(record.n_frames, self.rng) if indices is None else indices
@@ -167,12 +177,7 @@ class BatchSampler:
     def sample(self) -> Batch:
         captions = list(self.rng.choice(self.captions, self.captions_per_batch, replace=False))
         chosen = [self.by_caption[c][self.rng.integers(len(self.by_caption[c]))] for c in captions]
-        picks = (
-            self.rng.choice(len(self.negatives), self.failures_per_batch, replace=False)
-            if self.failures_per_batch
-            else []
-        )
-        chosen += [self.negatives[i] for i in picks]
+        chosen += [self.negatives[i] for i in self._failures(captions)]
         clips = [self._clip(r) for r in chosen]
         rewind_captions, turns = [], []
         rewound = (
@@ -191,6 +196,19 @@ class BatchSampler:
         if self.variants is not None:  # another wording of each caption, one per batch
             captions = [self._wording(r) for r in chosen[: len(captions)]]
         return Batch(videos, captions, [r.id for r in chosen], rewind_captions, turns)
+
+    def _failures(self, captions: list[str]) -> list[int]:
+        """Indices of this batch's failures: same-task ones first, the rest at random."""
+        picks: list[int] = []
+        for j in range(self.same_task_failures):
+            own = [i for i in self.failures_of.get(captions[j % len(captions)], []) if i not in picks]
+            if own:
+                picks.append(int(own[self.rng.integers(len(own))]))
+        rest = self.failures_per_batch - len(picks)  # tasks without failures leave their share random
+        if rest:
+            others = np.setdiff1d(np.arange(len(self.negatives)), picks)
+            picks += [int(i) for i in self.rng.choice(others, rest, replace=False)]
+        return picks
 
     def _wording(self, record: EpisodeRecord) -> str:
         words = self.variants(record)

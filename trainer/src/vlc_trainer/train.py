@@ -62,6 +62,8 @@ class Args:
     """Distinct captions per batch, one successful clip each."""
     failures_per_batch: int = 16
     """Failure clips per batch (negative columns)."""
+    same_task_failures: int = 0
+    """Of --failures-per-batch, this many are failures of the batch's own tasks (hard negatives: a success must outscore a failure of its own task, not only other tasks' videos); 0 = the paper's batch, failures of any task at random."""
     lr: float = 5e-4
     """Peak learning rate (AdamW)."""
     weight_decay: float = 0.01
@@ -117,6 +119,9 @@ class Args:
             raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
         if self.publishing.publish_hold_s < 0 and self.publishing.publish_hold_s != -1:
             raise ValueError(f"--publish-hold-s must be >= 0 or -1, got {self.publishing.publish_hold_s}")
+        if not 0 <= self.same_task_failures <= self.failures_per_batch:
+            raise ValueError(f"--same-task-failures must be in 0..--failures-per-batch ({self.failures_per_batch}), "
+                             f"got {self.same_task_failures}")  # fmt: skip
         for name in ("beta", "gamma", "feature_noise", "rewinds_per_batch"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
@@ -271,6 +276,7 @@ def main(args: Args) -> dict[str, Any]:
     sampler = BatchSampler(
         positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
         args.rewinds_per_batch, (lambda r: (r.caption, *paraphrases_of(r.task))) if args.paraphrases else None,
+        args.same_task_failures,
     )  # fmt: skip
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
     publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None
