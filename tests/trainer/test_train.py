@@ -1,5 +1,6 @@
 """vlc-train on the tiny real dataset with a tiny model: runs, saves, resumes exactly."""
 
+import dataclasses
 import json
 import pathlib
 import subprocess
@@ -135,6 +136,19 @@ def test_a_tower_trains_on_cached_features_with_views_noise_and_rewinds(dataset_
     a, b = weights(tmp_path / "straight" / "last"), weights(tmp_path / "split" / "last")
     for key in a:
         torch.testing.assert_close(a[key], b[key], msg=key)
+
+
+def test_tuned_tower_blocks_train_at_their_own_learning_rate(tiny_dataset, tmp_path):
+    model = dataclasses.replace(TOWER, tower_tune_blocks=1)
+    critic = Critic(model)
+    groups = param_groups(critic, args(tiny_dataset, tmp_path, model=model, tower_lr_scale=0.05))
+    assert [g["lr_scale"] for g in groups] == [1.0, 0.05]
+    assert sum(len(g["params"]) for g in groups) == len(list(critic.parameters()))
+    tuned = {id(p) for p in [*critic.tower.top_blocks.parameters(), *critic.tower.top_head.parameters()]}
+    assert {id(p) for p in groups[1]["params"]} == tuned  # the new projection stays at the full rate
+    assert [g["lr_scale"] for g in param_groups(Critic(TOWER), args(tiny_dataset, tmp_path, model=TOWER))] == [1.0]
+    with pytest.raises(ValueError, match="--tower-lr-scale must be > 0"):
+        args(tiny_dataset, tmp_path / "run", tower_lr_scale=0.0)
 
 
 def test_tower_options_are_refused_for_a_cnn(tiny_dataset, tmp_path):

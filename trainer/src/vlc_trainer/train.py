@@ -70,6 +70,8 @@ class Args:
     """AdamW weight decay."""
     text_lr_scale: float = 0.1
     """Learning rate of the tuned MiniLM layers (--model.text-tune-layers) as a share of --lr: lightly tuned."""
+    tower_lr_scale: float = 0.1
+    """Learning rate of the tuned tower blocks (--model.tower-tune-blocks) as a share of --lr: lightly tuned (at the full --lr they forget ImageNet within 200 steps: validation R@1 fell to 3%)."""
     warmup: int = 100
     """Linear warm-up steps, then cosine decay to zero."""
     alpha: float = 33.0
@@ -127,8 +129,9 @@ class Args:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if (self.views > 1 or self.feature_noise) and not self.model.pretrained_tower:
             raise ValueError("--views and --feature-noise apply to cached pretrained-tower features only")
-        if self.text_lr_scale <= 0:
-            raise ValueError(f"--text-lr-scale must be > 0, got {self.text_lr_scale}")
+        for name in ("text_lr_scale", "tower_lr_scale"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
         if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
             raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
         resolve_tasks(self.tasks)
@@ -156,12 +159,15 @@ def clip_features(critic: Critic, clips: torch.Tensor) -> torch.Tensor:
 
 
 def param_groups(critic: Critic, args: Args) -> list[dict[str, Any]]:
-    """Everything at --lr, except tuned text layers at --text-lr-scale of it (they start pretrained)."""
+    """Everything at --lr, except what starts pretrained: tuned text layers at --text-lr-scale
+    of it, tuned tower blocks at --tower-lr-scale."""
     text = list(critic.text_top.parameters()) if critic.text_top is not None else []
-    rest = [p for p in critic.parameters() if all(p is not q for q in text)]
-    groups = [{"params": rest, "lr_scale": 1.0}]
-    if text:
-        groups.append({"params": text, "lr_scale": args.text_lr_scale})
+    tower = critic.tower.tuned_parameters() if critic.tower is not None else []
+    pretrained = {id(p) for p in text + tower}
+    groups = [{"params": [p for p in critic.parameters() if id(p) not in pretrained], "lr_scale": 1.0}]
+    for params, scale in ((text, args.text_lr_scale), (tower, args.tower_lr_scale)):
+        if params:
+            groups.append({"params": params, "lr_scale": scale})
     return groups
 
 

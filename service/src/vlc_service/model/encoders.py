@@ -85,6 +85,12 @@ class PretrainedTower(nn.Module):
             self.top_head = copy.deepcopy(base._conv_head).requires_grad_(True)
         self.proj = nn.Linear(HEAD, config.width)
 
+    def tuned_parameters(self) -> list[nn.Parameter]:
+        """The parameters that start pretrained (the tuned top), not the new projection."""
+        if not self.tune_blocks:
+            return []
+        return [*self.top_blocks.parameters(), *self.top_head.parameters()]
+
     def identity(self) -> dict[str, str]:
         return {"name": self.name, "sha256": weights_sha256(self.name)}
 
