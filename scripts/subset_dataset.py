@@ -20,7 +20,7 @@ import pathlib
 import shutil
 
 from vlc_client.sim import resolve_tasks
-from vlc_trainer.data import Dataset
+from vlc_trainer.data import Dataset, DatasetError
 
 
 def main() -> None:
@@ -33,8 +33,11 @@ def main() -> None:
     args = parser.parse_args()
     if args.out.exists():
         parser.error(f"{args.out} exists; choose a new directory")
-    source = Dataset(args.source)
-    tasks = set(resolve_tasks(args.tasks))
+    try:
+        source = Dataset(args.source)
+        tasks = set(resolve_tasks(args.tasks))
+    except (DatasetError, ValueError, OSError) as e:
+        parser.error(str(e))
     keep = [r for r in source if r.task in tasks and r.policy in args.policies and r.index < args.per_policy]
     if not keep:
         parser.error("no episode of the source matches")

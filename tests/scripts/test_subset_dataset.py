@@ -28,3 +28,6 @@ def test_a_subset_lists_the_first_episodes_of_the_chosen_policies(tmp_path):
     again = subprocess.run([*SCRIPT, str(source), str(out), "--per-policy", "1", "--policies", "expert"],
                            capture_output=True, text=True)  # fmt: skip
     assert again.returncode == 2 and "exists" in again.stderr
+    missing = subprocess.run([*SCRIPT, str(tmp_path / "nowhere"), str(tmp_path / "x"), "--per-policy", "1",
+                              "--policies", "expert"], capture_output=True, text=True)  # fmt: skip
+    assert missing.returncode == 2 and "Traceback" not in missing.stderr and not (tmp_path / "x").exists()

@@ -201,7 +201,8 @@ class BatchSampler:
         """Indices of this batch's failures: same-task ones first, the rest at random."""
         picks: list[int] = []
         for j in range(self.same_task_failures):
-            own = [i for i in self.failures_of.get(captions[j % len(captions)], []) if i not in picks]
+            taken = set(picks)
+            own = [i for i in self.failures_of.get(captions[j % len(captions)], []) if i not in taken]
             if own:
                 picks.append(int(own[self.rng.integers(len(own))]))
         rest = self.failures_per_batch - len(picks)  # tasks without failures leave their share random
