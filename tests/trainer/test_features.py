@@ -44,10 +44,12 @@ def test_the_cache_is_rebuilt_when_the_tower_or_the_render_changes(data):
     render = data.info["render"]
     base = FeatureCache(data, cache_spec(critic, render, views=1))
     tuned = FeatureCache(data, cache_spec(tower_critic(tower_tune_blocks=1), render, views=1))
+    grid = FeatureCache(data, cache_spec(tower_critic(tower_grid=2), render, views=1))
     other_render = FeatureCache(data, cache_spec(critic, {**render, "camera": "topview"}, views=1))
     other_weights = dict(cache_spec(critic, render, views=1), tower={"name": "efficientnet-lite0", "sha256": "0" * 64})
-    roots = {base.root, tuned.root, other_render.root, FeatureCache(data, other_weights).root}
-    assert len(roots) == 4  # each change is another directory: a stale cache is never read
+    roots = {base.root, tuned.root, grid.root, other_render.root, FeatureCache(data, other_weights).root}
+    assert len(roots) == 5  # each change is another directory: a stale cache is never read
+    assert "grid" not in base.spec  # global pooling keeps the key caches had before the grid existed
     records = list(data)
     assert base.build(critic, records, progress=False) == len(records)
     assert base.build(critic, records, progress=False) == 0  # complete: nothing recomputed

@@ -54,13 +54,17 @@ def cache_spec(critic: Critic, render: dict[str, Any], views: int) -> dict[str, 
     config = critic.config
     if critic.tower is None:
         raise ValueError(f"the {config.image_encoder!r} image encoder has no frozen part to cache")
-    return {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
+    spec = {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
             "image_size": config.image_size, "render": render, "views": views, "format": 1}  # fmt: skip
+    if config.tower_grid > 1 and not config.tower_tune_blocks:  # a tuned top pools after the cache
+        spec["grid"] = config.tower_grid  # absent at 1, so caches made before the grid keep their key
+    return spec
 
 
 def cache_key(spec: dict[str, Any]) -> str:
     digest = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:12]
-    return f"{spec['tower']['name']}-{spec['image_size']}px-cut{spec['tune_blocks']}-v{spec['views']}-{digest}"
+    grid = f"-grid{spec['grid']}" if "grid" in spec else ""
+    return f"{spec['tower']['name']}-{spec['image_size']}px-cut{spec['tune_blocks']}{grid}-v{spec['views']}-{digest}"
 
 
 class FeatureCache:
@@ -194,6 +198,8 @@ class Args:
     """The pretrained tower (as --model.image-encoder of vlc-train)."""
     tower_tune_blocks: int = 0
     """As --model.tower-tune-blocks of vlc-train: cache the input of the top this many blocks."""
+    tower_grid: int = 1
+    """As --model.tower-grid of vlc-train: cache the last feature map pooled to this grid."""
     views: int = 1
     """As --views of vlc-train."""
     threads: int = 0
@@ -216,7 +222,7 @@ def main(args: Args) -> dict[str, Any]:
         data = Dataset(root)
         size = data.info["render"]["width"]
         config = ModelConfig(image_encoder=args.image_encoder, tower_tune_blocks=args.tower_tune_blocks,
-                             image_size=size, text_encoder="hashed")  # fmt: skip
+                             tower_grid=args.tower_grid, image_size=size, text_encoder="hashed")  # fmt: skip
         critic = Critic(config).eval()  # only its frozen tower runs
         cache = FeatureCache(data, cache_spec(critic, data.info["render"], args.views))
         computed = cache.build(critic, list(data), args.progress)

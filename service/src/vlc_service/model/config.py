@@ -19,6 +19,8 @@ class ModelConfig:
     """Per-frame encoder: "efficientnet-lite0" / "efficientnet-lite2" (ImageNet-pretrained, frozen below --model.tower-tune-blocks; its features are cached for training), "cnn" (small, trained from scratch) or "clip" (the ViT tower of --model.clip-path)."""
     tower_tune_blocks: int = 0
     """EfficientNet-Lite only: train its top this many blocks and its head conv on cached lower-block features; 0 = the whole tower frozen (cached pooled features)."""
+    tower_grid: int = 1
+    """EfficientNet-Lite only: average-pool the tower's last feature map to a grid this many cells a side and project their concatenation, so a frame token keeps where things are; 1 = global pooling (checkpoints made before it existed)."""
     image_size: int = 96
     """Frames are square, this many pixels (what the renderer must produce)."""
     cnn_channels: tuple[int, ...] = (16, 32, 64, 128)
@@ -63,6 +65,10 @@ class ModelConfig:
             raise ValueError(f"tower_tune_blocks applies to the pretrained towers {PRETRAINED_TOWERS} only")
         if not 0 <= self.tower_tune_blocks <= 4:
             raise ValueError(f"tower_tune_blocks must be in 0-4, got {self.tower_tune_blocks}")
+        if self.tower_grid != 1 and self.image_encoder not in PRETRAINED_TOWERS:
+            raise ValueError(f"tower_grid applies to the pretrained towers {PRETRAINED_TOWERS} only")
+        if not 1 <= self.tower_grid <= 4:
+            raise ValueError(f"tower_grid must be in 1-4, got {self.tower_grid}")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
         if not 16 <= self.image_size <= 512:

@@ -67,8 +67,9 @@ class PretrainedTower(nn.Module):
     """An ImageNet EfficientNet-Lite: a frozen bottom and, optionally, a tuned top.
 
     `frozen(images)` is the part that never trains (so trainers compute it once per dataset
-    and cache it): the pooled 1280-d features, or with `tune_blocks` = k the feature map that
-    enters the top k blocks. `forward(frozen)` runs the tuned top, if any, and the projection
+    and cache it): the pooled 1280-d features (with `grid` > 1, pooled per cell of a grid ×
+    grid: (1280, grid, grid)), or with `tune_blocks` = k the feature map that enters the top k
+    blocks. `forward(frozen)` runs the tuned top, if any, and the projection
     onto the critic's width. Like MiniLM, the frozen weights come from their wheel, never
     from a checkpoint; the checkpoint records their sha256 instead (`identity`). The tuned top
     starts from the folded copy (no BatchNorm), so even in training a frame's feature never
@@ -77,13 +78,13 @@ class PretrainedTower(nn.Module):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        self.name, self.tune_blocks = config.image_encoder, config.tower_tune_blocks
+        self.name, self.tune_blocks, self.grid = config.image_encoder, config.tower_tune_blocks, config.tower_grid
         base = frozen_tower(self.name)
         self.cut = len(base._blocks) - self.tune_blocks  # blocks [0, cut) are frozen
         if self.tune_blocks:  # trainable copies of the top blocks and the head
             self.top_blocks = nn.ModuleList(copy.deepcopy(b).requires_grad_(True) for b in base._blocks[self.cut :])
             self.top_head = copy.deepcopy(base._conv_head).requires_grad_(True)
-        self.proj = nn.Linear(HEAD, config.width)
+        self.proj = nn.Linear(HEAD * self.grid**2, config.width)
 
     def tuned_parameters(self) -> list[nn.Parameter]:
         """The parameters that start pretrained (the tuned top), not the new projection."""
@@ -96,18 +97,20 @@ class PretrainedTower(nn.Module):
 
     @torch.no_grad()
     def frozen(self, images: torch.Tensor) -> torch.Tensor:
-        """uint8 (N, H, W, 3) -> (N, 1280), or (N, C, h, w) at the cut when the top is tuned."""
+        """uint8 (N, H, W, 3) -> (N, 1280) (or (N, 1280, g, g) with a grid), or (N, C, h, w) at
+        the cut when the top is tuned."""
         base = frozen_tower(self.name).to(images.device)
         x = base.run_blocks(base.stem(base.normalise(images)), stop=self.cut)  # (N, C, h, w)
-        return base.head(x) if not self.tune_blocks else x  # (N, 1280) or (N, C, h, w)
+        return base.head(x, self.grid) if not self.tune_blocks else x  # (N, 1280[, g, g]) or (N, C, h, w)
 
     def forward(self, frozen: torch.Tensor) -> torch.Tensor:
         x = frozen.to(self.proj.weight.device).float()  # (N, 1280) or (N, C, h, w)
         if self.tune_blocks:
             for block in self.top_blocks:
                 x = block(x)  # (N, C_i, h_i, w_i)
-            x = F.relu6(self.top_head(x)).mean(dim=(2, 3))  # (N, 1280): head conv (BN folded), pooling
-        return self.proj(x)  # (N, width)
+            x = F.relu6(self.top_head(x))  # (N, 1280, h, w): head conv (BN folded)
+            x = F.adaptive_avg_pool2d(x, self.grid)  # (N, 1280, g, g)
+        return self.proj(x.flatten(1))  # (N, width): from (N, 1280 * g * g)
 
 
 class HashedText(nn.Module):
