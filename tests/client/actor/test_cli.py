@@ -33,7 +33,7 @@ def test_main_sparse_with_tiny_settings_trains_evaluates_and_saves(tmp_path):
     from safetensors.torch import load_file
 
     tensors = load_file(str(tmp_path / "run" / "policy.safetensors"))
-    assert "actor.mean.weight" in tensors and "q1.net.0.weight" in tensors
+    assert "actor.mean.weight" in tensors and "q.weights.0" in tensors
     from rerun.chunk import RrdReader
 
     rows = {}

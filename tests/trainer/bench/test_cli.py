@@ -109,12 +109,15 @@ def test_rl_bench_runs_real_actors_and_plots_their_curves(tmp_path):
     render = {"camera": "corner", "width": 32, "height": 32}
     checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": render})
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
-    argv = ["rl", "--checkpoint", str(tmp_path / "tiny"), "--tasks", "reach-v3", "--rewards", "vlc", "sparse",
-            "--seeds", "1", "--steps", "60", "--episode-steps", "20", "--learning-starts", "30", "--eval-every", "30",
-            "--eval-episodes", "1", "--out", str(tmp_path / "rl")]  # fmt: skip
+    # reach-v3 held out: its VLC reward comes from the server of --held-out-checkpoint, in its own namespace.
+    argv = ["rl", "--held-out-checkpoint", str(tmp_path / "tiny"), "--held-out-tasks", "reach-v3", "--tasks", "reach-v3",
+            "--rewards", "vlc", "sparse", "--seeds", "1", "--steps", "60", "--episode-steps", "20",
+            "--learning-starts", "30", "--eval-every", "30", "--eval-episodes", "1", "--sac.bf16",
+            "--out", str(tmp_path / "rl")]  # fmt: skip
     done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
-    assert "| task | vlc | sparse |" in done.stdout and "failed runs: none" in done.stdout
+    assert "| task (critic, offline alignment) | vlc | sparse |" in done.stdout and "failed runs: none" in done.stdout
+    assert "| reach-v3 (tiny, n/a) |" in done.stdout
     results = json.loads((tmp_path / "rl" / "results.json").read_text())
     assert [s for s, _ in results["runs"]["reach-v3/vlc"][0]] == [30, 60]
     assert (tmp_path / "rl" / "curves.png").stat().st_size > 0

@@ -81,6 +81,8 @@ class Args:
     """How long one reward may take before the run stops with an error."""
     threads: int = 1
     """Torch CPU threads for the policy."""
+    device: str = "cpu"
+    """Torch device of the policy and its updates: cpu, cuda, cuda:1, ..."""
     rerun: str = "off"
     """Metrics to Rerun (episode return and success, eval success rate over env steps): off, save:PATH.rrd, connect:URL; the recording is the server's (vlc-<namespace>)."""
     sac: SACConfig = SACConfig()
@@ -181,7 +183,7 @@ def main(args: Args) -> dict:
     space.seed(args.seed)
     obs_dim, act_dim = train.env.observation_space.shape[0], space.shape[0]
     # Before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's (EGL) is loaded.
-    agent = SAC(obs_dim, act_dim, space.low, space.high, args.sac, args.seed)
+    agent = SAC(obs_dim, act_dim, space.low, space.high, args.sac, args.seed, device=args.device)
     buffer = ReplayBuffer(obs_dim, act_dim, min(args.buffer_size, args.total_steps), args.seed)
 
     actor_id = args.actor_id or f"{args.task}-{args.seed}-{socket.gethostname()}-{os.getpid()}"
@@ -284,7 +286,7 @@ def main(args: Args) -> dict:
             obs = next_obs
             episode_return += reward
             episode_success |= bool(info.get("success", False))
-            if step > args.learning_starts:
+            if step > args.learning_starts and agent.due(step):
                 agent.update(buffer.sample(args.sac.batch_size))
             if terminated or truncated:
                 summary["episodes"] += 1

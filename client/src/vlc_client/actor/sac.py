@@ -4,6 +4,14 @@ The paper trains its policies with SAC (§4, App. C.2): three hidden layers of 4
 the actor and both critics, Adam; everything else here is CleanRL's default (twin Q with
 target networks, tau 0.005, automatic entropy tuning, policy updated every 2nd step).
 Torch here is the policy's, never the reward model's: rewards come from the bus.
+
+Made cheaper for a CPU without changing the update (tests/client/actor/test_sac.py checks it
+against the plain two-network form step by step): the two critics are one `TwinQ` whose
+layers hold both weight matrices, so one batched matmul runs both; Adam is the fused kernel;
+the actor's step does not compute gradients for the critics' weights it never applies.
+Optional, and changing the numbers: `update_every` (one update every k env steps) and
+`bf16` (bfloat16 matmuls, which the AMX units of recent Xeons run several times faster).
+`vlc-bench sac` measures each.
 """
 
 from __future__ import annotations
@@ -41,6 +49,16 @@ class SACConfig:
     """Entropy coefficient when not tuned."""
     autotune: bool = True
     """Tune the entropy coefficient towards -|A| entropy."""
+    update_every: int = 1
+    """One gradient update every this many env steps (update-to-data ratio 1/k; the paper's 1)."""
+    bf16: bool = False
+    """Run the networks' matmuls in bfloat16 (autocast; losses and weights stay float32)."""
+
+    def __post_init__(self) -> None:
+        if self.update_every < 1 or self.policy_frequency < 1 or self.batch_size < 1 or not self.hidden:
+            raise ValueError(
+                "--sac.update-every, --sac.policy-frequency, --sac.batch-size must be >= 1, --sac.hidden non-empty"
+            )
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:
@@ -52,13 +70,29 @@ def mlp(sizes: list[int]) -> nn.Sequential:
     return nn.Sequential(*layers)
 
 
-class QNetwork(nn.Module):
+class TwinQ(nn.Module):
+    """Two Q networks Q_1, Q_2 (obs, act) -> value in one module: layer l holds both weight
+    matrices as (2, in, out), so `torch.baddbmm` runs both critics in one call. Each critic is
+    initialised as an `nn.Linear` MLP would be (uniform in ±1/sqrt(fan_in))."""
+
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
         super().__init__()
-        self.net = mlp([obs_dim + act_dim, *hidden, 1])
+        sizes = [obs_dim + act_dim, *hidden, 1]
+        self.weights = nn.ParameterList()
+        self.biases = nn.ParameterList()
+        for fan_in, fan_out in zip(sizes[:-1], sizes[1:], strict=True):
+            bound = fan_in**-0.5
+            self.weights.append(nn.Parameter(torch.empty(2, fan_in, fan_out).uniform_(-bound, bound)))
+            self.biases.append(nn.Parameter(torch.empty(2, 1, fan_out).uniform_(-bound, bound)))
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        return self.net(torch.cat([obs, act], dim=1))  # (B, 1)
+        x = torch.cat([obs, act], dim=1).expand(2, -1, -1)  # (2, B, obs + act): one copy per critic
+        last = len(self.weights) - 1
+        for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
+            x = torch.baddbmm(b, x, w)  # (2, B, out_i)
+            if i < last:
+                x = F.relu(x)
+        return x.squeeze(-1).float()  # (2, B): Q_1 and Q_2 (float32 under bf16 autocast too)
 
 
 class Actor(nn.Module):
@@ -131,50 +165,59 @@ class ReplayBuffer:
 
 
 class SAC:
-    def __init__(self, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray, config: SACConfig, seed: int):
-        torch.manual_seed(seed)
-        self.config = config
-        self.actor = Actor(obs_dim, act_dim, config.hidden, low, high)
-        self.q1, self.q2 = QNetwork(obs_dim, act_dim, config.hidden), QNetwork(obs_dim, act_dim, config.hidden)
-        self.q1_target, self.q2_target = (
-            QNetwork(obs_dim, act_dim, config.hidden),
-            QNetwork(obs_dim, act_dim, config.hidden),
-        )
-        self.q1_target.load_state_dict(self.q1.state_dict())
-        self.q2_target.load_state_dict(self.q2.state_dict())
-        self.q_optimizer = torch.optim.Adam([*self.q1.parameters(), *self.q2.parameters()], lr=config.q_lr)
-        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.policy_lr)
+    def __init__(
+        self, obs_dim: int, act_dim: int, low: np.ndarray, high: np.ndarray, config: SACConfig, seed: int,
+        device: str = "cpu",
+    ):  # fmt: skip
+        torch.manual_seed(seed)  # the weights are drawn on the CPU, so a seed gives them on any device
+        self.config, self.device = config, torch.device(device)
+        self.actor = Actor(obs_dim, act_dim, config.hidden, low, high).to(self.device)
+        self.q = TwinQ(obs_dim, act_dim, config.hidden).to(self.device)
+        self.q_target = TwinQ(obs_dim, act_dim, config.hidden).to(self.device)
+        self.q_target.load_state_dict(self.q.state_dict())
+        self.q_target.requires_grad_(False)
+        self.q_optimizer = torch.optim.Adam(self.q.parameters(), lr=config.q_lr, fused=True)
+        self.actor_optimizer = torch.optim.Adam(self.actor.parameters(), lr=config.policy_lr, fused=True)
         self.target_entropy = -float(act_dim)
-        self.log_alpha = torch.zeros(1, requires_grad=True)
+        self.log_alpha = torch.zeros(1, requires_grad=True, device=self.device)
         self.alpha_optimizer = torch.optim.Adam([self.log_alpha], lr=config.q_lr)
         self.alpha = self.log_alpha.exp().item() if config.autotune else config.alpha
         self.updates = 0
 
     @torch.no_grad()
     def act(self, obs: np.ndarray, deterministic: bool = False) -> np.ndarray:
-        action, _, mean = self.actor.sample(torch.as_tensor(obs, dtype=torch.float32).unsqueeze(0))
-        return (mean if deterministic else action)[0].numpy()
+        obs_t = torch.as_tensor(obs, dtype=torch.float32, device=self.device).unsqueeze(0)  # (1, obs)
+        action, _, mean = self.actor.sample(obs_t)
+        return (mean if deterministic else action)[0].cpu().numpy()
+
+    def due(self, step: int) -> bool:
+        """Whether env step `step` (counted from 1) is one that updates (every `update_every`th)."""
+        return step % self.config.update_every == 0
 
     def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+        batch = {k: v.to(self.device, non_blocking=True) for k, v in batch.items()}
+        with torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.config.bf16):
+            return self._update(batch)
+
+    def _update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
         c = self.config
         with torch.no_grad():
             next_action, next_log_pi, _ = self.actor.sample(batch["next_obs"])
-            next_q = torch.min(
-                self.q1_target(batch["next_obs"], next_action), self.q2_target(batch["next_obs"], next_action)
-            )  # (B, 1)
-            target = batch["rew"] + (1 - batch["done"]) * c.gamma * (next_q - self.alpha * next_log_pi).view(-1)  # (B,)
-        q1 = self.q1(batch["obs"], batch["act"]).view(-1)  # (B,)
-        q2 = self.q2(batch["obs"], batch["act"]).view(-1)  # (B,)
-        q_loss = F.mse_loss(q1, target) + F.mse_loss(q2, target)
+            next_q = self.q_target(batch["next_obs"], next_action).min(dim=0).values  # (B,): the smaller critic
+            soft_next = next_q - self.alpha * next_log_pi.float().view(-1)  # (B,)
+            target = batch["rew"] + (1 - batch["done"]) * c.gamma * soft_next  # (B,)
+        q = self.q(batch["obs"], batch["act"])  # (2, B)
+        q_loss = (q - target).pow(2).mean(dim=1).sum()  # MSE of each critic, summed
         self.q_optimizer.zero_grad()
         q_loss.backward()
         self.q_optimizer.step()
-        stats = {"q_loss": q_loss.item(), "q": q1.mean().item(), "alpha": self.alpha}
+        stats = {"q_loss": q_loss.item(), "q": q[0].mean().item(), "alpha": self.alpha}
         if self.updates % c.policy_frequency == 0:
+            self.q.requires_grad_(False)  # the actor's loss needs dQ/daction, not the critics' weight gradients
             for _ in range(c.policy_frequency):  # delayed, but as many actor updates in total
                 action, log_pi, _ = self.actor.sample(batch["obs"])
-                q = torch.min(self.q1(batch["obs"], action), self.q2(batch["obs"], action))  # (B, 1)
-                actor_loss = (self.alpha * log_pi - q).mean()
+                q_pi = self.q(batch["obs"], action).min(dim=0).values  # (B,)
+                actor_loss = (self.alpha * log_pi.float().view(-1) - q_pi).mean()
                 self.actor_optimizer.zero_grad()
                 actor_loss.backward()
                 self.actor_optimizer.step()
@@ -182,23 +225,24 @@ class SAC:
                 if c.autotune:
                     with torch.no_grad():
                         _, log_pi, _ = self.actor.sample(batch["obs"])
-                    alpha_loss = (-self.log_alpha.exp() * (log_pi + self.target_entropy)).mean()
+                    alpha_loss = (-self.log_alpha.exp() * (log_pi.float() + self.target_entropy)).mean()
                     self.alpha_optimizer.zero_grad()
                     alpha_loss.backward()
                     self.alpha_optimizer.step()
                     self.alpha = self.log_alpha.exp().item()
-        for net, target_net in ((self.q1, self.q1_target), (self.q2, self.q2_target)):
-            for p, tp in zip(net.parameters(), target_net.parameters(), strict=True):
-                tp.data.mul_(1 - c.tau).add_(c.tau * p.data)
+            self.q.requires_grad_(True)
+        with torch.no_grad():
+            for p, tp in zip(self.q.parameters(), self.q_target.parameters(), strict=True):
+                tp.lerp_(p, c.tau)  # tp <- (1 - tau) tp + tau p
         self.updates += 1
         return stats
 
     def state_dict(self) -> dict[str, Any]:
         """Every tensor, flat, for safetensors (the policy checkpoint never pickles)."""
         tensors = {}
-        for name in ("actor", "q1", "q2", "q1_target", "q2_target"):
+        for name in ("actor", "q", "q_target"):
             tensors.update(
-                {f"{name}.{k}": v.detach().contiguous() for k, v in getattr(self, name).state_dict().items()}
+                {f"{name}.{k}": v.detach().cpu().contiguous() for k, v in getattr(self, name).state_dict().items()}
             )
-        tensors["log_alpha"] = self.log_alpha.detach().clone()
+        tensors["log_alpha"] = self.log_alpha.detach().cpu().clone()
         return tensors

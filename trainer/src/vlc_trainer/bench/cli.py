@@ -4,6 +4,7 @@ vlc-bench datagen           data-generation throughput, 1 vs 2 workers, MW50 pro
 vlc-bench train             training throughput (clips/s) per image encoder and torch thread count
 vlc-bench serve             vlc-server latency and steps/s vs the model in-process
 vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelined
+vlc-bench sac               one SAC update's cost: plain vs fused, float32 vs bf16, 1 vs 2 threads
 vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)
 """
 
@@ -20,6 +21,8 @@ from vlc_trainer.bench.datagen import DatagenBench
 from vlc_trainer.bench.datagen import run as run_datagen
 from vlc_trainer.bench.rl import RLBench
 from vlc_trainer.bench.rl import run as run_rl
+from vlc_trainer.bench.sac import SACBench
+from vlc_trainer.bench.sac import run as run_sac
 from vlc_trainer.bench.serve import ServeBench
 from vlc_trainer.bench.serve import run as run_serve
 from vlc_trainer.bench.train import TrainBench
@@ -30,6 +33,7 @@ BENCHES = {
     "train": (TrainBench, run_train),
     "serve": (ServeBench, run_serve),
     "actor": (ActorBench, run_actor),
+    "sac": (SACBench, run_sac),
     "rl": (RLBench, run_rl),
 }
 

@@ -6,8 +6,14 @@ success rate of the deterministic policy over fixed evaluation scenes every --ev
 steps. Each run is a real `vlc-actor` process; VLC runs share one real `vlc-server`
 (the given checkpoint). Long: hours here, never in CI.
 
+Tasks named in --held-out-tasks are rewarded by --held-out-checkpoint instead (a second server),
+a critic that never saw them: the paper's Table 2 setting (VLC-MW40 on MW10).
+
 Writes OUT/results.json, OUT/curves.png (mean success rate over seeds vs env steps, one panel
-per task) and prints a markdown table (final and best success rate, mean over seeds).
+per task, the band spanning the seeds) and prints a markdown table: per task and reward the
+final success rate (mean over seeds, 95% t-interval), the best, the steps the mean curve needs
+to reach sparse's final success, and the critic's offline reward alignment on that task (from
+the eval JSONs beside its checkpoint). --summary-out writes that table as JSON.
 """
 
 from __future__ import annotations
@@ -23,10 +29,11 @@ import sys
 import time
 from typing import Any, Literal
 
+from vlc_client.actor.sac import SACConfig
 from vlc_client.bus import free_loopback_endpoint
 from vlc_client.signals import stop_processes
 from vlc_client.sim.tasks import caption_of
-from vlc_service import checkpoint
+from vlc_service.checkpoint import default_checkpoint
 
 
 @dataclasses.dataclass(frozen=True)
@@ -53,7 +60,7 @@ class RLBench:
     """Runs at a time (one per core)."""
     pipeline: int = 4
     """--pipeline of the VLC runs."""
-    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    checkpoint: pathlib.Path = default_checkpoint()
     """The critic (default: the shipped models/vlc-mw50)."""
     out: pathlib.Path = pathlib.Path("runs/bench-rl")
     """Where runs, results.json and curves.png go."""
@@ -61,6 +68,16 @@ class RLBench:
     """Run nothing: rebuild results.json, curves.png and the table from the runs already in --out."""
     resume: bool = True
     """Keep the runs in --out that reached --steps and run only the others (unfinished ones start over)."""
+    sac: SACConfig = SACConfig()
+    """SAC hyper-parameters of every run (vlc-actor's --sac.*)."""
+    device: str = "cpu"
+    """Torch device of every actor's SAC and of the server's critic (cuda on a GPU machine)."""
+    held_out_tasks: tuple[str, ...] = ()
+    """Tasks (of --tasks) whose VLC reward comes from --held-out-checkpoint, which must not have been trained on them."""
+    held_out_checkpoint: pathlib.Path = default_checkpoint().with_name("vlc-mw40")
+    """The critic for --held-out-tasks (default: the shipped models/vlc-mw40, MW10 held out)."""
+    summary_out: pathlib.Path | None = None
+    """Also write the summary table (per task and reward) as JSON here, e.g. docs/bench-rl.json."""
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -74,6 +91,28 @@ class RLBench:
             raise ValueError(
                 "--seeds, --steps, --episode-steps, --parallel, --eval-episodes must be >= 1, --eval-every >= 0"
             )
+        stray = sorted(set(self.held_out_tasks) - set(self.tasks))
+        if stray:
+            raise ValueError(f"--held-out-tasks {stray} are not among --tasks")
+        if self.held_out_tasks and not self.report_only:
+            trained_on = set(checkpoint_captions(self.held_out_checkpoint))
+            seen = [t for t in self.held_out_tasks if caption_of(t) in trained_on]
+            if seen:
+                raise ValueError(f"{self.held_out_checkpoint} was trained on {seen}: they are not held out from it")
+
+    def critic_of(self, task: str) -> tuple[pathlib.Path, str]:
+        """The checkpoint that rewards `task` and the bus namespace of its server."""
+        if task in self.held_out_tasks:
+            return self.held_out_checkpoint, "bench-rl-held-out"
+        return self.checkpoint, "bench-rl"
+
+
+def checkpoint_captions(path: pathlib.Path) -> list[str]:
+    """The training captions a checkpoint's config.json records."""
+    try:
+        return json.loads((path / "config.json").read_text()).get("captions", [])
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"cannot read the checkpoint {path}: {err}") from None
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
@@ -81,10 +120,28 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
             "--total-steps", str(bench.steps), "--learning-starts", str(bench.learning_starts),
             "--max-episode-steps", str(bench.episode_steps), "--eval-every", str(bench.eval_every),
             "--eval-episodes", str(bench.eval_episodes), "--out", str(bench.out / f"{task}-{reward}-{seed}"),
-            "--threads", "1"]  # fmt: skip
+            "--threads", "1", "--device", bench.device]  # fmt: skip
+    argv += sac_flags(bench.sac)
     if reward == "vlc":
-        argv += ["--connect", endpoint, "--namespace", "bench-rl", "--pipeline", str(bench.pipeline)]
+        argv += ["--connect", endpoint, "--namespace", bench.critic_of(task)[1], "--pipeline", str(bench.pipeline)]
     return argv
+
+
+def sac_flags(config: SACConfig) -> list[str]:
+    """vlc-actor's --sac.* flags for the fields that differ from the defaults."""
+    flags = []
+    for field in dataclasses.fields(SACConfig):
+        value = getattr(config, field.name)
+        if value == field.default:
+            continue
+        name = field.name.replace("_", "-")
+        if isinstance(value, bool):
+            flags.append(f"--sac.{name}" if value else f"--sac.no-{name}")
+        elif isinstance(value, tuple):
+            flags += [f"--sac.{name}", *map(str, value)]
+        else:
+            flags += [f"--sac.{name}", str(value)]
+    return flags
 
 
 def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
@@ -110,14 +167,14 @@ def run(bench: RLBench) -> dict[str, Any]:
         jobs = [j for j in jobs if j not in done]
     for job in jobs:  # a run that did not finish starts over: its metrics file is appended to
         shutil.rmtree(bench.out / f"{job[0]}-{job[1]}-{job[2]}", ignore_errors=True)
-    endpoint = free_loopback_endpoint()
-    server = None
-    if any(r == "vlc" for _, r, _ in jobs):
-        server = subprocess.Popen(
-            [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint),
-             "--listen", endpoint, "--namespace", "bench-rl", "--threads", "1", "--no-follow-models",
-             "--log-level", "warning"], stdout=subprocess.DEVNULL,
-        )  # fmt: skip
+    servers, endpoints = [], {}  # one server per critic, each on its own loopback endpoint
+    for path, namespace in sorted({bench.critic_of(t) for t, r, _ in jobs if r == "vlc"}):
+        endpoints[namespace] = free_loopback_endpoint()
+        servers.append(subprocess.Popen(
+            [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(path),
+             "--listen", endpoints[namespace], "--namespace", namespace, "--threads", "1", "--device", bench.device,
+             "--no-follow-models", "--log-level", "warning"], stdout=subprocess.DEVNULL,
+        ))  # fmt: skip
     running: list[tuple[tuple[str, str, int], subprocess.Popen, Any]] = []
     failed = []
     started = time.monotonic()
@@ -126,7 +183,7 @@ def run(bench: RLBench) -> dict[str, Any]:
             while jobs and len(running) < bench.parallel:
                 job = jobs.pop(0)
                 log = (bench.out / f"{job[0]}-{job[1]}-{job[2]}.log").open("w")
-                argv = actor_command(bench, *job, endpoint)
+                argv = actor_command(bench, *job, endpoints.get(bench.critic_of(job[0])[1], ""))
                 env = {**os.environ, "PYTHONUNBUFFERED": "1"}
                 running.append((job, subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env), log))
                 print(f"  started {job[0]} / {job[1]} / seed {job[2]}", flush=True)
@@ -145,8 +202,7 @@ def run(bench: RLBench) -> dict[str, Any]:
         for job, _, log in running:
             log.close()
             print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: it starts over next time)", flush=True)
-        if server is not None:
-            stop_processes([server])
+        stop_processes(servers)
     return report(bench, failed, round(time.monotonic() - started))
 
 
@@ -167,10 +223,71 @@ def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
     results["unfinished"] = unfinished
     results["failed"] = [list(j) for j in failed]
     results["wall_s"] = wall_s
+    results["summary"] = summarise(bench, results["runs"])
     (bench.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
+    if bench.summary_out is not None:
+        bench.summary_out.parent.mkdir(parents=True, exist_ok=True)
+        bench.summary_out.write_text(json.dumps(results["summary"], indent=2) + "\n")
     plot(bench, results)
     print_table(bench, results)
     return results
+
+
+# Two-sided 95% Student t quantiles by degrees of freedom (seeds - 1); 1.96 beyond the table.
+T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
+
+
+def interval95(values: list[float]) -> tuple[float, float]:
+    """95% t-interval of the mean over seeds, clipped to [0, 1]; a single seed gives its value."""
+    mean = statistics.mean(values)
+    if len(values) < 2:
+        return mean, mean
+    half = T95.get(len(values) - 1, 1.96) * statistics.stdev(values) / len(values) ** 0.5
+    return max(0.0, mean - half), min(1.0, mean + half)
+
+
+def steps_to_reach(curve: list[tuple[int, float]], level: float) -> int | None:
+    """The first evaluation step at which a (mean) curve reaches `level`; None if it never does."""
+    return next((step for step, rate in curve if rate >= level), None)
+
+
+def offline_alignment(path: pathlib.Path, task: str) -> float | None:
+    """The critic's reward alignment on `task` from the vlc-eval JSONs beside its checkpoint."""
+    for eval_json in sorted(path.glob("eval-*.json")):
+        try:
+            value = json.loads(eval_json.read_text()).get("per_task", {}).get(task, {}).get("reward_alignment")
+        except (OSError, json.JSONDecodeError):
+            continue
+        if isinstance(value, float) and value == value:  # not NaN
+            return round(value, 3)
+    return None
+
+
+def summarise(bench: RLBench, runs: dict[str, list]) -> dict[str, Any]:
+    """Per task and reward: final and best success (mean over seeds, 95% interval), the seeds, the
+    steps its mean curve needs to reach sparse's final success, and the critic's offline alignment."""
+    summary: dict[str, Any] = {"steps": bench.steps, "eval_episodes": bench.eval_episodes, "tasks": {}}
+    for task in bench.tasks:
+        path, _ = bench.critic_of(task)
+        rows: dict[str, Any] = {"critic": path.name, "alignment": offline_alignment(path, task), "rewards": {}}
+        sparse = [run for run in runs.get(f"{task}/sparse", []) if run]
+        sparse_final = statistics.mean(run[-1][1] for run in sparse) if sparse else None
+        rows["sparse_final"] = sparse_final
+        for reward in bench.rewards:
+            finished_runs = [run for run in runs[f"{task}/{reward}"] if run]
+            if not finished_runs:
+                rows["rewards"][reward] = None
+                continue
+            finals = [run[-1][1] for run in finished_runs]
+            low, high = interval95(finals)
+            reach = steps_to_reach(mean_curve(finished_runs), sparse_final) if sparse_final else None
+            rows["rewards"][reward] = {
+                "final": round(statistics.mean(finals), 3), "final_ci95": [round(low, 3), round(high, 3)],
+                "best": round(statistics.mean(max(rate for _, rate in run) for run in finished_runs), 3),
+                "seeds": len(finished_runs), "steps_to_sparse_final": reach,
+            }  # fmt: skip
+        summary["tasks"][task] = rows
+    return summary
 
 
 def mean_curve(runs: list[list[tuple[int, float]]]) -> list[tuple[int, float]]:
@@ -194,9 +311,15 @@ def plot(bench: RLBench, results: dict[str, Any]) -> None:
             runs = results["runs"][f"{task}/{reward}"]
             curve = mean_curve(runs)
             if curve:
+                steps = [s for s, _ in curve]
                 label = f"{reward} ({len(runs)} seed{'s' if len(runs) != 1 else ''})"
-                ax.plot([s for s, _ in curve], [100 * v for _, v in curve], marker="o", label=label)
-        ax.set_title(task)
+                (line,) = ax.plot(steps, [100 * v for _, v in curve], marker="o", label=label)
+                if len(runs) > 1:  # the band spans the seeds
+                    lows = [100 * min(r for run in runs for s, r in run if s == step) for step in steps]
+                    highs = [100 * max(r for run in runs for s, r in run if s == step) for step in steps]
+                    ax.fill_between(steps, lows, highs, color=line.get_color(), alpha=0.15)
+        held_out = " (critic never saw it)" if task in bench.held_out_tasks else ""
+        ax.set_title(task + held_out)
         ax.set_xlabel("environment steps")
         ax.set_ylabel("success rate, % (mean over finished seeds)")
         ax.set_ylim(-5, 105)
@@ -208,21 +331,23 @@ def plot(bench: RLBench, results: dict[str, Any]) -> None:
 
 
 def print_table(bench: RLBench, results: dict[str, Any]) -> None:
-    print(f"\n## SAC success rate after {bench.steps} env steps (mean over finished seeds, {bench.eval_episodes} "
-          f"eval episodes each; final / best [seeds])")  # fmt: skip
-    print("| task | " + " | ".join(bench.rewards) + " |")
+    print(f"\n## SAC success rate after {bench.steps} env steps ({bench.eval_episodes} eval episodes each): final, "
+          f"mean over finished seeds [95% t-interval] / best / steps to sparse's final success (seeds)")  # fmt: skip
+    print("| task (critic, offline alignment) | " + " | ".join(bench.rewards) + " |")
     print("|---|" + "---|" * len(bench.rewards))
-    for task in bench.tasks:
+    for task, rows in results["summary"]["tasks"].items():
         cells = []
         for reward in bench.rewards:
-            runs = [run for run in results["runs"][f"{task}/{reward}"] if run]
-            if not runs:
+            row = rows["rewards"][reward]
+            if row is None:
                 cells.append("n/a")
                 continue
-            final = statistics.mean(run[-1][1] for run in runs)
-            best = statistics.mean(max(rate for _, rate in run) for run in runs)
-            cells.append(f"{final:.0%} / {best:.0%} [{len(runs)}]")
-        print(f"| {task} | " + " | ".join(cells) + " |")
+            low, high = row["final_ci95"]
+            reach = row["steps_to_sparse_final"]
+            reach = "-" if reach is None else f"{reach}"
+            cells.append(f"{row['final']:.0%} [{low:.0%}, {high:.0%}] / {row['best']:.0%} / {reach} ({row['seeds']})")
+        alignment = "n/a" if rows["alignment"] is None else f"{rows['alignment']:.2f}"
+        print(f"| {task} ({rows['critic']}, {alignment}) | " + " | ".join(cells) + " |")
     unfinished = ", ".join(f"{u['run']} (to step {u['curve'][-1][0]})" for u in results["unfinished"]) or "none"
     print(f"curves: {bench.out / 'curves.png'}; wall {results['wall_s']} s; failed runs: {results['failed'] or 'none'}; "
           f"unfinished (left out): {unfinished}")  # fmt: skip

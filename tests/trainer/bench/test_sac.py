@@ -1,0 +1,42 @@
+"""`vlc-bench sac`: its plain baseline is the fused update written out, and it runs."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+from vlc_client.actor.sac import SAC, SACConfig
+from vlc_trainer.bench.sac import ACT, OBS, PlainSAC, SACBench, plain_critic, random_batch, run
+
+
+def agent() -> SAC:
+    return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT), SACConfig(hidden=(16, 16)), seed=0)
+
+
+def test_the_fused_update_equals_the_plain_two_critic_update():
+    fused, plain = agent(), PlainSAC(agent())  # the same seed: the same initial weights
+    for step in range(6):  # both branches of the delayed actor update, Adam's moments and the targets
+        torch.manual_seed(100 + step)
+        fused.update(random_batch(32, seed=step))
+        torch.manual_seed(100 + step)
+        plain.update(random_batch(32, seed=step))
+    got = [plain_critic(fused.q, 0), plain_critic(fused.q, 1), plain_critic(fused.q_target, 0),
+           plain_critic(fused.q_target, 1)]  # fmt: skip
+    for mine, theirs in zip(got, plain.critics(), strict=True):
+        for g, w in zip(mine.parameters(), theirs.parameters(), strict=True):
+            torch.testing.assert_close(g, w, atol=1e-5, rtol=1e-4)
+    for g, w in zip(fused.actor.parameters(), plain.agent.actor.parameters(), strict=True):
+        torch.testing.assert_close(g, w, atol=1e-5, rtol=1e-4)
+    assert fused.alpha == pytest.approx(plain.agent.alpha, rel=1e-5)
+    assert fused.alpha != 1.0  # the entropy coefficient did move
+
+
+def test_the_bench_times_every_variant_and_writes_its_rows(tmp_path, capsys):
+    out = tmp_path / "sac.json"
+    rows = run(SACBench(hidden=(16,), batch_size=8, threads=(1,), updates=2, repeats=1, out=str(out)))
+    assert rows[0]["speedup"] == 1.0 and len(rows) == 5
+    assert {r["update_every"] for r in rows} == {1, 2}
+    assert all(r["ms_per_update"] > 0 for r in rows)
+    assert json.loads(out.read_text()) == rows
+    assert "| fused, bf16 matmuls |" in capsys.readouterr().out
