@@ -23,9 +23,10 @@ def test_the_default_sac_adds_no_flags_and_the_actor_gets_the_default():
 
 def test_changed_sac_fields_reach_the_actor():
     sac = SACConfig(hidden=(256, 256), bf16=True, update_every=2, autotune=False, q_lr=5e-4)
-    bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), sac=sac, device="cuda")
+    bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), sac=sac, device="cuda", w_vlc=10.0)
     args = parsed(bench, reward="vlc")
     assert args.sac == sac and args.reward == "vlc" and args.seed == 1 and args.device == "cuda"
+    assert args.w_vlc == 10.0
 
 
 def write_curve(out: pathlib.Path, run: str, rates: list[float], every: int = 1000) -> None:

@@ -60,6 +60,8 @@ class RLBench:
     """Runs at a time (one per core)."""
     pipeline: int = 4
     """--pipeline of the VLC runs."""
+    w_vlc: float = 1.0
+    """--w-vlc of the VLC runs: the weight of the scaled critic reward (the paper's 1)."""
     checkpoint: pathlib.Path = default_checkpoint()
     """The critic (default: the shipped models/vlc-mw50)."""
     out: pathlib.Path = pathlib.Path("runs/bench-rl")
@@ -123,7 +125,16 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
             "--threads", "1", "--device", bench.device]  # fmt: skip
     argv += sac_flags(bench.sac)
     if reward == "vlc":
-        argv += ["--connect", endpoint, "--namespace", bench.critic_of(task)[1], "--pipeline", str(bench.pipeline)]
+        argv += [
+            "--connect",
+            endpoint,
+            "--namespace",
+            bench.critic_of(task)[1],
+            "--pipeline",
+            str(bench.pipeline),
+            "--w-vlc",
+            str(bench.w_vlc),
+        ]
     return argv
 
 
