@@ -270,7 +270,7 @@ def offline_alignment(path: pathlib.Path, task: str) -> float | None:
         except (OSError, json.JSONDecodeError):
             continue
         if isinstance(value, float) and value == value:  # not NaN
-            return round(value, 3)
+            return round(value, 4)  # 4 places: printing it to 2 must not round twice
     return None
 
 
