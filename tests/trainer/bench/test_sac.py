@@ -40,3 +40,9 @@ def test_the_bench_times_every_variant_and_writes_its_rows(tmp_path, capsys):
     assert all(r["ms_per_update"] > 0 for r in rows)
     assert json.loads(out.read_text()) == rows
     assert "| fused, bf16 matmuls |" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("bad", [{"updates": 0}, {"repeats": 0}, {"threads": ()}, {"hidden": ()}, {"batch_size": 0}])
+def test_bad_settings_are_refused_before_anything_runs(bad):
+    with pytest.raises(ValueError, match="must be >= 1|at least one value"):
+        SACBench(**bad)

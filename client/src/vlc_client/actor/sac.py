@@ -5,8 +5,8 @@ the actor and both critics, Adam; everything else here is CleanRL's default (twi
 target networks, tau 0.005, automatic entropy tuning, policy updated every 2nd step).
 Torch here is the policy's, never the reward model's: rewards come from the bus.
 
-Made cheaper for a CPU without changing the update (tests/client/actor/test_sac.py checks it
-against the plain two-network form step by step): the two critics are one `TwinQ` whose
+Made cheaper for a CPU without changing the update (tests/trainer/bench/test_sac.py checks it
+against the plain two-network form, the baseline of `vlc-bench sac`, step by step): the two critics are one `TwinQ` whose
 layers hold both weight matrices, so one batched matmul runs both; Adam is the fused kernel;
 the actor's step does not compute gradients for the critics' weights it never applies.
 Optional, and changing the numbers: `update_every` (one update every k env steps) and

@@ -44,6 +44,12 @@ class SACBench:
     out: str = ""
     """Also write the rows as JSON to this path."""
 
+    def __post_init__(self) -> None:
+        if not self.hidden or not self.threads or min(*self.hidden, *self.threads) < 1:
+            raise ValueError("--hidden and --threads need at least one value each, all >= 1")
+        if min(self.batch_size, self.updates, self.repeats) < 1:
+            raise ValueError("--batch-size, --updates and --repeats must be >= 1")
+
 
 class PlainSAC:
     """CleanRL's sac_continuous_action update with two separate critic MLPs: the baseline.
