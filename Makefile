@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install install-browser screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model model-cards clean
+.PHONY: install install-browser screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model model-cards device-wheels clean
 
 install: $(STAMP)
 
@@ -101,7 +101,7 @@ model: install
 	  $(TRAIN) --tasks mw50 --out runs/train-mw50 || { kill $$mw40; exit 1; }; \
 	  wait $$mw40 || { echo "make model: the MW40 training failed: runs/train-mw40.log"; exit 1; }
 	for set in mw50 mw40; do \
-	  mkdir -p models/vlc-$$set && cp runs/train-$$set/best/config.json runs/train-$$set/best/model.safetensors models/vlc-$$set/; \
+	  mkdir -p models/vlc-$$set && cp runs/train-$$set/best/{config.json,model.safetensors,captions.safetensors} models/vlc-$$set/; \
 	  $(BIN)/vlc-eval $(call eval_args,$$set,$$set) || exit 1; \
 	done
 	$(BIN)/vlc-eval $(call eval_args,mw40,mw10)
@@ -127,6 +127,10 @@ vlc-eval $(call eval_args,SET,SET)
 endef
 MW10_RECIPE := vlc-eval $(call eval_args,mw40,mw10)
 export MODEL_RECIPE MW10_RECIPE
+
+# The wheels and GL libraries scripts/device-rl.sh carries to a GPU machine (see that script).
+device-wheels: install
+	scripts/device-wheels.sh
 
 clean:
 	rm -rf $(VENV) runs .pytest_cache

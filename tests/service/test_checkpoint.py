@@ -96,3 +96,59 @@ def test_a_head_trained_on_another_tower_is_refused(tmp_path, tower, reason):
     path.write_text(json.dumps(config))
     with pytest.raises(checkpoint.CheckpointError, match=reason):
         checkpoint.load(tmp_path / "ckpt")
+
+
+def minilm_critic():
+    torch.manual_seed(0)
+    return Critic(ModelConfig(image_size=32, cnn_channels=(8,), width=32, heads=2)).eval()  # frozen MiniLM text
+
+
+def test_a_frozen_minilm_checkpoint_carries_minilm_embeddings_of_its_captions(tmp_path):
+    from vlc_client.sim.tasks import CAPTIONS
+    from vlc_service.model.encoders import FrozenMiniLM
+
+    checkpoint.save(tmp_path / "ck", minilm_critic(), extra={"captions": ["Open the blue drawer"]})
+    table = checkpoint.read_caption_table(tmp_path / "ck")
+    assert set(table) == {"Open the blue drawer", *CAPTIONS.values()}
+    fresh = FrozenMiniLM()  # its own cache: these are computed now, not read back
+    captions = ["Open the blue drawer", CAPTIONS["reach-v3"]]
+    torch.testing.assert_close(torch.stack([table[c] for c in captions]), fresh(captions), atol=1e-6, rtol=0)
+
+
+def test_a_table_from_another_minilm_version_is_ignored(tmp_path, monkeypatch):
+    checkpoint.save(tmp_path / "ck", minilm_critic())
+    assert checkpoint.read_caption_table(tmp_path / "ck")
+    monkeypatch.setattr(checkpoint, "minilm_version", lambda: "99.0")
+    assert checkpoint.read_caption_table(tmp_path / "ck") == {}
+    (tmp_path / "ck" / checkpoint.CAPTIONS_FILE).write_bytes(b"not safetensors")
+    assert checkpoint.read_caption_table(tmp_path / "ck") == {}
+    loaded, _ = checkpoint.load(tmp_path / "ck")  # a bad table never stops the checkpoint loading
+    assert loaded.encode_text(["Reach a goal position"]).shape == (1, 32)
+
+
+def test_known_captions_are_served_without_loading_minilm(tmp_path):
+    """In a fresh process: a table caption leaves MiniLM unloaded and scores as live MiniLM does."""
+    import subprocess
+    import sys
+
+    from vlc_client.sim.tasks import CAPTIONS
+
+    model = minilm_critic()
+    checkpoint.save(tmp_path / "ck", model)
+    caption = CAPTIONS["drawer-open-v3"]
+    with torch.no_grad():
+        live = model.encode_text([caption])[0].tolist()  # (32,), through MiniLM itself
+    script = f"""
+import json, torch
+from vlc_service import checkpoint
+from vlc_service.model.encoders import minilm
+model, _ = checkpoint.load({str(tmp_path / "ck")!r})
+with torch.no_grad():
+    tokens = model.encode_text([{caption!r}])[0].tolist()
+first = minilm().loaded
+model.encode_text(["a caption in no table"])
+print(json.dumps({{"tokens": tokens, "loaded_for_table_caption": first, "loaded_for_new": minilm().loaded}}))
+"""
+    out = json.loads(subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout)
+    assert out["loaded_for_table_caption"] is False and out["loaded_for_new"] is True
+    torch.testing.assert_close(torch.tensor(out["tokens"]), torch.tensor(live), atol=1e-5, rtol=0)

@@ -53,10 +53,13 @@ class LoadedModel:
 
     @torch.inference_mode()
     def warm_up(self) -> None:
-        """Run each part once: loads the text encoder (seconds, for MiniLM) and torch's kernels."""
+        """Run each part once: loads the text encoder (seconds, for MiniLM) and torch's kernels.
+
+        It warms up on a training caption, which a checkpoint's caption table already holds
+        (then MiniLM itself stays unloaded until a caption outside the table arrives)."""
         size = self.image_size
         feats = self.model.encode_frames(torch.zeros(1, size, size, 3, dtype=torch.uint8))  # (1, width)
-        text = self.model.encode_text(["warm up"])  # (1, width)
+        text = self.model.encode_text((self.config.get("captions") or ["warm up"])[:1])  # (1, width)
         self.model.score(text, feats.unsqueeze(1).expand(1, self.frames, -1))  # (1, frames)
 
     @torch.inference_mode()

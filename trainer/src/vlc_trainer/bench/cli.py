@@ -6,6 +6,7 @@ vlc-bench serve             vlc-server latency and steps/s vs the model in-proce
 vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelined
 vlc-bench sac               one SAC update's cost: plain vs fused, float32 vs bf16, 1 vs 2 threads
 vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)
+vlc-bench probe             the critic on the rl runs' own policies' episodes: which link fails
 """
 
 from __future__ import annotations
@@ -19,6 +20,8 @@ from vlc_trainer.bench.actor import ActorBench
 from vlc_trainer.bench.actor import run as run_actor
 from vlc_trainer.bench.datagen import DatagenBench
 from vlc_trainer.bench.datagen import run as run_datagen
+from vlc_trainer.bench.probe import ProbeBench
+from vlc_trainer.bench.probe import run as run_probe
 from vlc_trainer.bench.rl import RLBench
 from vlc_trainer.bench.rl import run as run_rl
 from vlc_trainer.bench.sac import SACBench
@@ -35,6 +38,7 @@ BENCHES = {
     "actor": (ActorBench, run_actor),
     "sac": (SACBench, run_sac),
     "rl": (RLBench, run_rl),
+    "probe": (ProbeBench, run_probe),
 }
 
 

@@ -335,7 +335,8 @@ def plot(bench: RLBench, results: dict[str, Any]) -> None:
         ax.set_ylabel("success rate, % (mean over finished seeds)")
         ax.set_ylim(-5, 105)
         ax.grid(alpha=0.3)
-        ax.legend()
+        if ax.lines:  # no finished run yet: an empty panel, no legend
+            ax.legend()
     fig.tight_layout()
     fig.savefig(bench.out / "curves.png", dpi=110)
     plt.close(fig)

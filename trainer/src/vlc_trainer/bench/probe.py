@@ -1,0 +1,263 @@
+"""`vlc-bench probe`: does the critic score the RL policies' own episodes the way the task does?
+
+`vlc-bench rl` says whether VLC + sparse learns; when it does not, this says which link fails.
+It replays the final policies of a `vlc-bench rl` output (one seed; per reward mode, plus a
+uniformly random policy) on the evaluation scenes, renders every step through the critic's
+render spec, and scores each episode in process as the server would (score_t - score_0 at
+every step, the actor's raw VLC reward). Per task and policy:
+
+- success rate and Meta-World dense return: what the task says of the policy;
+- VLC return, the sum of the raw per-step VLC rewards over the episode: what the critic says;
+- on-policy alignment: Spearman(score, dense reward) along each episode, the offline metric of
+  `vlc-eval` but on the states SAC actually visits;
+- AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies.
+
+Reading it: if the VLC-trained policy earns a higher VLC return than the dense-trained one
+while failing the task, SAC found what the critic rewards and the critic rewards the wrong
+thing (alignment fails on-policy). If the successful policy earns more VLC return but the VLC
+run still did not find it, the signal is right and its scale or the SAC budget is the link.
+
+Writes OUT.json and OUT.png (mean VLC reward and dense reward along the episode per policy).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+import statistics
+from typing import Any, Literal
+
+import numpy as np
+
+from vlc_client.sim.tasks import caption_of
+from vlc_service.checkpoint import default_checkpoint
+
+Policy = Literal["random", "sparse", "dense", "vlc"]
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeBench:
+    """The critic's view of the RL policies' own episodes, beside the task's."""
+
+    runs: pathlib.Path = pathlib.Path("runs/bench-rl")
+    """A `vlc-bench rl --out` directory: its TASK-REWARD-SEED/policy.safetensors are replayed."""
+    tasks: tuple[str, ...] = ("reach-v3",)
+    """Tasks to probe."""
+    policies: tuple[Policy, ...] = ("random", "sparse", "dense", "vlc")
+    """Policies: the final policy of each reward mode's run, and random (uniform actions)."""
+    seed: int = 0
+    """Which seed's runs to replay."""
+    episodes: int = 10
+    """Episodes per policy: the evaluation scenes 0..N-1 that vlc-actor evaluates on."""
+    episode_steps: int = 200
+    """Episode length (vlc-bench rl's --episode-steps)."""
+    stochastic: bool = False
+    """Sample the policies' actions (what training visits) instead of their means (what evaluation runs)."""
+    checkpoint: pathlib.Path = default_checkpoint()
+    """The critic (vlc-bench rl's --checkpoint)."""
+    held_out_tasks: tuple[str, ...] = ()
+    """Tasks scored by --held-out-checkpoint instead (vlc-bench rl's --held-out-tasks)."""
+    held_out_checkpoint: pathlib.Path = default_checkpoint().with_name("vlc-mw40")
+    """The critic for --held-out-tasks."""
+    threads: int = 1
+    """Torch CPU threads."""
+    out: pathlib.Path | None = None
+    """Writes OUT.json and OUT.png; default RUNS/probe-seedS."""
+
+    def __post_init__(self) -> None:
+        for task in self.tasks:
+            caption_of(task)  # an unknown task: ValueError naming close matches
+        if not self.tasks or not self.policies or self.episodes < 1 or self.episode_steps < 1:
+            raise ValueError("--tasks and --policies need a name each; --episodes, --episode-steps must be >= 1")
+        stray = sorted(set(self.held_out_tasks) - set(self.tasks))
+        if stray:
+            raise ValueError(f"--held-out-tasks {stray} are not among --tasks")
+        missing = [
+            str(self.run_dir(t, p)) for t in self.tasks for p in self.policies
+            if p != "random" and not (self.run_dir(t, p) / "policy.safetensors").is_file()
+        ]  # fmt: skip
+        if missing:
+            raise ValueError(f"no policy.safetensors in {missing}: run vlc-bench rl --out {self.runs} first")
+
+    def run_dir(self, task: str, policy: str) -> pathlib.Path:
+        return self.runs / f"{task}-{policy}-{self.seed}"
+
+    def critic_of(self, task: str) -> pathlib.Path:
+        return self.held_out_checkpoint if task in self.held_out_tasks else self.checkpoint
+
+    @property
+    def out_stem(self) -> pathlib.Path:
+        return self.out or self.runs / f"probe-seed{self.seed}"
+
+
+def load_policy(run_dir: pathlib.Path, env) -> Any:
+    """The actor of a finished vlc-actor run, as an SAC agent (only its actor is loaded)."""
+    from safetensors.torch import load_file
+
+    from vlc_client.actor.sac import SAC, SACConfig
+
+    args = json.loads((run_dir / "policy.json").read_text())["args"]
+    space = env.action_space
+    config = SACConfig(hidden=tuple(args["sac"]["hidden"]))
+    agent = SAC(env.observation_space.shape[0], space.shape[0], space.low, space.high, config, seed=0)
+    tensors = load_file(str(run_dir / "policy.safetensors"))
+    agent.actor.load_state_dict({k.removeprefix("actor."): v for k, v in tensors.items() if k.startswith("actor.")})
+    return agent
+
+
+def rollout(env, act, camera, steps: int) -> dict[str, Any]:
+    """One episode from the env's current scene: frames (T + 1, H, W, 3), dense rewards (T,), success."""
+    obs, _ = env.reset()
+    frames, rewards, success = [camera()], [], False
+    for _ in range(steps):
+        obs, reward, terminated, truncated, info = env.step(act(obs))
+        frames.append(camera())
+        rewards.append(float(reward))
+        success |= bool(info.get("success", False))
+        if terminated or truncated:
+            break
+    return {"frames": np.stack(frames), "rewards": np.asarray(rewards, np.float32), "success": success}
+
+
+def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
+    import torch
+
+    from vlc_client.actor.cli import TaskEnv
+    from vlc_client.reward_env import metaworld_camera
+    from vlc_client.sim.render import RenderSpec
+    from vlc_service.checkpoint import load
+    from vlc_service.streaming import LoadedModel
+    from vlc_trainer.metrics import spearman, strict_auc
+
+    path = bench.critic_of(task)
+    model, config = load(path)
+    critic = LoadedModel(model, config["version"], config)
+    env = TaskEnv(task, bench.seed + 10_000, bench.episode_steps)  # vlc-actor's evaluation env and scenes
+    space = env.env.action_space
+    space.seed(bench.seed)
+    # Every policy before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's EGL is loaded.
+    agents = {p: load_policy(bench.run_dir(task, p), env.env) for p in bench.policies if p != "random"}
+    camera = metaworld_camera(env.env, RenderSpec.from_dict(config.get("render") or {}))
+    caption = caption_of(task)
+    rows, pooled = {}, {"success": [], "vlc_return": []}
+    try:
+        for policy in bench.policies:
+            torch.manual_seed(bench.seed)  # the stochastic policies' draws, the same on every run
+
+            def act(obs, policy=policy):
+                if policy == "random":
+                    return space.sample()
+                return agents[policy].act(obs, deterministic=not bench.stochastic)
+
+            episodes = []
+            for number in range(bench.episodes):
+                env.set_scene(number)
+                episode = rollout(env.env, act, camera, bench.episode_steps)
+                scores = critic.score_video(episode["frames"], caption)  # (T + 1,)
+                vlc_rewards = scores[1:] - scores[0]  # (T,): the actor's raw reward at each step
+                episodes.append({
+                    "success": episode["success"],
+                    "dense_return": float(episode["rewards"].sum()),
+                    "vlc_return": float(vlc_rewards.sum()),
+                    "alignment": finite(spearman(scores[1:], episode["rewards"])),
+                    "vlc_reward": vlc_rewards.round(4).tolist(),
+                    "dense_reward": episode["rewards"].round(4).tolist(),
+                })  # fmt: skip
+            rows[policy] = summarise(episodes)
+            pooled["success"] += [e["success"] for e in episodes]
+            pooled["vlc_return"] += [e["vlc_return"] for e in episodes]
+    finally:
+        camera.close()
+    returns, wins = np.asarray(pooled["vlc_return"]), np.asarray(pooled["success"], bool)
+    return {
+        "critic": path.name, "caption": caption, "policies": rows,
+        "success_auc": finite(strict_auc(returns[wins], returns[~wins])), "successes": int(wins.sum()), "episodes": len(wins),
+    }  # fmt: skip
+
+
+def finite(value: float) -> float | None:
+    """None for NaN (no successes, a constant reward): JSON has no NaN."""
+    return None if value != value else round(float(value), 4)
+
+
+def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    def mean_sd(key: str) -> list[float]:
+        values = [e[key] for e in episodes if e[key] is not None]  # no alignment on a constant reward
+        if not values:
+            return [None, None]
+        return [round(statistics.mean(values), 4), round(statistics.stdev(values) if len(values) > 1 else 0.0, 4)]
+
+    return {
+        "success": round(statistics.mean(e["success"] for e in episodes), 3),
+        "dense_return": mean_sd("dense_return"), "vlc_return": mean_sd("vlc_return"), "alignment": mean_sd("alignment"),
+        "episodes": episodes,
+    }  # fmt: skip
+
+
+def mean_along(episodes: list[dict[str, Any]], key: str) -> np.ndarray:
+    length = min(len(e[key]) for e in episodes)
+    return np.mean([e[key][:length] for e in episodes], axis=0)
+
+
+def plot(bench: ProbeBench, results: dict[str, Any]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tasks = list(results["tasks"])
+    fig, axes = plt.subplots(2, len(tasks), figsize=(5 * len(tasks), 6.4), squeeze=False, sharex=True)
+    for column, task in enumerate(tasks):
+        probe = results["tasks"][task]
+        for policy, row in probe["policies"].items():
+            label = f"{policy} ({row['success']:.0%} success)"
+            axes[0][column].plot(mean_along(row["episodes"], "vlc_reward"), label=label)
+            axes[1][column].plot(mean_along(row["episodes"], "dense_reward"), label=label)
+        held_out = ", never saw the task" if task in bench.held_out_tasks else ""
+        axes[0][column].set_title(f"{task} ({probe['critic']}{held_out})")
+        axes[0][column].set_ylabel("VLC reward score_t - score_0")
+        axes[1][column].set_ylabel("Meta-World dense reward")
+        axes[1][column].set_xlabel("episode step")
+        for ax in axes[:, column]:
+            ax.grid(alpha=0.3)
+        axes[0][column].legend(fontsize=8)
+    fig.suptitle(f"Each policy's own episodes ({bench.episodes} eval scenes, mean), seed {bench.seed}")
+    fig.tight_layout()
+    fig.savefig(bench.out_stem.with_suffix(".png"), dpi=110)
+    plt.close(fig)
+
+
+def print_table(results: dict[str, Any]) -> None:
+    print("\n## The critic on the RL policies' own episodes: success / dense return / VLC return / "
+          "on-policy alignment (mean ± sd over episodes)")  # fmt: skip
+    print("| task (critic) | policy | success | dense return | VLC return | alignment |")
+    print("|---|---|---|---|---|---|")
+    for task, probe in results["tasks"].items():
+        for policy, row in probe["policies"].items():
+            cells = [
+                "n/a" if row[k][0] is None else f"{row[k][0]:.2f} ± {row[k][1]:.2f}"
+                for k in ("dense_return", "vlc_return", "alignment")
+            ]
+            print(f"| {task} ({probe['critic']}) | {policy} | {row['success']:.0%} | " + " | ".join(cells) + " |")
+    for task, probe in results["tasks"].items():
+        auc = "n/a" if probe["success_auc"] is None else f"{probe['success_auc']:.2f}"
+        print(f"{task}: P(success's VLC return > failure's) = {auc} "
+              f"({probe['successes']} of {probe['episodes']} episodes succeed)")  # fmt: skip
+
+
+def run(bench: ProbeBench) -> dict[str, Any]:
+    import torch
+
+    torch.set_num_threads(bench.threads)
+    results = {"config": json.loads(json.dumps(dataclasses.asdict(bench), default=str)), "tasks": {}}
+    for task in bench.tasks:
+        print(f"  probing {task}", flush=True)
+        results["tasks"][task] = probe_task(bench, task)
+    stem = bench.out_stem
+    stem.parent.mkdir(parents=True, exist_ok=True)
+    stem.with_suffix(".json").write_text(json.dumps(results) + "\n")
+    plot(bench, results)
+    print_table(results)
+    print(f"figure: {stem.with_suffix('.png')}; episodes: {stem.with_suffix('.json')}")
+    return results
