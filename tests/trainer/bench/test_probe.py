@@ -49,7 +49,7 @@ def test_a_loaded_policy_acts_as_the_saved_one(rl_out):
 
 def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
     bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=2, episode_steps=12,
-                       checkpoint=rl_out / "critic", out=rl_out / "probe")  # fmt: skip
+                       checkpoint=rl_out / "critic", out=rl_out / "probe", filmstrip_steps=(0, 6, 12, 50))  # fmt: skip
     probe = run(bench)["tasks"]["reach-v3"]
     for policy in ("random", "dense"):
         row = probe["policies"][policy]

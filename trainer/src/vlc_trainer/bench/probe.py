@@ -17,7 +17,9 @@ while failing the task, SAC found what the critic rewards and the critic rewards
 thing (alignment fails on-policy). If the successful policy earns more VLC return but the VLC
 run still did not find it, the signal is right and its scale or the SAC budget is the link.
 
-Writes OUT.json and OUT.png (mean VLC reward and dense reward along the episode per policy).
+Writes OUT.json, OUT.png (mean VLC reward and dense reward along the episode per policy) and
+OUT-TASK-frames.png (what each policy's first episode looks like at a few steps, as the critic
+sees it: the frames behind a high score that is not a success).
 """
 
 from __future__ import annotations
@@ -60,6 +62,8 @@ class ProbeBench:
     """Tasks scored by --held-out-checkpoint instead (vlc-bench rl's --held-out-tasks)."""
     held_out_checkpoint: pathlib.Path = default_checkpoint().with_name("vlc-mw40")
     """The critic for --held-out-tasks."""
+    filmstrip_steps: tuple[int, ...] = (0, 25, 50, 100, 150, 200)
+    """Steps of each policy's first episode shown in OUT-TASK-frames.png (empty: none)."""
     threads: int = 1
     """Torch CPU threads."""
     out: pathlib.Path | None = None
@@ -140,7 +144,7 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
     agents = {p: load_policy(bench.run_dir(task, p), env.env) for p in bench.policies if p != "random"}
     camera = metaworld_camera(env.env, RenderSpec.from_dict(config.get("render") or {}))
     caption = caption_of(task)
-    rows, pooled = {}, {"success": [], "vlc_return": []}
+    rows, pooled, filmstrip = {}, {"success": [], "vlc_return": []}, {}
     try:
         for policy in bench.policies:
             torch.manual_seed(bench.seed)  # the stochastic policies' draws, the same on every run
@@ -155,6 +159,9 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
                 env.set_scene(number)
                 episode = rollout(env.env, act, camera, bench.episode_steps)
                 scores = critic.score_video(episode["frames"], caption)  # (T + 1,)
+                if number == 0:
+                    shown = [t for t in bench.filmstrip_steps if t < len(episode["frames"])]
+                    filmstrip[policy] = [(t, episode["frames"][t], float(scores[t] - scores[0])) for t in shown]
                 vlc_rewards = scores[1:] - scores[0]  # (T,): the actor's raw reward at each step
                 episodes.append({
                     "success": episode["success"],
@@ -169,6 +176,8 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
             pooled["vlc_return"] += [e["vlc_return"] for e in episodes]
     finally:
         camera.close()
+    if any(filmstrip.values()):
+        plot_filmstrip(bench, task, filmstrip)
     returns, wins = np.asarray(pooled["vlc_return"]), np.asarray(pooled["success"], bool)
     return {
         "critic": path.name, "caption": caption, "policies": rows,
@@ -225,6 +234,33 @@ def plot(bench: ProbeBench, results: dict[str, Any]) -> None:
     fig.suptitle(f"Each policy's own episodes ({bench.episodes} eval scenes, mean), seed {bench.seed}")
     fig.tight_layout()
     fig.savefig(bench.out_stem.with_suffix(".png"), dpi=110)
+    plt.close(fig)
+
+
+def plot_filmstrip(bench: ProbeBench, task: str, filmstrip: dict[str, list]) -> None:
+    """One row per policy: its first episode's frames at --filmstrip-steps, with score_t - score_0."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    columns = max(len(row) for row in filmstrip.values())
+    fig, axes = plt.subplots(len(filmstrip), columns, figsize=(1.7 * columns, 1.9 * len(filmstrip)), squeeze=False)
+    for r, (policy, row) in enumerate(filmstrip.items()):
+        for c in range(columns):
+            ax = axes[r][c]
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if c < len(row):
+                step, frame, reward = row[c]
+                ax.imshow(frame)
+                ax.set_title(f"t={step}: {reward:+.2f}", fontsize=8)
+            if c == 0:
+                ax.set_ylabel(policy)
+    fig.suptitle(f"{task}: each policy's first episode, score_t - score_0 above each frame", fontsize=9)
+    fig.tight_layout()
+    stem = bench.out_stem
+    fig.savefig(stem.with_name(f"{stem.name}-{task}-frames.png"), dpi=72)  # 96 px frames: more dpi only upsamples
     plt.close(fig)
 
 
