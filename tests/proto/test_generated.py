@@ -21,7 +21,7 @@ def test_committed_code_is_fresh(tmp_path):
 
 
 def test_landed_field_numbers_never_change():
-    # Fields keep their numbers once landed (DESIGN.md): renumbering breaks every peer.
+    # Fields keep their numbers once landed (docs/design.md): renumbering breaks every peer.
     expected = {
         "Image": {"height": 1, "width": 2, "encoding": 3, "step": 4, "data": 5},
         "Observation": {

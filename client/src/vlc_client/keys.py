@@ -1,6 +1,6 @@
 """The Zenoh key expressions of the bus: the one place that spells them.
 
-Every key lives under `vlc/<ns>/`; see DESIGN.md's key table. Names that end up in a key
+Every key lives under `vlc/<ns>/`; see the key table in docs/design.md. Names that end up in a key
 (namespace, actor id, server id) must be single, literal key chunks, so a peer can never
 widen a subscription with `*`, `**` or `$*`, or climb out of its own subtree with `/`.
 """

@@ -1,4 +1,4 @@
-"""The VLC training objective (paper eq. 1-3; DESIGN.md).
+"""The VLC training objective (paper eq. 1-3; docs/design.md).
 
 In a batch, C captions each have one matching successful video (video i matches caption i)
 and F failure videos follow as extra columns, so the score matrix is (C, C + F):
@@ -10,7 +10,7 @@ and F failure videos follow as extra columns, so the score matrix is (C, C + F):
   video's score should not fall. Failures never enter it.
 - failure rise (not in the paper, off by default: beta = 0): mean over failures, captions and
   steps of max(0, S_{t+1} - S_t): a failure's score should not climb under any caption. The
-  ranking term alone teaches "later = higher" even on failures (DESIGN.md); this is the
+  ranking term alone teaches "later = higher" even on failures (docs/design.md); this is the
   experiment of holding them flat.
 - rewind (ReWiND-style, off by default: gamma = 0): R rewound successes (`clips.rewound_indices`)
   follow the failures as extra columns. They are negatives of the contrastive term like the

@@ -1,7 +1,7 @@
 """Meta-World v3 envs by task name, on scenes that reproduce, and their saved states.
 
 Scenes. `env.reset(seed=s)` on a v3 env does not reproduce a scene; a fixed
-`metaworld.Task` does (DESIGN.md). `MT1(task, seed=s)` yields 50 of them, so scene number
+`metaworld.Task` does (docs/design.md). `MT1(task, seed=s)` yields 50 of them, so scene number
 `n` of a run seeded `seed` is task `n % 50` of `MT1(task, seed=seed * SEED_STRIDE + n // 50)`:
 the same number gives the same initial state in every process, and building one MT1
 (about 0.5 s) serves 50 scenes.

@@ -128,7 +128,7 @@ class Critic(nn.Module):
 
 
 def window(t: int, frames: int = 12) -> list[int]:
-    """The frame indices the critic sees at step t: linspace(0, t, frames) rounded (DESIGN.md).
+    """The frame indices the critic sees at step t: linspace(0, t, frames) rounded (docs/design.md).
 
     Repeats while t < frames - 1, so the window is always `frames` long.
     """
