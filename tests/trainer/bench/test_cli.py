@@ -141,12 +141,13 @@ def test_rl_bench_runs_real_actors_and_plots_their_curves(tmp_path):
 def test_rl_bench_stopped_with_sigterm_stops_its_actors_and_lets_them_save(tmp_path):
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     argv = ["rl", "--tasks", "reach-v3", "--rewards", "sparse", "--seeds", "1", "--steps", "100000",
-            "--episode-steps", "20", "--learning-starts", "50000", "--eval-every", "0", "--out", str(tmp_path / "rl")]  # fmt: skip
+            "--episode-steps", "20", "--learning-starts", "50000", "--eval-every", "20", "--eval-episodes", "1",
+            "--out", str(tmp_path / "rl")]  # fmt: skip
     bench = subprocess.Popen([str(exe), *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     metrics = tmp_path / "rl" / "reach-v3-sparse-0" / "metrics.jsonl"
     try:
         deadline = time.monotonic() + 120
-        while not (metrics.exists() and metrics.read_text().count("return") >= 1):  # the actor is stepping
+        while not (metrics.exists() and "eval_success_rate" in metrics.read_text()):  # stepping, evaluated once
             assert time.monotonic() < deadline and bench.poll() is None
             time.sleep(0.2)
         bench.send_signal(signal.SIGTERM)
@@ -155,6 +156,10 @@ def test_rl_bench_stopped_with_sigterm_stops_its_actors_and_lets_them_save(tmp_p
         bench.kill()
     assert bench.returncode == 130 and "stopped reach-v3 / sparse / seed 0" in out, err
     assert json.loads((tmp_path / "rl" / "reach-v3-sparse-0" / "policy.json").read_text())["steps"] >= 20
+    results = json.loads((tmp_path / "rl" / "results.json").read_text())  # still reported, the run listed apart
+    assert [u["run"] for u in results["unfinished"]] == ["reach-v3/sparse/0"] and results["runs"][
+        "reach-v3/sparse"
+    ] == []
 
 
 @pytest.mark.slow

@@ -9,7 +9,8 @@ steps. Each run is a real `vlc-actor` process; VLC runs share one real `vlc-serv
 Tasks named in --held-out-tasks are rewarded by --held-out-checkpoint instead (a second server),
 a critic that never saw them: the paper's Table 2 setting (VLC-MW40 on MW10).
 
-Writes OUT/results.json, OUT/curves.png (mean success rate over seeds vs env steps, one panel
+Stopped (SIGTERM, Ctrl-C), it stops its actors (they save their policies) and servers and still
+writes its report from the runs that finished. Writes OUT/results.json, OUT/curves.png (mean success rate over seeds vs env steps, one panel
 per task, the band spanning the seeds) and prints a markdown table: per task and reward the
 final success rate (mean over seeds, 95% t-interval), the best, the steps the mean curve needs
 to reach sparse's final success, and the critic's offline reward alignment on that task (from
@@ -189,6 +190,7 @@ def run(bench: RLBench) -> dict[str, Any]:
     running: list[tuple[tuple[str, str, int], subprocess.Popen, Any]] = []
     failed = []
     started = time.monotonic()
+    interrupted = False
     try:
         while jobs or running:
             while jobs and len(running) < bench.parallel:
@@ -208,13 +210,18 @@ def run(bench: RLBench) -> dict[str, Any]:
                         failed.append(job)
                     print(f"  done {job[0]} / {job[1]} / seed {job[2]}: exit {process.returncode} "
                           f"({time.monotonic() - started:.0f} s)", flush=True)  # fmt: skip
+    except KeyboardInterrupt:  # SIGTERM or Ctrl-C: stop everything, then still report what finished
+        interrupted = True
     finally:
         stop_processes(process for _, process, _ in running)  # the actors save their policies
         for job, _, log in running:
             log.close()
             print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: it starts over next time)", flush=True)
         stop_processes(servers)
-    return report(bench, failed, round(time.monotonic() - started))
+    results = report(bench, failed, round(time.monotonic() - started))
+    if interrupted:
+        raise KeyboardInterrupt  # the CLI's exit status 130 says the bench was stopped
+    return results
 
 
 def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
