@@ -25,7 +25,10 @@ def peek_identity(actor_id: str, prefix: bytes) -> Identity:
     """Episode id, step and stamp from the first bytes of a serialized Observation, best effort.
 
     Used for payloads too large to parse: protobuf writes fields in number order, so the
-    small identity fields (1-3, 6 before the image when the sender is ours) come first.
+    episode id (2) and step (3) come before the image (5). The stamp (6) comes after it, so it
+    is read only when the prefix reaches past the image (0 otherwise). Malformed bytes (a
+    truncated or over-long varint, a length past the end, a fixed-width field) end the peek
+    with what was read so far; it never raises.
     """
     fields: dict[int, int | bytes] = {}
     pos = 0
