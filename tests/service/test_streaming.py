@@ -26,7 +26,7 @@ def offline(model: LoadedModel, frames: np.ndarray, caption: str) -> np.ndarray:
     with torch.no_grad():
         out = []
         for t in range(len(frames)):
-            clip = torch.from_numpy(frames[window(t)]).unsqueeze(0)  # (1, 12, H, W, 3)
+            clip = torch.from_numpy(frames[window(t, 12)]).unsqueeze(0)  # (1, 12, H, W, 3)
             out.append(model.model(clip, [caption])[0, -1].item())
     return np.array(out)
 

@@ -6,6 +6,7 @@ import pathlib
 import subprocess
 import sys
 
+import numpy as np
 import pytest
 import torch
 
@@ -191,3 +192,32 @@ def test_publish_hands_each_selected_checkpoint_to_a_following_server(tiny_datas
         assert Status.FromString(reply.payload.to_bytes()).model_version == best
     finally:
         server.close()
+
+
+def test_a_16_frame_window_is_trained_evaluated_and_served_as_16(tiny_dataset, tmp_path, monkeypatch):
+    """ModelConfig.max_frames owns the window: clips, validation, evaluation and serving all read it."""
+    from vlc_service.streaming import LoadedModel
+    from vlc_trainer.clips import BatchSampler, FrameStore
+    from vlc_trainer.data import Dataset
+    from vlc_trainer.eval import Scorer
+
+    lengths = []
+    sample = BatchSampler.sample
+
+    def spy(self):
+        batch = sample(self)
+        lengths.append(batch.videos.shape[1])
+        return batch
+
+    monkeypatch.setattr(BatchSampler, "sample", spy)
+    config = dataclasses.replace(ModelConfig.tiny(), max_frames=16)
+    main(args(tiny_dataset, tmp_path / "run", steps=2, model=config))
+    assert lengths and set(lengths) == {16}  # training clips: 16 frames, not 12
+    critic, saved = checkpoint.load(tmp_path / "run" / "best")
+    assert critic.config.max_frames == 16
+    data = Dataset(tiny_dataset)
+    record = next(r for r in data.records if r.success)
+    scorer = Scorer(critic, FrameStore([(data, record)]))
+    assert len(scorer.indices(record)) == 16
+    served = LoadedModel(critic, saved["version"], saved).score_video(data.load(record).frames, record.caption)
+    np.testing.assert_allclose(served, scorer.per_step(record), rtol=1e-5, atol=1e-5)  # server == evaluator

@@ -2,7 +2,7 @@
 
 For every live (actor, episode) the scorer keeps the image feature of each frame seen so
 far (never the frames) and the caption's embedding. At step t the critic sees the 12-index
-window linspace(0, t, 12) of those cached features, so a step costs one image-encoder pass
+window linspace(0, t, F) of those cached features (F = the model's max_frames, 12 shipped), so a step costs one image-encoder pass
 for the new frame and one aggregator pass, never 12 image-encoder passes:
 
     score_t  = S(feats[window(t)], caption)[last]
@@ -97,7 +97,7 @@ def _window(t: int, frames: int) -> tuple[int, ...]:
     return tuple(window(t, frames))
 
 
-def window_of(t: int, frames: int = 12) -> list[int]:
+def window_of(t: int, frames: int) -> list[int]:
     """window(t), cached: the indices of the cached features the critic sees at step t."""
     return list(_window(t, frames))
 

@@ -50,7 +50,7 @@ def test_clip_critic_shapes_causality_and_streaming(config):
         one_by_one = torch.cat([model.encode_frames(videos[0, t : t + 1]) for t in range(12)])
         torch.testing.assert_close(feats, one_by_one, rtol=1e-4, atol=1e-5)
         text = model.encode_text(captions[:1])
-        streamed = model.score(text, feats[window(11)][None])[0, -1]
+        streamed = model.score(text, feats[window(11, 12)][None])[0, -1]
         torch.testing.assert_close(streamed, scores[0, -1], rtol=1e-4, atol=1e-5)
 
 

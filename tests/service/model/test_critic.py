@@ -71,17 +71,17 @@ def test_streaming_with_cached_features_equals_offline_windows(model):
         cache = []
         for t in range(T):
             cache.append(model.encode_frames(video[0, t : t + 1])[0])
-            idx = window(t)
+            idx = window(t, 12)
             streamed = model.score(text, torch.stack([cache[i] for i in idx])[None])[0, -1]
             offline = model(video[:, idx], captions[:1])[0, -1]
             torch.testing.assert_close(streamed, offline, rtol=1e-5, atol=1e-5)
 
 
 def test_window():
-    assert window(0) == [0] * 12
-    assert window(11) == list(range(12))
-    assert window(110)[0] == 0 and window(110)[-1] == 110 and len(window(110)) == 12
-    assert window(5) == sorted(window(5)) and set(window(5)) == set(range(6))
+    assert window(0, 12) == [0] * 12
+    assert window(11, 12) == list(range(12))
+    assert window(110, 12)[0] == 0 and window(110, 12)[-1] == 110 and len(window(110, 12)) == 12
+    assert window(5, 12) == sorted(window(5, 12)) and set(window(5, 12)) == set(range(6))
 
 
 def test_bad_inputs(model):

@@ -17,7 +17,7 @@ from vlc_service.server import Batching
 def offline_scores(model, video, caption):
     """The reference: at every step, the 12-frame window through the whole model, nothing cached."""
     with torch.no_grad():
-        clips = torch.from_numpy(np.stack([video[window(t)] for t in range(len(video))]))  # (T, 12, H, W, 3)
+        clips = torch.from_numpy(np.stack([video[window(t, 12)] for t in range(len(video))]))  # (T, 12, H, W, 3)
         return model.model(clips, [caption] * len(video))[:, -1].numpy()  # (T,)
 
 

@@ -23,10 +23,8 @@ from torchvision.transforms import v2  # at import, not lazily: it loads Triton,
 
 from vlc_trainer.data import Dataset, EpisodeRecord
 
-FRAMES = 12
 
-
-def random_indices(n: int, rng: np.random.Generator, frames: int = FRAMES) -> np.ndarray:
+def random_indices(n: int, rng: np.random.Generator, frames: int) -> np.ndarray:
     """One index drawn uniformly in each of `frames` equal intervals of range(n)."""
     edges = np.linspace(0, n, frames + 1)  # (frames + 1,)
     low = np.floor(edges[:-1]).astype(int)  # (frames,)
@@ -34,7 +32,7 @@ def random_indices(n: int, rng: np.random.Generator, frames: int = FRAMES) -> np
     return np.minimum(rng.integers(low, high), n - 1)  # (frames,)
 
 
-def even_indices(n: int, frames: int = FRAMES) -> np.ndarray:
+def even_indices(n: int, frames: int) -> np.ndarray:
     """`frames` indices spread evenly from the first to the last frame."""
     return np.linspace(0, n - 1, frames).round().astype(int)  # (frames,)
 
@@ -91,7 +89,7 @@ def frame_rewards(data: Dataset, record: EpisodeRecord) -> np.ndarray:
     return rewards[np.maximum(steps - 1, 0)].astype(np.float32)  # (F,)
 
 
-def rewound_indices(n: int, rng: np.random.Generator, frames: int = FRAMES) -> tuple[np.ndarray, int]:
+def rewound_indices(n: int, rng: np.random.Generator, frames: int) -> tuple[np.ndarray, int]:
     """Forward from frame 0 to a random frame p, then back towards 0: (indices (frames,), turn).
 
     indices[turn:] run backwards (strictly below indices[turn - 1]); at least 2 frames each way.
@@ -162,6 +160,8 @@ class BatchSampler:
         variants: Callable[[EpisodeRecord], tuple[str, ...]] | None = None,
         same_task_failures: int = 0,
         rewards: Callable[[EpisodeRecord], np.ndarray] | None = None,
+        *,
+        frames: int,
     ) -> None:
         self.by_caption: dict[str, list[EpisodeRecord]] = {}
         for record in positives:
@@ -172,6 +172,7 @@ class BatchSampler:
         self.negatives = negatives
         self.store, self.rng, self.augment, self.variants = store, rng, augment, variants
         self.rewards = rewards
+        self.frames = frames  # clip length: the model's max_frames
         self.views = getattr(store, "views", 1)
         self.captions_per_batch = min(captions_per_batch, len(self.captions))
         self.failures_per_batch = min(failures_per_batch, len(negatives))
@@ -194,7 +195,7 @@ class BatchSampler:
         chosen += [self.negatives[i] for i in self._failures(captions)]
         frames, clips = [], []
         for record in chosen:  # indices, view and augmentation drawn per clip in turn
-            frames.append(random_indices(record.n_frames, self.rng))
+            frames.append(random_indices(record.n_frames, self.rng, self.frames))
             clips.append(self._clip(record, frames[-1]))
         rewind_captions, turns = [], []
         rewound = (
@@ -204,7 +205,7 @@ class BatchSampler:
             record = chosen[i]
             if record.n_frames < 3:
                 continue
-            indices, turn = rewound_indices(record.n_frames, self.rng)
+            indices, turn = rewound_indices(record.n_frames, self.rng, self.frames)
             clips.append(self._clip(record, indices))
             frames.append(indices)
             chosen.append(record)

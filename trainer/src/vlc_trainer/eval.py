@@ -95,10 +95,10 @@ class Scorer:
         return torch.stack([self.text[c] for c in captions])  # (K, W)
 
     def indices(self, record: EpisodeRecord, until_step: int | None = None) -> np.ndarray:
-        """The evaluation clip: 12 frames spread evenly, up to `until_step` if given."""
+        """The evaluation clip: the model's max_frames spread evenly, up to `until_step` if given."""
         steps = self.frames.steps(record)
         n = len(steps) if until_step is None else int(np.searchsorted(steps, until_step, side="right"))
-        return even_indices(max(n, 1))  # (12,)
+        return even_indices(max(n, 1), self.critic.config.max_frames)  # (F,)
 
     def pixels(self, record: EpisodeRecord, indices: np.ndarray, rng: np.random.Generator | None = None):
         clip = self.frames.clip(record, indices)  # (T, H, W, 3)
@@ -123,7 +123,7 @@ class Scorer:
     def per_step(self, record: EpisodeRecord) -> np.ndarray:
         """The score at every stored frame, as the server computes it (window over the past)."""
         feats = self.frame_features(record, np.arange(record.n_frames))  # (F, W)
-        windows = torch.stack([feats[window(t)] for t in range(len(feats))])  # (F, 12, W)
+        windows = torch.stack([feats[window(t, self.critic.config.max_frames)] for t in range(len(feats))])  # (F, T, W)
         text = self.caption_tokens([record.caption]).expand(len(feats), -1)  # (F, W)
         return self.critic.score(text, windows)[:, -1].cpu().numpy()  # (F,)
 

@@ -232,7 +232,9 @@ def validate(
     logits = []
     for start in range(0, len(successes), 32):
         chunk = successes[start : start + 32]
-        videos = np.stack([store.clip(r, even_indices(r.n_frames)) for r in chunk])  # (n, T, H, W, 3) or (n, T, ...)
+        videos = np.stack(
+            [store.clip(r, even_indices(r.n_frames, critic.config.max_frames)) for r in chunk]
+        )  # (n, T, H, W, 3) or (n, T, ...)
         feats = clip_features(critic, torch.from_numpy(videos))  # (n, T, W)
         logits.append(critic.pairwise_scores(text, feats)[:, :, -1].T * critic.clamped_logit_scale())  # (n, K)
     logits_t = torch.cat(logits)  # (N, K)
@@ -301,7 +303,7 @@ def main(args: Args) -> dict[str, Any]:
     sampler = BatchSampler(
         positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
         args.rewinds_per_batch, (lambda r: (r.caption, *paraphrases_of(r.task))) if args.paraphrases else None,
-        args.same_task_failures, RewardTable(pairs) if args.dense_rank else None,
+        args.same_task_failures, RewardTable(pairs) if args.dense_rank else None, frames=args.model.max_frames,
     )  # fmt: skip
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
     publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None

@@ -127,8 +127,9 @@ class Critic(nn.Module):
         return videos, [f"task number {i}" for i in range(n)]
 
 
-def window(t: int, frames: int = 12) -> list[int]:
-    """The frame indices the critic sees at step t: linspace(0, t, frames) rounded (docs/design.md).
+def window(t: int, frames: int) -> list[int]:
+    """The frame indices the critic sees at step t: linspace(0, t, frames) rounded (docs/design.md);
+    `frames` is the model's `ModelConfig.max_frames`, the one owner of the window length.
 
     Repeats while t < frames - 1, so the window is always `frames` long.
     """

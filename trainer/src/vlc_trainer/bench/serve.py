@@ -230,7 +230,7 @@ def re_encode(model: LoadedModel, frames: np.ndarray, actors: int, steps: int, b
     critic = model.model
     start = time.perf_counter()
     for t in range(steps):
-        clip = torch.from_numpy(frames[[i % len(frames) for i in window(t)]])  # (12, H, W, 3)
+        clip = torch.from_numpy(frames[[i % len(frames) for i in window(t, model.frames)]])  # (F, H, W, 3)
         if batched:
             critic(clip.unsqueeze(0).expand(actors, *clip.shape), [CAPTION] * actors)  # (actors, 12)
         else:
