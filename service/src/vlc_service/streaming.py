@@ -1,11 +1,12 @@
 """Streaming scoring: per-episode state and batched model calls, with no bus in sight.
 
 For every live (actor, episode) the scorer keeps the image feature of each frame seen so
-far (never the frames) and the caption's embedding. At step t the critic sees the 12-index
-window linspace(0, t, F) of those cached features (F = the model's max_frames, 12 shipped), so a step costs one image-encoder pass
-for the new frame and one aggregator pass, never 12 image-encoder passes:
+far (never the frames) and the caption's embedding. At step t the critic sees the F-index
+window linspace(0, t, F) of those cached features (F: the model's max_frames, 12 for the
+shipped models), so a step costs one image-encoder pass for the new frame and one aggregator
+pass, never F image-encoder passes:
 
-    score_t  = S(feats[window(t)], caption)[last]
+    score_t  = S(feats[window(t, F)], caption)[last]
     reward_t = score_t - score_0
 
 `process` takes a batch of observations from any number of episodes (several steps of one
