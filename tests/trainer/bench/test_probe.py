@@ -10,6 +10,7 @@ from vlc_client.actor.cli import Args, main
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.bench.probe import ProbeBench, load_policy, run
+from vlc_trainer.bench.rl import RLBench, report
 
 
 @pytest.fixture(scope="module")
@@ -20,6 +21,9 @@ def rl_out(tmp_path_factory):
               eval_every=0, eval_episodes=1, out=out / "reach-v3-dense-0", sac=_tiny_sac()))  # fmt: skip
     torch.manual_seed(0)
     checkpoint.save(out / "critic", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
+    bench = RLBench(tasks=("reach-v3",), rewards=("dense",), seeds=1, steps=60, episode_steps=12,
+                    checkpoint=out / "critic", out=out, report_only=True)  # fmt: skip
+    report(bench, failed=[], wall_s=None)  # results.json: what the probe reads the critic and episode length from
     return out
 
 
@@ -48,8 +52,8 @@ def test_a_loaded_policy_acts_as_the_saved_one(rl_out):
 
 
 def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
-    bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=2, episode_steps=12,
-                       checkpoint=rl_out / "critic", out=rl_out / "probe", filmstrip_steps=(0, 6, 12, 50))  # fmt: skip
+    bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=2,
+                       out=rl_out / "probe", filmstrip_steps=(0, 6, 12, 50))  # fmt: skip
     probe = run(bench)["tasks"]["reach-v3"]
     for policy in ("random", "dense"):
         row = probe["policies"][policy]
@@ -75,4 +79,6 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
 
 def test_a_policy_that_was_never_trained_is_named(rl_out):
     with pytest.raises(ValueError, match="reach-v3-vlc-0"):
-        ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("dense", "vlc"), checkpoint=rl_out / "critic")
+        ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("dense", "vlc"))
+    with pytest.raises(ValueError, match="not a vlc-bench rl output"):
+        ProbeBench(runs=rl_out / "critic", tasks=("reach-v3",), policies=("random",))

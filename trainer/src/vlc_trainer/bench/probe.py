@@ -33,7 +33,6 @@ from typing import Any, Literal
 import numpy as np
 
 from vlc_client.sim.tasks import caption_of
-from vlc_service.checkpoint import default_checkpoint
 
 Policy = Literal["random", "sparse", "dense", "vlc"]
 
@@ -52,16 +51,8 @@ class ProbeBench:
     """Which seed's runs to replay."""
     episodes: int = 10
     """Episodes per policy: the evaluation scenes 0..N-1 that vlc-actor evaluates on."""
-    episode_steps: int = 200
-    """Episode length (vlc-bench rl's --episode-steps)."""
     stochastic: bool = False
     """Sample the policies' actions (what training visits) instead of their means (what evaluation runs)."""
-    checkpoint: pathlib.Path = default_checkpoint()
-    """The critic (vlc-bench rl's --checkpoint)."""
-    held_out_tasks: tuple[str, ...] = ()
-    """Tasks scored by --held-out-checkpoint instead (vlc-bench rl's --held-out-tasks)."""
-    held_out_checkpoint: pathlib.Path = default_checkpoint().with_name("vlc-mw40")
-    """The critic for --held-out-tasks."""
     filmstrip_steps: tuple[int, ...] = (0, 25, 50, 100, 150, 200)
     """Steps of each policy's first episode shown in OUT-TASK-frames.png (empty: none)."""
     threads: int = 1
@@ -72,11 +63,9 @@ class ProbeBench:
     def __post_init__(self) -> None:
         for task in self.tasks:
             caption_of(task)  # an unknown task: ValueError naming close matches
-        if not self.tasks or not self.policies or self.episodes < 1 or self.episode_steps < 1:
-            raise ValueError("--tasks and --policies need a name each; --episodes, --episode-steps must be >= 1")
-        stray = sorted(set(self.held_out_tasks) - set(self.tasks))
-        if stray:
-            raise ValueError(f"--held-out-tasks {stray} are not among --tasks")
+        if not self.tasks or not self.policies or self.episodes < 1:
+            raise ValueError("--tasks and --policies need a name each; --episodes must be >= 1")
+        self.rl_config()  # no vlc-bench rl output there: a clear error now, not after loading models
         missing = [
             str(self.run_dir(t, p)) for t in self.tasks for p in self.policies
             if p != "random" and not (self.run_dir(t, p) / "policy.safetensors").is_file()
@@ -87,8 +76,22 @@ class ProbeBench:
     def run_dir(self, task: str, policy: str) -> pathlib.Path:
         return self.runs / f"{task}-{policy}-{self.seed}"
 
+    def rl_config(self) -> dict[str, Any]:
+        """The settings of the `vlc-bench rl` run that made --runs (its results.json): the critics,
+        which tasks were held out, the episode length. Read, not retyped, so the probe scores each
+        task with the critic that rewarded it."""
+        path = self.runs / "results.json"
+        try:
+            return json.loads(path.read_text())["config"]
+        except (OSError, ValueError, KeyError) as err:
+            raise ValueError(f"{path}: not a vlc-bench rl output ({err}); run vlc-bench rl --out {self.runs}") from None
+
     def critic_of(self, task: str) -> pathlib.Path:
-        return self.held_out_checkpoint if task in self.held_out_tasks else self.checkpoint
+        config = self.rl_config()
+        return pathlib.Path(config["held_out_checkpoint" if self.held_out(task) else "checkpoint"])
+
+    def held_out(self, task: str) -> bool:
+        return task in self.rl_config()["held_out_tasks"]
 
     @property
     def out_stem(self) -> pathlib.Path:
@@ -137,7 +140,8 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
     path = bench.critic_of(task)
     model, config = load(path)
     critic = LoadedModel(model, config["version"], config)
-    env = TaskEnv(task, bench.seed + 10_000, bench.episode_steps)  # vlc-actor's evaluation env and scenes
+    steps = bench.rl_config()["episode_steps"]
+    env = TaskEnv(task, bench.seed + 10_000, steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
     space.seed(bench.seed)
     # Every policy before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's EGL is loaded.
@@ -157,7 +161,7 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
             episodes = []
             for number in range(bench.episodes):
                 env.set_scene(number)
-                episode = rollout(env.env, act, camera, bench.episode_steps)
+                episode = rollout(env.env, act, camera, steps)
                 scores = critic.score_video(episode["frames"], caption)  # (T + 1,)
                 if number == 0:
                     shown = [t for t in bench.filmstrip_steps if t < len(episode["frames"])]
@@ -223,7 +227,7 @@ def plot(bench: ProbeBench, results: dict[str, Any]) -> None:
             label = f"{policy} ({row['success']:.0%} success)"
             axes[0][column].plot(mean_along(row["episodes"], "vlc_reward"), label=label)
             axes[1][column].plot(mean_along(row["episodes"], "dense_reward"), label=label)
-        held_out = ", never saw the task" if task in bench.held_out_tasks else ""
+        held_out = ", never saw the task" if bench.held_out(task) else ""
         axes[0][column].set_title(f"{task} ({probe['critic']}{held_out})")
         axes[0][column].set_ylabel("VLC reward score_t - score_0")
         axes[1][column].set_ylabel("Meta-World dense reward")
