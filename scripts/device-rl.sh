@@ -73,7 +73,7 @@ bench=(rl --tasks $TASKS --rewards $REWARDS --seeds "$SEEDS" --steps "$STEPS" --
 status=0
 timeout -s TERM -k 30 "$BUDGET_S" "$PY" -m vlc_trainer.bench.cli "${bench[@]}" --parallel "$PARALLEL" --sac.bf16 \
     --device "$DEVICE" "$@" 2>&1 | grep --line-buffered -v "Loading weights" | tee "$OUT_DIR/bench.log" || status=$?
-if [ ! -f "$WORK/rl/results.json" ]; then  # stopped before its report: rebuild it from the runs that finished
+if [ ! -f "$WORK/rl/results.json" ]; then  # killed (timeout -k) before its own report: rebuild it from the finished runs
     "$PY" -m vlc_trainer.bench.cli "${bench[@]}" --report-only "$@" 2>&1 | tee -a "$OUT_DIR/bench.log"
 fi
 cp "$WORK/rl/results.json" "$WORK/rl/curves.png" "$OUT_DIR/"

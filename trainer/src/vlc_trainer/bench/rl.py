@@ -9,12 +9,13 @@ steps. Each run is a real `vlc-actor` process; VLC runs share one real `vlc-serv
 Tasks named in --held-out-tasks are rewarded by --held-out-checkpoint instead (a second server),
 a critic that never saw them: the paper's Table 2 setting (VLC-MW40 on MW10).
 
-Stopped (SIGTERM, Ctrl-C), it stops its actors (they save their policies) and servers and still
-writes its report from the runs that finished. Writes OUT/results.json, OUT/curves.png (mean success rate over seeds vs env steps, one panel
+Writes OUT/results.json, OUT/curves.png (mean success rate over seeds vs env steps, one panel
 per task, the band spanning the seeds) and prints a markdown table: per task and reward the
 final success rate (mean over seeds, 95% t-interval), the best, the steps the mean curve needs
 to reach sparse's final success, and the critic's offline reward alignment on that task (from
-the eval JSONs beside its checkpoint). --summary-out writes that table as JSON.
+the eval JSONs beside its checkpoint). --summary-out writes that table as JSON. Stopped (SIGTERM,
+Ctrl-C), it stops its actors (they save their policies) and servers, and still reports the
+runs that finished.
 """
 
 from __future__ import annotations
