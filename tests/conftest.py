@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from vlc_client import codec, keys
+from vlc_client import codec, keys, server_process
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.proto import Error, Observation, Reward
 
@@ -77,13 +77,11 @@ def serve(sessions):
 
 
 def wait_for_server(session, server_id, timeout=5.0):
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
-        replies = session.liveliness().get(keys.alive_server(NS, server_id), timeout=0.5)
-        if any(r.ok is not None for r in replies):
-            return
-        time.sleep(0.05)
-    raise AssertionError(f"server {server_id} never showed its liveliness token")
+    """Until the liveliness token of server `server_id` of NS is visible on `session`."""
+    try:
+        server_process.wait_for_server(session, NS, server_id=server_id, timeout=timeout)
+    except server_process.ServerNotUp as err:
+        raise AssertionError(f"server {server_id} never showed its liveliness token: {err}") from None
 
 
 class Actor:
