@@ -28,6 +28,7 @@ import zenoh
 
 from vlc_client import codec, keys
 from vlc_client.proto import Error, ErrorCode, Observation, Reward, Status
+from vlc_client.server_process import query_status
 
 
 class NoServerError(RuntimeError):
@@ -119,10 +120,10 @@ class RewardClient:
 
     def status(self, timeout: float = 5.0) -> Status:
         """The Status of one server (model version, render spec, counts); NoServerError if none answers."""
-        for reply in self.session.get(keys.status(self.namespace), timeout=timeout):
-            if reply.ok is not None:
-                return Status.FromString(reply.ok.payload.to_bytes())
-        raise NoServerError(f"no vlc-server answered on {keys.status(self.namespace)} within {timeout:g} s")
+        status = query_status(self.session, self.namespace, timeout)
+        if status is None:
+            raise NoServerError(f"no vlc-server answered on {keys.status(self.namespace)} within {timeout:g} s")
+        return status
 
     # -- observations -----------------------------------------------------------------------
 
