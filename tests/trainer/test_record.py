@@ -1,7 +1,9 @@
 """vlc-record: episodes streamed on a real bus become a dataset that vlc-train reads; cut-off
 episodes are marked and left out, late-joined ones are not recorded."""
 
+import dataclasses
 import json
+import pathlib
 import time
 
 import numpy as np
@@ -128,3 +130,15 @@ def test_the_cli_records_until_its_duration_and_reports(tmp_path, endpoint, sess
     assert len(Dataset(tmp_path / "rec")) == 1
     bad = subprocess.run(argv[:-2] + ["--max-episode-steps", "1"], capture_output=True, text=True)
     assert bad.returncode == 2 and "--max-episode-steps must be >= 2" in bad.stderr
+
+
+def test_the_render_spec_comes_from_the_servers_status_unless_given(sessions, serve, kit):
+    args = record.Args(out=pathlib.Path("unused"), namespace=kit.NS)
+    with pytest.raises(ValueError, match="no vlc-server answered on namespace 'test'"):
+        record.render_of(sessions[1], args)
+    model = kit.tiny_model()
+    model.config["render"] = RENDER
+    serve(model)
+    assert record.render_of(sessions[1], args) == RENDER
+    given = {"camera": "corner", "width": 24, "height": 24}
+    assert record.render_of(sessions[1], dataclasses.replace(args, render=json.dumps(given))) == given

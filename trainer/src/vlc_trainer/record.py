@@ -43,7 +43,8 @@ import zenoh
 
 from vlc_client import codec, keys
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
-from vlc_client.proto import Observation, Status
+from vlc_client.proto import Observation
+from vlc_client.server_process import query_status
 from vlc_client.sim import MW50, caption_of
 from vlc_trainer import __version__, entrypoint
 from vlc_trainer.data import DatasetError, EpisodeRecord
@@ -339,10 +340,10 @@ def render_of(session: zenoh.Session, args: Args) -> dict[str, Any]:
         except ValueError as err:
             raise ValueError(f"--render is not JSON: {err}") from None
     else:
-        replies = [r.ok for r in session.get(keys.status(args.namespace), timeout=5.0) if r.ok is not None]
-        if not replies:
+        status = query_status(session, args.namespace, timeout=5.0)
+        if status is None:
             raise ValueError(f"no vlc-server answered on namespace {args.namespace!r}: start one, or give --render")
-        render = json.loads(Status.FromString(replies[0].payload.to_bytes()).render_json or "{}")
+        render = json.loads(status.render_json or "{}")
     if not isinstance(render, dict) or not {"width", "height"} <= set(render):
         raise ValueError(f"the render spec needs at least width and height, got {render!r}")
     return render
