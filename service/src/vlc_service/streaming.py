@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import collections
 import dataclasses
-import functools
-import threading
 import time
 from typing import Any
 
@@ -30,7 +28,7 @@ import torch
 
 from vlc_client.proto import ErrorCode
 from vlc_service.model import Critic
-from vlc_service.model.critic import window
+from vlc_service.model.scoring import CaptionTokens, step_scores, window_of
 
 
 class LoadedModel:
@@ -40,9 +38,7 @@ class LoadedModel:
         self.model = model.eval()
         self.version = version
         self.config = config or {}
-        self._captions: collections.OrderedDict[str, torch.Tensor] = collections.OrderedDict()
-        self._max_captions = captions
-        self._lock = threading.Lock()  # the score queryable and the batch worker share the cache
+        self._captions = CaptionTokens(self.model, captions)  # the score queryable and the batch worker share it
 
     @property
     def image_size(self) -> int:
@@ -66,41 +62,16 @@ class LoadedModel:
     @torch.inference_mode()
     def caption_tokens(self, captions: list[str]) -> torch.Tensor:
         """Caption tokens (B, width), each caption encoded once and kept (LRU-bounded)."""
-        with self._lock:
-            new = sorted({c for c in captions if c not in self._captions})
-            if new:
-                self._captions.update(zip(new, self.model.encode_text(new), strict=True))  # (N, width)
-            for c in captions:
-                self._captions.move_to_end(c)
-            tokens = torch.stack([self._captions[c] for c in captions])  # (B, width)
-            while len(self._captions) > self._max_captions:
-                self._captions.popitem(last=False)
-            return tokens
+        return self._captions(captions)  # (B, width)
 
     @torch.inference_mode()
     def score_video(self, frames: np.ndarray, caption: str, chunk: int = 64) -> np.ndarray:
         """Per-step scores (T,) of a whole video (T, H, W, 3): what streaming would give at each step."""
-        T = len(frames)
         feats = torch.cat(
-            [self.model.encode_frames(torch.from_numpy(frames[i : i + chunk])) for i in range(0, T, chunk)]
+            [self.model.encode_frames(torch.from_numpy(frames[i : i + chunk])) for i in range(0, len(frames), chunk)]
         )  # (T, width)
         text = self.caption_tokens([caption])  # (1, width)
-        scores = []
-        for start in range(0, T, chunk):
-            steps = range(start, min(T, start + chunk))
-            windows = feats[torch.tensor([window_of(t, self.frames) for t in steps])]  # (n, frames, width)
-            scores.append(self.model.score(text.expand(len(steps), -1), windows)[:, -1])  # (n,)
-        return torch.cat(scores).float().cpu().numpy()  # (T,)
-
-
-@functools.lru_cache(maxsize=4096)
-def _window(t: int, frames: int) -> tuple[int, ...]:
-    return tuple(window(t, frames))
-
-
-def window_of(t: int, frames: int) -> list[int]:
-    """window(t), cached: the indices of the cached features the critic sees at step t."""
-    return list(_window(t, frames))
+        return step_scores(self.model, text, feats, chunk).float().cpu().numpy()  # (T,)
 
 
 class FeatureBuffer:
@@ -155,6 +126,8 @@ class StepInput:
     frame: np.ndarray
     """(H, W, 3) uint8."""
     last: bool = False
+    success: bool | None = None
+    """The actor's success flag, when it sent one (the live view marks it; scoring ignores it)."""
 
 
 @dataclasses.dataclass(frozen=True)

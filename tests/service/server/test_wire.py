@@ -1,12 +1,12 @@
-"""server/wire.py: the identity peek over raw protobuf bytes, and the observation checks."""
+"""server/wire.py: the identity peek over raw protobuf bytes, the observation checks, the answers."""
 
 import numpy as np
 import pytest
 
 from vlc_client import codec
-from vlc_client.proto import ErrorCode, Observation
-from vlc_service.server.wire import Identity, _varint, decode_observation, peek_identity
-from vlc_service.streaming import Rejected, StepInput
+from vlc_client.proto import Error, ErrorCode, Observation, Reward
+from vlc_service.server.wire import Identity, _varint, decode_observation, encode_answer, peek_identity
+from vlc_service.streaming import Rejected, Scored, StepInput
 
 
 def observation(**fields) -> Observation:
@@ -56,9 +56,10 @@ def test_an_episode_read_before_a_malformed_field_is_kept():
 
 
 def test_a_good_observation_becomes_a_step_input():
-    who, item, obs = decode_observation("arm", observation().SerializeToString())
-    assert who == Identity("arm", "ep-1", 7, 123456789) and obs.caption == "open the drawer"
+    who, item = decode_observation("arm", observation().SerializeToString())
+    assert who == Identity("arm", "ep-1", 7, 123456789)
     assert isinstance(item, StepInput) and item.step == 7 and item.last and item.caption == "open the drawer"
+    assert item.success is None  # not sent: unknown, not False
     np.testing.assert_array_equal(item.frame, np.arange(60, dtype=np.uint8).reshape(4, 5, 3))
 
 
@@ -72,12 +73,27 @@ def test_a_good_observation_becomes_a_step_input():
     ],
 )
 def test_bad_observations_are_rejected_with_a_code_that_names_the_problem(payload, code, says):
-    _, item, _ = decode_observation("arm", payload)
+    _, item = decode_observation("arm", payload)
     assert isinstance(item, Rejected) and item.code == code and says in item.message
 
 
 def test_pixels_that_do_not_fit_the_declared_size_are_a_bad_image():
     obs = observation()
     obs.image.data = obs.image.data[:-1]  # truncated pixels
-    who, item, _ = decode_observation("arm", obs.SerializeToString())
+    who, item = decode_observation("arm", obs.SerializeToString())
     assert isinstance(item, Rejected) and item.code == ErrorCode.ERROR_CODE_BAD_IMAGE and who.step == 7
+
+
+@pytest.mark.parametrize("flag", [True, False])
+def test_the_success_flag_travels_with_the_step(flag):
+    _, item = decode_observation("arm", observation(success=flag).SerializeToString())
+    assert item.success is flag
+
+
+def test_answers_are_addressed_to_the_observation_they_answer():
+    who = Identity("arm", "ep-1", 7, 99)
+    reward = Reward.FromString(encode_answer(who, Scored(0.5, 0.25, "vlc-x"), server_us=12))
+    assert (reward.actor_id, reward.episode_id, reward.step, reward.stamp_ns) == ("arm", "ep-1", 7, 99)
+    assert (reward.score, reward.reward, reward.model_version, reward.server_us) == (0.5, 0.25, "vlc-x", 12)
+    error = Error.FromString(encode_answer(who, Rejected(ErrorCode.ERROR_CODE_STEP_GAP, "skips"), server_us=3))
+    assert (error.step, error.code, error.message, error.stamp_ns) == (7, ErrorCode.ERROR_CODE_STEP_GAP, "skips", 99)

@@ -12,43 +12,38 @@ Threads, and why:
   batch (publishing is a sixth of a busy worker's time otherwise).
 - One thread answers `score` queries and one `status` queries, so a long video never
   delays a status reply, and neither delays rewards.
-- The model thread fetches announced checkpoints, verifies and loads them in the background;
-  the worker swaps the new model in between batches. Episodes keep the model they began on.
+- The model thread (follower.ModelFollower) fetches announced checkpoints, verifies and loads
+  them in the background; the worker swaps the new model in between batches. Episodes keep
+  the model they began on.
 
-The server is handed its Zenoh session and its first model, so tests give it small ones.
+What the queryables answer is in queries.py, what an observation's bytes mean in wire.py;
+this module is intake, batching and answering. The server is handed its Zenoh session and
+its first model, so tests give it small ones.
 """
 
 from __future__ import annotations
 
 import collections
 import dataclasses
-import json
+import functools
 import logging
 import os
 import queue
 import socket
-import tempfile
 import threading
 import time
 
-import numpy as np
 import zenoh
 
-from vlc_client import codec, keys
-from vlc_client.proto import (
-    CheckpointAnnounce,
-    Error,
-    ErrorCode,
-    Reward,
-    ScoreReply,
-    ScoreRequest,
-    Status,
-)
-from vlc_service import checkpoint, checkpoint_bus
+from vlc_client import keys
+from vlc_client.proto import ErrorCode
+from vlc_service import checkpoint_bus
 from vlc_service.rerun_log import RewardLog, Step
+from vlc_service.server import queries
+from vlc_service.server.follower import ModelFollower, bus_loader
 from vlc_service.server.shard import Shard
 from vlc_service.server.stats import ServerStats
-from vlc_service.server.wire import Identity, decode_observation, peek_identity
+from vlc_service.server.wire import Identity, decode_observation, encode_answer, peek_identity
 from vlc_service.streaming import Limits, LoadedModel, Rejected, Scored, StepInput, StreamingScorer
 
 log = logging.getLogger("vlc.server")
@@ -119,9 +114,12 @@ class CriticServer:
         self._outbox: queue.Queue = queue.Queue()
         self._score_queries: queue.Queue = queue.Queue(maxsize=16)
         self._status_queries: queue.Queue = queue.Queue(maxsize=64)
-        self._announces: queue.Queue[bytes] = queue.Queue(maxsize=16)
-        self._next_model: LoadedModel | None = None
-        self._known_versions = {model.version}
+        self.follower = ModelFollower(
+            current=lambda: self.scorer.model,
+            load=bus_loader(session, self.namespace, device),
+            latest=functools.partial(checkpoint_bus.latest, session, self.namespace, timeout=1.0),
+            on_event=self._event,
+        )
         self._publishers: collections.OrderedDict[str, tuple[zenoh.Publisher, zenoh.Publisher]] = (
             collections.OrderedDict()
         )
@@ -144,15 +142,16 @@ class CriticServer:
             s.declare_queryable(keys.score(ns), lambda q: _offer(self._score_queries, q), complete=True),
             s.declare_queryable(keys.status(ns), lambda q: _offer(self._status_queries, q)),
         ]
-        if self.follow_models:
-            self._entities.append(s.declare_subscriber(keys.model_announce(ns), self._on_announce))
-        for target, name in (
+        loops = [
             (self._batch_loop, "batches"),
             (self._send_loop, "answers"),
             (lambda: self._query_loop(self._score_queries, self._answer_score), "score"),
             (lambda: self._query_loop(self._status_queries, self._answer_status), "status"),
-            (self._model_loop, "models"),
-        ):
+        ]
+        if self.follow_models:
+            self._entities.append(s.declare_subscriber(keys.model_announce(ns), self.follower.on_announce))
+            loops.append((lambda: self.follower.run(self._stop), "models"))
+        for target, name in loops:
             thread = threading.Thread(target=target, name=f"vlc-server-{name}", daemon=True)
             thread.start()
             self._threads.append(thread)
@@ -215,12 +214,6 @@ class CriticServer:
         prefix = sample.payload.to_bytes()[:4096]
         self._intake.put(Arrival(actor_id, None, t_ns, peek_identity(actor_id, prefix), rejection))
 
-    def _on_announce(self, sample: zenoh.Sample) -> None:
-        try:
-            self._announces.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            log.warning("checkpoint announcement dropped: %d waiting", self._announces.qsize())
-
     # -- the batch worker -------------------------------------------------------------------
 
     def _take_batch(self) -> list[Arrival]:
@@ -249,8 +242,9 @@ class CriticServer:
     def _batch_loop(self) -> None:
         last_sweep = time.monotonic()
         while not self._stop.is_set():
-            if self._next_model is not None:
-                self._swap_in(self._next_model)
+            model = self.follower.take()
+            if model is not None:
+                self._swap_in(model)
             batch = self._take_batch()
             if batch:
                 try:
@@ -263,24 +257,22 @@ class CriticServer:
                 if evicted:
                     log.info("evicted %d idle episodes", evicted)
                 if self.rerun is not None:
-                    self.rerun.health(self._health(), self.model_version)
+                    self.rerun.health(queries.health(self.scorer, self.stats, self._intake.qsize()), self.model_version)
 
     def _handle(self, batch: list[Arrival]) -> None:
         self.stats.received(len(batch))
         answers: list[tuple[Identity, int, Scored | Rejected | None]] = []
         items: list[StepInput] = []
-        flags: list[bool | None] = []  # each item's success flag, for the live view
         for arrival in batch:
             if arrival.payload is None:
                 answers.append((arrival.identity, arrival.t_ns, arrival.rejection))
                 continue
-            identity, decoded, obs = decode_observation(arrival.actor_id, arrival.payload)
+            identity, decoded = decode_observation(arrival.actor_id, arrival.payload)
             if isinstance(decoded, Rejected):
                 answers.append((identity, arrival.t_ns, decoded))
             else:
                 answers.append((identity, arrival.t_ns, None))
                 items.append(decoded)
-                flags.append(obs.success if obs.HasField("success") else None)
         if items:
             self.stats.batch(len(items))
         try:
@@ -293,15 +285,15 @@ class CriticServer:
         for identity, t_ns, outcome in answers:
             self._outbox.put((identity, t_ns, outcome if outcome is not None else next(outcomes)))
         if self.rerun is not None and items:
-            self._to_rerun(items, flags, scored)
+            self._to_rerun(items, scored)
 
-    def _to_rerun(self, items: list[StepInput], flags: list[bool | None], scored: list) -> None:
+    def _to_rerun(self, items: list[StepInput], scored: list) -> None:
         rerun = self.rerun
         steps = [
-            Step(item.actor_id, item.episode_id, item.step, item.caption, outcome.reward, item.last, flag,
+            Step(item.actor_id, item.episode_id, item.step, item.caption, outcome.reward, item.last, item.success,
                  item.frame if rerun.wants_frame(item.step, item.last) else None)
-            for item, flag, outcome in zip(items, flags, scored, strict=True)
-            if isinstance(outcome, Scored) and (rerun.wants_step(item.step, item.last) or flag)
+            for item, outcome in zip(items, scored, strict=True)
+            if isinstance(outcome, Scored) and (rerun.wants_step(item.step, item.last) or item.success)
         ]  # fmt: skip
         if steps:
             rerun.steps(steps)
@@ -320,30 +312,10 @@ class CriticServer:
 
     def _answer(self, who: Identity, t_ns: int, outcome: Scored | Rejected) -> None:
         server_us = min((time.perf_counter_ns() - t_ns) // 1000, 2**32 - 1)
-        if isinstance(outcome, Scored):
-            message = Reward(
-                actor_id=who.actor_id,
-                episode_id=who.episode_id,
-                step=who.step,
-                reward=outcome.reward,
-                score=outcome.score,
-                model_version=outcome.model_version,
-                stamp_ns=who.stamp_ns,
-                server_us=server_us,
-            )
-            self.stats.answered(server_us, ok=True)  # counted first: a status query may follow the answer
-            self._publishers_of(who.actor_id)[0].put(message.SerializeToString())
-        else:
-            message = Error(
-                actor_id=who.actor_id,
-                episode_id=who.episode_id,
-                step=who.step,
-                code=outcome.code,
-                message=outcome.message,
-                stamp_ns=who.stamp_ns,
-            )
-            self.stats.answered(server_us, ok=False)
-            self._publishers_of(who.actor_id)[1].put(message.SerializeToString())
+        ok = isinstance(outcome, Scored)
+        self.stats.answered(server_us, ok=ok)  # counted first: a status query may follow the answer
+        self._publishers_of(who.actor_id)[0 if ok else 1].put(encode_answer(who, outcome, server_us))
+        if not ok:
             log.debug("error to %s/%s step %d: %s", who.actor_id, who.episode_id, who.step, outcome.message)
 
     def _publishers_of(self, actor_id: str) -> tuple[zenoh.Publisher, zenoh.Publisher]:
@@ -380,151 +352,27 @@ class CriticServer:
             finally:
                 query.drop()
 
-    def _health(self) -> dict[str, float]:
-        stats = self.stats
-        return {
-            "mean_batch_size": round(stats.mean_batch(), 2),
-            "queue_depth": self._intake.qsize(),
-            "latency_p50_ms": round(stats.latency_ms(50), 2),
-            "latency_p99_ms": round(stats.latency_ms(99), 2),
-            "live_episodes": self.scorer.live_episodes,
-            "observations": stats.observations,
-            "errors": stats.errors,
-        }
-
     def _answer_status(self, query: zenoh.Query) -> None:
-        stats = self.stats
-        status = Status(
-            server_id=self.server_id,
-            model_version=self.model_version,
-            device=self.device,
-            live_episodes=self.scorer.live_episodes,
-            queue_depth=self._intake.qsize(),
-            observations=stats.observations,
-            rewards=stats.rewards,
-            errors=stats.errors,
-            latency_p50_ms=stats.latency_ms(50),
-            latency_p99_ms=stats.latency_ms(99),
-            uptime_s=stats.uptime_s,
-            mean_batch_size=stats.mean_batch(),
-            state_bytes=self.scorer.feature_bytes(),
-            dropped=stats.dropped,
-            render_json=json.dumps(self.scorer.model.config.get("render") or {}, sort_keys=True),
-        )
+        serving = queries.Serving(self.server_id, self.device)
+        status = queries.status(serving, self.scorer, self.stats, self._intake.qsize())
         query.reply(query.key_expr, status.SerializeToString())
 
     def _answer_score(self, query: zenoh.Query) -> None:
-        t0 = time.perf_counter_ns()
-        model = self.scorer.model
-        reply = ScoreReply(model_version=model.version)
-        try:
-            frames, caption = self._score_input(query, model)
-            scores = model.score_video(frames, caption)
-            if not np.isfinite(scores).all():
-                raise _BadRequest(ErrorCode.ERROR_CODE_NON_FINITE, "the critic gave a non-finite score")
-            reply.scores.extend(scores.tolist())
-            reply.rewards.extend((scores - scores[0]).tolist())
-        except _BadRequest as bad:
-            reply.error.CopyFrom(Error(code=bad.code, message=bad.message))
-        reply.server_us = min((time.perf_counter_ns() - t0) // 1000, 2**32 - 1)
+        payload = query.payload.to_bytes() if query.payload is not None else b""
+        reply = queries.score(payload, self.scorer.model, self.max_score_frames)
         query.reply(query.key_expr, reply.SerializeToString())
 
-    def _score_input(self, query: zenoh.Query, model: LoadedModel) -> tuple[np.ndarray, str]:
-        payload = query.payload.to_bytes() if query.payload is not None else b""
-        size = model.image_size
-        limit = self.max_score_frames * (3 * size * size + 256) + 4096  # the largest valid request, and a margin
-        if len(payload) > limit:
-            why = f"score request of {len(payload)} bytes; {self.max_score_frames} frames of {size}x{size} take {limit}"
-            raise _BadRequest(ErrorCode.ERROR_CODE_PAYLOAD_TOO_LARGE, why)
-        request = ScoreRequest()
-        try:
-            request.ParseFromString(payload)
-        except Exception:
-            raise _BadRequest(ErrorCode.ERROR_CODE_UNDECODABLE, "the query payload is not a ScoreRequest") from None
-        if not request.caption:
-            raise _BadRequest(ErrorCode.ERROR_CODE_MISSING_CAPTION, "the score request has no caption")
-        if not 1 <= len(request.frames) <= self.max_score_frames:
-            why = f"{len(request.frames)} frames; a score request takes 1-{self.max_score_frames}"
-            raise _BadRequest(ErrorCode.ERROR_CODE_BAD_REQUEST, why)
-        frames = []
-        for t, image in enumerate(request.frames):
-            try:
-                frame = codec.decode_rgb8(image)
-            except ValueError as err:
-                raise _BadRequest(ErrorCode.ERROR_CODE_BAD_IMAGE, f"frame {t}: {err}") from None
-            if frame.shape != (size, size, 3):
-                why = f"frame {t} is {frame.shape[0]}x{frame.shape[1]}; the model takes {size}x{size}"
-                raise _BadRequest(ErrorCode.ERROR_CODE_BAD_IMAGE, why)
-            frames.append(frame)
-        return np.stack(frames), request.caption
-
     # -- hot-swap ---------------------------------------------------------------------------
-
-    def _model_loop(self) -> None:
-        if self.follow_models:  # a late joiner still gets the latest announced model
-            try:
-                announce = checkpoint_bus.latest(self.session, self.namespace, timeout=1.0)
-            except Exception as err:
-                announce = None
-                log.warning("asking for the latest model failed: %s", err)
-            if announce is not None:
-                self._consider(announce)
-        while not self._stop.is_set():
-            try:
-                payload = self._announces.get(timeout=0.1)
-            except queue.Empty:
-                continue
-            announce = CheckpointAnnounce()
-            try:
-                announce.ParseFromString(payload)
-            except Exception:
-                log.warning("ignored an undecodable checkpoint announcement (%d bytes)", len(payload))
-                continue
-            self._consider(announce)
-
-    def _consider(self, announce: CheckpointAnnounce) -> None:
-        if announce.version in self._known_versions:
-            return
-        try:
-            model = self._fetch_and_load(announce)
-        except (checkpoint_bus.FetchError, checkpoint.CheckpointError, ValueError) as err:
-            log.error("rejected checkpoint %s from %s: %s", announce.version, announce.source or "?", err)
-            self._event(f"rejected {announce.version}: {err}")
-            return
-        self._known_versions.add(announce.version)
-        self._next_model = model
-        log.info("loaded checkpoint %s from %s; new episodes use it", model.version, announce.source or "?")
-
-    def _fetch_and_load(self, announce: CheckpointAnnounce) -> LoadedModel:
-        current = self.scorer.model
-        try:
-            config = json.loads(announce.config_json)
-        except ValueError:
-            raise checkpoint_bus.FetchError("the announced config.json is not JSON") from None
-        _check_compatible(config, current)
-        with tempfile.TemporaryDirectory(prefix="vlc-server-model-") as tmp:
-            checkpoint_bus.fetch(self.session, self.namespace, announce, tmp)
-            model, loaded_config = checkpoint.load(tmp, device=self.device)
-        loaded = LoadedModel(model, loaded_config["version"], loaded_config)
-        loaded.warm_up()
-        return loaded
 
     def _swap_in(self, model: LoadedModel) -> None:
         old = self.scorer.model.version
         self.scorer.swap(model)
-        self._next_model = None
         self.stats.swaps += 1
         self._event(f"model {old} -> {model.version}")
 
     def _event(self, text: str) -> None:
         if self.rerun is not None:
             self.rerun.event(text)
-
-
-class _BadRequest(Exception):
-    def __init__(self, code: int, message: str) -> None:
-        super().__init__(message)
-        self.code, self.message = code, message
 
 
 def default_server_id() -> str:
@@ -536,19 +384,3 @@ def _offer(target: queue.Queue, query: zenoh.Query) -> None:
         target.put_nowait(query)
     except queue.Full:
         log.warning("query on %s dropped: %d waiting", query.key_expr, target.qsize())
-
-
-def _check_compatible(config: dict, current: LoadedModel) -> None:
-    """A new checkpoint must take the frames the actors already send."""
-    model = config.get("model") if isinstance(config, dict) else None
-    if not isinstance(model, dict):
-        raise checkpoint_bus.FetchError("the announced config.json has no 'model' section")
-    size = model.get("image_size")
-    if size != current.image_size:
-        raise checkpoint_bus.FetchError(f"it takes {size}px frames; the actors send {current.image_size}px")
-    frames = model.get("max_frames")
-    if frames != current.frames:
-        raise checkpoint_bus.FetchError(f"it sees {frames} frames per window; serving {current.frames}")
-    render, serving = config.get("render"), current.config.get("render")
-    if render is not None and serving is not None and render != serving:
-        raise checkpoint_bus.FetchError(f"it was trained on renders {render}; the actors render {serving}")

@@ -1,4 +1,4 @@
-"""From bus bytes to a `StepInput`, or to the Error that names what is wrong with them."""
+"""From bus bytes to a `StepInput` (or to the Error that names what is wrong with them), and answers to bytes."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ import dataclasses
 import numpy as np
 
 from vlc_client import codec
-from vlc_client.proto import ErrorCode, Observation
-from vlc_service.streaming import Rejected, StepInput
+from vlc_client.proto import Error, ErrorCode, Observation, Reward
+from vlc_service.streaming import Rejected, Scored, StepInput
 
 
 @dataclasses.dataclass(frozen=True)
@@ -73,29 +73,49 @@ def _varint(data: bytes, pos: int) -> tuple[int, int]:
             raise IndexError("varint too long")
 
 
-def decode_observation(actor_id: str, payload: bytes) -> tuple[Identity, StepInput | Rejected, Observation | None]:
+def decode_observation(actor_id: str, payload: bytes) -> tuple[Identity, StepInput | Rejected]:
     """Parse and check one observation published on the key of `actor_id`."""
     obs = Observation()
     try:
         obs.ParseFromString(payload)
     except Exception:
-        who = Identity(actor_id)
-        return (
-            who,
-            Rejected(ErrorCode.ERROR_CODE_UNDECODABLE, f"{len(payload)} bytes that are not an Observation"),
-            None,
-        )
+        why = f"{len(payload)} bytes that are not an Observation"
+        return Identity(actor_id), Rejected(ErrorCode.ERROR_CODE_UNDECODABLE, why)
     who = Identity(actor_id, obs.episode_id, obs.step, obs.stamp_ns)
     if obs.actor_id and obs.actor_id != actor_id:
         why = f"actor_id {obs.actor_id!r} published on the key of actor {actor_id!r}"
-        return who, Rejected(ErrorCode.ERROR_CODE_BAD_REQUEST, why), obs
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_REQUEST, why)
     if not obs.episode_id:
-        return who, Rejected(ErrorCode.ERROR_CODE_BAD_REQUEST, "the observation has no episode_id"), obs
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_REQUEST, "the observation has no episode_id")
     if not obs.HasField("image"):
-        return who, Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, "the observation has no image"), obs
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, "the observation has no image")
     try:
         frame = codec.decode_rgb8(obs.image)
     except ValueError as err:
-        return who, Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, str(err)), obs
-    item = StepInput(actor_id, obs.episode_id, obs.step, obs.caption, np.ascontiguousarray(frame), obs.last)
-    return who, item, obs
+        return who, Rejected(ErrorCode.ERROR_CODE_BAD_IMAGE, str(err))
+    success = obs.success if obs.HasField("success") else None
+    item = StepInput(actor_id, obs.episode_id, obs.step, obs.caption, np.ascontiguousarray(frame), obs.last, success)
+    return who, item
+
+
+def encode_answer(who: Identity, outcome: Scored | Rejected, server_us: int) -> bytes:
+    """The serialized Reward (for a score) or Error (for a rejection) of one observation."""
+    if isinstance(outcome, Scored):
+        return Reward(
+            actor_id=who.actor_id,
+            episode_id=who.episode_id,
+            step=who.step,
+            reward=outcome.reward,
+            score=outcome.score,
+            model_version=outcome.model_version,
+            stamp_ns=who.stamp_ns,
+            server_us=server_us,
+        ).SerializeToString()
+    return Error(
+        actor_id=who.actor_id,
+        episode_id=who.episode_id,
+        step=who.step,
+        code=outcome.code,
+        message=outcome.message,
+        stamp_ns=who.stamp_ns,
+    ).SerializeToString()
