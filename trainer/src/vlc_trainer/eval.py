@@ -39,7 +39,8 @@ import tqdm
 
 from vlc_client.sim import caption_of, resolve_tasks
 from vlc_service import checkpoint
-from vlc_service.model import Critic, window
+from vlc_service.model import Critic
+from vlc_service.model.scoring import CaptionTokens, final_scores, step_scores
 from vlc_trainer import entrypoint
 from vlc_trainer.clips import FrameStore, even_indices, frame_rewards
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
@@ -86,13 +87,7 @@ class Scorer:
 
     def __init__(self, critic: Critic, frames: FrameStore, features: FeatureStore | None = None) -> None:
         self.critic, self.frames, self.features = critic, frames, features
-        self.text: dict[str, torch.Tensor] = {}
-
-    def caption_tokens(self, captions: list[str]) -> torch.Tensor:
-        for c in captions:
-            if c not in self.text:
-                self.text[c] = self.critic.encode_text([c])[0]
-        return torch.stack([self.text[c] for c in captions])  # (K, W)
+        self.caption_tokens = CaptionTokens(critic)
 
     def indices(self, record: EpisodeRecord, until_step: int | None = None) -> np.ndarray:
         """The evaluation clip: the model's max_frames spread evenly, up to `until_step` if given."""
@@ -110,22 +105,22 @@ class Scorer:
             return self.critic.frames_from_frozen(torch.from_numpy(self.features.clip(record, indices)))
         return self.critic.encode_frames(torch.from_numpy(self.pixels(record, indices, rng)))
 
+    def clip_features(self, clips: list[tuple]) -> torch.Tensor:
+        """Clips (record, indices[, rng]) -> their frame features (n, T, W)."""
+        return torch.stack([self.frame_features(*c) for c in clips])  # (n, T, W)
+
     @torch.no_grad()
     def final(self, clips: list[tuple], captions: list[str]) -> np.ndarray:
         """Clips (record, indices[, rng]) -> final scores (N, K) under each caption."""
-        text, out = self.caption_tokens(captions), []
-        for start in range(0, len(clips), 32):
-            feats = torch.stack([self.frame_features(*c) for c in clips[start : start + 32]])  # (n, T, W)
-            out.append(self.critic.pairwise_scores(text, feats)[:, :, -1].T.cpu().numpy())  # (n, K)
-        return np.concatenate(out)
+        text = self.caption_tokens(captions)  # (K, W)
+        return final_scores(self.critic, text, clips, self.clip_features).cpu().numpy()  # (N, K)
 
     @torch.no_grad()
     def per_step(self, record: EpisodeRecord) -> np.ndarray:
         """The score at every stored frame, as the server computes it (window over the past)."""
         feats = self.frame_features(record, np.arange(record.n_frames))  # (F, W)
-        windows = torch.stack([feats[window(t, self.critic.config.max_frames)] for t in range(len(feats))])  # (F, T, W)
-        text = self.caption_tokens([record.caption]).expand(len(feats), -1)  # (F, W)
-        return self.critic.score(text, windows)[:, -1].cpu().numpy()  # (F,)
+        text = self.caption_tokens([record.caption])  # (1, W)
+        return step_scores(self.critic, text, feats).cpu().numpy()  # (F,)
 
 
 def scene_groups(records: list[EpisodeRecord]) -> dict[tuple, list[EpisodeRecord]]:
