@@ -16,36 +16,21 @@ import subprocess
 import sys
 import time
 
-from vlc_client.bus import free_loopback_endpoint  # noqa: E402
+from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
+from vlc_client.server_process import ServerNotUp, query_status, start_server, wait_for_server
 from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c, stop_processes
 
 BIN = pathlib.Path(sys.executable).parent
 
 
-def status(endpoint: str, namespace: str):
-    from vlc_client import keys
-    from vlc_client.bus import BusConfig, open_session
-    from vlc_client.proto import Status
-
-    session = open_session(BusConfig(connect=(endpoint,)))
+def wait_until_up(session, namespace: str, server: subprocess.Popen) -> None:
+    """The harness's wait, its failure told in the demo's words (the server's output is on this terminal)."""
     try:
-        for reply in session.get(keys.status(namespace), timeout=5):
-            if reply.ok is not None:
-                return Status.FromString(reply.ok.payload.to_bytes())
-    finally:
-        session.close()
-    return None
-
-
-def wait_for_server(endpoint: str, namespace: str, server: subprocess.Popen, timeout: float = 120) -> None:
-    deadline = time.monotonic() + timeout
-    while time.monotonic() < deadline:
+        wait_for_server(session, namespace, server, server_id="demo", timeout=120)
+    except ServerNotUp:
         if server.poll() is not None:
-            raise SystemExit("demo: vlc-server exited before it came up; see its output above")
-        if status(endpoint, namespace) is not None:
-            return
-        time.sleep(0.5)
-    raise SystemExit("demo: vlc-server did not come up")
+            raise SystemExit("demo: vlc-server exited before it came up; see its output above") from None
+        raise SystemExit("demo: vlc-server did not come up") from None
 
 
 def main() -> None:
@@ -63,15 +48,15 @@ def main() -> None:
     endpoint, namespace = free_loopback_endpoint(), "demo"
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     children: list[subprocess.Popen] = []
+    session = None
     started = time.monotonic()
     try:
         print(f"demo: starting vlc-server on {endpoint} (rewards to {rrd})", flush=True)
-        server = subprocess.Popen(
-            [BIN / "vlc-server", "--listen", endpoint, "--namespace", namespace, "--server-id", "demo",
-             "--rerun", f"save:{rrd}", "--log-level", "warning"], env=env,
-        )  # fmt: skip
+        server = start_server(["--listen", endpoint, "--namespace", namespace, "--server-id", "demo",
+                               "--rerun", f"save:{rrd}", "--log-level", "warning"], env=env)  # fmt: skip
         children.append(server)
-        wait_for_server(endpoint, namespace, server)
+        session = open_session(BusConfig(connect=(endpoint,)))
+        wait_until_up(session, namespace, server)
         for i, task in enumerate(tasks):
             print(f"demo: starting vlc-actor on {task} ({args.steps} steps, VLC + sparse reward)", flush=True)
             children.append(
@@ -111,11 +96,13 @@ def main() -> None:
                 )  # fmt: skip
             )
         codes = [actor.wait() for actor in children[1:]]
-        final = status(endpoint, namespace)
+        final = query_status(session, namespace)
     except KeyboardInterrupt:
         print("\ndemo: interrupted; stopping every process", flush=True)
         codes, final = None, None
     finally:
+        if session is not None:
+            session.close()
         stop_processes(reversed(children), timeout=20)  # the actors first
     if codes is None:
         raise SystemExit(130)
