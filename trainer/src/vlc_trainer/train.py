@@ -32,16 +32,16 @@ import tyro
 from torch import nn
 
 from vlc_client.sim import resolve_tasks
-from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
+from vlc_service.model.scoring import clip_features, final_scores
 from vlc_trainer import entrypoint
 from vlc_trainer.clips import BatchSampler, FeatureNoise, FrameStore, even_indices, frame_rewards, pixel_augmentation
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.features import FeatureStore, build_caches
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.publishing import Publishing, TrainingPublisher
+from vlc_trainer.run_dir import Saver, resume
 from vlc_trainer.text import paraphrases_of
-from vlc_trainer.train_state import has_state, load_state, save_state
 
 
 @dataclasses.dataclass(frozen=True)
@@ -154,14 +154,6 @@ class PairScorer(nn.Module):
         return self.critic.pairwise_scores(text, feats), self.critic.clamped_logit_scale()  # (C, V, T), ()
 
 
-def clip_features(critic: Critic, clips: torch.Tensor) -> torch.Tensor:
-    """uint8 frames (V, T, H, W, 3) or cached frozen features (V, T, ...) -> (V, T, width)."""
-    V, T = clips.shape[:2]  # clips, frames
-    flat = clips.flatten(0, 1).to(critic.device)  # (V * T, ...)
-    feats = critic.encode_frames(flat) if clips.dtype == torch.uint8 else critic.frames_from_frozen(flat)
-    return feats.view(V, T, -1)  # (V, T, W)
-
-
 def param_groups(critic: Critic, args: Args) -> list[dict[str, Any]]:
     """Everything at --lr, except what starts pretrained: tuned text layers at --text-lr-scale
     of it, tuned tower blocks at --tower-lr-scale."""
@@ -226,22 +218,20 @@ def validate(
     successes = [r for r in records if r.success]
     if not successes:
         return {"val_video_to_text": float("nan"), "val_r1": float("nan")}
+
+    def features(chunk: list[EpisodeRecord]) -> torch.Tensor:
+        F = critic.config.max_frames
+        videos = np.stack([store.clip(r, even_indices(r.n_frames, F)) for r in chunk])  # (n, F, H, W, 3) or (n, F, ...)
+        return clip_features(critic, torch.from_numpy(videos))  # (n, F, W)
+
     critic.eval()
     text = critic.encode_text(captions)  # (K, W)
     targets = torch.tensor([captions.index(r.caption) for r in successes], device=critic.device)  # (N,)
-    logits = []
-    for start in range(0, len(successes), 32):
-        chunk = successes[start : start + 32]
-        videos = np.stack(
-            [store.clip(r, even_indices(r.n_frames, critic.config.max_frames)) for r in chunk]
-        )  # (n, T, H, W, 3) or (n, T, ...)
-        feats = clip_features(critic, torch.from_numpy(videos))  # (n, T, W)
-        logits.append(critic.pairwise_scores(text, feats)[:, :, -1].T * critic.clamped_logit_scale())  # (n, K)
-    logits_t = torch.cat(logits)  # (N, K)
+    logits = final_scores(critic, text, successes, features) * critic.clamped_logit_scale()  # (N, K)
     critic.train()
     return {
-        "val_video_to_text": nn.functional.cross_entropy(logits_t, targets).item(),
-        "val_r1": (logits_t.argmax(1) == targets).float().mean().item(),
+        "val_video_to_text": nn.functional.cross_entropy(logits, targets).item(),
+        "val_r1": (logits.argmax(1) == targets).float().mean().item(),
     }
 
 
@@ -265,66 +255,31 @@ def lr_at(step: int, args: Args) -> float:
 
 
 def main(args: Args) -> dict[str, Any]:
-    rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
-    if world > 1:
-        dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
-    device = torch.device(
-        f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if world > 1 and args.device == "cuda" else args.device
-    )
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
+    rank, world, device = start(args)
     rng = np.random.default_rng([args.seed, rank])
-
     info, pairs = load_records(args)
     records = [r for _, r in pairs]
-    train = [r for r in records if not is_val(r, args.val_fraction)]
-    val = [r for r in records if is_val(r, args.val_fraction)]
-    positives = [r for r in train if r.success and (args.positives == "all" or r.policy == "expert")]
-    negatives = [] if args.negatives == "none" else [
-        r for r in train if not r.success and (args.negatives == "all" or r.policy.startswith("noisy"))
-    ]  # fmt: skip
     captions = sorted({r.caption for r in records})
-
     critic = Critic(args.model).to(device).train()
     store, augment = stores(critic, pairs, args, rng, rank, world)
     scorer = PairScorer(critic)
     step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
     optimizer = torch.optim.AdamW(param_groups(critic, args), lr=args.lr, weight_decay=args.weight_decay)
-    last, best_dir = args.out / "last", args.out / "best"
-    start_step, best = 0, float("inf")
-    if args.resume and has_state(last):
-        resumed, _ = checkpoint.load(last, device)
-        if resumed.config != args.model:
-            raise ValueError(f"{last} was trained with another model config; use another --out or --no-resume")
-        critic.load_state_dict(resumed.state_dict())
-        meta = load_state(last, optimizer, rng)
-        start_step, best = meta["step"], meta["best"]
-    sampler = BatchSampler(
-        positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
-        args.rewinds_per_batch, (lambda r: (r.caption, *paraphrases_of(r.task))) if args.paraphrases else None,
-        args.same_task_failures, RewardTable(pairs) if args.dense_rank else None, frames=args.model.max_frames,
-    )  # fmt: skip
+    start_step, best = resume(args.out / "last", critic, optimizer, rng, device) if args.resume else (0, math.inf)
+    sampler = batch_sampler(args, pairs, store, augment, rng)
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
     publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None
     extra = {"render": info["render"], "tasks": sorted({r.task for r in records}), "captions": captions}
+    saver = Saver(args.out, critic, optimizer, rng, best, extra, _jsonable(args), publisher)
+    val = [r for r in records if is_val(r, args.val_fraction)]
 
     end = min(args.steps, args.stop_at) if args.stop_at else args.steps
     bar = tqdm.tqdm(range(start_step, end), initial=start_step, total=args.steps, unit="step",
                     disable=not args.progress or rank != 0, file=sys.stderr)  # fmt: skip
-    history, clips, begin = [], 0, time.perf_counter()
+    clips, begin = 0, time.perf_counter()
     for step in bar:
-        for group in optimizer.param_groups:
-            group["lr"] = args.lr * group["lr_scale"] * lr_at(step, args)
         batch = sampler.sample()
-        pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)
-        rewards = torch.from_numpy(batch.rewards) if batch.rewards is not None else None
-        losses = vlc_loss(pair_scores, scale, args.alpha, args.beta, args.gamma, batch.rewind_captions,
-                          batch.rewind_turns, args.dense_rank, rewards, batch.own_captions,
-                          args.dense_rank_delta)  # fmt: skip
-        optimizer.zero_grad(set_to_none=True)
-        losses["loss"].backward()
-        optimizer.step()
+        losses = train_step(step_model, optimizer, batch, step, args, device)
         clips += len(batch.ids) * world
         bar.set_postfix(loss=f"{losses['loss'].item():.3f}")
         if logger:
@@ -332,18 +287,7 @@ def main(args: Args) -> dict[str, Any]:
         if (step + 1) % args.eval_every == 0 or step + 1 == end:
             if rank == 0:
                 metrics = validate(critic, store, val, captions)
-                entry = {"step": step + 1, **{k: round(v.item(), 5) for k, v in losses.items()}, **metrics}
-                score = metrics["val_video_to_text"]
-                if math.isnan(score) or score < best:  # no held-out successes: keep the latest
-                    best = score if not math.isnan(score) else best
-                    checkpoint.save(best_dir, critic, extra={**extra, "selected": entry})
-                    if publisher:
-                        tqdm.tqdm.write(f"vlc-train: step {step + 1}: published {publisher.publish(best_dir)}")
-                checkpoint.save(last, critic, extra={**extra, "last": entry})
-                save_state(last, optimizer, rng, {"step": step + 1, "best": best, "args": _jsonable(args)})
-                history.append(entry)
-                with open(args.out / "history.jsonl", "a") as f:
-                    f.write(json.dumps(entry) + "\n")
+                saver.save(step + 1, losses, metrics)
                 if logger:
                     logger.log(step, metrics)
             if world > 1:
@@ -353,14 +297,62 @@ def main(args: Args) -> dict[str, Any]:
         logger.close()
     wall = time.perf_counter() - begin
     summary = {"steps": args.steps, "resumed_from": start_step, "clips_per_s": round(clips / wall, 1) if wall else None,
-               "wall_s": round(wall, 1), "history": history, "best": str(best_dir)}  # fmt: skip
+               "wall_s": round(wall, 1), "history": saver.history, "best": str(saver.best_dir)}  # fmt: skip
+    return finish(args, summary, publisher, rank, world)
+
+
+def start(args: Args) -> tuple[int, int, torch.device]:
+    """This process's rank, the world size and its device (one process a GPU under torchrun); seeds torch."""
+    rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
+    if world > 1:
+        dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
+    device = torch.device(
+        f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if world > 1 and args.device == "cuda" else args.device
+    )
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    return rank, world, device
+
+
+def batch_sampler(args: Args, pairs, store, augment, rng: np.random.Generator) -> BatchSampler:
+    """Batches of the training split: positives and extra negatives as --positives / --negatives choose."""
+    train = [r for _, r in pairs if not is_val(r, args.val_fraction)]
+    positives = [r for r in train if r.success and (args.positives == "all" or r.policy == "expert")]
+    negatives = [] if args.negatives == "none" else [
+        r for r in train if not r.success and (args.negatives == "all" or r.policy.startswith("noisy"))
+    ]  # fmt: skip
+    return BatchSampler(
+        positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
+        args.rewinds_per_batch, (lambda r: (r.caption, *paraphrases_of(r.task))) if args.paraphrases else None,
+        args.same_task_failures, RewardTable(pairs) if args.dense_rank else None, frames=args.model.max_frames,
+    )  # fmt: skip
+
+
+def train_step(step_model, optimizer, batch, step: int, args: Args, device) -> dict[str, torch.Tensor]:
+    """One optimizer step at this step's learning rate; the losses (scalars)."""
+    for group in optimizer.param_groups:
+        group["lr"] = args.lr * group["lr_scale"] * lr_at(step, args)
+    pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)  # (C, V, T), ()
+    rewards = torch.from_numpy(batch.rewards) if batch.rewards is not None else None
+    losses = vlc_loss(pair_scores, scale, args.alpha, args.beta, args.gamma, batch.rewind_captions,
+                      batch.rewind_turns, args.dense_rank, rewards, batch.own_captions,
+                      args.dense_rank_delta)  # fmt: skip
+    optimizer.zero_grad(set_to_none=True)
+    losses["loss"].backward()
+    optimizer.step()
+    return losses
+
+
+def finish(args: Args, summary: dict[str, Any], publisher, rank: int, world: int) -> dict[str, Any]:
+    """Hold and close the publisher, write OUT/train.json (rank 0), leave the process group."""
     if publisher:
         summary["published"] = publisher.published
         publisher.hold()
         publisher.close()
     if rank == 0:
         brief = {k: v for k, v in summary.items() if k != "history"}
-        if history:  # a rerun of a finished run trains nothing: keep the record of the real one
+        if summary["history"]:  # a rerun of a finished run trains nothing: keep the record of the real one
             (args.out / "train.json").write_text(json.dumps(brief, indent=2) + "\n")
         print(json.dumps(brief))
     if world > 1:
