@@ -151,41 +151,76 @@ def selection(scorer: Scorer, groups, hard: bool, cut: bool, rng=None) -> dict[s
 def main(args: Args) -> dict[str, Any]:
     critic, config = checkpoint.load(args.checkpoint, args.device)
     data = Dataset(args.data)
+    tasks = evaluated_tasks(args, data, critic.config.image_size)
+    records = [r for r in data if r.task in set(tasks)]
+    captions = [caption_of(t) for t in tasks]
+    measured = measure(scorer_for(critic, data, records, args.progress), data, records, captions, args)
+    summary = summarize(args, config["version"], tasks, records, captions, measured)
+    table = markdown(summary)
+    print(table)
+    if args.out:
+        args.out.mkdir(parents=True, exist_ok=True)
+        (args.out / f"{args.name}.json").write_text(json.dumps(summary, indent=2) + "\n")
+        (args.out / f"{args.name}.md").write_text(table + "\n")
+    return summary
+
+
+def evaluated_tasks(args: Args, data: Dataset, image_size: int) -> list[str]:
+    """The tasks of --tasks that the data holds; its frames must be the size the model takes."""
     tasks = [t for t in resolve_tasks(args.tasks) if t in set(data.tasks)]
     if not tasks:
         raise DatasetError(f"{args.data} has no episodes of {args.tasks!r}")
-    if data.info["render"]["width"] != critic.config.image_size:
-        raise DatasetError(
-            f"{args.data} has {data.info['render']['width']} px frames; the model takes {critic.config.image_size}"
-        )
-    records = [r for r in data if r.task in set(tasks)]
+    if data.info["render"]["width"] != image_size:
+        raise DatasetError(f"{args.data} has {data.info['render']['width']} px frames; the model takes {image_size}")
+    return tasks
+
+
+def scorer_for(critic: Critic, data: Dataset, records: list[EpisodeRecord], progress: bool) -> Scorer:
+    """A Scorer of `records`; a pretrained tower's features are cached beside the data first."""
     pairs = [(data, r) for r in records]
     features = None
     if critic.tower is not None:  # the tower's features, once per dataset and tower
-        features = FeatureStore(pairs, build_caches(critic, pairs, progress=args.progress))
-    scorer = Scorer(critic, FrameStore(pairs), features)
-    groups = scene_groups(records)
-    captions = [caption_of(t) for t in tasks]
-    bar = tqdm.tqdm(total=6, desc="vlc-eval", disable=not args.progress, file=sys.stderr)
+        features = FeatureStore(pairs, build_caches(critic, pairs, progress=progress))
+    return Scorer(critic, FrameStore(pairs), features)
 
+
+@dataclasses.dataclass(frozen=True)
+class Measured:
+    """The figures per scene or episode, before the means and intervals of the table."""
+
+    selection: dict[str, dict[str, dict[str, list[int]]]]
+    """Kind of selection -> task -> "critic" / "motion" -> 1/0 per scene."""
+    finals: np.ndarray
+    """(N, K): each record's final score under each caption."""
+    voc: dict[str, dict[str, list[float]]]
+    """Outcome ("success" / "failure") -> task -> Spearman(step, score) per episode."""
+    alignment: dict[str, list[float]]
+    """Task -> Spearman(score, dense reward) per noisy-policy episode."""
+
+
+def measure(scorer: Scorer, data: Dataset, records: list[EpisodeRecord], captions: list[str], args: Args) -> Measured:
+    """Every figure of the table, per scene or episode: the scoring, which is where the time goes."""
+    bar = tqdm.tqdm(total=6, desc="vlc-eval", disable=not args.progress, file=sys.stderr)
+    groups = scene_groups(records)
     tables = {"selection": selection(scorer, groups, hard=False, cut=False),
               "selection_cut": selection(scorer, groups, hard=False, cut=True)}  # fmt: skip
     bar.update(2)
     tables["hard"] = selection(scorer, groups, hard=True, cut=True)
     tables["robust"] = selection(scorer, groups, hard=False, cut=False, rng=np.random.default_rng(args.seed))
     bar.update(2)
-
-    successes = [r for r in records if r.success]
     finals = scorer.final([(r, scorer.indices(r)) for r in records], captions)  # (N, K)
-    own = np.array([captions.index(r.caption) for r in records])
-    own_score = finals[np.arange(len(records)), own]
-    is_success = np.array([r.success for r in records])
-    expert = np.array([r.success and r.policy == "expert" for r in records])
-    r1 = (finals.argmax(1) == own)[expert]
     bar.update()
+    voc, alignment = order_correlations(scorer, data, records)
+    bar.update()
+    bar.close()
+    return Measured(tables, finals, voc, alignment)
 
-    # VOC (value-order correlation): Spearman(score, time) along each episode; reward alignment:
-    # Spearman(critic's score, Meta-World's dense reward) along each noisy-policy episode.
+
+def order_correlations(
+    scorer: Scorer, data: Dataset, records: list[EpisodeRecord]
+) -> tuple[dict[str, dict[str, list[float]]], dict[str, list[float]]]:
+    """VOC (value-order correlation): Spearman(score, time) along each episode; reward alignment:
+    Spearman(critic's score, Meta-World's dense reward) along each noisy-policy episode."""
     voc: dict[str, dict[str, list[float]]] = {k: collections.defaultdict(list) for k in ("success", "failure")}
     alignment: dict[str, list[float]] = collections.defaultdict(list)
     for r in records:
@@ -194,67 +229,86 @@ def main(args: Args) -> dict[str, Any]:
         if r.policy.startswith("noisy"):
             after = steps >= 1  # step 0 has no reward of its own
             alignment[r.task].append(spearman(scores[after], frame_rewards(data, r)[after]))
-    bar.update()
-    bar.close()
+    return voc, alignment
 
-    rng = np.random.default_rng(args.seed)
-    per_task, intervals = {}, {}
+
+MEAN_KEYS = ("selection", "selection_motion", "selection_cut", "selection_cut_motion", "hard", "hard_motion",
+             "robust", "auc", "r1", "voc_success", "voc_failure", "reward_alignment")  # fmt: skip
+
+
+def summarize(args: Args, version: str, tasks: list[str], records: list[EpisodeRecord], captions: list[str],
+              m: Measured) -> dict[str, Any]:  # fmt: skip
+    """The table as JSON: per task figures, their means over tasks with 95% intervals, pooled figures."""
+    own = np.array([captions.index(r.caption) for r in records])  # (N,): each record's own caption
+    expert = np.array([r.success and r.policy == "expert" for r in records])  # (N,)
+    per_task = per_task_figures(tasks, records, own, expert, m)
+    intervals = bootstrap_intervals(tasks, m, np.random.default_rng(args.seed))
+    return {
+        "checkpoint": str(args.checkpoint),
+        "version": version,
+        "data": str(args.data),
+        "tasks": len(tasks),
+        "episodes": len(records),
+        "successes": len([r for r in records if r.success]),
+        "scenes": sum(v["scenes"] for v in per_task.values()),
+        "mean": {key: _nanmean([v[key] for v in per_task.values()]) for key in MEAN_KEYS},
+        "ci95": {k: [round(lo, 4), round(hi, 4)] for k, (lo, hi) in intervals.items()},
+        "video_to_text_r1": _mean((m.finals.argmax(1) == own)[expert]),
+        # Pooled over episodes (the per-task means are in "mean"), as earlier tables reported them.
+        "spearman_success": _nanmean([v for t in tasks for v in m.voc["success"][t]]),
+        "spearman_failure": _nanmean([v for t in tasks for v in m.voc["failure"][t]]),
+        "confusable": confusable(tasks, records, captions, m.finals),
+        "per_task": per_task,
+    }
+
+
+def per_task_figures(tasks: list[str], records: list[EpisodeRecord], own: np.ndarray, expert: np.ndarray,
+                     m: Measured) -> dict[str, dict[str, Any]]:  # fmt: skip
+    """Per task: selection rates, scene counts, AUC and R@1 of its episodes, mean VOC and alignment."""
+    own_score = m.finals[np.arange(len(records)), own]  # (N,): under its own caption
+    is_success = np.array([r.success for r in records])  # (N,)
+    tables, per_task = m.selection, {}
     for task in tasks:
-        mask = np.array([r.task == task for r in records])
+        mask = np.array([r.task == task for r in records])  # (N,)
         per_task[task] = {
             **{key: _mean(tables[key][task]["critic"]) for key in tables},
             **{f"{key}_motion": _mean(tables[key][task]["motion"]) for key in ("selection", "selection_cut", "hard")},
             "scenes": len(tables["selection"][task]["critic"]),
             "hard_scenes": len(tables["hard"][task]["critic"]),
             "auc": strict_auc(own_score[mask & is_success], own_score[mask & ~is_success]),
-            "r1": _mean((finals.argmax(1) == own)[mask & expert]),
-            "voc_success": _nanmean(voc["success"][task]),
-            "voc_failure": _nanmean(voc["failure"][task]),
-            "reward_alignment": _nanmean(alignment[task]),
+            "r1": _mean((m.finals.argmax(1) == own)[mask & expert]),
+            "voc_success": _nanmean(m.voc["success"][task]),
+            "voc_failure": _nanmean(m.voc["failure"][task]),
+            "reward_alignment": _nanmean(m.alignment[task]),
         }
-    for key in tables:
+    return per_task
+
+
+def bootstrap_intervals(tasks: list[str], m: Measured, rng: np.random.Generator) -> dict[str, tuple[float, float]]:
+    """95% intervals of the means over tasks, scenes or episodes resampled within each task."""
+    intervals = {}
+    for key, table in m.selection.items():
         for who in ("critic", "motion"):
             name = key if who == "critic" else f"{key}_motion"
             if who == "motion" and key == "robust":
                 continue
-            intervals[name] = bootstrap_ci([tables[key][t][who] for t in tasks], rng)
-    for name, values in (("voc_success", voc["success"]), ("voc_failure", voc["failure"]),
-                         ("reward_alignment", alignment)):  # fmt: skip
+            intervals[name] = bootstrap_ci([table[t][who] for t in tasks], rng)
+    for name, values in (("voc_success", m.voc["success"]), ("voc_failure", m.voc["failure"]),
+                         ("reward_alignment", m.alignment)):  # fmt: skip
         intervals[name] = bootstrap_ci([values[t] for t in tasks], rng)
-    pairs_acc = {}
+    return intervals
+
+
+def confusable(tasks: list[str], records: list[EpisodeRecord], captions: list[str], finals: np.ndarray):
+    """Per confusable pair of tasks: the share of their successes that rank their own caption above the other."""
+    accuracy = {}
     for a, b in CONFUSABLE:
         if a in tasks and b in tasks:
             ia, ib = captions.index(caption_of(a)), captions.index(caption_of(b))
             right = [finals[j, ia] > finals[j, ib] for j, r in enumerate(records) if r.success and r.task == a]
             right += [finals[j, ib] > finals[j, ia] for j, r in enumerate(records) if r.success and r.task == b]
-            pairs_acc[f"{a} / {b}"] = _mean(right)
-    keys = ("selection", "selection_motion", "selection_cut", "selection_cut_motion", "hard", "hard_motion",
-            "robust", "auc", "r1", "voc_success", "voc_failure", "reward_alignment")  # fmt: skip
-    mean = {key: _nanmean([v[key] for v in per_task.values()]) for key in keys}
-    summary = {
-        "checkpoint": str(args.checkpoint),
-        "version": config["version"],
-        "data": str(args.data),
-        "tasks": len(tasks),
-        "episodes": len(records),
-        "successes": len(successes),
-        "scenes": sum(v["scenes"] for v in per_task.values()),
-        "mean": mean,
-        "ci95": {k: [round(lo, 4), round(hi, 4)] for k, (lo, hi) in intervals.items()},
-        "video_to_text_r1": _mean(r1),
-        # Pooled over episodes (the per-task means are in "mean"), as earlier tables reported them.
-        "spearman_success": _nanmean([v for t in tasks for v in voc["success"][t]]),
-        "spearman_failure": _nanmean([v for t in tasks for v in voc["failure"][t]]),
-        "confusable": pairs_acc,
-        "per_task": per_task,
-    }
-    table = markdown(summary)
-    print(table)
-    if args.out:
-        args.out.mkdir(parents=True, exist_ok=True)
-        (args.out / f"{args.name}.json").write_text(json.dumps(summary, indent=2) + "\n")
-        (args.out / f"{args.name}.md").write_text(table + "\n")
-    return summary
+            accuracy[f"{a} / {b}"] = _mean(right)
+    return accuracy
 
 
 def _mean(values) -> float:
