@@ -33,6 +33,8 @@ def test_landed_field_numbers_never_change():
             "score": 5, "model_version": 6, "stamp_ns": 7, "server_us": 8,
         },
         "Error": {"actor_id": 1, "episode_id": 2, "step": 3, "code": 4, "message": 5, "stamp_ns": 6},
+        "Status": {"render_json": 15, "render": 16},
+        "RenderSpec": {"camera": 1, "width": 2, "height": 3, "shadows": 4, "reflections": 5, "rotate_180": 6},
     }  # fmt: skip
     for name, fields in expected.items():
         descriptor = getattr(proto, name).DESCRIPTOR
@@ -59,6 +61,6 @@ def test_score_reply_carries_result_or_error():
 
 def test_client_core_imports_no_torch():
     # The client core stays light: importing it must not pull in torch or the simulator.
-    code = "import sys, vlc_client.proto, vlc_client.keys, vlc_client.codec, vlc_client.bus, vlc_client.reward_client; print('torch' in sys.modules, 'mujoco' in sys.modules)"
+    code = "import sys, vlc_client.proto, vlc_client.keys, vlc_client.codec, vlc_client.bus, vlc_client.reward_client, vlc_client.render_spec; print('torch' in sys.modules, 'mujoco' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True).stdout
     assert out.split() == ["False", "False"]

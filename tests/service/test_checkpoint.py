@@ -7,6 +7,7 @@ import pickle
 import pytest
 import torch
 
+from vlc_client.render_spec import RenderSpec
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
 
@@ -25,7 +26,8 @@ def test_round_trip_gives_the_same_scores(saved):
     videos, captions = model.fake_batch(2)
     with torch.no_grad():
         torch.testing.assert_close(loaded(videos, captions), model(videos, captions))
-    assert config["version"] == version and config["render"] == {"camera": "corner"}
+    assert config["version"] == version and checkpoint.render_of(config) == RenderSpec(camera="corner")
+    assert config["render"] == RenderSpec().to_dict()  # written whole: every field, checked
     assert sorted(p.name for p in path.iterdir()) == ["config.json", "model.safetensors"]
 
 
@@ -152,3 +154,15 @@ print(json.dumps({{"tokens": tokens, "loaded_for_table_caption": first, "loaded_
     out = json.loads(subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, check=True).stdout)
     assert out["loaded_for_table_caption"] is False and out["loaded_for_new"] is True
     torch.testing.assert_close(torch.tensor(out["tokens"]), torch.tensor(live), atol=1e-5, rtol=0)
+
+
+def test_a_bad_render_spec_is_refused_when_saved_and_when_read(tmp_path):
+    model = Critic(ModelConfig.tiny())
+    with pytest.raises(ValueError, match="unknown camera"):
+        checkpoint.save(tmp_path / "bad", model, extra={"render": {"camera": "sideways"}})
+    checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"camera": "corner"}})
+    config = json.loads((tmp_path / "ckpt" / "config.json").read_text())
+    config["render"]["width"] = 4
+    (tmp_path / "ckpt" / "config.json").write_text(json.dumps(config))
+    with pytest.raises(checkpoint.CheckpointError, match="bad render spec: bad resolution"):
+        checkpoint.load(tmp_path / "ckpt")

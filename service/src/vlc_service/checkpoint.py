@@ -1,6 +1,9 @@
 """Checkpoints: a directory with `config.json` + `model.safetensors`, never pickle.
 
     DIR/config.json          {"model": ModelConfig, "render": RenderSpec, "version": ..., ...}
+
+The render spec is written and read as a `vlc_client.render_spec.RenderSpec` (checked, every
+field present), so a server compares and serves specs, never raw dicts.
     DIR/model.safetensors    the trained weights (the frozen MiniLM and frozen tower are not among them)
     DIR/captions.safetensors the frozen MiniLM's embeddings of the training and MW50 captions (optional)
 
@@ -31,6 +34,7 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from vlc_client.render_spec import RenderSpec
 from vlc_service.model import Critic, ModelConfig
 
 CONFIG_FILE = "config.json"
@@ -65,6 +69,9 @@ def save(directory: str | os.PathLike[str], model: Critic, extra: dict[str, Any]
     version = version_of(tmp)
     os.replace(tmp, directory / WEIGHTS_FILE)
     config = {**(extra or {}), "model": model.config.to_dict(), "version": version}
+    if config.get("render") is not None:
+        render = config["render"]
+        config["render"] = (render if isinstance(render, RenderSpec) else RenderSpec.from_dict(render)).to_dict()
     if model.tower is not None:
         config["tower"] = model.tower.identity()
     tmp = directory / f".{CONFIG_FILE}.tmp"
@@ -136,7 +143,18 @@ def read_config(directory: str | os.PathLike[str]) -> dict[str, Any]:
         raise CheckpointError(f"unreadable {path}: {err}") from err
     if not isinstance(config, dict) or "model" not in config:
         raise CheckpointError(f"{path} has no 'model' section")
+    render_of(config, where=str(path))  # a bad spec is refused here, not when an actor renders it
     return config
+
+
+def render_of(config: dict[str, Any], where: str = CONFIG_FILE) -> RenderSpec | None:
+    """The render spec a config.json records (None if it records none); CheckpointError if malformed."""
+    if config.get("render") is None:
+        return None
+    try:
+        return RenderSpec.from_dict(config["render"])
+    except (TypeError, ValueError) as err:
+        raise CheckpointError(f"{where}: bad render spec: {err}") from err
 
 
 def load(directory: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[Critic, dict[str, Any]]:

@@ -58,7 +58,8 @@ def test_the_serving_version_is_never_loaded_again(serving, kit):
     [
         ({"image_size": 64}, "64px frames"),
         ({"max_frames": 16}, "16 frames per window"),
-        ({"render": {"camera": "behind", "width": 32}}, "trained on renders"),
+        ({"render": {"camera": "topview", "width": 32}}, "trained on renders"),
+        ({"render": {"camera": "behind", "width": 32}}, "bad render spec: unknown camera 'behind'"),
     ],
 )
 def test_a_checkpoint_that_does_not_fit_the_actors_is_refused_unloaded(serving, kit, changes, says):

@@ -7,6 +7,7 @@ import pytest
 
 from vlc_client import codec
 from vlc_client.proto import ErrorCode, ScoreRequest
+from vlc_client.render_spec import RenderSpec
 from vlc_service.server import queries
 from vlc_service.server.stats import ServerStats
 from vlc_service.streaming import StreamingScorer
@@ -55,4 +56,10 @@ def test_the_status_reports_the_model_its_render_spec_and_the_counters(kit):
     status = queries.status(queries.Serving("s-1", "cpu"), StreamingScorer(model), stats, queue_depth=2)
     assert (status.server_id, status.model_version, status.device) == ("s-1", model.version, "cpu")
     assert (status.observations, status.rewards, status.errors, status.queue_depth) == (3, 1, 1, 2)
-    assert json.loads(status.render_json) == {"camera": "corner", "width": 32}
+    assert RenderSpec.served_in(status) == RenderSpec(camera="corner", width=32)
+    assert json.loads(status.render_json) == RenderSpec(camera="corner", width=32).to_dict()  # the deprecated copy
+
+
+def test_a_checkpoint_without_a_render_spec_serves_none(kit):
+    status = queries.status(queries.Serving("s-1", "cpu"), StreamingScorer(kit.tiny_model()), ServerStats(), 0)
+    assert RenderSpec.served_in(status) is None and status.render_json == "{}"

@@ -127,6 +127,6 @@ def check_compatible(config: dict, current: LoadedModel) -> None:
     frames = model.get("max_frames")
     if frames != current.frames:
         raise checkpoint_bus.FetchError(f"it sees {frames} frames per window; serving {current.frames}")
-    render, serving = config.get("render"), current.config.get("render")
+    render, serving = checkpoint.render_of(config, "the announced config.json"), checkpoint.render_of(current.config)
     if render is not None and serving is not None and render != serving:
         raise checkpoint_bus.FetchError(f"it was trained on renders {render}; the actors render {serving}")

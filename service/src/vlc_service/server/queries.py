@@ -14,6 +14,7 @@ import numpy as np
 
 from vlc_client import codec
 from vlc_client.proto import Error, ErrorCode, ScoreReply, ScoreRequest, Status
+from vlc_service import checkpoint
 from vlc_service.server.stats import ServerStats
 from vlc_service.streaming import LoadedModel, StreamingScorer
 
@@ -29,6 +30,7 @@ class Serving:
 def status(serving: Serving, scorer: StreamingScorer, stats: ServerStats, queue_depth: int) -> Status:
     """The server's status: its model, live state and the counters of `stats`."""
     model = scorer.model
+    render = checkpoint.render_of(model.config)
     return Status(
         server_id=serving.server_id,
         model_version=model.version,
@@ -44,7 +46,8 @@ def status(serving: Serving, scorer: StreamingScorer, stats: ServerStats, queue_
         mean_batch_size=stats.mean_batch(),
         state_bytes=scorer.feature_bytes(),
         dropped=stats.dropped,
-        render_json=json.dumps(model.config.get("render") or {}, sort_keys=True),
+        render=render.to_proto() if render is not None else None,
+        render_json=json.dumps(render.to_dict() if render is not None else {}, sort_keys=True),  # deprecated copy
     )
 
 

@@ -133,7 +133,7 @@ class ScoreReply(_message.Message):
     def __init__(self, scores: _Optional[_Iterable[float]] = ..., rewards: _Optional[_Iterable[float]] = ..., model_version: _Optional[str] = ..., server_us: _Optional[int] = ..., error: _Optional[_Union[Error, _Mapping]] = ...) -> None: ...
 
 class Status(_message.Message):
-    __slots__ = ("server_id", "model_version", "device", "live_episodes", "queue_depth", "observations", "rewards", "errors", "latency_p50_ms", "latency_p99_ms", "uptime_s", "mean_batch_size", "state_bytes", "dropped", "render_json")
+    __slots__ = ("server_id", "model_version", "device", "live_episodes", "queue_depth", "observations", "rewards", "errors", "latency_p50_ms", "latency_p99_ms", "uptime_s", "mean_batch_size", "state_bytes", "dropped", "render_json", "render")
     SERVER_ID_FIELD_NUMBER: _ClassVar[int]
     MODEL_VERSION_FIELD_NUMBER: _ClassVar[int]
     DEVICE_FIELD_NUMBER: _ClassVar[int]
@@ -149,6 +149,7 @@ class Status(_message.Message):
     STATE_BYTES_FIELD_NUMBER: _ClassVar[int]
     DROPPED_FIELD_NUMBER: _ClassVar[int]
     RENDER_JSON_FIELD_NUMBER: _ClassVar[int]
+    RENDER_FIELD_NUMBER: _ClassVar[int]
     server_id: str
     model_version: str
     device: str
@@ -164,7 +165,24 @@ class Status(_message.Message):
     state_bytes: int
     dropped: int
     render_json: str
-    def __init__(self, server_id: _Optional[str] = ..., model_version: _Optional[str] = ..., device: _Optional[str] = ..., live_episodes: _Optional[int] = ..., queue_depth: _Optional[int] = ..., observations: _Optional[int] = ..., rewards: _Optional[int] = ..., errors: _Optional[int] = ..., latency_p50_ms: _Optional[float] = ..., latency_p99_ms: _Optional[float] = ..., uptime_s: _Optional[float] = ..., mean_batch_size: _Optional[float] = ..., state_bytes: _Optional[int] = ..., dropped: _Optional[int] = ..., render_json: _Optional[str] = ...) -> None: ...
+    render: RenderSpec
+    def __init__(self, server_id: _Optional[str] = ..., model_version: _Optional[str] = ..., device: _Optional[str] = ..., live_episodes: _Optional[int] = ..., queue_depth: _Optional[int] = ..., observations: _Optional[int] = ..., rewards: _Optional[int] = ..., errors: _Optional[int] = ..., latency_p50_ms: _Optional[float] = ..., latency_p99_ms: _Optional[float] = ..., uptime_s: _Optional[float] = ..., mean_batch_size: _Optional[float] = ..., state_bytes: _Optional[int] = ..., dropped: _Optional[int] = ..., render_json: _Optional[str] = ..., render: _Optional[_Union[RenderSpec, _Mapping]] = ...) -> None: ...
+
+class RenderSpec(_message.Message):
+    __slots__ = ("camera", "width", "height", "shadows", "reflections", "rotate_180")
+    CAMERA_FIELD_NUMBER: _ClassVar[int]
+    WIDTH_FIELD_NUMBER: _ClassVar[int]
+    HEIGHT_FIELD_NUMBER: _ClassVar[int]
+    SHADOWS_FIELD_NUMBER: _ClassVar[int]
+    REFLECTIONS_FIELD_NUMBER: _ClassVar[int]
+    ROTATE_180_FIELD_NUMBER: _ClassVar[int]
+    camera: str
+    width: int
+    height: int
+    shadows: bool
+    reflections: bool
+    rotate_180: bool
+    def __init__(self, camera: _Optional[str] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., shadows: _Optional[bool] = ..., reflections: _Optional[bool] = ..., rotate_180: _Optional[bool] = ...) -> None: ...
 
 class CheckpointFile(_message.Message):
     __slots__ = ("name", "size", "sha256")

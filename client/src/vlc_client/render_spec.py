@@ -1,0 +1,100 @@
+"""How frames are rendered, as one typed value with no simulator behind it.
+
+A `RenderSpec` is recorded in every dataset (dataset.json) and checkpoint (config.json) as
+JSON, and served in `Status.render` as the `vlc.v1.RenderSpec` message, so the critic sees
+at RL time what it saw in training. This module imports neither mujoco nor torch: the server
+and any client compare specs with it; `vlc_client.sim.render` renders them. Shadows and
+reflections are off by default: on this project's CPU machines they cost about 5x per frame
+(BENCHMARKS.md) and carry nothing a reward needs.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any
+
+from vlc_client import proto
+
+# Meta-World's corner cameras look at the table upside down in MuJoCo's image convention
+# (table on top; checked by eye for each camera at 96 px, see BENCHMARKS.md); a 180° turn
+# gives the upright view, as the official VLC code does. The others render upright.
+CAMERA_ROTATE_180: dict[str, bool] = {
+    "corner": True,
+    "corner2": True,
+    "corner3": True,
+    "corner4": True,
+    "topview": False,
+    "behindGripper": False,
+    "gripperPOV": False,
+}
+CAMERAS: tuple[str, ...] = tuple(CAMERA_ROTATE_180)
+MIN_SIZE, MAX_SIZE = 16, 1024
+
+
+@dataclasses.dataclass(frozen=True)
+class RenderSpec:
+    """How frames are rendered; recorded with every dataset and checkpoint."""
+
+    camera: str = "corner"
+    """Meta-World camera: corner, corner2, corner3, corner4, topview, behindGripper, gripperPOV."""
+    width: int = 96
+    """Frame width in pixels (16-1024)."""
+    height: int = 96
+    """Frame height in pixels (16-1024)."""
+    shadows: bool = False
+    """MuJoCo shadows (about 5x slower on the CPU)."""
+    reflections: bool = False
+    """MuJoCo reflections."""
+
+    def __post_init__(self) -> None:
+        if self.camera not in CAMERA_ROTATE_180:
+            raise ValueError(f"unknown camera {self.camera!r}; choose one of {', '.join(CAMERAS)}")
+        for name in ("width", "height"):
+            value = getattr(self, name)
+            if isinstance(value, bool) or not isinstance(value, int) or not MIN_SIZE <= value <= MAX_SIZE:
+                raise ValueError(f"bad resolution: {name}={value!r}, expected an integer in {MIN_SIZE}-{MAX_SIZE}")
+        for name in ("shadows", "reflections"):
+            if not isinstance(getattr(self, name), bool):
+                raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+
+    @property
+    def rotate_180(self) -> bool:
+        return CAMERA_ROTATE_180[self.camera]
+
+    # -- JSON (dataset.json, config.json) ----------------------------------------------------
+
+    def to_dict(self) -> dict[str, Any]:
+        return {**dataclasses.asdict(self), "rotate_180": self.rotate_180}
+
+    @classmethod
+    def from_dict(cls, data: Any) -> RenderSpec:
+        """The spec of a JSON object; missing fields take their defaults, unknown ones are an error."""
+        if not isinstance(data, dict):
+            raise ValueError(f"a render spec is a JSON object, got {data!r}")
+        fields = {f.name for f in dataclasses.fields(cls)}
+        unknown = set(data) - fields - {"rotate_180"}
+        if unknown:
+            raise ValueError(f"unknown render spec field(s) {', '.join(sorted(unknown))} in {data!r}")
+        spec = cls(**{k: v for k, v in data.items() if k in fields})
+        spec._check_rotation(data.get("rotate_180", spec.rotate_180))
+        return spec
+
+    # -- the wire (Status.render) ------------------------------------------------------------
+
+    def to_proto(self) -> proto.RenderSpec:
+        return proto.RenderSpec(**self.to_dict())
+
+    @classmethod
+    def from_proto(cls, message: proto.RenderSpec) -> RenderSpec:
+        spec = cls(message.camera, message.width, message.height, message.shadows, message.reflections)
+        spec._check_rotation(message.rotate_180)
+        return spec
+
+    @classmethod
+    def served_in(cls, status: proto.Status) -> RenderSpec | None:
+        """The spec a server's Status carries (None when its checkpoint records none)."""
+        return cls.from_proto(status.render) if status.HasField("render") else None
+
+    def _check_rotation(self, rotate_180: Any) -> None:
+        if rotate_180 != self.rotate_180:  # written by another rule than ours: frames would be turned wrongly
+            raise ValueError(f"rotate_180={rotate_180!r} contradicts camera {self.camera!r} ({self.rotate_180})")
