@@ -74,7 +74,7 @@ def test_waiting_futures_fail_when_the_last_server_token_goes(sessions, kit):
 
 
 def test_status_tells_the_actor_what_to_render(sessions, serve, kit):
-    import json
+    from vlc_client.render_spec import RenderSpec
 
     model = kit.tiny_model()
     model.config["render"] = {"camera": "corner", "width": 32, "height": 32}
@@ -82,4 +82,4 @@ def test_status_tells_the_actor_what_to_render(sessions, serve, kit):
     with RewardClient(sessions[1], "arm-0", kit.NS) as client:
         status = client.status()
         assert status.model_version == model.version
-        assert json.loads(status.render_json) == {"camera": "corner", "height": 32, "width": 32}
+        assert RenderSpec.served_in(status) == RenderSpec(camera="corner", width=32, height=32)
