@@ -27,7 +27,7 @@ demo: install
 demo-data: install
 	$(VENV)/bin/vlc-datagen --tasks reach-v3,drawer-open-v3 --successes 2 --failures 2 --out runs/demo-data
 	$(PY) -m vlc_trainer.data.preview runs/demo-data
-	@echo "demo data: runs/demo-data (format: README.md); look at the frames in runs/demo-data/preview.png"
+	@echo "demo data: runs/demo-data (format: docs/data.md); look at the frames in runs/demo-data/preview.png"
 
 test: install install-browser
 	$(PY) -m pytest -m "not slow" tests

@@ -68,7 +68,7 @@ def serve(sessions):
         kwargs.setdefault("follow_models", False)
         server = CriticServer(sessions[0], model or tiny_model(), **kwargs).start()
         started.append(server)
-        wait_for_server(sessions[1], kwargs["server_id"])
+        wait_for_server(sessions[1], kwargs["server_id"], namespace=kwargs["namespace"])
         return server
 
     yield start
@@ -76,10 +76,10 @@ def serve(sessions):
         server.close()
 
 
-def wait_for_server(session, server_id, timeout=5.0):
-    """Until the liveliness token of server `server_id` of NS is visible on `session`."""
+def wait_for_server(session, server_id, timeout=5.0, namespace=NS):
+    """Until the liveliness token of server `server_id` of `namespace` is visible on `session`."""
     try:
-        server_process.wait_for_server(session, NS, server_id=server_id, timeout=timeout)
+        server_process.wait_for_server(session, namespace, server_id=server_id, timeout=timeout)
     except server_process.ServerNotUp as err:
         raise AssertionError(f"server {server_id} never showed its liveliness token: {err}") from None
 
