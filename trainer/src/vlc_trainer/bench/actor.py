@@ -13,14 +13,21 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 import statistics
+import subprocess
 import tempfile
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
-from vlc_client.bus import free_loopback_endpoint
+from vlc_client.bus import BusConfig, free_loopback_endpoint
+from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
-from vlc_trainer.bench.serve import write_json
+from vlc_trainer.bench.results import write_json
+
+if TYPE_CHECKING:  # Meta-World comes with it: imported when a run needs it
+    from vlc_client.actor.cli import TaskEnv
+
+NS = "bench"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -52,72 +59,88 @@ def steps_per_s(args) -> float:
 
 
 def run(bench: ActorBench) -> dict[str, Any]:
-    import subprocess
-    import sys
-
-    import numpy as np
-
-    from vlc_client.actor.cli import Args, TaskEnv
-    from vlc_client.actor.sac import SAC, ReplayBuffer, SACConfig
-    from vlc_client.bus import BusConfig
-    from vlc_client.reward_env import metaworld_camera
-    from vlc_client.sim.render import RenderSpec
+    from vlc_client.actor.cli import TaskEnv
 
     endpoint = free_loopback_endpoint()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(bench.checkpoint), "--listen", endpoint,
-         "--namespace", "bench", "--threads", "1", "--no-follow-models", "--log-level", "warning"],
-        stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    server = start_server(
+        ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--threads", "1",
+         "--no-follow-models", "--log-level", "warning"],
+        stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
     results: dict[str, Any] = {"task": bench.task, "steps": bench.steps, "rows": []}
     try:
-        with tempfile.TemporaryDirectory() as tmp:
-            common = dict(task=bench.task, total_steps=bench.steps, learning_starts=bench.steps,
-                          max_episode_steps=bench.episode_steps, eval_every=0, eval_episodes=0,
-                          namespace="bench", bus=BusConfig(connect=(endpoint,)), server_wait_s=120)  # fmt: skip
-            modes = {
-                "sparse": dict(reward="sparse"),
-                "vlc, blocking": dict(reward="vlc"),
-                f"vlc, pipelined ({bench.pipeline})": dict(reward="vlc", pipeline=bench.pipeline),
-            }
-            steps_per_s(Args(**common, reward="vlc", out=pathlib.Path(tmp) / "warm"))  # server and caches warm
-            for name, mode in modes.items():
-                rates = [
-                    steps_per_s(Args(**common, **mode, out=pathlib.Path(tmp) / f"{name}-{r}"))
-                    for r in range(bench.repeats)
-                ]
-                results["rows"].append({"mode": name, "steps_per_s": round(statistics.median(rates), 1)})
-                print(f"  {name}: {results['rows'][-1]['steps_per_s']} steps/s", flush=True)
-
+        wait_for_server_at(endpoint, NS, server, timeout=120)
+        results["rows"] = rows_by_reward(bench, endpoint)
         env = TaskEnv(bench.task, 0, bench.episode_steps)
-        env.set_scene(0)
-        env.env.reset()
-        camera = metaworld_camera(env.env, RenderSpec.from_dict(checkpoint.read_config(bench.checkpoint)["render"]))
-        camera()
-        times = []
-        for _ in range(bench.repeats):
-            started = time.perf_counter()
-            for _ in range(50):
-                camera()
-            times.append((time.perf_counter() - started) / 50 * 1000)
-        camera.close()
-        results["render_ms"] = round(statistics.median(times), 2)
-
-        space = env.env.action_space
-        agent = SAC(39, 4, space.low, space.high, SACConfig(), seed=0)
-        buffer = ReplayBuffer(39, 4, 1000)
-        for _ in range(1000):
-            buffer.add(np.zeros(39), space.sample(), 0.0, np.zeros(39), False)
-        agent.update(buffer.sample(256))
-        started = time.perf_counter()
-        for _ in range(50):
-            agent.update(buffer.sample(256))
-        results["sac_update_ms"] = round((time.perf_counter() - started) / 50 * 1000, 2)
+        results["render_ms"] = render_ms(bench, env)
+        results["sac_update_ms"] = sac_update_ms(env)
     finally:
         stop_processes([server])
     print_table(results)
     write_json(bench.json_out, results)
     return results
+
+
+def rows_by_reward(bench: ActorBench, endpoint: str) -> list[dict[str, Any]]:
+    """The actor's median steps/s per reward mode, the server and its caches warmed first."""
+    from vlc_client.actor.cli import Args
+
+    rows = []
+    with tempfile.TemporaryDirectory() as tmp:
+        common = dict(task=bench.task, total_steps=bench.steps, learning_starts=bench.steps,
+                      max_episode_steps=bench.episode_steps, eval_every=0, eval_episodes=0,
+                      namespace=NS, bus=BusConfig(connect=(endpoint,)), server_wait_s=120)  # fmt: skip
+        modes = {
+            "sparse": dict(reward="sparse"),
+            "vlc, blocking": dict(reward="vlc"),
+            f"vlc, pipelined ({bench.pipeline})": dict(reward="vlc", pipeline=bench.pipeline),
+        }
+        steps_per_s(Args(**common, reward="vlc", out=pathlib.Path(tmp) / "warm"))  # server and caches warm
+        for name, mode in modes.items():
+            rates = [
+                steps_per_s(Args(**common, **mode, out=pathlib.Path(tmp) / f"{name}-{r}")) for r in range(bench.repeats)
+            ]
+            rows.append({"mode": name, "steps_per_s": round(statistics.median(rates), 1)})
+            print(f"  {name}: {rows[-1]['steps_per_s']} steps/s", flush=True)
+    return rows
+
+
+def render_ms(bench: ActorBench, env: TaskEnv) -> float:
+    """One frame rendered as the served model was trained (its checkpoint's render spec): the
+    median ms over --repeats runs of 50, after one to warm up."""
+    from vlc_client.reward_env import metaworld_camera
+    from vlc_client.sim.render import RenderSpec
+
+    env.set_scene(0)
+    env.env.reset()
+    camera = metaworld_camera(env.env, RenderSpec.from_dict(checkpoint.read_config(bench.checkpoint)["render"]))
+    camera()
+    times = []
+    for _ in range(bench.repeats):
+        started = time.perf_counter()
+        for _ in range(50):
+            camera()
+        times.append((time.perf_counter() - started) / 50 * 1000)
+    camera.close()
+    return round(statistics.median(times), 2)
+
+
+def sac_update_ms(env: TaskEnv) -> float:
+    """One SAC update (batch 256) at the default config, in ms, averaged over 50 after one."""
+    import numpy as np
+
+    from vlc_client.actor.sac import SAC, ReplayBuffer, SACConfig
+
+    space = env.env.action_space
+    agent = SAC(39, 4, space.low, space.high, SACConfig(), seed=0)
+    buffer = ReplayBuffer(39, 4, 1000)
+    for _ in range(1000):
+        buffer.add(np.zeros(39), space.sample(), 0.0, np.zeros(39), False)
+    agent.update(buffer.sample(256))
+    started = time.perf_counter()
+    for _ in range(50):
+        agent.update(buffer.sample(256))
+    return round((time.perf_counter() - started) / 50 * 1000, 2)
 
 
 def print_table(results: dict[str, Any]) -> None:
