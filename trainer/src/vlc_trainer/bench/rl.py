@@ -33,6 +33,7 @@ from typing import Any, Literal
 
 from vlc_client.actor.sac import SACConfig
 from vlc_client.bus import free_loopback_endpoint
+from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_client.sim.tasks import caption_of
 from vlc_service.checkpoint import default_checkpoint
@@ -168,6 +169,27 @@ def curves(run_dir: pathlib.Path) -> list[tuple[int, float]]:
     return [(x["step"], x["eval_success_rate"]) for x in lines if "eval_success_rate" in x]
 
 
+def start_servers(bench: RLBench, jobs: list[tuple[str, str, int]]) -> tuple[list[subprocess.Popen], dict[str, str]]:
+    """One vlc-server per critic the VLC jobs need, each on its own loopback endpoint (the
+    endpoints by namespace), every one up before an actor is started to wait for it."""
+    critics = sorted({bench.critic_of(t) for t, r, _ in jobs if r == "vlc"})
+    endpoints = {namespace: free_loopback_endpoint() for _, namespace in critics}
+    servers: list[subprocess.Popen] = []
+    try:
+        for path, namespace in critics:
+            servers.append(start_server(
+                ["--checkpoint", str(path), "--listen", endpoints[namespace], "--namespace", namespace,
+                 "--threads", "1", "--device", bench.device, "--no-follow-models", "--log-level", "warning"],
+                stdout=subprocess.DEVNULL,
+            ))  # fmt: skip
+        for server, (_, namespace) in zip(servers, critics, strict=True):
+            wait_for_server_at(endpoints[namespace], namespace, server, timeout=300)
+    except BaseException:  # one did not come up, or a stop came meanwhile: none is left behind
+        stop_processes(servers)
+        raise
+    return servers, endpoints
+
+
 def run(bench: RLBench) -> dict[str, Any]:
     bench.out.mkdir(parents=True, exist_ok=True)
     if bench.report_only:
@@ -180,19 +202,13 @@ def run(bench: RLBench) -> dict[str, Any]:
         jobs = [j for j in jobs if j not in done]
     for job in jobs:  # a run that did not finish starts over: its metrics file is appended to
         shutil.rmtree(bench.out / f"{job[0]}-{job[1]}-{job[2]}", ignore_errors=True)
-    servers, endpoints = [], {}  # one server per critic, each on its own loopback endpoint
-    for path, namespace in sorted({bench.critic_of(t) for t, r, _ in jobs if r == "vlc"}):
-        endpoints[namespace] = free_loopback_endpoint()
-        servers.append(subprocess.Popen(
-            [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", str(path),
-             "--listen", endpoints[namespace], "--namespace", namespace, "--threads", "1", "--device", bench.device,
-             "--no-follow-models", "--log-level", "warning"], stdout=subprocess.DEVNULL,
-        ))  # fmt: skip
+    servers: list[subprocess.Popen] = []
     running: list[tuple[tuple[str, str, int], subprocess.Popen, Any]] = []
     failed = []
     started = time.monotonic()
     interrupted = False
     try:
+        servers, endpoints = start_servers(bench, jobs)  # a stop meanwhile is reported like one later
         while jobs or running:
             while jobs and len(running) < bench.parallel:
                 job = jobs.pop(0)
