@@ -7,7 +7,14 @@ import time
 
 import pytest
 
-from vlc_client.server_process import ServerNotUp, query_status, server_executable, start_server, wait_for_server
+from vlc_client.server_process import (
+    ServerNotUp,
+    query_status,
+    server_executable,
+    start_server,
+    wait_for_server,
+    wait_for_server_at,
+)
 from vlc_client.signals import stop_processes
 
 
@@ -30,6 +37,14 @@ def test_a_dead_process_whose_stderr_is_not_piped_is_still_named(sessions):
     dying = subprocess.Popen([sys.executable, "-c", "raise SystemExit(4)"], stderr=subprocess.DEVNULL)
     with pytest.raises(ServerNotUp, match="exited with status 4 before it came up$"):
         wait_for_server(sessions[1], "test", dying, timeout=60)
+
+
+def test_waiting_at_an_endpoint_needs_no_session_of_the_callers(endpoint):
+    dying = subprocess.Popen([sys.executable, "-c", "raise SystemExit(5)"], stderr=subprocess.PIPE, text=True)
+    with pytest.raises(ServerNotUp, match="exited with status 5"):
+        wait_for_server_at(endpoint, "test", dying, timeout=60)
+    with pytest.raises(ServerNotUp, match="within 0.2 s"):
+        wait_for_server_at(endpoint, "test", timeout=0.2)
 
 
 def test_a_real_vlc_server_with_a_bad_flag_fails_the_wait_with_its_usage_error(sessions):
@@ -72,9 +87,10 @@ def test_a_real_vlc_server_comes_up_and_reports_its_status(tmp_path, endpoint):
          "--no-follow-models", "--log-level", "warning"],
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
+    wait_for_server_at(endpoint, "test", server, server_id="real", timeout=120)
     session = open_session(BusConfig(connect=(endpoint,)))
     try:
-        wait_for_server(session, "test", server, server_id="real", timeout=120)
+        wait_for_server(session, "test", server, timeout=10)  # up, so at once
         status = query_status(session, "test")
         assert status is not None and status.server_id == "real" and status.model_version
     finally:

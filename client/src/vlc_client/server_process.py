@@ -8,6 +8,7 @@ would, so it imports no service code (client <- service <- trainer) and no torch
 
     server = start_server(["--listen", endpoint, "--namespace", "lab"], stderr=subprocess.PIPE)
     wait_for_server(session, "lab", server)          # ServerNotUp, with its stderr, if it dies first
+    wait_for_server_at(endpoint, "lab", server)      # the same, for a caller that holds no session
     status = query_status(session, "lab")            # a Status, or None when nobody answers
 """
 
@@ -23,6 +24,7 @@ from typing import IO, Any
 import zenoh
 
 from vlc_client import keys
+from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Status
 
 SERVER_EXECUTABLE = "vlc-server"
@@ -94,6 +96,16 @@ def wait_for_server(
         if any(reply.ok is not None for reply in session.liveliness().get(key, timeout=min(0.5, remaining))):
             return
         time.sleep(poll_s)
+
+
+def wait_for_server_at(endpoint: str, namespace: str, server_proc: subprocess.Popen | None = None, **wait: Any) -> None:
+    """`wait_for_server` over a session of its own, connected to `endpoint` and closed after: for a
+    parent that holds no session (its actors open their own). `wait`: server_id, timeout, poll_s."""
+    session = open_session(BusConfig(connect=(endpoint,)))
+    try:
+        wait_for_server(session, namespace, server_proc, **wait)
+    finally:
+        session.close()
 
 
 def query_status(session: zenoh.Session, namespace: str, timeout: float = 5.0) -> Status | None:
