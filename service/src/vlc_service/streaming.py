@@ -101,7 +101,9 @@ class FeatureBuffer:
 
 
 @dataclasses.dataclass
-class Episode:
+class LiveEpisode:
+    """The scorer's state of one episode being streamed: its caption token and frame features."""
+
     actor_id: str
     episode_id: str
     caption: str
@@ -172,7 +174,7 @@ class StreamingScorer:
         self.model = model
         self.limits = limits
         self.clock = clock
-        self.episodes: dict[tuple[str, str], Episode] = {}
+        self.episodes: dict[tuple[str, str], LiveEpisode] = {}
         # Why recently gone episodes went, so a late step gets a useful message.
         self._gone: collections.OrderedDict[tuple[str, str], str] = collections.OrderedDict()
 
@@ -200,7 +202,7 @@ class StreamingScorer:
         while len(self._gone) > 4096:
             self._gone.popitem(last=False)
 
-    def _admit(self, item: StepInput) -> Episode | Rejected:
+    def _admit(self, item: StepInput) -> LiveEpisode | Rejected:
         """Check `item` against its episode's state; on success the episode expects the next step."""
         key = (item.actor_id, item.episode_id)
         if not item.caption:
@@ -228,7 +230,7 @@ class StreamingScorer:
             size = model.image_size
             if item.frame.shape != (size, size, 3):
                 return self._bad_size(item, size)
-            episode = Episode(
+            episode = LiveEpisode(
                 item.actor_id,
                 item.episode_id,
                 item.caption,
@@ -295,7 +297,7 @@ class StreamingScorer:
 
     def _round(self, items: list[StepInput]) -> list[Outcome]:
         outcomes: list[Outcome | None] = [None] * len(items)
-        by_model: dict[int, list[tuple[int, Episode]]] = collections.defaultdict(list)
+        by_model: dict[int, list[tuple[int, LiveEpisode]]] = collections.defaultdict(list)
         for i, item in enumerate(items):
             verdict = self._admit(item)
             if isinstance(verdict, Rejected):
@@ -309,7 +311,7 @@ class StreamingScorer:
                 self._forget((item.actor_id, item.episode_id), f"it ended at step {item.step}")
         return outcomes  # type: ignore[return-value]
 
-    def _score_group(self, items: list[StepInput], group: list[tuple[int, Episode]], outcomes: list) -> None:
+    def _score_group(self, items: list[StepInput], group: list[tuple[int, LiveEpisode]], outcomes: list) -> None:
         """Score one step each of several episodes that share a model: one encoder and one aggregator call."""
         model = group[0][1].model
         frames = torch.from_numpy(np.stack([items[i].frame for i, _ in group]))  # (N, H, W, 3)
@@ -337,7 +339,7 @@ class StreamingScorer:
             outcomes[i] = Scored(score, score - episode.score0, model.version)
 
     @staticmethod
-    def _roll_back(episode: Episode, step: int, why: str) -> Rejected:
+    def _roll_back(episode: LiveEpisode, step: int, why: str) -> Rejected:
         """Undo the admission of `step`: the episode expects it again, with another frame."""
         episode.next_step = step
         episode.feats.truncate(step)

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from vlc_client.actor.sac import SAC, SACConfig
-from vlc_trainer.bench.sac import ACT, OBS, PlainSAC, SACBench, plain_critic, random_batch, run
+from vlc_trainer.bench.sac import ACT, OBS, PlainSAC, SACBench, plain_q_network, random_batch, run
 
 
 def agent() -> SAC:
@@ -21,9 +21,9 @@ def test_the_fused_update_equals_the_plain_two_critic_update():
         fused.update(random_batch(32, seed=step))
         torch.manual_seed(100 + step)
         plain.update(random_batch(32, seed=step))
-    got = [plain_critic(fused.q, 0), plain_critic(fused.q, 1), plain_critic(fused.q_target, 0),
-           plain_critic(fused.q_target, 1)]  # fmt: skip
-    for mine, theirs in zip(got, plain.critics(), strict=True):
+    got = [plain_q_network(fused.q, 0), plain_q_network(fused.q, 1), plain_q_network(fused.q_target, 0),
+           plain_q_network(fused.q_target, 1)]  # fmt: skip
+    for mine, theirs in zip(got, plain.q_networks(), strict=True):
         for g, w in zip(mine.parameters(), theirs.parameters(), strict=True):
             torch.testing.assert_close(g, w, atol=1e-5, rtol=1e-4)
     for g, w in zip(fused.actor.parameters(), plain.agent.actor.parameters(), strict=True):

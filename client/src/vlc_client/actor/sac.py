@@ -1,14 +1,17 @@
 """Soft Actor-Critic for one Meta-World task, in the style of CleanRL's sac_continuous_action.
 
+SAC's own critics are called Q-networks here: "critic" in this project means the reward model.
+
 The paper trains its policies with SAC (§4, App. C.2): three hidden layers of 400 units for
-the actor and both critics, Adam; everything else here is CleanRL's default (twin Q with
+the actor and both Q-networks, Adam; everything else here is CleanRL's default (twin Q with
 target networks, tau 0.005, automatic entropy tuning, policy updated every 2nd step).
 Torch here is the policy's, never the reward model's: rewards come from the bus.
 
 Made cheaper for a CPU without changing the update (tests/trainer/bench/test_sac.py checks it
-against the plain two-network form, the baseline of `vlc-bench sac`, step by step): the two critics are one `TwinQ` whose
-layers hold both weight matrices, so one batched matmul runs both; Adam is the fused kernel;
-the actor's step does not compute gradients for the critics' weights it never applies.
+against the plain two-network form, the baseline of `vlc-bench sac`, step by step): the two
+Q-networks are one `TwinQ` whose layers hold both weight matrices, so one batched matmul runs
+both; Adam is the fused kernel; the actor's step does not compute gradients for the
+Q-networks' weights it never applies.
 Optional, and changing the numbers: `update_every` (one update every k env steps) and
 `bf16` (bfloat16 matmuls, which the AMX units of recent Xeons run several times faster).
 `vlc-bench sac` measures each.
@@ -32,7 +35,7 @@ class SACConfig:
     """SAC hyper-parameters (paper: 3 x 400 hidden units; CleanRL defaults otherwise)."""
 
     hidden: tuple[int, ...] = (400, 400, 400)
-    """Hidden layer widths of the actor and of each critic."""
+    """Hidden layer widths of the actor and of each Q-network."""
     gamma: float = 0.99
     """Discount."""
     tau: float = 0.005
@@ -42,9 +45,9 @@ class SACConfig:
     policy_lr: float = 3e-4
     """Actor learning rate (Adam)."""
     q_lr: float = 1e-3
-    """Critic learning rate (Adam)."""
+    """Q-network learning rate (Adam)."""
     policy_frequency: int = 2
-    """Update the actor (that many times) every this many critic updates."""
+    """Update the actor (that many times) every this many Q-network updates."""
     alpha: float = 0.2
     """Entropy coefficient when not tuned."""
     autotune: bool = True
@@ -72,7 +75,7 @@ def mlp(sizes: list[int]) -> nn.Sequential:
 
 class TwinQ(nn.Module):
     """Two Q networks Q_1, Q_2 (obs, act) -> value in one module: layer l holds both weight
-    matrices as (2, in, out), so `torch.baddbmm` runs both critics in one call. Each critic is
+    matrices as (2, in, out), so `torch.baddbmm` runs both Q-networks in one call. Each Q-network is
     initialised as an `nn.Linear` MLP would be (uniform in ±1/sqrt(fan_in))."""
 
     def __init__(self, obs_dim: int, act_dim: int, hidden: tuple[int, ...]) -> None:
@@ -86,7 +89,7 @@ class TwinQ(nn.Module):
             self.biases.append(nn.Parameter(torch.empty(2, 1, fan_out).uniform_(-bound, bound)))
 
     def forward(self, obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
-        x = torch.cat([obs, act], dim=1).expand(2, -1, -1)  # (2, B, obs + act): one copy per critic
+        x = torch.cat([obs, act], dim=1).expand(2, -1, -1)  # (2, B, obs + act): one copy per Q-network
         last = len(self.weights) - 1
         for i, (w, b) in enumerate(zip(self.weights, self.biases, strict=True)):
             x = torch.baddbmm(b, x, w)  # (2, B, out_i)
@@ -203,17 +206,17 @@ class SAC:
         c = self.config
         with torch.no_grad():
             next_action, next_log_pi, _ = self.actor.sample(batch["next_obs"])
-            next_q = self.q_target(batch["next_obs"], next_action).min(dim=0).values  # (B,): the smaller critic
+            next_q = self.q_target(batch["next_obs"], next_action).min(dim=0).values  # (B,): the smaller Q
             soft_next = next_q - self.alpha * next_log_pi.float().view(-1)  # (B,)
             target = batch["rew"] + (1 - batch["done"]) * c.gamma * soft_next  # (B,)
         q = self.q(batch["obs"], batch["act"])  # (2, B)
-        q_loss = (q - target).pow(2).mean(dim=1).sum()  # MSE of each critic, summed
+        q_loss = (q - target).pow(2).mean(dim=1).sum()  # MSE of each Q-network, summed
         self.q_optimizer.zero_grad()
         q_loss.backward()
         self.q_optimizer.step()
         stats = {"q_loss": q_loss.item(), "q": q[0].mean().item(), "alpha": self.alpha}
         if self.updates % c.policy_frequency == 0:
-            self.q.requires_grad_(False)  # the actor's loss needs dQ/daction, not the critics' weight gradients
+            self.q.requires_grad_(False)  # the actor's loss needs dQ/daction, not the Q-networks' weight gradients
             for _ in range(c.policy_frequency):  # delayed, but as many actor updates in total
                 action, log_pi, _ = self.actor.sample(batch["obs"])
                 q_pi = self.q(batch["obs"], action).min(dim=0).values  # (B,)

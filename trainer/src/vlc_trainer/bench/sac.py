@@ -3,7 +3,7 @@
 Every variant updates on the same random batch of Meta-World-sized transitions (39-d
 observations, 4-d actions); the variants take turns within each repeat (so a noisy neighbour
 hits them alike) and the median over repeats is reported, with the ratio to the plain update:
-CleanRL's form with two separate critic networks and unfused Adam, the baseline the fused
+CleanRL's form with two separate Q-networks and unfused Adam, the baseline the fused
 `vlc_client.actor.sac.SAC` must equal (tests/client/actor/test_sac.py checks it does).
 "ms per env step" divides by `update_every`: the cost of SAC's learning per environment step.
 """
@@ -52,26 +52,26 @@ class SACBench:
 
 
 class PlainSAC:
-    """CleanRL's sac_continuous_action update with two separate critic MLPs: the baseline.
+    """CleanRL's sac_continuous_action update with two separate Q MLPs: the baseline.
 
     It borrows the actor, the entropy tuning and their optimisers of a fused `SAC` built with
-    the same seed, so both start from the same weights; its critics copy the fused twin's.
+    the same seed, so both start from the same weights; its Q-networks copy the fused twin's.
     """
 
     def __init__(self, agent: SAC) -> None:
         self.agent = agent
-        self.q1, self.q2 = (plain_critic(agent.q, i) for i in (0, 1))
-        self.q1_target, self.q2_target = (plain_critic(agent.q_target, i) for i in (0, 1))
+        self.q1, self.q2 = (plain_q_network(agent.q, i) for i in (0, 1))
+        self.q1_target, self.q2_target = (plain_q_network(agent.q_target, i) for i in (0, 1))
         params = [*self.q1.parameters(), *self.q2.parameters()]
         self.q_optimizer = torch.optim.Adam(params, lr=agent.config.q_lr)
         self.actor_optimizer = torch.optim.Adam(agent.actor.parameters(), lr=agent.config.policy_lr)
 
-    def critics(self) -> tuple[nn.Sequential, ...]:
+    def q_networks(self) -> tuple[nn.Sequential, ...]:
         return self.q1, self.q2, self.q1_target, self.q2_target
 
     def update(self, batch: dict[str, torch.Tensor]) -> None:
         agent, c = self.agent, self.agent.config
-        q1, q2, q1_t, q2_t = self.critics()
+        q1, q2, q1_t, q2_t = self.q_networks()
 
         def sa(obs: torch.Tensor, act: torch.Tensor) -> torch.Tensor:
             return torch.cat([obs, act], 1)  # (B, obs + act)
@@ -108,8 +108,8 @@ class PlainSAC:
         agent.updates += 1
 
 
-def plain_critic(twin: nn.Module, i: int) -> nn.Sequential:
-    """Critic i of a `TwinQ` as an ordinary nn.Linear MLP with the same weights."""
+def plain_q_network(twin: nn.Module, i: int) -> nn.Sequential:
+    """Q-network i of a `TwinQ` as an ordinary nn.Linear MLP with the same weights."""
     sizes = [twin.weights[0].shape[1], *(w.shape[2] for w in twin.weights)]
     net = mlp(sizes)
     linears = [m for m in net if isinstance(m, nn.Linear)]
@@ -136,7 +136,7 @@ def run(bench: SACBench) -> list[dict[str, Any]]:
     batch = random_batch(bench.batch_size)
     # (name, threads, update_every, update function)
     variants: list[tuple[str, int, int, Callable[[dict[str, torch.Tensor]], Any]]] = [
-        ("plain (CleanRL's form, two critic MLPs)", bench.threads[0], 1, PlainSAC(new_agent(bench)).update)
+        ("plain (CleanRL's form, two Q MLPs)", bench.threads[0], 1, PlainSAC(new_agent(bench)).update)
     ]
     for threads in bench.threads:
         variants.append((f"fused, float32, {threads} thread(s)", threads, 1, new_agent(bench).update))

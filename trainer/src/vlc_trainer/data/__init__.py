@@ -1,13 +1,13 @@
 """The episode dataset: the on-disk format that datagen writes and the trainer reads."""
 
 from vlc_trainer.data.dataset import Dataset, DatasetWriter, read_info, read_manifest
-from vlc_trainer.data.episode import DatasetError, Episode, EpisodeRecord, read_episode, write_episode
+from vlc_trainer.data.episode import DatasetError, EpisodeArrays, EpisodeRecord, read_episode, write_episode
 
 __all__ = [
     "Dataset",
     "DatasetError",
     "DatasetWriter",
-    "Episode",
+    "EpisodeArrays",
     "EpisodeRecord",
     "read_episode",
     "read_info",

@@ -18,7 +18,7 @@ import pathlib
 from collections.abc import Iterable, Iterator
 from typing import Any
 
-from vlc_trainer.data.episode import DatasetError, Episode, EpisodeRecord, read_episode, sha256_of
+from vlc_trainer.data.episode import DatasetError, EpisodeArrays, EpisodeRecord, read_episode, sha256_of
 
 FORMAT = "vlc-episodes"
 FORMAT_VERSION = 1
@@ -120,7 +120,7 @@ class Dataset:
             and (policies is None or r.policy in policies)
         ]
 
-    def load(self, record: EpisodeRecord, verify: bool = False) -> Episode:
+    def load(self, record: EpisodeRecord, verify: bool = False) -> EpisodeArrays:
         """The episode's arrays; `verify` also checks the file's sha256 against the manifest."""
         path = self.root / record.file
         if verify and path.is_file() and record.sha256 and sha256_of(path) != record.sha256:

@@ -81,7 +81,9 @@ class EpisodeRecord:
 
 
 @dataclasses.dataclass
-class Episode:
+class EpisodeArrays:
+    """One stored episode read back: its record (the index row) and its arrays."""
+
     record: EpisodeRecord
     frames: np.ndarray  # (F, H, W, 3) uint8
     frame_steps: np.ndarray  # (F,) int32
@@ -119,7 +121,7 @@ def write_episode(path: pathlib.Path, record: EpisodeRecord, arrays: dict[str, n
     return hashlib.sha256(data).hexdigest()
 
 
-def read_episode(path: pathlib.Path, record: EpisodeRecord | None = None) -> Episode:
+def read_episode(path: pathlib.Path, record: EpisodeRecord | None = None) -> EpisodeArrays:
     """Load an episode file; with `record`, check that the file is the one it describes."""
     if not path.is_file():
         raise DatasetError(f"episode file {path} does not exist")
@@ -139,7 +141,7 @@ def read_episode(path: pathlib.Path, record: EpisodeRecord | None = None) -> Epi
             + ", ".join(f"{k} is {a!r} in the manifest but {b!r} in the file" for k, (a, b) in diff.items())
         )
     _check_arrays(own, arrays, where=str(path))
-    return Episode(
+    return EpisodeArrays(
         record=record or own,
         frames=arrays["frames"],
         frame_steps=arrays["frame_steps"],
