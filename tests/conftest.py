@@ -17,7 +17,7 @@ import numpy as np
 import pytest
 import zenoh
 
-from vlc_client import codec, keys, server_process
+from vlc_client import keys, reward_client, server_process
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.proto import Error, Observation, Reward
 
@@ -106,15 +106,7 @@ class Actor:
             self.inbox.put(_parse(Reward if kind == "reward" else Error, sample))
 
     def observation(self, episode, step, frame, caption=CAPTION, last=False) -> Observation:
-        return Observation(
-            actor_id=self.actor_id,
-            episode_id=episode,
-            step=step,
-            caption=caption,
-            image=codec.encode_rgb8(frame),
-            stamp_ns=time.time_ns(),
-            last=last,
-        )
+        return reward_client.observation(self.actor_id, episode, step, frame, caption, last)
 
     def send(self, episode, step, frame, caption=CAPTION, last=False):
         self.send_raw(self.observation(episode, step, frame, caption, last).SerializeToString())

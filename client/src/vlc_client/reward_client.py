@@ -142,17 +142,7 @@ class RewardClient:
             raise RuntimeError("the RewardClient is closed")
         if not self.servers():
             raise NoServerError(f"no vlc-server on namespace {self.namespace!r} (its liveliness token is gone)")
-        obs = Observation(
-            actor_id=self.actor_id,
-            episode_id=episode_id,
-            step=step,
-            caption=caption,
-            image=codec.encode_rgb8(frame),
-            stamp_ns=time.time_ns(),
-            last=last,
-        )
-        if success is not None:
-            obs.success = success
+        obs = observation(self.actor_id, episode_id, step, frame, caption, last, success)
         future: concurrent.futures.Future = concurrent.futures.Future()
         with self._lock:
             if len(self._pending) >= self.max_pending:
@@ -265,3 +255,27 @@ class RewardClient:
 
     def __exit__(self, *_exc) -> None:
         self.close()
+
+
+def observation(
+    actor_id: str,
+    episode_id: str,
+    step: int,
+    frame: np.ndarray,
+    caption: str,
+    last: bool = False,
+    success: bool | None = None,
+) -> Observation:
+    """The Observation of one step, stamped now; `success` is left unset when unknown."""
+    obs = Observation(
+        actor_id=actor_id,
+        episode_id=episode_id,
+        step=step,
+        caption=caption,
+        image=codec.encode_rgb8(frame),
+        stamp_ns=time.time_ns(),
+        last=last,
+    )
+    if success is not None:
+        obs.success = success
+    return obs

@@ -52,6 +52,15 @@ def wait_for_rejection(caplog, timeout=10.0):
     return rejection
 
 
+def assert_still_serving(actor, kit, old):
+    """A new episode is rewarded, by the model served before the refused one."""
+    for t, frame in enumerate(kit.frames(3)):
+        actor.send("e", t, frame)
+    answers = actor.answers(3)
+    assert all(isinstance(m, Reward) for m in answers)
+    assert {m.model_version for m in answers} == {checkpoint.read_config(old)["version"]}
+
+
 @pytest.fixture
 def two_checkpoints(tmp_path):
     return saved(tmp_path, 0, "old"), saved(tmp_path, 1, "new")
@@ -129,11 +138,7 @@ def test_a_bad_publication_is_rejected_with_a_reason_and_serving_goes_on(
     publisher.announce_raw(announce, data)
     rejection = wait_for_rejection(caplog)
     assert reason in rejection
-    for t, frame in enumerate(kit.frames(3)):
-        actor.send("e", t, frame)
-    answers = actor.answers(3)
-    assert all(isinstance(m, Reward) for m in answers)
-    assert {m.model_version for m in answers} == {checkpoint.read_config(old)["version"]}
+    assert_still_serving(actor, kit, old)
     publisher.close()
 
 
@@ -156,11 +161,7 @@ def test_a_checkpoint_trained_on_another_tower_is_refused_and_serving_goes_on(se
     rejection = wait_for_rejection(caplog)
     assert "trained on the tower efficientnet-lite0 sha256 000000000000" in rejection
     actor = kit.Actor(sessions[1])
-    for t, frame in enumerate(kit.frames(3)):
-        actor.send("e", t, frame)
-    answers = actor.answers(3)
-    assert all(isinstance(m, Reward) for m in answers)
-    assert {m.model_version for m in answers} == {checkpoint.read_config(old)["version"]}
+    assert_still_serving(actor, kit, old)
     publisher.close()
 
 
