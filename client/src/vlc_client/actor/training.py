@@ -1,0 +1,210 @@
+"""vlc-actor's training loop: SAC stepping one Meta-World task, its reward from the critic over
+the bus (--reward vlc) or from the environment, and what it does when the critic goes away.
+
+The cli (vlc_client.actor.cli) parses the flags, builds these parts and saves what they
+learnt; this module is the loop itself, kept apart so each step has a name of its own.
+"""
+
+from __future__ import annotations
+
+import collections
+import concurrent.futures
+import dataclasses
+import json
+import time
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+import zenoh
+
+from vlc_client.actor.sac import SAC, ReplayBuffer
+from vlc_client.bus import DEFAULT_ENDPOINT, open_session
+from vlc_client.reward_client import NoServerError, RewardClient, RewardTimeout
+
+if TYPE_CHECKING:  # the cli builds these and imports this module
+    from vlc_client.actor.cli import Args, MetricsLog, TaskEnv
+
+# What losing the critic looks like from here: nobody alive, or nobody answering in time.
+LOST = (NoServerError, RewardTimeout, concurrent.futures.TimeoutError)
+
+
+def evaluate(agent: SAC, env: TaskEnv, episodes: int) -> float:
+    """Success rate of the deterministic policy on scenes 0..episodes-1 (success at any step)."""
+    wins = 0
+    for number in range(episodes):
+        env.set_scene(number)
+        obs, _ = env.env.reset()
+        done, success = False, False
+        while not done:
+            obs, _, terminated, truncated, info = env.env.step(agent.act(obs, deterministic=True))
+            success |= bool(info.get("success", False))
+            done = terminated or truncated
+        wins += success
+    return wins / max(1, episodes)
+
+
+def make_learner(args: Args, train: TaskEnv) -> tuple[SAC, ReplayBuffer]:
+    """The SAC agent and its replay buffer, sized to the task's spaces."""
+    space = train.env.action_space
+    space.seed(args.seed)
+    obs_dim, act_dim = train.env.observation_space.shape[0], space.shape[0]
+    agent = SAC(obs_dim, act_dim, space.low, space.high, args.sac, args.seed, device=args.device)
+    return agent, ReplayBuffer(obs_dim, act_dim, min(args.buffer_size, args.total_steps), args.seed)
+
+
+@dataclasses.dataclass
+class CriticLink:
+    """What --reward vlc holds open: the bus session, the reward client, the camera rendering
+    as the serving model was trained (its render spec from the server's status), and the task's
+    env wrapped to take its rewards from the critic."""
+
+    session: zenoh.Session
+    client: RewardClient
+    camera: Any
+    env: Any  # a VLCRewardEnv
+
+    @classmethod
+    def open(cls, args: Args, train: TaskEnv, actor_id: str) -> CriticLink:
+        from vlc_client.reward_env import VLCRewardEnv, metaworld_camera
+        from vlc_client.sim import caption_of
+        from vlc_client.sim.render import RenderSpec
+
+        session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
+        client = RewardClient(
+            session, actor_id, args.namespace, timeout=args.reward_timeout_s, wait_for_server=args.server_wait_s
+        )
+        render = json.loads(client.status().render_json or "{}")
+        camera = metaworld_camera(train.env, RenderSpec.from_dict(render) if render else RenderSpec())
+        env = VLCRewardEnv(
+            train.env, client, caption_of(args.task), render=camera,
+            w_vlc=args.w_vlc, w_sparse=args.w_sparse, normalize=args.normalize, gamma=args.sac.gamma,
+        )  # fmt: skip
+        return cls(session, client, camera, env)
+
+    def close(self) -> None:
+        self.client.close()
+        self.camera.close()
+        self.session.close()
+
+
+class TrainingLoop:
+    """The run's steps and the state they share: the rewards still in flight (--pipeline), and
+    whether the critic is lost and the run goes on with sparse reward meanwhile."""
+
+    def __init__(self, args: Args, train: TaskEnv, agent: SAC, buffer: ReplayBuffer, critic: CriticLink | None):
+        self.args, self.train, self.agent, self.buffer, self.critic = args, train, agent, buffer, critic
+        self.env = critic.env if critic is not None else train.env
+        self.rng = np.random.default_rng(args.seed)
+        self.in_flight: collections.deque = collections.deque()  # (slot, PendingReward), oldest first
+        self.degraded = False  # --on-server-loss sparse, while no server is up
+        self.critic_steps = 0
+        self.summary = {"task": args.task, "reward": args.reward, "steps": 0, "episodes": 0, "evals": []}
+        self.summary["critic_losses"], self.summary["sparse_fallback_steps"] = 0, 0
+        self.started = time.perf_counter()
+
+    def run(self, evaluation: TaskEnv, metrics: MetricsLog) -> None:
+        """--total-steps steps: act, learn, log each episode, evaluate every --eval-every and at the end."""
+        args, summary = self.args, self.summary
+        space = self.train.env.action_space
+        obs = self.new_episode()
+        episode_return, episode_success = 0.0, False
+        for step in range(1, args.total_steps + 1):
+            action = space.sample() if step <= args.learning_starts else self.agent.act(obs)
+            try:
+                next_obs, reward, terminated, truncated, info = self.step(obs, action)
+            except LOST as err:
+                self.lose(err)
+                obs, episode_return, episode_success = self.new_episode(), 0.0, False
+                continue
+            summary["steps"] = step  # counted now: a stop during the update or eval below still saves it
+            obs = next_obs
+            episode_return += reward
+            episode_success |= bool(info.get("success", False))
+            if step > args.learning_starts and self.agent.due(step):
+                self.agent.update(self.buffer.sample(args.sac.batch_size))
+            if terminated or truncated:
+                summary["episodes"] += 1
+                record = {"step": step, "return": round(episode_return, 3), "success": episode_success}
+                metrics.write(record)
+                obs, episode_return, episode_success = self.new_episode(), 0.0, False
+            if (args.eval_every and step % args.eval_every == 0) or step == args.total_steps:
+                self.log_evaluation(step, evaluation, metrics)
+
+    def step(self, obs: np.ndarray, action: np.ndarray) -> tuple:
+        """One env step and its transition in the buffer: (next_obs, reward, terminated, truncated,
+        info), the reward being what arrived now (pipelined: earlier steps' rewards, in step order)."""
+        args = self.args
+        if args.reward == "vlc" and not self.degraded and args.pipeline:
+            next_obs, pending, terminated, truncated, info = self.env.step_pipelined(action)
+            self.critic_steps += 1
+            self.in_flight.append((self.buffer.add(obs, action, 0.0, next_obs, terminated, ready=False), pending))
+            reward = self.settle(args.pipeline)
+        elif args.reward == "vlc" and not self.degraded:
+            next_obs, reward, terminated, truncated, info = self.env.step(action)  # the wrapper's sum
+            self.critic_steps += 1
+            self.buffer.add(obs, action, reward, next_obs, terminated)
+        else:
+            next_obs, env_reward, terminated, truncated, info = self.train.env.step(action)
+            success = bool(info.get("success", False))
+            reward = float(env_reward) if args.reward == "dense" else args.w_sparse * float(success)
+            self.summary["sparse_fallback_steps"] += self.degraded
+            self.buffer.add(obs, action, reward, next_obs, terminated)
+        if terminated or truncated:
+            reward += self.settle(0)  # the episode's rewards are all in before the next starts
+        return next_obs, reward, terminated, truncated, info
+
+    def settle(self, keep: int) -> float:
+        """Fill in arrived rewards, in step order, waiting for the oldest while more than `keep`
+        are out; returns their sum."""
+        total = 0.0
+        while self.in_flight and (len(self.in_flight) > keep or self.in_flight[0][1].done()):
+            slot, pending = self.in_flight.popleft()
+            reward = self.env.resolve(pending)[0]
+            self.buffer.fill(slot, reward)
+            total += reward
+        return total
+
+    def lose(self, err: Exception) -> None:
+        """The critic is gone: drop the rewardless transitions (never trained on), then as asked."""
+        self.in_flight.clear()
+        self.summary["critic_losses"] += 1
+        if self.args.on_server_loss == "exit":
+            raise err
+        if self.args.on_server_loss == "sparse":
+            if not self.degraded:
+                print(f"vlc-actor: lost the critic ({err}); continuing on sparse reward", flush=True)
+            self.degraded = True
+            return
+        print(f"vlc-actor: lost the critic ({err}); waiting for a server", flush=True)
+        delay, waited = 1.0, 0.0
+        while not self.critic.client.servers():
+            time.sleep(delay)
+            waited += delay
+            delay = min(2 * delay, 30.0)  # back-off
+        print(f"vlc-actor: a server is back after {waited:.0f} s; starting a new episode", flush=True)
+
+    def new_episode(self) -> np.ndarray:
+        """The first observation of an episode on a scene drawn at random; through the critic in
+        vlc mode (its step 0), unless it is lost and still gone."""
+        while True:
+            self.train.set_scene(int(self.rng.integers(50)))
+            if self.args.reward != "vlc" or (self.degraded and not self.critic.client.servers()):
+                return self.train.env.reset()[0]
+            try:
+                obs = self.env.reset()[0]
+            except LOST as err:
+                self.lose(err)
+                continue
+            if self.degraded:
+                print("vlc-actor: the critic is back; VLC rewards again from this episode", flush=True)
+                self.degraded = False
+            return obs
+
+    def log_evaluation(self, step: int, evaluation: TaskEnv, metrics: MetricsLog) -> None:
+        """The deterministic policy's success rate now: to the summary, the metrics and the terminal."""
+        rate = evaluate(self.agent, evaluation, self.args.eval_episodes)
+        self.summary["evals"].append({"step": step, "success_rate": rate})
+        metrics.write({"step": step, "eval_success_rate": rate})
+        print(
+            f"vlc-actor: step {step}: eval success {rate:.0%} ({time.perf_counter() - self.started:.0f} s)", flush=True
+        )
