@@ -18,3 +18,13 @@ def test_card_quotes_the_measured_files(tmp_path):
     text = card(tmp_path / "m", tmp_path / "run", "make model", "Falls short of the hard target.")
     assert version in text and "step 40 of 50" in text and "| selection | 87% |" in text
     assert "30.0 clips/s" in text and "Falls short" in text and "camera `corner`, 32x32" in text
+
+
+def test_main_writes_the_card_beside_the_checkpoint(tmp_path):
+    from vlc_trainer.model_card import Args, main
+
+    checkpoint.save(tmp_path / "m", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
+    (tmp_path / "run").mkdir()
+    (tmp_path / "run" / "train.json").write_text(json.dumps({"steps": 5, "wall_s": 1.0, "clips_per_s": 3.0}))
+    main(Args(tmp_path / "m", run=tmp_path / "run", recipe="make model"))
+    assert "make model" in (tmp_path / "m" / "README.md").read_text()

@@ -9,13 +9,16 @@ MODEL_DIR/README.md. Every figure in it comes from those files.
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import pathlib
+from typing import Annotated
 
+import tyro
 from safetensors.torch import load_file
 
 from vlc_service import checkpoint
+from vlc_trainer import entrypoint
 
 
 def text_encoder_phrase(model: dict) -> str:
@@ -73,17 +76,27 @@ def card(model_dir: pathlib.Path, run_dir: pathlib.Path, recipe: str, notes: str
     return "\n".join(lines)
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("model_dir", type=pathlib.Path)
-    parser.add_argument("--run", type=pathlib.Path, required=True)
-    parser.add_argument("--recipe", required=True)
-    parser.add_argument("--notes", type=pathlib.Path, default=None, help="a markdown file of honest remarks")
-    args = parser.parse_args()
+@dataclasses.dataclass(frozen=True)
+class Args:
+    model_dir: Annotated[pathlib.Path, tyro.conf.Positional]
+    """The shipped checkpoint directory (its config.json and eval*.md are read, README.md written)."""
+    run: pathlib.Path
+    """The vlc-train run directory it was selected from (history.jsonl, train.json)."""
+    recipe: str
+    """The command that makes it, quoted in the card (e.g. "make model")."""
+    notes: pathlib.Path | None = None
+    """A markdown file of honest remarks, quoted in the card."""
+
+
+def main(args: Args) -> None:
     notes = args.notes.read_text() if args.notes and args.notes.exists() else ""
     (args.model_dir / "README.md").write_text(card(args.model_dir, args.run, args.recipe, notes))
     print(f"model card: {args.model_dir / 'README.md'}")
 
 
+def cli() -> None:
+    entrypoint.run("model_card", Args, main, __doc__)
+
+
 if __name__ == "__main__":
-    main()
+    cli()

@@ -23,13 +23,13 @@ import time
 from typing import Any
 
 import tqdm
-import tyro
 
 import vlc_trainer
 from vlc_client.sim import resolve_tasks
 from vlc_client.sim.env import Scene
 from vlc_client.sim.render import RenderSpec
-from vlc_trainer.data import DatasetError, DatasetWriter
+from vlc_trainer import entrypoint
+from vlc_trainer.data import DatasetWriter
 from vlc_trainer.datagen import worker
 from vlc_trainer.datagen.policies import KINDS, PolicySpec
 from vlc_trainer.datagen.worker import Job, JobResult, Settings
@@ -210,15 +210,10 @@ def _print_summary(s: dict[str, Any]) -> None:
 
 
 def cli() -> None:
-    try:
-        args = tyro.cli(Args, description=__doc__)
-        main(args)
-    except (ValueError, DatasetError, RuntimeError) as err:
-        print(f"vlc-datagen: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except KeyboardInterrupt:
-        print("vlc-datagen: interrupted; finished episodes are kept, rerun to resume", file=sys.stderr)
-        raise SystemExit(130) from None
+    entrypoint.run(
+        "vlc-datagen", Args, main, __doc__, expected=(*entrypoint.EXPECTED, RuntimeError),
+        interrupted="interrupted; finished episodes are kept, rerun to resume",
+    )  # fmt: skip
 
 
 if __name__ == "__main__":
