@@ -17,6 +17,7 @@ import sys
 import time
 
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
+from vlc_client.proto import Status
 from vlc_client.server_process import ServerNotUp, query_status, start_server, wait_for_server
 from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c, stop_processes
 
@@ -31,6 +32,35 @@ def wait_until_up(session, namespace: str, server: subprocess.Popen) -> None:
         if server.poll() is not None:
             raise SystemExit("demo: vlc-server exited before it came up; see its output above") from None
         raise SystemExit("demo: vlc-server did not come up") from None
+
+
+def actor_command(args: argparse.Namespace, i: int, task: str, endpoint: str, namespace: str) -> list:
+    """vlc-actor on `task`, VLC + sparse reward from the demo's server, small enough for minutes."""
+    return [BIN / "vlc-actor", "--task", task, "--reward", "vlc", "--connect", endpoint, "--namespace", namespace,
+            "--actor-id", f"demo-{i}-{task}", "--total-steps", str(args.steps), "--learning-starts",
+            str(args.steps // 3), "--max-episode-steps", "150", "--eval-every", str(args.steps // 2),
+            "--eval-episodes", "3", "--pipeline", "4", "--sac.batch-size", "128",
+            "--out", str(args.out / f"demo-{task}"), "--rerun", f"save:{args.out / f'demo-{task}.rrd'}"]  # fmt: skip
+
+
+def report(args: argparse.Namespace, tasks: list[str], codes: list[int], final: Status | None, wall_s: float) -> None:
+    """What the server and each actor did, and how to look at the recordings."""
+    rrd = args.out / "demo.rrd"
+    print(f"\ndemo: done in {wall_s:.0f} s")
+    if final is not None:
+        print(f"  vlc-server {final.model_version}: {final.observations} observations, {final.rewards} rewards, "
+              f"{final.errors} errors; latency p50 {final.latency_p50_ms:.1f} ms, p99 {final.latency_p99_ms:.1f} ms, "
+              f"mean batch {final.mean_batch_size:.2f}")  # fmt: skip
+    for task, code in zip(tasks, codes, strict=True):
+        lines = [json.loads(x) for x in (args.out / f"demo-{task}" / "metrics.jsonl").read_text().splitlines()]
+        episodes = [x for x in lines if "return" in x]
+        evals = [x for x in lines if "eval_success_rate" in x]
+        last = f"{evals[-1]['eval_success_rate']:.0%}" if evals else "n/a"
+        print(f"  {task}: exit {code}, {len(episodes)} episodes, {sum(e['success'] for e in episodes)} successful; "
+              f"eval success rate at the end {last} (a few minutes of SAC: expect little)")  # fmt: skip
+    actor_rrds = " ".join(str(args.out / f"demo-{task}.rrd") for task in tasks)
+    print(f"\nLook at the reward curves (server) and the actors' returns and success rates, one recording:\n"
+          f"  {BIN / 'rerun'} {rrd} {actor_rrds}\n(or run vlc-server --rerun serve and open its URL)")  # fmt: skip
 
 
 def main() -> None:
@@ -59,42 +89,7 @@ def main() -> None:
         wait_until_up(session, namespace, server)
         for i, task in enumerate(tasks):
             print(f"demo: starting vlc-actor on {task} ({args.steps} steps, VLC + sparse reward)", flush=True)
-            children.append(
-                subprocess.Popen(
-                    [
-                        BIN / "vlc-actor",
-                        "--task",
-                        task,
-                        "--reward",
-                        "vlc",
-                        "--connect",
-                        endpoint,
-                        "--namespace",
-                        namespace,
-                        "--actor-id",
-                        f"demo-{i}-{task}",
-                        "--total-steps",
-                        str(args.steps),
-                        "--learning-starts",
-                        str(args.steps // 3),
-                        "--max-episode-steps",
-                        "150",
-                        "--eval-every",
-                        str(args.steps // 2),
-                        "--eval-episodes",
-                        "3",
-                        "--pipeline",
-                        "4",
-                        "--sac.batch-size",
-                        "128",
-                        "--out",
-                        str(args.out / f"demo-{task}"),
-                        "--rerun",
-                        f"save:{args.out / f'demo-{task}.rrd'}",
-                    ],
-                    env=env,
-                )  # fmt: skip
-            )
+            children.append(subprocess.Popen(actor_command(args, i, task, endpoint, namespace), env=env))
         codes = [actor.wait() for actor in children[1:]]
         final = query_status(session, namespace)
     except KeyboardInterrupt:
@@ -106,21 +101,7 @@ def main() -> None:
         stop_processes(reversed(children), timeout=20)  # the actors first
     if codes is None:
         raise SystemExit(130)
-    print(f"\ndemo: done in {time.monotonic() - started:.0f} s")
-    if final is not None:
-        print(f"  vlc-server {final.model_version}: {final.observations} observations, {final.rewards} rewards, "
-              f"{final.errors} errors; latency p50 {final.latency_p50_ms:.1f} ms, p99 {final.latency_p99_ms:.1f} ms, "
-              f"mean batch {final.mean_batch_size:.2f}")  # fmt: skip
-    for task, code in zip(tasks, codes, strict=True):
-        lines = [json.loads(x) for x in (args.out / f"demo-{task}" / "metrics.jsonl").read_text().splitlines()]
-        episodes = [x for x in lines if "return" in x]
-        evals = [x for x in lines if "eval_success_rate" in x]
-        last = f"{evals[-1]['eval_success_rate']:.0%}" if evals else "n/a"
-        print(f"  {task}: exit {code}, {len(episodes)} episodes, {sum(e['success'] for e in episodes)} successful; "
-              f"eval success rate at the end {last} (a few minutes of SAC: expect little)")  # fmt: skip
-    actor_rrds = " ".join(str(args.out / f"demo-{task}.rrd") for task in tasks)
-    print(f"\nLook at the reward curves (server) and the actors' returns and success rates, one recording:\n"
-          f"  {BIN / 'rerun'} {rrd} {actor_rrds}\n(or run vlc-server --rerun serve and open its URL)")  # fmt: skip
+    report(args, tasks, codes, final, time.monotonic() - started)
     if any(codes):
         raise SystemExit(1)
 
