@@ -10,12 +10,12 @@ import time
 import pytest
 import torch
 
+from vlc_client import server_process
 from vlc_client.actor.cli import Args, main
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
 
 ACTOR = [sys.executable, "-m", "vlc_client.actor.cli"]
-SERVER = [sys.executable, "-m", "vlc_service.server.cli"]
 TINY_RUN = ["--task", "reach-v3", "--total-steps", "200", "--learning-starts", "100", "--max-episode-steps", "50",
             "--eval-every", "0", "--eval-episodes", "1", "--sac.batch-size", "32", "--sac.hidden", "32", "32"]  # fmt: skip
 
@@ -48,9 +48,9 @@ def start_server(tmp_path, endpoint, server_id="srv"):
         torch.manual_seed(0)
         render = {"camera": "corner", "width": 32, "height": 32}
         checkpoint.save(path, Critic(ModelConfig.tiny()), extra={"render": render})
-    return subprocess.Popen(
-        SERVER + ["--checkpoint", str(path), "--listen", endpoint, "--namespace", "test", "--server-id", server_id],
-        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    return server_process.start_server(
+        ["--checkpoint", str(path), "--listen", endpoint, "--namespace", "test", "--server-id", server_id],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, env={**os.environ, "PYTHONUNBUFFERED": "1"},
     )  # fmt: skip
 
 
