@@ -29,7 +29,8 @@ demo-data: install
 	$(PY) -m vlc_trainer.data.preview runs/demo-data
 	@echo "demo data: runs/demo-data (format: docs/data.md); look at the frames in runs/demo-data/preview.png"
 
-test: install install-browser
+# The quick tier: every test not marked `slow` (real actor runs, benches, the demo, DDP, the browser).
+test: install
 	$(PY) -m pytest -m "not slow" tests
 
 # Debian's chromium and playwright-core (tests/browser), for the browser check of the Rerun view.

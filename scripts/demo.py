@@ -7,7 +7,7 @@ prints what happened and how to look at it. Ctrl-C or SIGTERM stops everything (
 
 from __future__ import annotations
 
-import argparse
+import dataclasses
 import json
 import os
 import pathlib
@@ -16,12 +16,23 @@ import subprocess
 import sys
 import time
 
+from vlc_client import entrypoint
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.proto import Status
 from vlc_client.server_process import ServerNotUp, query_status, start_server, wait_for_server
-from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c, stop_processes
+from vlc_client.signals import stop_processes
 
 BIN = pathlib.Path(sys.executable).parent
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    tasks: str = "reach-v3,button-press-topdown-v3"
+    """Comma-separated Meta-World tasks, one actor each."""
+    steps: int = 1500
+    """Environment steps per actor."""
+    out: pathlib.Path = pathlib.Path("runs")
+    """Where demo.rrd and the actors' runs go."""
 
 
 def wait_until_up(session, namespace: str, server: subprocess.Popen) -> None:
@@ -34,7 +45,7 @@ def wait_until_up(session, namespace: str, server: subprocess.Popen) -> None:
         raise SystemExit("demo: vlc-server did not come up") from None
 
 
-def actor_command(args: argparse.Namespace, i: int, task: str, endpoint: str, namespace: str) -> list:
+def actor_command(args: Args, i: int, task: str, endpoint: str, namespace: str) -> list:
     """vlc-actor on `task`, VLC + sparse reward from the demo's server, small enough for minutes."""
     return [BIN / "vlc-actor", "--task", task, "--reward", "vlc", "--connect", endpoint, "--namespace", namespace,
             "--actor-id", f"demo-{i}-{task}", "--total-steps", str(args.steps), "--learning-starts",
@@ -43,7 +54,7 @@ def actor_command(args: argparse.Namespace, i: int, task: str, endpoint: str, na
             "--out", str(args.out / f"demo-{task}"), "--rerun", f"save:{args.out / f'demo-{task}.rrd'}"]  # fmt: skip
 
 
-def report(args: argparse.Namespace, tasks: list[str], codes: list[int], final: Status | None, wall_s: float) -> None:
+def report(args: Args, tasks: list[str], codes: list[int], final: Status | None, wall_s: float) -> None:
     """What the server and each actor did, and how to look at the recordings."""
     rrd = args.out / "demo.rrd"
     print(f"\ndemo: done in {wall_s:.0f} s")
@@ -63,13 +74,7 @@ def report(args: argparse.Namespace, tasks: list[str], codes: list[int], final: 
           f"  {BIN / 'rerun'} {rrd} {actor_rrds}\n(or run vlc-server --rerun serve and open its URL)")  # fmt: skip
 
 
-def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--tasks", default="reach-v3,button-press-topdown-v3", help="comma-separated, one actor each")
-    parser.add_argument("--steps", type=int, default=1500, help="environment steps per actor")
-    parser.add_argument("--out", type=pathlib.Path, default=pathlib.Path("runs"), help="where runs/demo.rrd goes")
-    args = parser.parse_args()
-    stop_once_on_sigterm_or_ctrl_c()  # a second Ctrl-C, or a stop from outside, cannot cut the clean-up short
+def main(args: Args) -> None:
     tasks = args.tasks.split(",")
     args.out.mkdir(parents=True, exist_ok=True)
     rrd = args.out / "demo.rrd"
@@ -107,4 +112,5 @@ def main() -> None:
 
 
 if __name__ == "__main__":
-    main()
+    # stop_on_sigterm: a second Ctrl-C, or a stop from outside, cannot cut the clean-up short
+    entrypoint.run("demo", Args, main, __doc__, stop_on_sigterm=True)

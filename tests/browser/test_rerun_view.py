@@ -18,15 +18,18 @@ import numpy as np
 import pytest
 
 from vlc_client.bus import free_loopback_endpoint
-from vlc_service.rerun_log import FAILED, LATEST, SUCCEEDED
+from vlc_service.live_view import FAILED, LATEST, SUCCEEDED
 
 HERE = pathlib.Path(__file__).parent
 CHROMIUM = os.environ.get("CHROMIUM", "/usr/bin/chromium")
 
-pytestmark = pytest.mark.skipif(
-    not (pathlib.Path(CHROMIUM).exists() and (HERE / "node_modules" / "playwright-core").is_dir()),
-    reason="needs Debian's chromium and tests/browser/node_modules: run `make install-browser`",
-)
+pytestmark = [
+    pytest.mark.slow,  # a real vlc-server, actor and chromium: `make test-all` and `make screenshot`
+    pytest.mark.skipif(
+        not (pathlib.Path(CHROMIUM).exists() and (HERE / "node_modules" / "playwright-core").is_dir()),
+        reason="needs Debian's chromium and tests/browser/node_modules: run `make install-browser`",
+    ),
+]
 
 
 def free_port():

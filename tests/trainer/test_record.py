@@ -11,6 +11,7 @@ import pytest
 
 from vlc_client import codec
 from vlc_client.proto import Observation
+from vlc_client.render_spec import RenderSpec
 from vlc_service.model import ModelConfig
 from vlc_trainer import record, train
 from vlc_trainer.data import Dataset
@@ -139,6 +140,11 @@ def test_the_render_spec_comes_from_the_servers_status_unless_given(sessions, se
     model = kit.tiny_model()
     model.config["render"] = RENDER
     serve(model)
-    assert record.render_of(sessions[1], args) == RENDER
+    assert record.render_of(sessions[1], args) == RenderSpec.from_dict(RENDER).to_dict()  # typed, whole
     given = {"camera": "corner", "width": 24, "height": 24}
-    assert record.render_of(sessions[1], dataclasses.replace(args, render=json.dumps(given))) == given
+    assert (
+        record.render_of(sessions[1], dataclasses.replace(args, render=json.dumps(given)))
+        == RenderSpec(width=24, height=24).to_dict()
+    )
+    with pytest.raises(ValueError, match="unknown camera"):
+        record.render_of(sessions[1], dataclasses.replace(args, render='{"camera": "up", "width": 8, "height": 8}'))

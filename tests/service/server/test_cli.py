@@ -15,7 +15,7 @@ from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Reward
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
-from vlc_service.rerun_log import RerunLimits
+from vlc_service.live_view import RerunLimits
 from vlc_service.server.cli import Args, main
 
 SERVER = [sys.executable, "-m", "vlc_service.server.cli"]
@@ -166,6 +166,6 @@ def test_main_with_tiny_settings_logs_the_live_view_to_a_rerun_file(tmp_path, en
 
 
 def test_the_view_decimates_but_keeps_every_episode_s_first_and_last_step():
-    from vlc_service.rerun_log import every_nth
+    from vlc_service.live_view import every_nth
 
     assert [t for t in range(10) if every_nth(t, last=t == 7, every=3)] == [0, 3, 6, 7, 9]

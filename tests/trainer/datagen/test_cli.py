@@ -128,6 +128,17 @@ def datagen(*argv, **kwargs):
     return done
 
 
+def datagen_here(monkeypatch, capsys, *argv):
+    """vlc-datagen's own entry point in this process: (exit code, stderr words); the subprocess
+    path itself is covered by test_cli_help_and_a_real_run."""
+    from vlc_trainer.datagen.cli import cli
+
+    monkeypatch.setattr(sys, "argv", ["vlc-datagen", *argv])
+    with pytest.raises(SystemExit) as stopped:
+        cli()
+    return stopped.value.code, " ".join(capsys.readouterr().err.replace("│", " ").split())
+
+
 def test_cli_help_and_a_real_run(tmp_path):
     assert "--successes" in datagen("--help").stdout
     done = datagen("--tasks", "reach-v3", "--successes", "1", "--failures", "0", "--resolution", "24",
@@ -146,22 +157,22 @@ def test_cli_help_and_a_real_run(tmp_path):
         (["--noise-prob", "2"], "noise probability must be in [0, 1]"),
     ],
 )
-def test_cli_bad_arguments_are_named(tmp_path, argv, message):
-    done = datagen("--out", str(tmp_path / "d"), *argv)
-    assert done.returncode == 2 and message in done.stderr, done.stderr
+def test_cli_bad_arguments_are_named(tmp_path, monkeypatch, capsys, argv, message):
+    code, err = datagen_here(monkeypatch, capsys, "--out", str(tmp_path / "d"), *argv)
+    assert code == 2 and message in err, err
     assert not (tmp_path / "d").exists()
 
 
-def test_cli_unusable_output_directories(tmp_path):
+def test_cli_unusable_output_directories(tmp_path, monkeypatch, capsys):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")
-    done = datagen("--tasks", "reach-v3", "--out", str(blocker / "d"))
-    assert done.returncode == 2 and "cannot write to output directory" in done.stderr
+    code, err = datagen_here(monkeypatch, capsys, "--tasks", "reach-v3", "--out", str(blocker / "d"))
+    assert code == 2 and "cannot write to output directory" in err
     other = tmp_path / "notes"
     other.mkdir()
     (other / "mine.txt").write_text("keep me")
-    done = datagen("--tasks", "reach-v3", "--out", str(other))
-    assert done.returncode == 2 and "is not a VLC dataset" in done.stderr
+    code, err = datagen_here(monkeypatch, capsys, "--tasks", "reach-v3", "--out", str(other))
+    assert code == 2 and "is not a VLC dataset" in err
     assert os.listdir(other) == ["mine.txt"] and (other / "mine.txt").read_text() == "keep me"
 
 

@@ -44,6 +44,7 @@ import zenoh
 from vlc_client import codec, keys
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from vlc_client.proto import Observation
+from vlc_client.render_spec import RenderSpec
 from vlc_client.server_process import query_status
 from vlc_client.sim import MW50, caption_of
 from vlc_trainer import __version__, entrypoint
@@ -333,20 +334,22 @@ class Recorder:
 
 
 def render_of(session: zenoh.Session, args: Args) -> dict[str, Any]:
-    """--render, or the render spec in a server's status: frames must match the data they join."""
+    """--render, or the render spec in a server's status, whole and checked: frames must match the data they join."""
     if args.render:
         try:
-            render = json.loads(args.render)
+            given = json.loads(args.render)
         except ValueError as err:
             raise ValueError(f"--render is not JSON: {err}") from None
-    else:
-        status = query_status(session, args.namespace, timeout=5.0)
-        if status is None:
-            raise ValueError(f"no vlc-server answered on namespace {args.namespace!r}: start one, or give --render")
-        render = json.loads(status.render_json or "{}")
-    if not isinstance(render, dict) or not {"width", "height"} <= set(render):
-        raise ValueError(f"the render spec needs at least width and height, got {render!r}")
-    return render
+        if not isinstance(given, dict) or not {"width", "height"} <= set(given):
+            raise ValueError(f"the render spec needs at least width and height, got {given!r}")
+        return RenderSpec.from_dict(given).to_dict()
+    status = query_status(session, args.namespace, timeout=5.0)
+    if status is None:
+        raise ValueError(f"no vlc-server answered on namespace {args.namespace!r}: start one, or give --render")
+    spec = RenderSpec.served_in(status)
+    if spec is None:
+        raise ValueError(f"the vlc-server on namespace {args.namespace!r} serves no render spec: give --render")
+    return spec.to_dict()
 
 
 def main(args: Args) -> dict[str, Any]:

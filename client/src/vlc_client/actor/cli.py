@@ -17,19 +17,18 @@ import json
 import os
 import pathlib
 import socket
-import sys
 import time
 from typing import Annotated, Literal
 
 import torch
 import tyro
 
+from vlc_client import entrypoint
 from vlc_client.actor.sac import SACConfig
 from vlc_client.actor.training import CriticLink, TrainingLoop, make_learner
 from vlc_client.bus import BusConfig
-from vlc_client.rerun_sink import RerunTarget, open_recording
+from vlc_client.rerun_target import RerunTarget, open_recording
 from vlc_client.reward_client import CriticError, NoServerError, RewardTimeout
-from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
 
 
 @dataclasses.dataclass(frozen=True)
@@ -184,15 +183,10 @@ def _jsonable(args: Args) -> dict:
 
 
 def cli() -> None:
-    stop_once_on_sigterm_or_ctrl_c()  # a supervisor's stop saves the policy too
-    try:
-        main(tyro.cli(Args, description=__doc__))
-    except (ValueError, NoServerError, RewardTimeout, CriticError) as err:
-        print(f"vlc-actor: error: {err}", file=sys.stderr)
-        raise SystemExit(2) from None
-    except KeyboardInterrupt:
-        print("vlc-actor: interrupted (policy saved)", file=sys.stderr)
-        raise SystemExit(130) from None
+    entrypoint.run(
+        "vlc-actor", Args, main, __doc__, expected=(ValueError, NoServerError, RewardTimeout, CriticError),
+        interrupted="interrupted (policy saved)", stop_on_sigterm=True,  # a supervisor's stop saves the policy too
+    )  # fmt: skip
 
 
 if __name__ == "__main__":

@@ -10,7 +10,6 @@ from __future__ import annotations
 import collections
 import concurrent.futures
 import dataclasses
-import json
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -65,16 +64,15 @@ class CriticLink:
 
     @classmethod
     def open(cls, args: Args, train: TaskEnv, actor_id: str) -> CriticLink:
+        from vlc_client.render_spec import RenderSpec
         from vlc_client.reward_env import VLCRewardEnv, metaworld_camera
         from vlc_client.sim import caption_of
-        from vlc_client.sim.render import RenderSpec
 
         session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
         client = RewardClient(
             session, actor_id, args.namespace, timeout=args.reward_timeout_s, wait_for_server=args.server_wait_s
         )
-        render = json.loads(client.status().render_json or "{}")
-        camera = metaworld_camera(train.env, RenderSpec.from_dict(render) if render else RenderSpec())
+        camera = metaworld_camera(train.env, RenderSpec.served_in(client.status()) or RenderSpec())
         env = VLCRewardEnv(
             train.env, client, caption_of(args.task), render=camera,
             w_vlc=args.w_vlc, w_sparse=args.w_sparse, normalize=args.normalize, gamma=args.sac.gamma,

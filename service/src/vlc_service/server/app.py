@@ -38,7 +38,7 @@ import zenoh
 from vlc_client import keys
 from vlc_client.proto import ErrorCode
 from vlc_service import checkpoint_bus
-from vlc_service.rerun_log import RewardLog, Step
+from vlc_service.live_view import RewardLog, Step
 from vlc_service.server import queries
 from vlc_service.server.follower import ModelFollower, bus_loader
 from vlc_service.server.shard import Shard

@@ -25,9 +25,9 @@ import torch
 import tyro
 
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
-from vlc_client.rerun_sink import RerunTarget
+from vlc_client.rerun_target import RerunTarget
 from vlc_service import checkpoint, entrypoint
-from vlc_service.rerun_log import RerunLimits, RewardLog
+from vlc_service.live_view import RerunLimits, RewardLog
 from vlc_service.server.app import Batching, CriticServer, default_server_id
 from vlc_service.server.shard import Shard
 from vlc_service.streaming import Limits, LoadedModel

@@ -11,11 +11,9 @@ vlc-bench probe             the critic on the rl runs' own policies' episodes: w
 
 from __future__ import annotations
 
-import sys
+from typing import Any
 
-import tyro
-
-from vlc_client.signals import stop_once_on_sigterm_or_ctrl_c
+from vlc_trainer import entrypoint
 from vlc_trainer.bench.actor import ActorBench
 from vlc_trainer.bench.actor import run as run_actor
 from vlc_trainer.bench.datagen import DatagenBench
@@ -42,18 +40,16 @@ BENCHES = {
 }
 
 
+def main(config: Any) -> None:
+    """Run the bench whose config `config` is."""
+    for cls, run in BENCHES.values():
+        if isinstance(config, cls):
+            run(config)
+
+
 def cli() -> None:
-    config = tyro.extras.subcommand_cli_from_dict(
-        {name: cls for name, (cls, _) in BENCHES.items()}, description=__doc__
-    )
-    stop_once_on_sigterm_or_ctrl_c()  # a bench stopped by `kill` still stops its servers and actors
-    try:
-        for cls, run in BENCHES.values():
-            if isinstance(config, cls):
-                run(config)
-    except KeyboardInterrupt:
-        print("vlc-bench: interrupted", file=sys.stderr)
-        raise SystemExit(130) from None
+    # stop_on_sigterm: a bench stopped by `kill` still stops its servers and actors
+    entrypoint.run("vlc-bench", {name: cls for name, (cls, _) in BENCHES.items()}, main, __doc__, stop_on_sigterm=True)
 
 
 if __name__ == "__main__":

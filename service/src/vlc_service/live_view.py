@@ -38,7 +38,7 @@ import time
 
 import numpy as np
 
-from vlc_client.rerun_sink import RerunTarget, open_recording
+from vlc_client.rerun_target import RerunTarget, open_recording
 
 log = logging.getLogger("vlc.rerun")
 

@@ -4,8 +4,8 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
-from vlc_client.rerun_sink import RerunTarget
-from vlc_service.rerun_log import RerunLimits, RewardLog, Step
+from vlc_client.rerun_target import RerunTarget
+from vlc_service.live_view import RerunLimits, RewardLog, Step
 
 
 def scalars_by_entity(path) -> dict[str, list[tuple[int, float]]]:
