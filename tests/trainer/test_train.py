@@ -221,3 +221,41 @@ def test_a_16_frame_window_is_trained_evaluated_and_served_as_16(tiny_dataset, t
     assert len(scorer.indices(record)) == 16
     served = LoadedModel(critic, saved["version"], saved).score_video(data.load(record).frames, record.caption)
     np.testing.assert_allclose(served, scorer.per_step(record), rtol=1e-5, atol=1e-5)  # server == evaluator
+
+
+def test_the_render_spec_travels_typed_from_the_data_to_the_actors_camera(tiny_args, tmp_path, endpoint, sessions, kit):
+    """datagen's spec -> dataset.json -> vlc-train's checkpoint -> Status.render -> vlc-actor's camera."""
+    import mujoco
+
+    from vlc_client.actor.cli import Args as ActorArgs
+    from vlc_client.actor.cli import TaskEnv
+    from vlc_client.actor.training import CriticLink
+    from vlc_client.bus import BusConfig
+    from vlc_client.render_spec import RenderSpec
+    from vlc_client.sim.render import FrameRenderer
+    from vlc_service.server import CriticServer
+    from vlc_service.streaming import LoadedModel
+    from vlc_trainer.datagen.cli import main as datagen
+
+    spec = RenderSpec(camera="topview", width=32, height=32)  # not the default camera, and not turned
+    datagen(tiny_args(tmp_path / "data", camera=spec.camera))
+    model, config = checkpoint.load(main(args(tmp_path / "data", tmp_path / "run", steps=2))["best"])
+    assert checkpoint.render_of(config) == spec
+    server = CriticServer(sessions[0], LoadedModel(model, config["version"], config), namespace=kit.NS,
+                          server_id="typed", follow_models=False).start()  # fmt: skip
+    train = TaskEnv("reach-v3", seed=0, max_steps=50)
+    try:
+        kit.wait_for_server(sessions[1], "typed")
+        actor = ActorArgs(task="reach-v3", namespace=kit.NS, bus=BusConfig(connect=(endpoint,)))
+        link = CriticLink.open(actor, train, "typed-actor")
+        try:
+            train.set_scene(0)
+            train.env.reset()
+            frame = link.camera()  # (32, 32, 3): what the actor sends
+            mujoco.mj_forward(train.env.model, train.env.data)
+            with FrameRenderer(train.env.model, spec) as renderer:
+                np.testing.assert_array_equal(frame, renderer.render(train.env.data))
+        finally:
+            link.close()
+    finally:
+        server.close()
