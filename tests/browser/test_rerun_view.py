@@ -17,6 +17,7 @@ import time
 import numpy as np
 import pytest
 
+from vlc_client import server_process
 from vlc_client.bus import free_loopback_endpoint
 from vlc_service.live_view import FAILED, LATEST, SUCCEEDED
 
@@ -45,11 +46,10 @@ def test_the_reward_view_draws_in_a_real_browser(tmp_path):
     from PIL import Image
 
     web, grpc, endpoint = free_port(), free_port(), free_loopback_endpoint()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "vlc_service.server.cli", "--listen", endpoint, "--namespace", "browser",
-         "--server-id", "browser", "--no-follow-models", "--rerun", f"serve:{web}:{grpc}",
-         "--rerun-view.frame-every", "5"],
-        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True,
+    server = server_process.start_server(
+        ["--listen", endpoint, "--namespace", "browser", "--server-id", "browser", "--no-follow-models",
+         "--rerun", f"serve:{web}:{grpc}", "--rerun-view.frame-every", "5"],
+        stdout=subprocess.PIPE, stderr=subprocess.DEVNULL,
     )  # fmt: skip
     try:
         url = None

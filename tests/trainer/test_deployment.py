@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from vlc_client import keys
+from vlc_client import server_process
 from vlc_client.bus import BusConfig, open_session
-from vlc_client.proto import Reward, Status
+from vlc_client.proto import Reward
 from vlc_service import checkpoint, checkpoint_bus
 from vlc_service.model import ModelConfig
 from vlc_trainer.train import Args, main
@@ -17,11 +17,6 @@ from vlc_trainer.train import Args, main
 TASKS = "reach-v3,drawer-open-v3"
 TINY = ["--model.image-size", "32", "--model.cnn-channels", "8", "16", "--model.text-encoder", "hashed",
         "--model.text-dim", "16", "--model.width", "32", "--model.heads", "2"]  # fmt: skip
-
-
-def status(session, ns):
-    replies = [r.ok for r in session.get(keys.status(ns), timeout=5) if r.ok is not None]
-    return Status.FromString(replies[0].payload.to_bytes()) if replies else None
 
 
 def wait_until(condition, what, timeout=20.0):
@@ -54,13 +49,13 @@ def test_router_server_actor_and_trainer_hand_over_a_model(tiny_dataset, tmp_pat
                                   stdout=subprocess.PIPE, text=True)  # fmt: skip
         processes.append(router)
         assert "vlc-router: routing on" in router.stdout.readline()  # clients cannot join before it is up
-        server = subprocess.Popen(
-            [sys.executable, "-m", "vlc_service.server.cli", "--checkpoint", first["best"], "--mode", "client",
-             "--connect", endpoint, "--namespace", kit.NS, "--server-id", "e2e"], stderr=logs.open("w"),
+        server = server_process.start_server(
+            ["--checkpoint", str(first["best"]), "--mode", "client", "--connect", endpoint, "--namespace", kit.NS,
+             "--server-id", "e2e"], stderr=logs.open("w"),
         )  # fmt: skip
         processes.insert(0, server)
         session = open_session(BusConfig(mode="client", connect=(endpoint,)))
-        wait_until(lambda: status(session, kit.NS) is not None, "the server behind the router")
+        server_process.wait_for_server(session, kit.NS, server, server_id="e2e", timeout=120)
         actor = kit.Actor(session, "actor-e2e")
         video = kit.frames(8)
         assert versions(actor, "running", range(3), video) == {old}
@@ -75,7 +70,9 @@ def test_router_server_actor_and_trainer_hand_over_a_model(tiny_dataset, tmp_pat
         assert trainer.returncode == 0, trainer.stderr
         new = checkpoint.read_config(tmp_path / "new" / "best")["version"]
         assert new != old and f"published {new}" in trainer.stdout + trainer.stderr
-        wait_until(lambda: status(session, kit.NS).model_version == new, f"the server to switch to {new}")
+        wait_until(
+            lambda: server_process.query_status(session, kit.NS).model_version == new, f"the server to switch to {new}"
+        )
 
         assert versions(actor, "running", range(3, 5), video) == {old}  # in flight: keeps its model
         assert versions(actor, "fresh", range(3), video) == {new}  # new episodes: the new model
