@@ -11,7 +11,6 @@ Three measurements, each a median over repeats in the same run:
 from __future__ import annotations
 
 import dataclasses
-import json
 import pathlib
 import statistics
 import tempfile
@@ -22,6 +21,7 @@ import numpy as np
 
 from vlc_client.sim.env import Scene, SceneBank, make_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
+from vlc_trainer.bench.results import write_json
 from vlc_trainer.datagen import cli as datagen
 
 
@@ -140,8 +140,7 @@ def run(bench: DatagenBench) -> dict[str, Any]:
     if bench.project:
         results["mw50_projection"] = project_mw50(bench, best["frames_per_s"], best["workers"])
     _print(bench, results)
-    if bench.json_out:
-        bench.json_out.write_text(json.dumps(results, indent=2) + "\n")
+    write_json(bench.json_out, results)
     return results
 
 

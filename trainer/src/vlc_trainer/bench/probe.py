@@ -33,6 +33,7 @@ from typing import Any, Literal
 import numpy as np
 
 from vlc_client.sim.tasks import caption_of
+from vlc_trainer.bench.results import config_json, write_json
 
 Policy = Literal["random", "sparse", "dense", "vlc"]
 
@@ -290,13 +291,13 @@ def run(bench: ProbeBench) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(bench.threads)
-    results = {"config": json.loads(json.dumps(dataclasses.asdict(bench), default=str)), "tasks": {}}
+    results = {"config": config_json(bench), "tasks": {}}
     for task in bench.tasks:
         print(f"  probing {task}", flush=True)
         results["tasks"][task] = probe_task(bench, task)
     stem = bench.out_stem
     stem.parent.mkdir(parents=True, exist_ok=True)
-    stem.with_suffix(".json").write_text(json.dumps(results) + "\n")
+    write_json(stem.with_suffix(".json"), results)
     plot(bench, results)
     print_table(results)
     print(f"figure: {stem.with_suffix('.png')}; episodes: {stem.with_suffix('.json')}")

@@ -2,13 +2,20 @@
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import pathlib
 from typing import Any
 
 
-def write_json(path: pathlib.Path | None, results: dict[str, Any]) -> None:
+def write_json(path: str | pathlib.Path | None, results: Any) -> None:
     """The results as JSON at `path`, when one is given (every bench's --json-out)."""
-    if path is not None:
+    if path:
+        path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
         path.write_text(json.dumps(results, indent=2) + "\n")
+
+
+def config_json(config: Any) -> dict[str, Any]:
+    """A bench's config (a dataclass) as plain JSON values (paths as strings), recorded with its results."""
+    return json.loads(json.dumps(dataclasses.asdict(config), default=str))

@@ -37,6 +37,7 @@ from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_client.sim.tasks import caption_of
 from vlc_service.checkpoint import default_checkpoint
+from vlc_trainer.bench.results import config_json, write_json
 
 
 @dataclasses.dataclass(frozen=True)
@@ -243,7 +244,7 @@ def run(bench: RLBench) -> dict[str, Any]:
 
 def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
     """results.json, curves.png and the table from the runs' metrics; unfinished runs are listed apart."""
-    results: dict[str, Any] = {"config": json.loads(json.dumps(dataclasses.asdict(bench), default=str)), "runs": {}}
+    results: dict[str, Any] = {"config": config_json(bench), "runs": {}}
     unfinished = []
     for t in bench.tasks:
         for r in bench.rewards:
@@ -259,10 +260,8 @@ def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
     results["failed"] = [list(j) for j in failed]
     results["wall_s"] = wall_s
     results["summary"] = summarise(bench, results["runs"])
-    (bench.out / "results.json").write_text(json.dumps(results, indent=2) + "\n")
-    if bench.summary_out is not None:
-        bench.summary_out.parent.mkdir(parents=True, exist_ok=True)
-        bench.summary_out.write_text(json.dumps(results["summary"], indent=2) + "\n")
+    write_json(bench.out / "results.json", results)
+    write_json(bench.summary_out, results["summary"])
     plot(bench, results)
     print_table(bench, results)
     return results

@@ -11,7 +11,6 @@ CleanRL's form with two separate Q-networks and unfused Adam, the baseline the f
 from __future__ import annotations
 
 import dataclasses
-import json
 import statistics
 import time
 from collections.abc import Callable
@@ -23,6 +22,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from vlc_client.actor.sac import SAC, SACConfig, mlp
+from vlc_trainer.bench.results import write_json
 
 OBS, ACT = 39, 4  # Meta-World v3
 
@@ -175,7 +175,5 @@ def run(bench: SACBench) -> list[dict[str, Any]]:
     print("|---|---|---|---|---|")
     for r in rows:
         print(f"| {r['variant']} | {r['threads']} | {r['ms_per_update']} | {r['ms_per_env_step']} | {r['speedup']} x |")
-    if bench.out:
-        with open(bench.out, "w") as f:
-            json.dump(rows, f, indent=2)
+    write_json(bench.out, rows)
     return rows
