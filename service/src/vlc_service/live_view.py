@@ -115,7 +115,8 @@ class RewardLog:
         self.rr, self.rrb = rr, rrb
         self.namespace, self.server_id = namespace, server_id
         self.limits = limits or RerunLimits()
-        self.recording, self.url = open_recording(target, namespace, web_port)
+        self._opened = open_recording(target, namespace, web_port)
+        self.recording, self.url = self._opened.stream, self._opened.where
         self.dropped = 0
         self._actors: dict[str, ActorView] = {}
         self._queue: queue.Queue = queue.Queue(maxsize=self.limits.max_queue)
@@ -270,8 +271,7 @@ class RewardLog:
         self._queue.put(("stop", None))
         self._thread.join(timeout=10)
         try:
-            self.recording.flush(timeout_sec=5.0)
-            self.recording.disconnect()
+            self._opened.close()
         except Exception as err:  # the viewer may be gone; closing must not fail the server's exit
             log.warning("closing the Rerun recording: %s", err)
 

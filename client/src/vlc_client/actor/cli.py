@@ -125,8 +125,9 @@ class MetricsLog:
             import rerun as rr
 
             self.rr = rr
-            self.rerun, where = open_recording(target, namespace)
-            print(f"vlc-actor: metrics to Rerun: {where}", flush=True)
+            self._opened = open_recording(target, namespace)
+            self.rerun = self._opened.stream
+            print(f"vlc-actor: metrics to Rerun: {self._opened.where}", flush=True)
 
     def write(self, record: dict) -> None:
         self.file.write(json.dumps(record) + "\n")
@@ -141,8 +142,7 @@ class MetricsLog:
     def close(self) -> None:
         self.file.close()
         if self.rerun is not None:
-            self.rerun.flush(timeout_sec=5.0)
-            self.rerun.disconnect()
+            self._opened.close()
 
 
 def main(args: Args) -> dict:

@@ -59,6 +59,8 @@ class Args:
     """Hot-swap to checkpoints announced on vlc/<ns>/model/announce (and the latest one at start)."""
     rerun: str = "off"
     """The live view in Rerun: off, serve (browser viewer; prints its URL), save:PATH.rrd, connect:URL."""
+    rerun_bind: str = "127.0.0.1"
+    """Address the `--rerun serve` viewer listens on: loopback by default; 0.0.0.0 (every interface) shows every caption and frame to the network, so it is an explicit choice."""
     rerun_view: RerunLimits = RerunLimits()
     """What the Rerun view may cost (decimation and limits)."""
     threads: int = 0
@@ -80,12 +82,15 @@ class Args:
 def build(args: Args, session) -> CriticServer:
     """The server for `args` on `session` (loads the checkpoint, opens Rerun); not started."""
     model, config = checkpoint.load(args.checkpoint, device=args.device)
-    target = RerunTarget.parse(args.rerun)
+    target = dataclasses.replace(RerunTarget.parse(args.rerun), bind=args.rerun_bind)
     server_id = args.server_id or default_server_id()
     rerun = RewardLog(target, namespace=args.namespace, server_id=server_id, limits=args.rerun_view) if (
         target.kind != "off") else None  # fmt: skip
     if rerun is not None:
         print(f"vlc-server: rewards to Rerun: {rerun.url}", flush=True)
+        if target.kind == "serve" and args.rerun_bind not in ("127.0.0.1", "localhost", "::1"):
+            print(f"vlc-server: the live view listens on {args.rerun_bind} (--rerun-bind): not only this machine "
+                  "can see it", flush=True)  # fmt: skip
     return CriticServer(
         session,
         LoadedModel(model, config["version"], config),
