@@ -5,7 +5,7 @@ import time
 import pytest
 
 from vlc_client.proto import ErrorCode
-from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
+from vlc_client.reward_client import CriticError, NoServerError, PayloadTooLarge, RewardClient, RewardTimeout
 
 
 def test_no_server_is_a_clear_error_within_the_wait_not_a_hang(sessions):
@@ -83,3 +83,14 @@ def test_status_tells_the_actor_what_to_render(sessions, serve, kit):
         status = client.status()
         assert status.model_version == model.version
         assert RenderSpec.served_in(status) == RenderSpec(camera="corner", width=32, height=32)
+
+
+@pytest.mark.parametrize("mib", [32, 64])
+def test_an_observation_over_the_servers_limit_is_refused_before_it_is_sent(sessions, serve, kit, mib):
+    server = serve(max_payload_bytes=1 << 20)
+    frame = kit.frames(1)[0]
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        with pytest.raises(PayloadTooLarge, match=r"the server accepts at most 1048576 \(its --max-payload-bytes\)"):
+            client.submit("ep", 0, frame, "x" * (mib << 20))
+        assert client.pending == 0 and server.stats.observations == 0  # nothing left the client
+        assert client.reward("ep", 0, frame, kit.CAPTION).step == 0  # and the episode starts cleanly

@@ -33,7 +33,7 @@ def test_landed_field_numbers_never_change():
             "score": 5, "model_version": 6, "stamp_ns": 7, "server_us": 8,
         },
         "Error": {"actor_id": 1, "episode_id": 2, "step": 3, "code": 4, "message": 5, "stamp_ns": 6},
-        "Status": {"render_json": 15, "render": 16},
+        "Status": {"render_json": 15, "render": 16, "max_payload_bytes": 17},
         "RenderSpec": {"camera": 1, "width": 2, "height": 3, "shadows": 4, "reflections": 5, "rotate_180": 6},
     }  # fmt: skip
     for name, fields in expected.items():

@@ -35,6 +35,10 @@ class NoServerError(RuntimeError):
     """No vlc-server is reachable on this namespace (none came up, or the last one went away)."""
 
 
+class PayloadTooLarge(ValueError):
+    """The observation is larger than the server accepts (its Status.max_payload_bytes); nothing was sent."""
+
+
 class RewardTimeout(TimeoutError):
     """The server did not answer in time."""
 
@@ -83,6 +87,7 @@ class RewardClient:
         self._samples: queue.Queue = queue.Queue()
         self._servers: set[str] = set()
         self._closed = threading.Event()
+        self._max_payload: int | None = None  # the server's limit, read from its status at the first submit
         # One subscription for Rewards and Errors: Zenoh orders samples within a subscription only.
         self._answers = session.declare_subscriber(
             keys.answers(namespace, actor_id), self._on_answer, allowed_origin=zenoh.Locality.REMOTE
@@ -142,7 +147,13 @@ class RewardClient:
             raise RuntimeError("the RewardClient is closed")
         if not self.servers():
             raise NoServerError(f"no vlc-server on namespace {self.namespace!r} (its liveliness token is gone)")
-        obs = observation(self.actor_id, episode_id, step, frame, caption, last, success)
+        payload = observation(self.actor_id, episode_id, step, frame, caption, last, success).SerializeToString()
+        limit = self.max_payload_bytes()
+        if limit and len(payload) > limit:
+            raise PayloadTooLarge(
+                f"step {step} of episode {episode_id!r} is {len(payload)} bytes; the server accepts at most {limit} "
+                "(its --max-payload-bytes): send smaller frames or a shorter caption"
+            )
         future: concurrent.futures.Future = concurrent.futures.Future()
         with self._lock:
             if len(self._pending) >= self.max_pending:
@@ -150,8 +161,15 @@ class RewardClient:
             if (episode_id, step) in self._pending:
                 raise ValueError(f"step {step} of episode {episode_id!r} is already awaiting its answer")
             self._pending[(episode_id, step)] = (future, time.perf_counter())
-        self._obs.put(obs.SerializeToString())
+        self._obs.put(payload)
         return future
+
+    def max_payload_bytes(self) -> int:
+        """The largest observation the server accepts (from its status, asked once; 0: unknown, not checked)."""
+        if self._max_payload is None:
+            status = query_status(self.session, self.namespace, timeout=5.0)
+            self._max_payload = status.max_payload_bytes if status is not None else 0
+        return self._max_payload
 
     def reward(self, episode_id: str, step: int, frame: np.ndarray, caption: str, **kwargs) -> RewardResult:
         """Blocking: the RewardResult of this observation (CriticError, RewardTimeout, NoServerError)."""

@@ -195,3 +195,19 @@ def test_episode_end_frees_state_on_the_server(sessions, serve, kit, episodes):
             actor.send(f"e{e}", t, frame, last=t == 3)
     assert all(isinstance(m, Reward) for m in actor.answers(4 * episodes))
     assert server.scorer.live_episodes == 0
+
+
+@pytest.mark.parametrize("mib", [32, 64])
+def test_a_payload_far_over_the_limit_still_gets_its_error(sessions, serve, kit, mib):
+    """Published with BLOCK (as RewardClient does), tens of MiB reach the server, which names its limit."""
+    from vlc_client.proto import Error, ErrorCode
+
+    serve(max_payload_bytes=1 << 20)
+    actor = kit.Actor(sessions[1])
+    obs = actor.observation("big", 0, kit.frames(1)[0])
+    obs.caption = "x" * (mib << 20)
+    actor.send_raw(obs.SerializeToString())
+    (answer,) = actor.answers(1, timeout=30)
+    assert isinstance(answer, Error) and answer.code == ErrorCode.ERROR_CODE_PAYLOAD_TOO_LARGE
+    assert (answer.episode_id, answer.step) == ("big", 0) and "--max-payload-bytes" in answer.message
+    actor.close()

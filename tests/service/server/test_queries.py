@@ -53,13 +53,14 @@ def test_the_status_reports_the_model_its_render_spec_and_the_counters(kit):
     stats.received(3)
     stats.answered(1500, ok=True)
     stats.answered(0, ok=False)
-    status = queries.status(queries.Serving("s-1", "cpu"), StreamingScorer(model), stats, queue_depth=2)
+    status = queries.status(queries.Serving("s-1", "cpu", 1 << 20), StreamingScorer(model), stats, queue_depth=2)
     assert (status.server_id, status.model_version, status.device) == ("s-1", model.version, "cpu")
     assert (status.observations, status.rewards, status.errors, status.queue_depth) == (3, 1, 1, 2)
+    assert status.max_payload_bytes == 1 << 20
     assert RenderSpec.served_in(status) == RenderSpec(camera="corner", width=32)
     assert json.loads(status.render_json) == RenderSpec(camera="corner", width=32).to_dict()  # the deprecated copy
 
 
 def test_a_checkpoint_without_a_render_spec_serves_none(kit):
-    status = queries.status(queries.Serving("s-1", "cpu"), StreamingScorer(kit.tiny_model()), ServerStats(), 0)
+    status = queries.status(queries.Serving("s-1", "cpu", 1 << 20), StreamingScorer(kit.tiny_model()), ServerStats(), 0)
     assert RenderSpec.served_in(status) is None and status.render_json == "{}"

@@ -353,7 +353,7 @@ class CriticServer:
                 query.drop()
 
     def _answer_status(self, query: zenoh.Query) -> None:
-        serving = queries.Serving(self.server_id, self.device)
+        serving = queries.Serving(self.server_id, self.device, self.max_payload_bytes)
         status = queries.status(serving, self.scorer, self.stats, self._intake.qsize())
         query.reply(query.key_expr, status.SerializeToString())
 

@@ -25,6 +25,7 @@ class Serving:
 
     server_id: str
     device: str
+    max_payload_bytes: int
 
 
 def status(serving: Serving, scorer: StreamingScorer, stats: ServerStats, queue_depth: int) -> Status:
@@ -46,6 +47,7 @@ def status(serving: Serving, scorer: StreamingScorer, stats: ServerStats, queue_
         mean_batch_size=stats.mean_batch(),
         state_bytes=scorer.feature_bytes(),
         dropped=stats.dropped,
+        max_payload_bytes=serving.max_payload_bytes,
         render=render.to_proto() if render is not None else None,
         render_json=json.dumps(render.to_dict() if render is not None else {}, sort_keys=True),  # deprecated copy
     )

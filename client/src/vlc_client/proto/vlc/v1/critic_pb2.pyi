@@ -133,7 +133,7 @@ class ScoreReply(_message.Message):
     def __init__(self, scores: _Optional[_Iterable[float]] = ..., rewards: _Optional[_Iterable[float]] = ..., model_version: _Optional[str] = ..., server_us: _Optional[int] = ..., error: _Optional[_Union[Error, _Mapping]] = ...) -> None: ...
 
 class Status(_message.Message):
-    __slots__ = ("server_id", "model_version", "device", "live_episodes", "queue_depth", "observations", "rewards", "errors", "latency_p50_ms", "latency_p99_ms", "uptime_s", "mean_batch_size", "state_bytes", "dropped", "render_json", "render")
+    __slots__ = ("server_id", "model_version", "device", "live_episodes", "queue_depth", "observations", "rewards", "errors", "latency_p50_ms", "latency_p99_ms", "uptime_s", "mean_batch_size", "state_bytes", "dropped", "render_json", "render", "max_payload_bytes")
     SERVER_ID_FIELD_NUMBER: _ClassVar[int]
     MODEL_VERSION_FIELD_NUMBER: _ClassVar[int]
     DEVICE_FIELD_NUMBER: _ClassVar[int]
@@ -150,6 +150,7 @@ class Status(_message.Message):
     DROPPED_FIELD_NUMBER: _ClassVar[int]
     RENDER_JSON_FIELD_NUMBER: _ClassVar[int]
     RENDER_FIELD_NUMBER: _ClassVar[int]
+    MAX_PAYLOAD_BYTES_FIELD_NUMBER: _ClassVar[int]
     server_id: str
     model_version: str
     device: str
@@ -166,7 +167,8 @@ class Status(_message.Message):
     dropped: int
     render_json: str
     render: RenderSpec
-    def __init__(self, server_id: _Optional[str] = ..., model_version: _Optional[str] = ..., device: _Optional[str] = ..., live_episodes: _Optional[int] = ..., queue_depth: _Optional[int] = ..., observations: _Optional[int] = ..., rewards: _Optional[int] = ..., errors: _Optional[int] = ..., latency_p50_ms: _Optional[float] = ..., latency_p99_ms: _Optional[float] = ..., uptime_s: _Optional[float] = ..., mean_batch_size: _Optional[float] = ..., state_bytes: _Optional[int] = ..., dropped: _Optional[int] = ..., render_json: _Optional[str] = ..., render: _Optional[_Union[RenderSpec, _Mapping]] = ...) -> None: ...
+    max_payload_bytes: int
+    def __init__(self, server_id: _Optional[str] = ..., model_version: _Optional[str] = ..., device: _Optional[str] = ..., live_episodes: _Optional[int] = ..., queue_depth: _Optional[int] = ..., observations: _Optional[int] = ..., rewards: _Optional[int] = ..., errors: _Optional[int] = ..., latency_p50_ms: _Optional[float] = ..., latency_p99_ms: _Optional[float] = ..., uptime_s: _Optional[float] = ..., mean_batch_size: _Optional[float] = ..., state_bytes: _Optional[int] = ..., dropped: _Optional[int] = ..., render_json: _Optional[str] = ..., render: _Optional[_Union[RenderSpec, _Mapping]] = ..., max_payload_bytes: _Optional[int] = ...) -> None: ...
 
 class RenderSpec(_message.Message):
     __slots__ = ("camera", "width", "height", "shadows", "reflections", "rotate_180")
