@@ -94,3 +94,18 @@ def test_an_observation_over_the_servers_limit_is_refused_before_it_is_sent(sess
             client.submit("ep", 0, frame, "x" * (mib << 20))
         assert client.pending == 0 and server.stats.observations == 0  # nothing left the client
         assert client.reward("ep", 0, frame, kit.CAPTION).step == 0  # and the episode starts cleanly
+
+
+def test_the_first_observation_of_a_session_that_just_opened_is_answered(sessions, serve, kit, endpoint):
+    """First contact: a fresh session publishes at once; the client waits for the route, so nothing is lost."""
+    from vlc_client.bus import BusConfig, open_session
+
+    serve()
+    frame = kit.frames(1)[0]
+    for i in range(20):
+        session = open_session(BusConfig(connect=(endpoint,)))
+        try:
+            with RewardClient(session, f"fresh-{i}", kit.NS, timeout=5.0) as client:
+                assert client.reward("ep", 0, frame, kit.CAPTION).step == 0
+        finally:
+            session.close()

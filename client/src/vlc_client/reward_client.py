@@ -102,6 +102,7 @@ class RewardClient:
         self._dispatcher = threading.Thread(target=self._dispatch, name=f"vlc-client-{actor_id}", daemon=True)
         self._dispatcher.start()
         self.wait_for_server(wait_for_server)
+        self._wait_for_route(wait_for_server)
 
     # -- servers ----------------------------------------------------------------------------
 
@@ -122,6 +123,23 @@ class RewardClient:
                 )
             time.sleep(0.02)
         return self.servers()
+
+    def _wait_for_route(self, timeout: float) -> None:
+        """Until Zenoh knows a subscriber of this actor's observations, so the first one is not lost.
+
+        A server declares its subscriber before its liveliness token, but a session that has
+        just opened may see the token before the subscriber's route; a put published then
+        reaches no one. Zenoh's matching status says when the route exists.
+        """
+        deadline = time.monotonic() + timeout
+        while not self._obs.matching_status.matching:
+            if time.monotonic() >= deadline:
+                self.close()
+                raise NoServerError(
+                    f"a vlc-server's token is on {keys.alive_servers(self.namespace)}, but no subscriber of "
+                    f"{keys.obs(self.namespace, self.actor_id)} appeared within {timeout:g} s"
+                )
+            time.sleep(0.005)
 
     def status(self, timeout: float = 5.0) -> Status:
         """The Status of one server (model version, render spec, counts); NoServerError if none answers."""
