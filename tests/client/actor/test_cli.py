@@ -168,16 +168,35 @@ def test_on_server_loss_sparse_goes_on_and_counts_the_sparse_steps(tmp_path, end
     assert summary["steps"] == 600 and summary["critic_losses"] >= 1 and summary["sparse_fallback_steps"] > 0
 
 
+def restart_gap(endpoint, replacement, timeout=60.0) -> float:
+    """Seconds from the replacement server's liveliness token to its first observation."""
+    from vlc_client.bus import BusConfig, open_session
+
+    session = open_session(BusConfig(connect=(endpoint,)))
+    try:
+        server_process.wait_for_server(session, "test", replacement, server_id="srv-2", timeout=timeout, poll_s=0.01)
+        up = time.monotonic()
+        while (status := server_process.query_status(session, "test", timeout=2.0)) is None or not status.observations:
+            assert time.monotonic() - up < timeout, "the actor never came back"
+            time.sleep(0.05)
+        return time.monotonic() - up
+    finally:
+        session.close()
+
+
 @pytest.mark.slow
 def test_on_server_loss_wait_resumes_when_a_server_comes_back(tmp_path, endpoint, server):
     actor = vlc_actor(endpoint, tmp_path / "a", "--total-steps", "300", "--on-server-loss", "wait")
     replacement = None
     try:
         wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)
-        server.kill()
+        server.kill()  # SIGKILL, mid-episode
         time.sleep(3)
         assert actor.poll() is None  # waiting, not gone
         replacement = start_server(tmp_path, endpoint, "srv-2")
+        gap = restart_gap(endpoint, replacement)
+        print(f"restart gap: the actor's first observation {gap:.2f} s after the new server's token")
+        assert gap < 5.0
         out, err = actor.communicate(timeout=180)
     finally:
         actor.kill()

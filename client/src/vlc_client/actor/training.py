@@ -174,12 +174,16 @@ class TrainingLoop:
             self.degraded = True
             return
         print(f"vlc-actor: lost the critic ({err}); waiting for a server", flush=True)
-        delay, waited = 1.0, 0.0
+        # The check reads the liveliness tokens this client already follows (no bus traffic), so
+        # a short poll costs nothing and the actor steps again within a moment of a restart.
+        started = last_note = time.monotonic()
         while not self.critic.client.servers():
-            time.sleep(delay)
-            waited += delay
-            delay = min(2 * delay, 30.0)  # back-off
-        print(f"vlc-actor: a server is back after {waited:.0f} s; starting a new episode", flush=True)
+            time.sleep(0.1)
+            if time.monotonic() - last_note > 60:
+                last_note = time.monotonic()
+                print(f"vlc-actor: still waiting for a server ({last_note - started:.0f} s)", flush=True)
+        print(f"vlc-actor: a server is back after {time.monotonic() - started:.1f} s; starting a new episode",
+              flush=True)  # fmt: skip
 
     def new_episode(self) -> np.ndarray:
         """The first observation of an episode on a scene drawn at random; through the critic in
