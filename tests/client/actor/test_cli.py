@@ -206,3 +206,54 @@ def test_on_server_loss_wait_resumes_when_a_server_comes_back(tmp_path, endpoint
     assert "waiting for a server" in out and "a server is back" in out
     summary = json.loads((tmp_path / "a" / "policy.json").read_text())
     assert summary["steps"] == 300 and summary["critic_losses"] >= 1 and summary["sparse_fallback_steps"] == 0
+
+
+@pytest.mark.slow
+def test_a_router_restarted_behind_client_mode_processes_has_the_actor_stepping_within_seconds(tmp_path, endpoint):
+    """kill -9 the router between a client-mode server and actor; both reconnect to its replacement."""
+    from vlc_client.bus import BusConfig, open_session
+
+    def router():
+        process = subprocess.Popen([sys.executable, "-m", "vlc_service.router", "--listen", endpoint],
+                                   stdout=subprocess.PIPE, text=True)  # fmt: skip
+        assert "vlc-router: routing on" in process.stdout.readline()
+        return process
+
+    start_server(tmp_path, endpoint).kill()  # writes the tiny checkpoint
+    processes = [router()]
+    processes.append(server_process.start_server(
+        ["--checkpoint", str(tmp_path / "tiny"), "--mode", "client", "--connect", endpoint, "--namespace", "test",
+         "--server-id", "behind"], stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL,
+    ))  # fmt: skip
+    actor = vlc_actor(endpoint, tmp_path / "a", "--total-steps", "400", "--mode", "client", "--on-server-loss",
+                      "wait", "--server-wait-s", "60")  # fmt: skip
+    processes.append(actor)
+    session = None
+    try:
+        wait_for_episodes(tmp_path / "a" / "metrics.jsonl", 1, actor)
+        processes[0].kill()
+        processes[0].wait()
+        time.sleep(2)
+        processes[0] = router()
+        restarted = time.monotonic()
+        session = open_session(BusConfig(mode="client", connect=(endpoint,)))
+        before = None
+        while True:
+            assert time.monotonic() - restarted < 30, "the actor never stepped again"
+            status = server_process.query_status(session, "test", timeout=1.0)
+            if status is not None and before is None:
+                before = status.observations
+            elif status is not None and status.observations > before:
+                break
+            time.sleep(0.05)
+        gap = time.monotonic() - restarted
+        print(f"router restart gap: the actor's next observation {gap:.2f} s after the new router")
+        assert gap < 5.0
+        out, err = actor.communicate(timeout=180)
+        assert actor.returncode == 0, err
+    finally:
+        if session is not None:
+            session.close()
+        for process in reversed(processes):
+            process.kill()
+            process.wait()
