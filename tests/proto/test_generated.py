@@ -26,13 +26,13 @@ def test_landed_field_numbers_never_change():
         "Image": {"height": 1, "width": 2, "encoding": 3, "step": 4, "data": 5},
         "Observation": {
             "actor_id": 1, "episode_id": 2, "step": 3, "caption": 4,
-            "image": 5, "stamp_ns": 6, "last": 7, "success": 8,
+            "image": 5, "stamp_ns": 6, "last": 7, "success": 8, "server_id": 9,
         },
         "Reward": {
             "actor_id": 1, "episode_id": 2, "step": 3, "reward": 4,
-            "score": 5, "model_version": 6, "stamp_ns": 7, "server_us": 8,
+            "score": 5, "model_version": 6, "stamp_ns": 7, "server_us": 8, "server_id": 9,
         },
-        "Error": {"actor_id": 1, "episode_id": 2, "step": 3, "code": 4, "message": 5, "stamp_ns": 6},
+        "Error": {"actor_id": 1, "episode_id": 2, "step": 3, "code": 4, "message": 5, "stamp_ns": 6, "server_id": 7},
         "Status": {"render_json": 15, "render": 16, "max_payload_bytes": 17},
         "RenderSpec": {"camera": 1, "width": 2, "height": 3, "shadows": 4, "reflections": 5, "rotate_180": 6},
     }  # fmt: skip

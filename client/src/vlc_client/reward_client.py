@@ -17,6 +17,7 @@ resolves futures, so callbacks added to a future never run on Zenoh's thread.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import dataclasses
 import queue
@@ -64,6 +65,8 @@ class RewardResult:
     server_us: int
     latency_s: float
     """From publishing the observation to receiving its answer."""
+    server_id: str = ""
+    """The replica that answered."""
 
 
 class RewardClient:
@@ -88,6 +91,8 @@ class RewardClient:
         self._servers: set[str] = set()
         self._closed = threading.Event()
         self._max_payload: int | None = None  # the server's limit, read from its status at the first submit
+        # episode -> the replica that answered it (echoed in its next observations, see server/shard.py)
+        self._served_by: collections.OrderedDict[str, str] = collections.OrderedDict()
         # One subscription for Rewards and Errors: Zenoh orders samples within a subscription only.
         self._answers = session.declare_subscriber(
             keys.answers(namespace, actor_id), self._on_answer, allowed_origin=zenoh.Locality.REMOTE
@@ -165,7 +170,11 @@ class RewardClient:
             raise RuntimeError("the RewardClient is closed")
         if not self.servers():
             raise NoServerError(f"no vlc-server on namespace {self.namespace!r} (its liveliness token is gone)")
-        payload = observation(self.actor_id, episode_id, step, frame, caption, last, success).SerializeToString()
+        with self._lock:
+            served_by = self._served_by.get(episode_id, "") if step else ""
+        obs = observation(self.actor_id, episode_id, step, frame, caption, last, success)
+        obs.server_id = served_by
+        payload = obs.SerializeToString()
         limit = self.max_payload_bytes()
         if limit and len(payload) > limit:
             raise PayloadTooLarge(
@@ -236,11 +245,18 @@ class RewardClient:
                 self._servers.add(server)
                 return
             self._servers.discard(server)
-            if self._servers:
-                return
-            waiting, self._pending = list(self._pending.values()), {}
+            if self._servers:  # a replica went: only the episodes it served end (the others move theirs)
+                moved = {e for e, s in self._served_by.items() if s == server}
+                gone = [k for k in self._pending if k[0] in moved]
+                waiting = [self._pending.pop(k) for k in gone]
+                for episode in moved:
+                    del self._served_by[episode]
+                why = f"vlc-server {server}, which served this episode, went away; start a new episode"
+            else:
+                waiting, self._pending = list(self._pending.values()), {}
+                why = f"vlc-server {server} went away with no other server left"
         for future, _ in waiting:
-            future.set_exception(NoServerError(f"vlc-server {server} went away with no other server left"))
+            future.set_exception(NoServerError(why))
 
     def _resolve(self, key: str, payload: bytes) -> None:
         kind = keys.kind_of(key)
@@ -253,6 +269,13 @@ class RewardClient:
             return  # not from a server of ours
         with self._lock:
             entry = self._pending.pop((message.episode_id, message.step), None)
+            if kind == "reward" and message.server_id:
+                self._served_by[message.episode_id] = message.server_id
+                self._served_by.move_to_end(message.episode_id)
+                while len(self._served_by) > 4096:
+                    self._served_by.popitem(last=False)
+            elif kind == "error" and message.code == ErrorCode.ERROR_CODE_UNKNOWN_EPISODE:
+                self._served_by.pop(message.episode_id, None)
         if entry is None:
             return  # forgotten, timed out, or not ours (an Error for an unreadable payload)
         future, sent = entry
@@ -268,6 +291,7 @@ class RewardClient:
                 message.model_version,
                 message.server_us,
                 time.perf_counter() - sent,
+                message.server_id,
             )
         )
 

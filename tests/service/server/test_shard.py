@@ -6,7 +6,7 @@ from vlc_client import codec, keys
 from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Reward, ScoreReply, ScoreRequest
 from vlc_service.server import CriticServer
-from vlc_service.server.shard import Shard
+from vlc_service.server.shard import Shard, owner
 
 ACTORS = ["actor-a", "actor-b", "actor-c", "actor-d"]
 
@@ -20,10 +20,38 @@ def test_the_shard_rule_gives_every_actor_exactly_one_owner():
     assert {Shard(i, 2).owns(a) for a in ACTORS for i in range(2)} == {True, False}
 
 
-@pytest.mark.parametrize("text", ["2/2", "1", "a/b", "-1/2", "0/0"])
+@pytest.mark.parametrize("text", ["2/2", "1", "a/b", "-1/2", "0/0", "automatic"])
 def test_bad_shards_are_refused(text):
     with pytest.raises(ValueError, match="I/N"):
         Shard.parse(text)
+
+
+def test_rendezvous_moves_only_the_dead_replicas_actors_and_spreads_them():
+    names = [f"reach-v3-{i}-host-{1000 + i}" for i in range(600)]
+    three = {"r0", "r1", "r2"}
+    before = {n: owner(n, three) for n in names}
+    assert all(120 < list(before.values()).count(r) < 280 for r in three)  # about a third each
+    after = {n: owner(n, three - {"r1"}) for n in names}
+    assert all(after[n] == before[n] for n in names if before[n] != "r1")  # nobody else moves
+    moved = [after[n] for n in names if before[n] == "r1"]
+    assert 0.3 < moved.count("r0") / len(moved) < 0.7  # and the moved ones split evenly
+
+
+def live_share(me, *others):
+    share = Shard.parse("auto")
+    share.me = me
+    for other in others:
+        share.joined(other)
+    return share
+
+
+def test_a_live_share_keeps_an_episode_on_its_replica_while_that_one_lives():
+    a, b = live_share("a", "b"), live_share("b", "a")
+    actor = next(n for n in (f"actor-{i}" for i in range(100)) if owner(n, {"a", "b"}) == "a")
+    assert a.owns(actor) and not b.owns(actor)  # a new episode: its rendezvous owner
+    assert b.owns(actor, served_by="b") and not a.owns(actor, served_by="b")  # a running one stays put
+    b.left("a")  # a is gone: its episodes go to the actor's owner among the living, b
+    assert b.owns(actor, served_by="a") and b.owns(actor)
 
 
 def test_two_replicas_behind_a_router_answer_four_actors_exactly_once(endpoint, kit):
@@ -64,3 +92,87 @@ def test_two_replicas_behind_a_router_answer_four_actors_exactly_once(endpoint, 
         for session in sessions:
             session.close()
         router.close()
+
+
+@pytest.mark.slow
+def test_a_killed_replica_moves_its_actors_to_the_survivor_within_seconds(endpoint, kit, tmp_path):
+    """Real processes: a router, two --shard auto replicas, four vlc-actors; kill -9 one replica."""
+    import json
+    import signal
+    import subprocess
+    import sys
+    import threading
+    import time
+
+    import torch
+
+    from vlc_client import server_process
+    from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
+    from vlc_service import checkpoint
+    from vlc_service.model import Critic, ModelConfig
+
+    torch.manual_seed(0)
+    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
+    router = subprocess.Popen([sys.executable, "-m", "vlc_service.router", "--listen", endpoint],
+                              stdout=subprocess.PIPE, text=True)  # fmt: skip
+    assert "routing on" in router.stdout.readline()
+    client = ["--mode", "client", "--connect", endpoint, "--namespace", kit.NS]
+    replicas = {r: server_process.start_server(["--checkpoint", str(tmp_path / "tiny"), *client, "--server-id", r,
+                                                "--shard", "auto", "--log-level", "warning"])
+                for r in ("r0", "r1")}  # fmt: skip
+    session = open_session(BusConfig(mode="client", connect=(endpoint,)))
+    for r, process in replicas.items():
+        server_process.wait_for_server(session, kit.NS, process, server_id=r, timeout=120)
+    names = [f"actor-{i}" for i in range(40)]
+    victims = [n for n in names if owner(n, {"r0", "r1"}) == "r0"][:2]  # two actors on the replica to kill
+    others = [n for n in names if owner(n, {"r0", "r1"}) == "r1"][:2]
+    actors = [subprocess.Popen([sys.executable, "-m", "vlc_client.actor.cli", "--task", "reach-v3", "--reward", "vlc",
+                                *client, "--actor-id", name, "--total-steps", "3000", "--learning-starts", "3000",
+                                "--max-episode-steps", "50", "--eval-every", "0", "--eval-episodes", "1",
+                                "--sac.hidden", "32", "32", "--out", str(tmp_path / name)],
+                               stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+              for name in victims + others]  # fmt: skip
+    times: list[tuple[float, str]] = []  # a probe actor in this process, on r0 too: when each reward came, from whom
+
+    def probe(stop: threading.Event, name: str) -> None:
+        frames, episode = kit.frames(50), 0
+        with RewardClient(session, name, kit.NS, timeout=5.0) as critic:
+            while not stop.is_set():
+                try:
+                    for t in range(50):
+                        result = critic.reward(f"e{episode}", t, frames[t], kit.CAPTION, last=t == 49)
+                        times.append((time.monotonic(), result.server_id))
+                except (CriticError, NoServerError, RewardTimeout):
+                    pass
+                episode += 1
+
+    stop = threading.Event()
+    prober = threading.Thread(target=probe, args=(stop, [n for n in names if owner(n, {"r0", "r1"}) == "r0"][2]))
+    prober.start()
+    try:
+        time.sleep(8)  # the actors are stepping on both replicas
+        assert all(actor.poll() is None for actor in actors)  # all mid-run
+        replicas["r0"].send_signal(signal.SIGKILL)
+        killed = time.monotonic()
+        for actor in actors:
+            out, err = actor.communicate(timeout=240)
+            assert actor.returncode == 0, err[-2000:]
+        stop.set()
+        prober.join(timeout=30)
+        assert {server for _, server in times if _ < killed} == {"r0"}  # the probe was r0's
+        first = min(t for t, server in times if server == "r1")
+        gap = first - killed
+        print(f"failover gap: {gap:.2f} s from kill -9 of r0 to the probe's first reward from r1")
+        assert gap < 5.0
+        for name in victims + others:
+            summary = json.loads((tmp_path / name / "policy.json").read_text())
+            assert summary["steps"] == 3000 and summary["critic_losses"] == 0, (name, summary)
+            if name in others:
+                assert summary["episodes_moved"] == 0, (name, summary)  # the survivor's actors never noticed
+    finally:
+        stop.set()
+        for process in [*actors, *replicas.values(), router]:
+            if process.poll() is None:
+                process.kill()
+            process.wait()
+        session.close()

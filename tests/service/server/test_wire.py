@@ -31,6 +31,8 @@ def test_the_peek_reads_episode_and_step_from_a_prefix_and_the_stamp_only_past_t
     image_at = payload.index(b"rgb8")
     assert peek_identity("arm", payload[:image_at]) == Identity("arm", "ep-1", 7, 0)
     assert peek_identity("arm", payload) == Identity("arm", "ep-1", 7, 123456789)
+    routed = observation(server_id="replica-2").SerializeToString()  # a running episode's replica, after the image
+    assert peek_identity("arm", routed).served_by == "replica-2"
 
 
 @pytest.mark.parametrize(
@@ -92,7 +94,8 @@ def test_the_success_flag_travels_with_the_step(flag):
 
 def test_answers_are_addressed_to_the_observation_they_answer():
     who = Identity("arm", "ep-1", 7, 99)
-    reward = Reward.FromString(encode_answer(who, Scored(0.5, 0.25, "vlc-x"), server_us=12))
+    reward = Reward.FromString(encode_answer(who, Scored(0.5, 0.25, "vlc-x"), server_us=12, server_id="r1"))
+    assert reward.server_id == "r1"
     assert (reward.actor_id, reward.episode_id, reward.step, reward.stamp_ns) == ("arm", "ep-1", 7, 99)
     assert (reward.score, reward.reward, reward.model_version, reward.server_us) == (0.5, 0.25, "vlc-x", 12)
     error = Error.FromString(encode_answer(who, Rejected(ErrorCode.ERROR_CODE_STEP_GAP, "skips"), server_us=3))

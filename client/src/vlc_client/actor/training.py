@@ -18,13 +18,23 @@ import zenoh
 
 from vlc_client.actor.sac import SAC, ReplayBuffer
 from vlc_client.bus import DEFAULT_ENDPOINT, open_session
-from vlc_client.reward_client import NoServerError, RewardClient, RewardTimeout
+from vlc_client.proto import ErrorCode
+from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
 
 if TYPE_CHECKING:  # the cli builds these and imports this module
     from vlc_client.actor.cli import Args, MetricsLog, TaskEnv
 
 # What losing the critic looks like from here: nobody alive, or nobody answering in time.
 LOST = (NoServerError, RewardTimeout, concurrent.futures.TimeoutError)
+
+
+class MovedEpisode(Exception):
+    """The replica of this episode is gone and another serves the actor now (UNKNOWN_EPISODE)."""
+
+
+def lost_or_moved(err: CriticError) -> Exception:
+    """A CriticError that means the episode moved to another replica, or the error itself."""
+    return MovedEpisode(str(err)) if err.code == ErrorCode.ERROR_CODE_UNKNOWN_EPISODE else err
 
 
 def evaluate(agent: SAC, env: TaskEnv, episodes: int) -> float:
@@ -97,7 +107,7 @@ class TrainingLoop:
         self.degraded = False  # --on-server-loss sparse, while no server is up
         self.critic_steps = 0
         self.summary = {"task": args.task, "reward": args.reward, "steps": 0, "episodes": 0, "evals": []}
-        self.summary["critic_losses"], self.summary["sparse_fallback_steps"] = 0, 0
+        self.summary["critic_losses"], self.summary["sparse_fallback_steps"], self.summary["episodes_moved"] = 0, 0, 0
         self.started = time.perf_counter()
 
     def run(self, evaluation: TaskEnv, metrics: MetricsLog) -> None:
@@ -109,8 +119,11 @@ class TrainingLoop:
         for step in range(1, args.total_steps + 1):
             action = space.sample() if step <= args.learning_starts else self.agent.act(obs)
             try:
-                next_obs, reward, terminated, truncated, info = self.step(obs, action)
-            except LOST as err:
+                try:
+                    next_obs, reward, terminated, truncated, info = self.step(obs, action)
+                except CriticError as err:
+                    raise lost_or_moved(err) from err
+            except (*LOST, MovedEpisode) as err:
                 self.lose(err)
                 obs, episode_return, episode_success = self.new_episode(), 0.0, False
                 continue
@@ -163,8 +176,13 @@ class TrainingLoop:
         return total
 
     def lose(self, err: Exception) -> None:
-        """The critic is gone: drop the rewardless transitions (never trained on), then as asked."""
+        """The critic is gone: drop the rewardless transitions (never trained on), then as asked.
+        With other replicas still up the episode has only moved: a new one starts at once."""
         self.in_flight.clear()
+        if self.critic is not None and self.critic.client.servers():
+            self.summary["episodes_moved"] += 1
+            print(f"vlc-actor: episode moved to another replica ({err}); starting a new one", flush=True)
+            return
         self.summary["critic_losses"] += 1
         if self.args.on_server_loss == "exit":
             raise err

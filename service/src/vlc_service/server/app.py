@@ -41,7 +41,7 @@ from vlc_service import checkpoint_bus
 from vlc_service.live_view import RewardLog, Step
 from vlc_service.server import queries
 from vlc_service.server.follower import ModelFollower, bus_loader
-from vlc_service.server.shard import Shard
+from vlc_service.server.shard import LiveShare, Shard
 from vlc_service.server.stats import ServerStats
 from vlc_service.server.wire import Identity, decode_observation, encode_answer, peek_identity
 from vlc_service.streaming import Limits, LoadedModel, Rejected, Scored, StepInput, StreamingScorer
@@ -92,7 +92,7 @@ class CriticServer:
         follow_models: bool = True,
         rerun: RewardLog | None = None,
         device: str = "cpu",
-        shard: Shard | None = None,
+        shard: Shard | LiveShare | None = None,
     ) -> None:
         self.session = session
         self.namespace = keys.check_name(namespace, "namespace")
@@ -105,6 +105,8 @@ class CriticServer:
         self.rerun = rerun
         self.device = device
         self.shard = shard or Shard()
+        if isinstance(self.shard, LiveShare):
+            self.shard.me = self.server_id
         self.stats = ServerStats()
         # Unbounded as a queue, bounded in what it holds: past max_queue, arrivals are queued
         # as image-less records that become OVERLOADED Errors (so order per episode holds).
@@ -136,7 +138,11 @@ class CriticServer:
     def start(self) -> CriticServer:
         s, ns = self.session, self.namespace
         self.scorer.model.warm_up()  # before the token: the first actor must not wait for lazy loading
-        self._entities = [
+        self._entities = []
+        if isinstance(self.shard, LiveShare):
+            # Before the first observation: a live replica must never be taken for a dead one.
+            self._entities.append(self.shard.follow(s, keys.alive_servers(ns)))
+        self._entities += [
             s.declare_subscriber(keys.obs_all(ns), self._on_observation),
             # complete: a score query goes to one replica, not to all of them (Zenoh's BEST_MATCHING)
             s.declare_queryable(keys.score(ns), lambda q: _offer(self._score_queries, q), complete=True),
@@ -157,7 +163,7 @@ class CriticServer:
             self._threads.append(thread)
         # Last, so a client that sees the token finds everything declared.
         self._entities.append(s.liveliness().declare_token(keys.alive_server(ns, self.server_id)))
-        share = "" if self.shard.count == 1 else f", shard {self.shard}"
+        share = f", shard {self.shard}" if self.shard.shared else ""
         log.info("serving %s as %s on namespace %r%s", self.model_version, self.server_id, ns, share)
         return self
 
@@ -194,9 +200,10 @@ class CriticServer:
         except ValueError:
             log.warning("observation on an invalid key %s ignored", sample.key_expr)
             return
-        if not self.shard.owns(actor_id):
-            return  # another replica's actor (see shard.py)
-        size = len(sample.payload)
+        payload = sample.payload.to_bytes()
+        if self.shard.shared and not self.shard.owns(actor_id, peek_identity(actor_id, payload).served_by):
+            return  # another replica's (see shard.py)
+        size = len(payload)
         depth = self._intake.qsize()
         if size > self.max_payload_bytes:
             why = f"payload of {size} bytes; the limit is {self.max_payload_bytes} (--max-payload-bytes)"
@@ -205,13 +212,13 @@ class CriticServer:
             why = f"the server's queue is full ({self.batching.max_queue} observations); send this step again"
             rejection = Rejected(ErrorCode.ERROR_CODE_OVERLOADED, why)
         else:
-            self._intake.put(Arrival(actor_id, sample.payload.to_bytes(), t_ns))
+            self._intake.put(Arrival(actor_id, payload, t_ns))
             return
         if depth >= HARD_QUEUE_FACTOR * self.batching.max_queue:
             self.stats.dropped += 1  # a flood: not even a small record fits any more
             return
         # Answered in arrival order with the others, from a record that holds no image.
-        prefix = sample.payload.to_bytes()[:4096]
+        prefix = payload[:4096]
         self._intake.put(Arrival(actor_id, None, t_ns, peek_identity(actor_id, prefix), rejection))
 
     # -- the batch worker -------------------------------------------------------------------
@@ -314,7 +321,7 @@ class CriticServer:
         server_us = min((time.perf_counter_ns() - t_ns) // 1000, 2**32 - 1)
         ok = isinstance(outcome, Scored)
         self.stats.answered(server_us, ok=ok)  # counted first: a status query may follow the answer
-        self._publishers_of(who.actor_id)[0 if ok else 1].put(encode_answer(who, outcome, server_us))
+        self._publishers_of(who.actor_id)[0 if ok else 1].put(encode_answer(who, outcome, server_us, self.server_id))
         if not ok:
             log.debug("error to %s/%s step %d: %s", who.actor_id, who.episode_id, who.step, outcome.message)
 

@@ -8,7 +8,7 @@ a Zenoh peer listening on tcp/127.0.0.1:7447 (no router needed), namespace "defa
     vlc-server                                        # defaults
     vlc-server --checkpoint runs/train/best --device cuda --rerun serve
     vlc-server --mode client --connect tcp/router-host:7447           # through a router
-    vlc-server --mode client --connect tcp/127.0.0.1:7447 --shard 1/2  # replica 1 of 2 (shard.py)
+    vlc-server --mode client --connect tcp/127.0.0.1:7447 --shard auto  # one of several replicas (shard.py)
 """
 
 from __future__ import annotations
@@ -46,7 +46,7 @@ class Args:
     bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig()
     """Where to join the bus (a peer with no --listen and no --zenoh-config listens on tcp/127.0.0.1:7447)."""
     shard: str = "0/1"
-    """I/N: answer only the actors of replica I of N (crc32(actor id) mod N == I), for replicas behind a router."""
+    """Replicas behind a router: auto (share the actors among the live replicas; a dead one's actors move to the others) or I/N (a fixed share: crc32(actor id) mod N == I)."""
     batching: Annotated[Batching, tyro.conf.OmitArgPrefixes] = Batching()
     """Dynamic batching across streams."""
     limits: Annotated[Limits, tyro.conf.OmitArgPrefixes] = Limits()

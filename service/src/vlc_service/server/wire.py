@@ -19,21 +19,24 @@ class Identity:
     episode_id: str = ""
     step: int = 0
     stamp_ns: int = 0
+    served_by: str = ""
+    """Observation.server_id: the replica that answered the episode so far (empty at step 0)."""
 
 
 def peek_identity(actor_id: str, prefix: bytes) -> Identity:
     """Episode id, step and stamp from the first bytes of a serialized Observation, best effort.
 
-    Used for payloads too large to parse: protobuf writes fields in number order, so the
-    episode id (2) and step (3) come before the image (5). The stamp (6) comes after it, so it
-    is read only when the prefix reaches past the image (0 otherwise). Malformed bytes (a
-    truncated or over-long varint, a length past the end, a fixed-width field) end the peek
-    with what was read so far; it never raises.
+    Used for payloads too large to parse, and by replicas to route a payload before queueing
+    it: protobuf writes fields in number order, so the episode id (2) and step (3) come before
+    the image (5); the stamp (6) and the serving replica (9) come after it, so they are read
+    only when the prefix reaches past the image. Other fields are skipped, never copied.
+    Malformed bytes (a truncated or over-long varint, a length past the end, a fixed-width
+    field) end the peek with what was read so far; it never raises.
     """
     fields: dict[int, int | bytes] = {}
     pos = 0
     try:
-        while pos < len(prefix) and len(fields) < 4:
+        while pos < len(prefix) and len(fields) < len(_PEEKED):
             tag, pos = _varint(prefix, pos)
             number, wire = tag >> 3, tag & 7
             if wire == 0:
@@ -42,22 +45,28 @@ def peek_identity(actor_id: str, prefix: bytes) -> Identity:
                 length, pos = _varint(prefix, pos)
                 if pos + length > len(prefix):
                     break
-                value, pos = prefix[pos : pos + length], pos + length
+                value = prefix[pos : pos + length] if number in _PEEKED else b""
+                pos += length
             else:
                 break
-            if number in (2, 3, 6):
+            if number in _PEEKED:
                 fields[number] = value
     except IndexError:
         pass
-    episode = fields.get(2, b"")
-    step = fields.get(3, 0)
-    stamp = fields.get(6, 0)
     return Identity(
-        actor_id,
-        episode.decode("utf-8", "replace") if isinstance(episode, bytes) else "",
-        step if isinstance(step, int) else 0,
-        stamp if isinstance(stamp, int) else 0,
+        actor_id, _text(fields.get(2)), _number(fields.get(3)), _number(fields.get(6)), _text(fields.get(9))
     )
+
+
+_PEEKED = (2, 3, 6, 9)  # episode_id, step, stamp_ns, server_id
+
+
+def _text(value: int | bytes | None) -> str:
+    return value.decode("utf-8", "replace") if isinstance(value, bytes) else ""
+
+
+def _number(value: int | bytes | None) -> int:
+    return value if isinstance(value, int) else 0
 
 
 def _varint(data: bytes, pos: int) -> tuple[int, int]:
@@ -81,7 +90,7 @@ def decode_observation(actor_id: str, payload: bytes) -> tuple[Identity, StepInp
     except Exception:
         why = f"{len(payload)} bytes that are not an Observation"
         return Identity(actor_id), Rejected(ErrorCode.ERROR_CODE_UNDECODABLE, why)
-    who = Identity(actor_id, obs.episode_id, obs.step, obs.stamp_ns)
+    who = Identity(actor_id, obs.episode_id, obs.step, obs.stamp_ns, obs.server_id)
     if obs.actor_id and obs.actor_id != actor_id:
         why = f"actor_id {obs.actor_id!r} published on the key of actor {actor_id!r}"
         return who, Rejected(ErrorCode.ERROR_CODE_BAD_REQUEST, why)
@@ -98,8 +107,8 @@ def decode_observation(actor_id: str, payload: bytes) -> tuple[Identity, StepInp
     return who, item
 
 
-def encode_answer(who: Identity, outcome: Scored | Rejected, server_us: int) -> bytes:
-    """The serialized Reward (for a score) or Error (for a rejection) of one observation."""
+def encode_answer(who: Identity, outcome: Scored | Rejected, server_us: int, server_id: str = "") -> bytes:
+    """The serialized Reward (for a score) or Error (for a rejection) of one observation, from `server_id`."""
     if isinstance(outcome, Scored):
         return Reward(
             actor_id=who.actor_id,
@@ -110,6 +119,7 @@ def encode_answer(who: Identity, outcome: Scored | Rejected, server_us: int) -> 
             model_version=outcome.model_version,
             stamp_ns=who.stamp_ns,
             server_us=server_us,
+            server_id=server_id,
         ).SerializeToString()
     return Error(
         actor_id=who.actor_id,
@@ -118,4 +128,5 @@ def encode_answer(who: Identity, outcome: Scored | Rejected, server_us: int) -> 
         code=outcome.code,
         message=outcome.message,
         stamp_ns=who.stamp_ns,
+        server_id=server_id,
     ).SerializeToString()

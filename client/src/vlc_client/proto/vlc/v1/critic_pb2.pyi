@@ -55,7 +55,7 @@ class Image(_message.Message):
     def __init__(self, height: _Optional[int] = ..., width: _Optional[int] = ..., encoding: _Optional[str] = ..., step: _Optional[int] = ..., data: _Optional[bytes] = ...) -> None: ...
 
 class Observation(_message.Message):
-    __slots__ = ("actor_id", "episode_id", "step", "caption", "image", "stamp_ns", "last", "success")
+    __slots__ = ("actor_id", "episode_id", "step", "caption", "image", "stamp_ns", "last", "success", "server_id")
     ACTOR_ID_FIELD_NUMBER: _ClassVar[int]
     EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
     STEP_FIELD_NUMBER: _ClassVar[int]
@@ -64,6 +64,7 @@ class Observation(_message.Message):
     STAMP_NS_FIELD_NUMBER: _ClassVar[int]
     LAST_FIELD_NUMBER: _ClassVar[int]
     SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    SERVER_ID_FIELD_NUMBER: _ClassVar[int]
     actor_id: str
     episode_id: str
     step: int
@@ -72,10 +73,11 @@ class Observation(_message.Message):
     stamp_ns: int
     last: bool
     success: bool
-    def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., step: _Optional[int] = ..., caption: _Optional[str] = ..., image: _Optional[_Union[Image, _Mapping]] = ..., stamp_ns: _Optional[int] = ..., last: _Optional[bool] = ..., success: _Optional[bool] = ...) -> None: ...
+    server_id: str
+    def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., step: _Optional[int] = ..., caption: _Optional[str] = ..., image: _Optional[_Union[Image, _Mapping]] = ..., stamp_ns: _Optional[int] = ..., last: _Optional[bool] = ..., success: _Optional[bool] = ..., server_id: _Optional[str] = ...) -> None: ...
 
 class Reward(_message.Message):
-    __slots__ = ("actor_id", "episode_id", "step", "reward", "score", "model_version", "stamp_ns", "server_us")
+    __slots__ = ("actor_id", "episode_id", "step", "reward", "score", "model_version", "stamp_ns", "server_us", "server_id")
     ACTOR_ID_FIELD_NUMBER: _ClassVar[int]
     EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
     STEP_FIELD_NUMBER: _ClassVar[int]
@@ -84,6 +86,7 @@ class Reward(_message.Message):
     MODEL_VERSION_FIELD_NUMBER: _ClassVar[int]
     STAMP_NS_FIELD_NUMBER: _ClassVar[int]
     SERVER_US_FIELD_NUMBER: _ClassVar[int]
+    SERVER_ID_FIELD_NUMBER: _ClassVar[int]
     actor_id: str
     episode_id: str
     step: int
@@ -92,23 +95,26 @@ class Reward(_message.Message):
     model_version: str
     stamp_ns: int
     server_us: int
-    def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., step: _Optional[int] = ..., reward: _Optional[float] = ..., score: _Optional[float] = ..., model_version: _Optional[str] = ..., stamp_ns: _Optional[int] = ..., server_us: _Optional[int] = ...) -> None: ...
+    server_id: str
+    def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., step: _Optional[int] = ..., reward: _Optional[float] = ..., score: _Optional[float] = ..., model_version: _Optional[str] = ..., stamp_ns: _Optional[int] = ..., server_us: _Optional[int] = ..., server_id: _Optional[str] = ...) -> None: ...
 
 class Error(_message.Message):
-    __slots__ = ("actor_id", "episode_id", "step", "code", "message", "stamp_ns")
+    __slots__ = ("actor_id", "episode_id", "step", "code", "message", "stamp_ns", "server_id")
     ACTOR_ID_FIELD_NUMBER: _ClassVar[int]
     EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
     STEP_FIELD_NUMBER: _ClassVar[int]
     CODE_FIELD_NUMBER: _ClassVar[int]
     MESSAGE_FIELD_NUMBER: _ClassVar[int]
     STAMP_NS_FIELD_NUMBER: _ClassVar[int]
+    SERVER_ID_FIELD_NUMBER: _ClassVar[int]
     actor_id: str
     episode_id: str
     step: int
     code: ErrorCode
     message: str
     stamp_ns: int
-    def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., step: _Optional[int] = ..., code: _Optional[_Union[ErrorCode, str]] = ..., message: _Optional[str] = ..., stamp_ns: _Optional[int] = ...) -> None: ...
+    server_id: str
+    def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., step: _Optional[int] = ..., code: _Optional[_Union[ErrorCode, str]] = ..., message: _Optional[str] = ..., stamp_ns: _Optional[int] = ..., server_id: _Optional[str] = ...) -> None: ...
 
 class ScoreRequest(_message.Message):
     __slots__ = ("caption", "frames")
