@@ -14,8 +14,8 @@ from rerun.chunk import RrdReader
 from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Reward
 from vlc_service import checkpoint
-from vlc_service.model import Critic, ModelConfig
 from vlc_service.live_view import RerunLimits
+from vlc_service.model import Critic, ModelConfig
 from vlc_service.server.cli import Args, main
 
 SERVER = [sys.executable, "-m", "vlc_service.server.cli"]
