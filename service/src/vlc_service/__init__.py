@@ -1,7 +1,4 @@
-"""VLC Critic service: the reward model, checkpoint I/O and the `vlc-server` critic.
-
-Empty so far: the model lands with issue 3 and the server with issue 4. The package exists
-now so that the dependency direction client <- service <- trainer holds from the start.
-"""
+"""VLC Critic service: the reward model, checkpoints (on disk and over the bus), the streaming
+scorer and the `vlc-server` critic; docs/design.md tells how they fit."""
 
 __version__ = "0.1.0"
