@@ -7,6 +7,7 @@ vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelin
 vlc-bench sac               one SAC update's cost: plain vs fused, float32 vs bf16, 1 vs 2 threads
 vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)
 vlc-bench probe             the critic on the rl runs' own policies' episodes: which link fails
+vlc-bench soak              many actor processes x many steps: answers lost, duplicated, out of order; memory
 """
 
 from __future__ import annotations
@@ -26,6 +27,8 @@ from vlc_trainer.bench.sac import SACBench
 from vlc_trainer.bench.sac import run as run_sac
 from vlc_trainer.bench.serve import ServeBench
 from vlc_trainer.bench.serve import run as run_serve
+from vlc_trainer.bench.soak import SoakBench
+from vlc_trainer.bench.soak import run as run_soak
 from vlc_trainer.bench.train import TrainBench
 from vlc_trainer.bench.train import run as run_train
 
@@ -37,6 +40,7 @@ BENCHES = {
     "sac": (SACBench, run_sac),
     "rl": (RLBench, run_rl),
     "probe": (ProbeBench, run_probe),
+    "soak": (SoakBench, run_soak),
 }
 
 

@@ -1,0 +1,150 @@
+"""`vlc-bench soak`: many actor processes for many steps against one real vlc-server.
+
+Each actor (bench/soak_actor.py, a process of its own) publishes raw observations and logs
+every answer it receives; the bench then counts what must all be 0 (answers lost, answered
+twice, or out of step order within an episode), the latency p50/p99 in windows over the run,
+the server's RSS at the start and the end (growth per 1,000 steps), and the episodes opened
+against the ones the server still holds at the end (each ends with `last`, so all are freed).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import json
+import pathlib
+import subprocess
+import sys
+import tempfile
+import time
+from typing import Any
+
+import tqdm
+
+from vlc_client import server_process
+from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
+from vlc_service import checkpoint
+from vlc_trainer.bench.results import config_json, write_json
+from vlc_trainer.bench.serve_phases import pct, rss_bytes
+
+NS = "soak"
+
+
+@dataclasses.dataclass(frozen=True)
+class SoakBench:
+    """Soak a real vlc-server: N actor processes x S steps; losses, duplicates, order, latency, memory."""
+
+    actors: int = 16
+    """Actor processes."""
+    steps: int = 1000
+    """Observations per actor."""
+    episode_steps: int = 100
+    """Steps per episode."""
+    in_flight: int = 4
+    """Steps each actor may have awaiting their answer."""
+    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    """The model the server runs (default: the shipped models/vlc-mw50)."""
+    window_s: float = 10.0
+    """Latency percentiles per window of this many seconds."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+    def __post_init__(self) -> None:
+        if self.actors < 1 or self.steps < 1 or self.episode_steps < 1 or self.in_flight < 1:
+            raise ValueError(f"soak sizes must be >= 1, got {self}")
+
+
+def run(bench: SoakBench) -> dict[str, Any]:
+    size = checkpoint.read_config(bench.checkpoint)["model"]["image_size"]
+    endpoint = free_loopback_endpoint()
+    argv = ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--server-id", "soak",
+            "--no-follow-models", "--log-level", "warning", "--max-episodes", str(max(1024, 2 * bench.actors))]  # fmt: skip
+    server = server_process.start_server(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+    session = open_session(BusConfig(connect=(endpoint,)))
+    try:
+        server_process.wait_for_server(session, NS, server, server_id="soak", timeout=120)
+        rss_start = rss_bytes(server.pid)
+        with tempfile.TemporaryDirectory(prefix="vlc-soak-") as tmp:
+            logs = run_actors(bench, endpoint, size, pathlib.Path(tmp))
+        status = server_process.query_status(session, NS, timeout=5.0)
+        rss_end = rss_bytes(server.pid)
+    finally:
+        session.close()
+        server.terminate()
+        server.wait(timeout=30)
+    results = {"config": config_json(bench), **count(logs, bench), "rss_start_bytes": rss_start, "rss_end_bytes": rss_end,
+               "live_episodes_at_end": status.live_episodes if status else None}  # fmt: skip
+    total = bench.actors * bench.steps
+    results["rss_growth_bytes_per_1000_steps"] = round((rss_end - rss_start) / total * 1000)
+    print_table(results)
+    write_json(bench.json_out, results)
+    return results
+
+
+def run_actors(bench: SoakBench, endpoint: str, size: int, tmp: pathlib.Path) -> list[dict]:
+    """Start every actor process, wait for all, return their logs."""
+    argv = [sys.executable, "-m", "vlc_trainer.bench.soak_actor", "--endpoint", endpoint, "--namespace", NS,
+            "--steps", str(bench.steps), "--episode-steps", str(bench.episode_steps), "--size", str(size),
+            "--in-flight", str(bench.in_flight)]  # fmt: skip
+    processes = [subprocess.Popen([*argv, "--actor-id", f"soak-{i}", "--out", str(tmp / f"soak-{i}.json")],
+                                  stderr=subprocess.PIPE, text=True) for i in range(bench.actors)]  # fmt: skip
+    try:
+        for process in tqdm.tqdm(processes, desc="soak actors", unit="actor", file=sys.stderr):
+            _, err = process.communicate(timeout=3600)
+            if process.returncode != 0:
+                raise RuntimeError(f"a soak actor failed ({process.returncode}): {err[-1000:]}")
+    finally:
+        for process in processes:
+            if process.poll() is None:
+                process.kill()
+    return [json.loads((tmp / f"soak-{i}.json").read_text()) for i in range(bench.actors)]
+
+
+def count(logs: list[dict], bench: SoakBench) -> dict[str, Any]:
+    """Lost, duplicated and out-of-order answers over every actor, and latency by window."""
+    lost = duplicated = out_of_order = errors = 0
+    samples: list[tuple[float, float]] = []  # (sent at, latency)
+    for log in logs:
+        sent_at = {(e, t): at for e, t, at in log["sent"]}
+        seen: collections.Counter = collections.Counter()
+        last_step: dict[str, int] = {}
+        for kind, episode, step, received in log["answers"]:
+            seen[(episode, step)] += 1
+            errors += kind == "error"
+            out_of_order += step < last_step.get(episode, -1)
+            last_step[episode] = max(step, last_step.get(episode, -1))
+            if seen[(episode, step)] == 1 and (episode, step) in sent_at:
+                samples.append((sent_at[(episode, step)], received - sent_at[(episode, step)]))
+        duplicated += sum(n - 1 for n in seen.values() if n > 1)
+        lost += sum(1 for key in sent_at if key not in seen) + (bench.steps - len(log["sent"]))
+    start = min(at for at, _ in samples) if samples else 0.0
+    windows: dict[int, list[float]] = collections.defaultdict(list)
+    for at, latency in samples:
+        windows[int((at - start) // bench.window_s)].append(latency)
+    over_time = [{"from_s": w * bench.window_s, "steps": len(v), "p50_ms": round(pct(v, 50), 2),
+                  "p99_ms": round(pct(v, 99), 2)} for w, v in sorted(windows.items())]  # fmt: skip
+    latencies = [latency for _, latency in samples]
+    wall = max(at + latency for at, latency in samples) - start if samples else 0.0
+    return {"observations": sum(len(log["sent"]) for log in logs), "lost": lost, "duplicated": duplicated,
+            "out_of_order": out_of_order, "errors": errors, "episodes_opened": len(logs) * -(-bench.steps //
+            bench.episode_steps), "p50_ms": round(pct(latencies, 50), 2) if latencies else None,
+            "p99_ms": round(pct(latencies, 99), 2) if latencies else None, "wall_s": round(wall, 1),
+            "steps_per_s": round(len(latencies) / wall, 1) if wall else None, "over_time": over_time}  # fmt: skip
+
+
+def print_table(r: dict[str, Any]) -> None:
+    c = r["config"]
+    print(f"\n## Soak: {c['actors']} actor processes x {c['steps']} steps ({r['observations']} observations, "
+          f"{r['wall_s']} s, {r['steps_per_s']} steps/s)\n")  # fmt: skip
+    print("| lost | duplicated | out of order | errors | p50 ms | p99 ms | RSS start -> end | growth per 1000 steps "
+          "| episodes opened / live at end |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
+    mib = 1 << 20
+    print(f"| {r['lost']} | {r['duplicated']} | {r['out_of_order']} | {r['errors']} | {r['p50_ms']} | {r['p99_ms']} "
+          f"| {r['rss_start_bytes'] / mib:.0f} -> {r['rss_end_bytes'] / mib:.0f} MiB "
+          f"| {r['rss_growth_bytes_per_1000_steps'] / 1024:.1f} KiB | {r['episodes_opened']} / "
+          f"{r['live_episodes_at_end']} |")  # fmt: skip
+    print("\n| from s | steps | p50 ms | p99 ms |\n|---|---|---|---|")
+    for w in r["over_time"]:
+        print(f"| {w['from_s']:g} | {w['steps']} | {w['p50_ms']} | {w['p99_ms']} |")
+    print(f"\n(measured {time.strftime('%Y-%m-%d')})")
