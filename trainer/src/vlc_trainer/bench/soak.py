@@ -16,6 +16,7 @@ import pathlib
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from typing import Any
 
@@ -64,8 +65,16 @@ def run(bench: SoakBench) -> dict[str, Any]:
     try:
         server_process.wait_for_server(session, NS, server, server_id="soak", timeout=120)
         rss_start = rss_bytes(server.pid)
-        with tempfile.TemporaryDirectory(prefix="vlc-soak-") as tmp:
-            logs = run_actors(bench, endpoint, size, pathlib.Path(tmp))
+        rss_over_time: list[tuple[float, int]] = []
+        stop = threading.Event()
+        sampler = threading.Thread(target=sample_rss, args=(server.pid, bench.window_s, stop, rss_over_time))
+        sampler.start()
+        try:
+            with tempfile.TemporaryDirectory(prefix="vlc-soak-") as tmp:
+                logs = run_actors(bench, endpoint, size, pathlib.Path(tmp))
+        finally:
+            stop.set()
+            sampler.join()
         status = server_process.query_status(session, NS, timeout=5.0)
         rss_end = rss_bytes(server.pid)
     finally:
@@ -73,12 +82,22 @@ def run(bench: SoakBench) -> dict[str, Any]:
         server.terminate()
         server.wait(timeout=30)
     results = {"config": config_json(bench), **count(logs, bench), "rss_start_bytes": rss_start, "rss_end_bytes": rss_end,
-               "live_episodes_at_end": status.live_episodes if status else None}  # fmt: skip
+               "live_episodes_at_end": status.live_episodes if status else None,
+               "rss_over_time": [{"at_s": round(t, 1), "rss_mib": round(b / (1 << 20))} for t, b in rss_over_time]}  # fmt: skip
     total = bench.actors * bench.steps
     results["rss_growth_bytes_per_1000_steps"] = round((rss_end - rss_start) / total * 1000)
     print_table(results)
     write_json(bench.json_out, results)
     return results
+
+
+def sample_rss(pid: int, every_s: float, stop: threading.Event, into: list[tuple[float, int]]) -> None:
+    """The server's RSS every `every_s` seconds until `stop`: does memory level off or keep growing?"""
+    start = time.monotonic()
+    while True:
+        into.append((time.monotonic() - start, rss_bytes(pid)))
+        if stop.wait(every_s):
+            return
 
 
 def run_actors(bench: SoakBench, endpoint: str, size: int, tmp: pathlib.Path) -> list[dict]:
@@ -147,4 +166,5 @@ def print_table(r: dict[str, Any]) -> None:
     print("\n| from s | steps | p50 ms | p99 ms |\n|---|---|---|---|")
     for w in r["over_time"]:
         print(f"| {w['from_s']:g} | {w['steps']} | {w['p50_ms']} | {w['p99_ms']} |")
+    print("\nserver RSS over time: " + ", ".join(f"{x['at_s']:g} s {x['rss_mib']} MiB" for x in r["rss_over_time"]))
     print(f"\n(measured {time.strftime('%Y-%m-%d')})")
