@@ -50,13 +50,12 @@ def test_reward_is_weighted_sum_of_scaled_vlc_and_sparse_success():
 
 
 def test_a_real_metaworld_episode_gets_its_rewards_from_a_real_server(sessions, serve, kit):
-    from vlc_client.sim.env import Scene, SceneBank, make_env
+    from vlc_client.sim.env import make_env
     from vlc_client.sim.render import RenderSpec
 
     serve(kit.tiny_model())
-    raw = make_env("reach-v3")
-    raw.set_task(SceneBank().task(Scene.numbered("reach-v3", seed=0, number=0)))
-    raw.max_path_length = 20
+    raw = make_env("reach-v3")  # no scene set by hand: the env's own scene sequence
+    raw.unwrapped.max_path_length = 20
     camera = metaworld_camera(raw, RenderSpec(camera="corner", width=32, height=32))
     with RewardClient(sessions[1], "arm-0", kit.NS) as client:
         env = VLCRewardEnv(raw, client, "reach the goal", render=camera, normalize=False)

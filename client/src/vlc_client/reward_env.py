@@ -110,7 +110,9 @@ class VLCRewardEnv(gym.Wrapper):
         normalize: bool = True,
         gamma: float = 0.99,
         episode_prefix: str | None = None,
+        closing: tuple = (),
     ) -> None:
+        """`closing`: what `close()` closes after the env (a camera, a client and session opened for it)."""
         super().__init__(env)
         if not caption:
             raise ValueError("a VLC-rewarded env needs a caption: the task in words")
@@ -122,6 +124,13 @@ class VLCRewardEnv(gym.Wrapper):
         self._episodes = itertools.count()
         self.episode_id = ""
         self.t = 0
+        self._closing = closing
+
+    def close(self) -> None:
+        super().close()
+        for resource in self._closing:
+            resource.close()
+        self._closing = ()
 
     def reset(self, **kwargs) -> tuple[Any, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 from metaworld.policies import ENV_POLICY_MAP
 
-from vlc_client.sim.env import Scene, SceneBank, SimState, make_env, reset_to_scene
+from vlc_client.sim.env import Scene, SceneBank, SimState, bare_env, make_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
 
 
@@ -16,7 +16,7 @@ def test_scene_numbers_map_onto_mt1_blocks():
 
 
 def test_a_scene_is_the_same_initial_state_every_time():
-    bank, env = SceneBank(), make_env("pick-place-v3")
+    bank, env = SceneBank(), bare_env("pick-place-v3")
     scene = Scene.numbered("pick-place-v3", 0, 5)
     first = reset_to_scene(env, bank, scene)
     other = reset_to_scene(env, bank, Scene.numbered("pick-place-v3", 0, 6))
@@ -37,7 +37,7 @@ def test_unknown_task_is_named():
 @pytest.mark.parametrize("task", ["drawer-open-v3", "reach-v3"])
 def test_restored_states_redraw_the_live_frames(task):
     # drawer-open's reset moves its drawer without a forward pass: frame 0 is the trap.
-    bank, env = SceneBank(), make_env(task)
+    bank, env = SceneBank(), bare_env(task)
     scene = Scene.numbered(task, 0, 3)
     obs = reset_to_scene(env, bank, scene)
     expert = ENV_POLICY_MAP[task]()
@@ -52,3 +52,33 @@ def test_restored_states_redraw_the_live_frames(task):
         for i in (30, 0, 15):
             states[i].restore(env.model, env.data)
             np.testing.assert_array_equal(renderer.render(env.data), live[i], err_msg=f"step {i}")
+
+
+def test_make_env_resets_like_any_gymnasium_env_through_a_scene_sequence():
+    env = make_env("drawer-open-v3")  # no scene set: what a Gymnasium user writes
+    first, info = env.reset()
+    assert info["scene"] == Scene.numbered("drawer-open-v3", 0, 0)
+    second, info = env.reset()
+    assert info["scene"] == Scene.numbered("drawer-open-v3", 0, 1) and not np.allclose(first, second)
+    again, _ = env.reset(seed=0)  # a seed restarts the sequence: scene 0 of run 0
+    np.testing.assert_array_equal(again, first)
+    picked, info = env.reset(options={"scene": 1})
+    np.testing.assert_array_equal(picked, second)
+    other, info = env.reset(seed=3)
+    assert info["scene"] == Scene.numbered("drawer-open-v3", 3, 0) and not np.allclose(other, first)
+    obs, *_ = env.step(env.action_space.sample())
+    assert env.observation_space.contains(obs.astype(env.observation_space.dtype))
+
+
+def test_the_widened_space_holds_the_goal_that_metaworlds_own_space_excludes():
+    env = make_env("reach-v3")
+    obs, _ = env.reset()
+    assert not env.unwrapped.observation_space.contains(obs)  # Meta-World's defect, still there
+    assert env.observation_space.contains(obs)
+    np.testing.assert_array_equal(env.observation_space.low[36:39], env.unwrapped.goal_space.low)
+
+
+def test_check_env_passes_on_the_wrapped_env():
+    from gymnasium.utils.env_checker import check_env
+
+    check_env(make_env("drawer-open-v3"), skip_render_check=True)

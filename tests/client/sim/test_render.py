@@ -3,13 +3,13 @@
 import numpy as np
 import pytest
 
-from vlc_client.sim.env import Scene, SceneBank, make_env, reset_to_scene
+from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
 
 
 @pytest.fixture(scope="module")
 def env():
-    env = make_env("reach-v3")
+    env = bare_env("reach-v3")
     reset_to_scene(env, SceneBank(), Scene.numbered("reach-v3", 0, 0))
     yield env
     env.close()

@@ -36,9 +36,9 @@ def _tiny_sac():
 def test_a_loaded_policy_acts_as_the_saved_one(rl_out):
     from safetensors.torch import load_file
 
-    from vlc_client.sim.env import make_env
+    from vlc_client.sim.env import bare_env
 
-    env = make_env("reach-v3")
+    env = bare_env("reach-v3")
     agent = load_policy(rl_out / "reach-v3-dense-0", env)
     tensors = load_file(str(rl_out / "reach-v3-dense-0" / "policy.safetensors"))
     obs = np.random.default_rng(0).normal(size=(5, env.observation_space.shape[0])).astype(np.float32)

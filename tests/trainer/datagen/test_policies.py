@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from vlc_client.sim.env import Scene, SceneBank, make_env, reset_to_scene
+from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_trainer.datagen.policies import PolicySpec, rollout
 
 TASK = "reach-v3"
@@ -9,7 +9,7 @@ TASK = "reach-v3"
 
 @pytest.fixture(scope="module")
 def start():
-    bank, env = SceneBank(), make_env(TASK)
+    bank, env = SceneBank(), bare_env(TASK)
     scene = Scene.numbered(TASK, 0, 2)
     return lambda: (env, reset_to_scene(env, bank, scene))
 

@@ -103,11 +103,11 @@ class TaskEnv:
     """One Meta-World task; each reset draws one of its 50 scenes."""
 
     def __init__(self, task: str, seed: int, max_steps: int) -> None:
-        from vlc_client.sim.env import Scene, SceneBank, make_env
+        from vlc_client.sim.env import Scene, SceneBank, bare_env
 
         self._scene, self._bank = Scene, SceneBank()
         self.task, self.seed = task, seed
-        self.env = make_env(task)
+        self.env = bare_env(task)
         self.env.max_path_length = max_steps
 
     def set_scene(self, number: int) -> None:

@@ -14,7 +14,9 @@ from __future__ import annotations
 
 import dataclasses
 from collections import OrderedDict
+from typing import Any
 
+import gymnasium as gym
 import metaworld
 import mujoco
 import numpy as np
@@ -25,6 +27,7 @@ from vlc_client.sim.tasks import caption_of
 
 SCENES_PER_SEED = 50  # metaworld's _N_GOALS: the tasks one MT1 yields
 SEED_STRIDE = 100_000  # scene blocks of different run seeds never overlap below 5M scenes
+GOAL = slice(36, 39)  # the goal's coordinates in a v3 observation
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,14 +65,60 @@ class SceneBank:
         return self._tasks[key][scene.index]
 
 
-def make_env(task: str) -> SawyerXYZEnv:
-    """A bare v3 env of `task` (no scene set yet: call `reset_to_scene`)."""
+def bare_env(task: str) -> SawyerXYZEnv:
+    """Meta-World's own v3 env of `task`, no scene set yet: call `reset_to_scene` (datagen, actors)."""
     caption_of(task)
     return ALL_V3_ENVIRONMENTS[task]()
 
 
-def reset_to_scene(env: SawyerXYZEnv, bank: SceneBank, scene: Scene) -> np.ndarray:
-    """Put `env` in the initial state of `scene`; returns the first observation."""
+def make_env(task: str, seed: int = 0) -> MetaWorldEnv:
+    """A v3 env of `task` that resets like any Gymnasium env: scene 0, 1, 2, ... of run `seed`."""
+    return MetaWorldEnv(task, seed)
+
+
+class MetaWorldEnv(gym.Wrapper):
+    """A Meta-World v3 env with a default scene sequence and an honest observation space.
+
+    Meta-World needs a scene (`set_task`) before its first reset, and a bare `reset()` then
+    replays that one scene. Here each `reset()` moves on to the next scene of the sequence,
+    `reset(seed=s)` restarts it at scene 0 of run `s`, and `reset(options={"scene": n})` picks
+    scene `n`; `info["scene"]` says which one it was.
+
+    Meta-World's defect, widened here: its declared observation space bounds the goal
+    coordinates (obs[36:39]) to [0, 0, 0] (the bounds of its goal-hidden mode), while the
+    tasks show the goal there, so every observation lies outside it and Gymnasium's
+    `check_env` fails. Those three bounds become the task's `goal_space`, where the goals are
+    drawn from.
+    """
+
+    def __init__(self, task: str, seed: int = 0) -> None:
+        env = bare_env(task)
+        super().__init__(env)
+        declared = env.observation_space
+        low, high = declared.low.copy(), declared.high.copy()  # (39,) each
+        low[GOAL], high[GOAL] = env.goal_space.low, env.goal_space.high
+        self.observation_space = gym.spaces.Box(low, high, dtype=declared.dtype)
+        self.task = task
+        self.bank, self.run_seed, self.next_scene = SceneBank(), seed, 0
+
+    def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
+        if seed is not None:
+            self.run_seed, self.next_scene = seed, 0
+        number = int((options or {}).get("scene", self.next_scene))
+        scene = Scene.numbered(self.task, self.run_seed, number)
+        self.next_scene = number + 1
+        obs = reset_to_scene(self.env, self.bank, scene, seed)
+        return obs, {"scene": scene}
+
+
+def reset_to_scene(env: SawyerXYZEnv, bank: SceneBank, scene: Scene, seed: int | None = None) -> np.ndarray:
+    """Put `env` in the initial state of `scene`; returns the first observation.
+
+    `seed` only seeds the env's own generator (Gymnasium's contract: Meta-World's `reset` ignores
+    its seed, its `seed()` takes it); the scene alone fixes the state.
+    """
+    if seed is not None:
+        env.seed(seed)
     env.set_task(bank.task(scene))
     obs, _ = env.reset()
     # Some v3 resets move bodies in the model (drawer-open moves its drawer) without a

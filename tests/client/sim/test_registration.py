@@ -1,0 +1,58 @@
+"""`gymnasium.make("vlc/<task>")`: a VLC-rewarded Meta-World env against a real server on loopback."""
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+import vlc_client.sim  # noqa: F401  (registers the vlc/<task> ids)
+from vlc_client.sim import MW50, caption_of
+
+
+def tiny_with_render(kit):
+    model = kit.tiny_model()
+    model.config["render"] = {"camera": "corner", "width": 32, "height": 32}  # the tiny model's frames
+    return model
+
+
+def test_every_mw50_task_has_an_id():
+    assert all(f"vlc/{task}" in gym.registry for task in MW50)
+
+
+def test_gymnasium_make_opens_its_own_client_and_gets_rewards(serve, kit, endpoint):
+    serve(tiny_with_render(kit))
+    env = gym.make("vlc/drawer-open-v3", connect=endpoint, namespace=kit.NS, w_sparse=10.0)
+    obs, info = env.reset(seed=0)
+    assert env.observation_space.contains(obs) and info["vlc_episode"]
+    raw = []
+    for _ in range(3):
+        obs, reward, terminated, truncated, info = env.step(env.action_space.sample())
+        raw.append(info["vlc_raw_reward"])
+        assert np.isfinite(reward) and info["model_version"] == "vlc-tiny000000"
+    assert len(set(raw)) > 1  # the frames moved, the critic saw them
+    assert env.get_wrapper_attr("caption") == caption_of("drawer-open-v3")  # the task's own caption
+    session = env.get_wrapper_attr("client").session
+    env.close()
+    assert session.is_closed()  # the env opened it, the env closed it
+
+
+def test_check_env_passes_on_the_vlc_rewarded_env(serve, kit, sessions):
+    from gymnasium.utils.env_checker import check_env
+
+    from vlc_client.reward_client import RewardClient
+    from vlc_client.sim.registration import make_vlc_env
+
+    serve(tiny_with_render(kit))
+    with RewardClient(sessions[1], "arm-check", kit.NS) as client:
+        # Unscaled: the running return scaling makes a reward depend on the episodes before it
+        # (as Gymnasium's own NormalizeReward does), which check_env's replay test rejects.
+        env = make_vlc_env("reach-v3", client=client, normalize=False)
+        check_env(env, skip_render_check=True)
+        env.close()
+        assert not sessions[1].is_closed()  # a client it was given stays open
+
+
+def test_a_server_that_is_not_there_is_named(endpoint):
+    from vlc_client.reward_client import NoServerError
+
+    with pytest.raises(NoServerError, match="no vlc-server"):
+        gym.make("vlc/reach-v3", connect=endpoint, namespace="nobody-here")
