@@ -19,7 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from vlc_client.sim.env import Scene, SceneBank, make_env, reset_to_scene
+from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
 from vlc_trainer.bench.results import write_json
 from vlc_trainer.datagen import cli as datagen
@@ -49,7 +49,7 @@ class DatagenBench:
 
 def frame_and_step_costs(repeats: int) -> dict[str, float]:
     """Median ms per frame (by resolution and shadows) and per physics step."""
-    env = make_env("drawer-open-v3")
+    env = bare_env("drawer-open-v3")
     obs = reset_to_scene(env, SceneBank(), Scene.numbered("drawer-open-v3", 0, 0))
     out: dict[str, float] = {}
     for size in (96, 224):

@@ -17,7 +17,7 @@ from collections import OrderedDict
 import numpy as np
 
 from vlc_client.sim import caption_of
-from vlc_client.sim.env import Scene, SceneBank, make_env, reset_to_scene
+from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
 from vlc_trainer.data.episode import EpisodeRecord, write_episode
 from vlc_trainer.datagen.policies import PolicySpec, Rollout, rollout
@@ -86,7 +86,7 @@ class _TaskCache:
     def get(self, task: str, spec: RenderSpec):
         key = (task, spec)
         if key not in self.entries:
-            env = make_env(task)
+            env = bare_env(task)
             self.entries[key] = (env, FrameRenderer(env.model, spec))
             if not self._atexit:
                 # After MuJoCo's own exit hook (which terminates EGL) exists, so this runs first.
