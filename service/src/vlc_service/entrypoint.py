@@ -5,7 +5,7 @@ from __future__ import annotations
 from typing import Any
 
 from vlc_client import entrypoint
-from vlc_service.checkpoint import CheckpointError
+from vlc_service.checkpoint_files import CheckpointError
 
 EXPECTED: tuple[type[BaseException], ...] = (*entrypoint.EXPECTED, CheckpointError)
 

@@ -24,3 +24,14 @@ def test_the_counts_catch_a_lost_a_duplicated_and_a_reordered_answer():
                        ["reward", "e0", 1, 0.27]]}  # fmt: skip
     r = count([log], SoakBench(actors=1, steps=4, episode_steps=3))
     assert (r["lost"], r["duplicated"], r["out_of_order"]) == (1, 1, 2)
+
+
+def test_steady_growth_leaves_out_the_warm_up_step_and_counts_steps_after_it():
+    from vlc_trainer.bench.soak import steady_growth
+
+    mib = 1 << 20
+    samples = [(0.0, 100 * mib), (10.0, 600 * mib), (20.0, 600 * mib), (30.0, 601 * mib), (40.0, 602 * mib)]
+    # 2000 answers after t=10 (the first sample past a quarter of the 40 s), 500 before it.
+    log = {"answers": [["reward", "e", i, 5.0] for i in range(500)] + [["reward", "e", i, 25.0] for i in range(2000)]}
+    assert steady_growth(samples, 602 * mib, [log]) == round(2 * mib / 2000 * 1000)  # 1 MiB per 1000, not 251
+    assert steady_growth(samples[:2], 602 * mib, [log]) is None  # too few samples to say

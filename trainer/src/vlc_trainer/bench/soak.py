@@ -3,7 +3,7 @@
 Each actor (bench/soak_actor.py, a process of its own) publishes raw observations and logs
 every answer it receives; the bench then counts what must all be 0 (answers lost, answered
 twice, or out of step order within an episode), the latency p50/p99 in windows over the run,
-the server's RSS at the start and the end (growth per 1,000 steps), and the episodes opened
+the server's RSS over the run (growth per 1,000 steps, overall and after the warm-up), and the episodes opened
 against the ones the server still holds at the end (each ends with `last`, so all are freed).
 """
 
@@ -81,23 +81,39 @@ def run(bench: SoakBench) -> dict[str, Any]:
         session.close()
         server.terminate()
         server.wait(timeout=30)
+    start = rss_over_time[0][0] if rss_over_time else 0.0
     results = {"config": config_json(bench), **count(logs, bench), "rss_start_bytes": rss_start, "rss_end_bytes": rss_end,
                "live_episodes_at_end": status.live_episodes if status else None,
-               "rss_over_time": [{"at_s": round(t, 1), "rss_mib": round(b / (1 << 20))} for t, b in rss_over_time]}  # fmt: skip
+               "rss_over_time": [{"at_s": round(t - start, 1), "rss_mib": round(b / (1 << 20))} for t, b in rss_over_time]}  # fmt: skip
     total = bench.actors * bench.steps
     results["rss_growth_bytes_per_1000_steps"] = round((rss_end - rss_start) / total * 1000)
+    results["rss_steady_growth_bytes_per_1000_steps"] = steady_growth(rss_over_time, rss_end, logs)
     print_table(results)
     write_json(bench.json_out, results)
     return results
 
 
 def sample_rss(pid: int, every_s: float, stop: threading.Event, into: list[tuple[float, int]]) -> None:
-    """The server's RSS every `every_s` seconds until `stop`: does memory level off or keep growing?"""
-    start = time.monotonic()
+    """(monotonic time, the server's RSS) every `every_s` seconds until `stop`: does memory level off?"""
     while True:
-        into.append((time.monotonic() - start, rss_bytes(pid)))
+        into.append((time.monotonic(), rss_bytes(pid)))
         if stop.wait(every_s):
             return
+
+
+def steady_growth(rss_over_time: list[tuple[float, int]], rss_end: int, logs: list[dict]) -> int | None:
+    """RSS growth per 1,000 answered steps after the first quarter of the run (the warm-up excluded).
+
+    The first seconds fill the allocator's pools and the first batches' buffers, a one-off
+    step up; a leak is what keeps growing afterwards. Answer times are time.monotonic() of the
+    actor processes, the same clock as the samples (CLOCK_MONOTONIC is system-wide).
+    """
+    if len(rss_over_time) < 4:
+        return None
+    start, end = rss_over_time[0][0], rss_over_time[-1][0]
+    cut_at, cut_rss = next((t, b) for t, b in rss_over_time if t >= start + (end - start) / 4)
+    after = sum(1 for log in logs for *_, received in log["answers"] if received >= cut_at)
+    return round((rss_end - cut_rss) / after * 1000) if after else None
 
 
 def run_actors(bench: SoakBench, endpoint: str, size: int, tmp: pathlib.Path) -> list[dict]:
@@ -156,15 +172,20 @@ def print_table(r: dict[str, Any]) -> None:
     print(f"\n## Soak: {c['actors']} actor processes x {c['steps']} steps ({r['observations']} observations, "
           f"{r['wall_s']} s, {r['steps_per_s']} steps/s)\n")  # fmt: skip
     print("| lost | duplicated | out of order | errors | p50 ms | p99 ms | RSS start -> end | growth per 1000 steps "
-          "| episodes opened / live at end |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| after the first quarter | episodes opened / live at end |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|---|")
     mib = 1 << 20
     print(f"| {r['lost']} | {r['duplicated']} | {r['out_of_order']} | {r['errors']} | {r['p50_ms']} | {r['p99_ms']} "
           f"| {r['rss_start_bytes'] / mib:.0f} -> {r['rss_end_bytes'] / mib:.0f} MiB "
-          f"| {r['rss_growth_bytes_per_1000_steps'] / 1024:.1f} KiB | {r['episodes_opened']} / "
+          f"| {r['rss_growth_bytes_per_1000_steps'] / 1024:.1f} KiB | {kib(r['rss_steady_growth_bytes_per_1000_steps'])} "
+          f"| {r['episodes_opened']} / "
           f"{r['live_episodes_at_end']} |")  # fmt: skip
     print("\n| from s | steps | p50 ms | p99 ms |\n|---|---|---|---|")
     for w in r["over_time"]:
         print(f"| {w['from_s']:g} | {w['steps']} | {w['p50_ms']} | {w['p99_ms']} |")
     print("\nserver RSS over time: " + ", ".join(f"{x['at_s']:g} s {x['rss_mib']} MiB" for x in r["rss_over_time"]))
     print(f"\n(measured {time.strftime('%Y-%m-%d')})")
+
+
+def kib(n: int | None) -> str:
+    return "n/a" if n is None else f"{n / 1024:.1f} KiB"
