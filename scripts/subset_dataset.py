@@ -19,7 +19,7 @@ import json
 import pathlib
 import shutil
 
-from vlc_client.sim import resolve_tasks
+from vlc_client.tasks import resolve_tasks
 from vlc_trainer.data import Dataset, DatasetError
 
 

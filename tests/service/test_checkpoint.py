@@ -106,7 +106,7 @@ def minilm_critic():
 
 
 def test_a_frozen_minilm_checkpoint_carries_minilm_embeddings_of_its_captions(tmp_path):
-    from vlc_client.sim.tasks import CAPTIONS
+    from vlc_client.tasks import CAPTIONS
     from vlc_service.model.encoders import FrozenMiniLM
 
     checkpoint.save(tmp_path / "ck", minilm_critic(), extra={"captions": ["Open the blue drawer"]})
@@ -128,12 +128,13 @@ def test_a_table_from_another_minilm_version_is_ignored(tmp_path, monkeypatch):
     assert loaded.encode_text(["Reach a goal position"]).shape == (1, 32)
 
 
+@pytest.mark.slow  # loads MiniLM itself (15 s)
 def test_known_captions_are_served_without_loading_minilm(tmp_path):
     """In a fresh process: a table caption leaves MiniLM unloaded and scores as live MiniLM does."""
     import subprocess
     import sys
 
-    from vlc_client.sim.tasks import CAPTIONS
+    from vlc_client.tasks import CAPTIONS
 
     model = minilm_critic()
     checkpoint.save(tmp_path / "ck", model)

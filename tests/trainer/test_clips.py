@@ -61,7 +61,7 @@ def test_feature_noise_scales_with_the_features():
 
 
 def test_paraphrases_word_each_caption_of_a_batch_at_random():
-    from vlc_client.sim import MW50, caption_of
+    from vlc_client.tasks import MW50, caption_of
     from vlc_trainer.text import paraphrases_of
 
     assert all(len(paraphrases_of(task)) == 3 for task in MW50)

@@ -223,6 +223,7 @@ def test_a_16_frame_window_is_trained_evaluated_and_served_as_16(tiny_dataset, t
     np.testing.assert_allclose(served, scorer.per_step(record), rtol=1e-5, atol=1e-5)  # server == evaluator
 
 
+@pytest.mark.slow  # trains, serves and renders (12 s)
 def test_the_render_spec_travels_typed_from_the_data_to_the_actors_camera(tiny_args, tmp_path, endpoint, sessions, kit):
     """datagen's spec -> dataset.json -> vlc-train's checkpoint -> Status.render -> vlc-actor's camera."""
     import mujoco

@@ -1,7 +1,7 @@
 """The one skeleton of the project's commands: `main(tyro.cli(Args))`, clear errors, exit codes.
 
 Every command (`vlc-server`, `vlc-actor`, `vlc-train`, `vlc-bench`, the demo, ...) runs
-through `run`, so each prints a bad input the same way (`NAME: error: ...`, exit 2, nothing
+through `run` (its options in a torch-free module, its work behind `deferred` where heavy), so each prints a bad input the same way (`NAME: error: ...`, exit 2, nothing
 lost) and an interrupt the same way (exit 130). The service and the trainer add the errors
 of their own layers (a bad checkpoint, a bad dataset) to `expected`.
 """
@@ -13,6 +13,19 @@ from collections.abc import Callable
 from typing import Any
 
 EXPECTED: tuple[type[BaseException], ...] = (ValueError,)
+
+
+def deferred(target: str) -> Callable[[Any], Any]:
+    """`"module:function"`, imported when first called: a command's heavy code (torch, the
+    simulator) loads after its arguments are parsed, so `--help` and a bad argument are fast."""
+    module, _, name = target.partition(":")
+
+    def call(args: Any) -> Any:
+        import importlib
+
+        return getattr(importlib.import_module(module), name)(args)
+
+    return call
 
 
 def run(

@@ -93,7 +93,7 @@ def minilm_version() -> str | None:
 def write_caption_table(directory: str | os.PathLike[str], captions: list[str]) -> int:
     """DIR/captions.safetensors: the frozen MiniLM's embeddings of `captions` and of every MW50
     caption, so that serving them needs no MiniLM. Returns how many captions it holds."""
-    from vlc_client.sim.tasks import CAPTIONS
+    from vlc_client.tasks import CAPTIONS
     from vlc_service.model.encoders import minilm
 
     everything = sorted(set(captions) | set(CAPTIONS.values()))

@@ -29,6 +29,7 @@ import torch
 from vlc_client.proto import ErrorCode
 from vlc_service.model import Critic
 from vlc_service.model.scoring import CaptionTokens, step_scores, window_of
+from vlc_service.settings import Limits  # noqa: F401  (re-exported)
 
 
 class LoadedModel:
@@ -147,24 +148,6 @@ class Rejected:
 
 
 Outcome = Scored | Rejected
-
-
-@dataclasses.dataclass(frozen=True)
-class Limits:
-    """Bounds on the scorer's state."""
-
-    max_episodes: int = 1024
-    """Live episodes at most; a new one beyond this gets TOO_MANY_EPISODES."""
-    episode_ttl_s: float = 300.0
-    """An episode idle this long is evicted (its state freed)."""
-    max_episode_steps: int = 100_000
-    """Steps per episode at most (bounds one episode's memory)."""
-    max_caption_chars: int = 1000
-    """Longest caption accepted."""
-
-    def __post_init__(self) -> None:
-        if self.max_episodes < 1 or self.max_episode_steps < 1 or self.episode_ttl_s <= 0:
-            raise ValueError(f"limits must be positive, got {self}")
 
 
 class StreamingScorer:

@@ -1,5 +1,6 @@
 """vlc-bench soak on tiny settings: real actor processes against a real server, nothing lost."""
 
+import pytest
 import torch
 
 from vlc_service import checkpoint
@@ -7,6 +8,7 @@ from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.bench.soak import SoakBench, count, run
 
 
+@pytest.mark.slow  # 18 processes (10 s)
 def test_a_tiny_soak_loses_duplicates_and_reorders_nothing_and_frees_every_episode(tmp_path, capsys):
     torch.manual_seed(0)
     checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})

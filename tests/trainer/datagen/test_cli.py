@@ -60,6 +60,7 @@ def test_every_episode_is_labelled_by_its_own_outcome(tiny_dataset):
     assert info["render"]["camera"] == "corner" and info["render"]["rotate_180"] and info["frame_stride"] == 2
 
 
+@pytest.mark.slow  # a long datagen run (10 s)
 def test_noisy_successes_are_kept_as_successes_of_that_policy(tmp_path, tiny_args):
     summary = main(tiny_args(tmp_path / "d", tasks="reach-v3", successes=0, failures=4, stopped=0, max_steps=200))
     noisy = summary["policies"]["noisy-0.7"]

@@ -17,7 +17,7 @@ are skipped) and bounded (one episode in memory at a time).
 vlc-train and vlc-eval build what is missing on first use; `vlc-features` builds it ahead (one
 process per dataset runs them side by side):
 
-    vlc-features --data data/mw50-train --image-encoder efficientnet-lite0
+    vlc-features --data data/mw50-train --image-encoder efficientnet-lite0   # features_cli.py
 
 Views: view 0 is the frames as rendered; views 1.. are the same frames under one random crop
 and colour change per (episode, view), the same for every frame of the episode, so a clip cut
@@ -26,7 +26,6 @@ from one view stays consistent over time, as the pixel augmentation of `clips` i
 
 from __future__ import annotations
 
-import dataclasses
 import hashlib
 import json
 import os
@@ -39,9 +38,7 @@ import numpy as np
 import torch
 import tqdm
 
-from vlc_service.model import Critic, ModelConfig
-from vlc_service.model.config import PRETRAINED_TOWERS
-from vlc_trainer import entrypoint
+from vlc_service.model import Critic
 from vlc_trainer.clips import augment, clip_augmentation
 from vlc_trainer.data import Dataset, EpisodeRecord
 
@@ -188,52 +185,3 @@ def _frame_steps(data: Dataset, record: EpisodeRecord) -> np.ndarray:
     """The env step of each stored frame (the episode's frame_steps), without loading frames."""
     with np.load(data.root / record.file, allow_pickle=False) as episode:
         return episode["frame_steps"]  # (F,)
-
-
-@dataclasses.dataclass(frozen=True)
-class Args:
-    data: tuple[pathlib.Path, ...]
-    """vlc-datagen dataset directories whose cache to build."""
-    image_encoder: str = "efficientnet-lite0"
-    """The pretrained tower (as --model.image-encoder of vlc-train)."""
-    tower_tune_blocks: int = 0
-    """As --model.tower-tune-blocks of vlc-train: cache the input of the top this many blocks."""
-    tower_grid: int = 1
-    """As --model.tower-grid of vlc-train: cache the last feature map pooled to this grid."""
-    views: int = 1
-    """As --views of vlc-train."""
-    threads: int = 0
-    """Torch CPU threads (0 = torch's default)."""
-    progress: bool = True
-    """Show a progress bar."""
-
-    def __post_init__(self) -> None:
-        if self.image_encoder not in PRETRAINED_TOWERS:
-            raise ValueError(f"--image-encoder must be one of {PRETRAINED_TOWERS}, got {self.image_encoder!r}")
-        if self.views < 1:
-            raise ValueError(f"--views must be >= 1, got {self.views}")
-
-
-def main(args: Args) -> dict[str, Any]:
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    summary = {}
-    for root in args.data:
-        data = Dataset(root)
-        size = data.info["render"]["width"]
-        config = ModelConfig(image_encoder=args.image_encoder, tower_tune_blocks=args.tower_tune_blocks,
-                             tower_grid=args.tower_grid, image_size=size, text_encoder="hashed")  # fmt: skip
-        critic = Critic(config).eval()  # only its frozen tower runs
-        cache = FeatureCache(data, cache_spec(critic, data.info["render"], args.views))
-        computed = cache.build(critic, list(data), args.progress)
-        summary[str(root)] = {"cache": str(cache.root), "computed": computed, "episodes": len(data)}
-    print(json.dumps(summary))
-    return summary
-
-
-def cli() -> None:
-    entrypoint.run("vlc-features", Args, main, __doc__)
-
-
-if __name__ == "__main__":
-    cli()

@@ -15,7 +15,6 @@ import socket
 import time
 
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
-from vlc_service.checkpoint_bus import CheckpointPublisher
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,6 +38,8 @@ class TrainingPublisher:
         self.config = config
         self.session = open_session(config.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
         source = f"vlc-train@{socket.gethostname()}:{os.getpid()}"
+        from vlc_service.checkpoint_bus import CheckpointPublisher  # torch: loaded when publishing starts
+
         self.publisher = CheckpointPublisher(self.session, config.namespace, source=source)
         self.published: list[str] = []
 

@@ -46,7 +46,7 @@ from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from vlc_client.proto import Observation
 from vlc_client.render_spec import RenderSpec
 from vlc_client.server_process import query_status
-from vlc_client.sim import MW50, caption_of
+from vlc_client.tasks import MW50, caption_of
 from vlc_trainer import __version__, entrypoint
 from vlc_trainer.data import DatasetError, EpisodeRecord
 from vlc_trainer.data.dataset import DatasetWriter

@@ -20,15 +20,15 @@ import socket
 import time
 from typing import Annotated, Literal
 
-import torch
 import tyro
 
 from vlc_client import entrypoint
-from vlc_client.actor.sac import SACConfig
-from vlc_client.actor.training import CriticLink, TrainingLoop, make_learner
+from vlc_client.actor.sac_config import SACConfig
 from vlc_client.bus import BusConfig
 from vlc_client.rerun_target import RerunTarget, open_recording
-from vlc_client.reward_client import CriticError, NoServerError, RewardTimeout
+
+# torch, the simulator and the bus's client load in main(), after the arguments are parsed:
+# --help and a bad argument answer in well under a second.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -83,7 +83,7 @@ class Args:
     """SAC hyper-parameters."""
 
     def __post_init__(self) -> None:
-        from vlc_client.sim import caption_of
+        from vlc_client.tasks import caption_of
 
         RerunTarget.parse(self.rerun)
         if self.pipeline and self.reward != "vlc":
@@ -146,7 +146,10 @@ class MetricsLog:
 
 
 def main(args: Args) -> dict:
+    import torch
     from safetensors.torch import save_file
+
+    from vlc_client.actor.training import CriticLink, TrainingLoop, make_learner
 
     torch.set_num_threads(args.threads)
     out = args.run_dir
@@ -183,6 +186,8 @@ def _jsonable(args: Args) -> dict:
 
 
 def cli() -> None:
+    from vlc_client.reward_client import CriticError, NoServerError, RewardTimeout
+
     entrypoint.run(
         "vlc-actor", Args, main, __doc__, expected=(ValueError, NoServerError, RewardTimeout, CriticError),
         interrupted="interrupted (policy saved)", stop_on_sigterm=True,  # a supervisor's stop saves the policy too

@@ -19,7 +19,6 @@ Optional, and changing the numbers: `update_every` (one update every k env steps
 
 from __future__ import annotations
 
-import dataclasses
 from typing import Any
 
 import numpy as np
@@ -27,41 +26,9 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vlc_client.actor.sac_config import SACConfig  # noqa: F401  (re-exported: torch-free, for --help)
+
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
-
-
-@dataclasses.dataclass(frozen=True)
-class SACConfig:
-    """SAC hyper-parameters (paper: 3 x 400 hidden units; CleanRL defaults otherwise)."""
-
-    hidden: tuple[int, ...] = (400, 400, 400)
-    """Hidden layer widths of the actor and of each Q-network."""
-    gamma: float = 0.99
-    """Discount."""
-    tau: float = 0.005
-    """Target network smoothing."""
-    batch_size: int = 256
-    """Transitions per update."""
-    policy_lr: float = 3e-4
-    """Actor learning rate (Adam)."""
-    q_lr: float = 1e-3
-    """Q-network learning rate (Adam)."""
-    policy_frequency: int = 2
-    """Update the actor (that many times) every this many Q-network updates."""
-    alpha: float = 0.2
-    """Entropy coefficient when not tuned."""
-    autotune: bool = True
-    """Tune the entropy coefficient towards -|A| entropy."""
-    update_every: int = 1
-    """One gradient update every this many env steps (update-to-data ratio 1/k; the paper's 1)."""
-    bf16: bool = False
-    """Run the networks' matmuls in bfloat16 (autocast; losses and weights stay float32)."""
-
-    def __post_init__(self) -> None:
-        if self.update_every < 1 or self.policy_frequency < 1 or self.batch_size < 1 or not self.hidden:
-            raise ValueError(
-                "--sac.update-every, --sac.policy-frequency, --sac.batch-size must be >= 1, --sac.hidden non-empty"
-            )
 
 
 def mlp(sizes: list[int]) -> nn.Sequential:

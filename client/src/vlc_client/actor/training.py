@@ -76,7 +76,7 @@ class CriticLink:
     def open(cls, args: Args, train: TaskEnv, actor_id: str) -> CriticLink:
         from vlc_client.render_spec import RenderSpec
         from vlc_client.reward_env import VLCRewardEnv, metaworld_camera
-        from vlc_client.sim import caption_of
+        from vlc_client.tasks import caption_of
 
         session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
         client = RewardClient(

@@ -12,7 +12,7 @@ os.environ.setdefault("MUJOCO_GL", "egl")
 os.environ.setdefault("PYOPENGL_PLATFORM", os.environ["MUJOCO_GL"])
 
 from vlc_client.sim.registration import register_envs  # noqa: E402
-from vlc_client.sim.tasks import (  # noqa: E402
+from vlc_client.tasks import (  # noqa: E402
     MW10,
     MW40,
     MW50,

@@ -23,7 +23,7 @@ import numpy as np
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 from metaworld.sawyer_xyz_env import SawyerXYZEnv
 
-from vlc_client.sim.tasks import caption_of
+from vlc_client.tasks import caption_of
 
 SCENES_PER_SEED = 50  # metaworld's _N_GOALS: the tasks one MT1 yields
 SEED_STRIDE = 100_000  # scene blocks of different run seeds never overlap below 5M scenes

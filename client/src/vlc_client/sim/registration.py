@@ -13,7 +13,7 @@ import uuid
 
 import gymnasium as gym
 
-from vlc_client.sim.tasks import MW50, caption_of
+from vlc_client.tasks import MW50, caption_of
 
 NAMESPACE = "vlc"
 ENTRY_POINT = "vlc_client.sim.registration:make_vlc_env"

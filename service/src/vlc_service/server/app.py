@@ -44,28 +44,13 @@ from vlc_service.server.follower import ModelFollower, bus_loader
 from vlc_service.server.shard import LiveShare, Shard
 from vlc_service.server.stats import ServerStats
 from vlc_service.server.wire import Identity, decode_observation, encode_answer, peek_identity
+from vlc_service.settings import Batching  # noqa: F401  (re-exported)
 from vlc_service.streaming import Limits, LoadedModel, Rejected, Scored, StepInput, StreamingScorer
 
 log = logging.getLogger("vlc.server")
 
 # Past this many times --max-queue waiting, arrivals are dropped unanswered (counted).
 HARD_QUEUE_FACTOR = 8
-
-
-@dataclasses.dataclass(frozen=True)
-class Batching:
-    """How observations of different streams are grouped into one model call."""
-
-    max_batch: int = 64
-    """Most observations per model call."""
-    batch_delay_ms: float = 2.0
-    """Wait up to this long for more observations while fewer are in hand than episodes are live (0: never wait)."""
-    max_queue: int = 4096
-    """Observations waiting at most; beyond it each gets an OVERLOADED Error."""
-
-    def __post_init__(self) -> None:
-        if self.max_batch < 1 or self.max_queue < 1 or self.batch_delay_ms < 0:
-            raise ValueError(f"batching limits must be positive, got {self}")
 
 
 @dataclasses.dataclass(frozen=True)

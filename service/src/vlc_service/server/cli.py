@@ -19,18 +19,23 @@ import pathlib
 import signal
 import sys
 import threading
-from typing import Annotated, Literal
+from typing import TYPE_CHECKING, Annotated, Literal
 
-import torch
 import tyro
 
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
 from vlc_client.rerun_target import RerunTarget
-from vlc_service import checkpoint, entrypoint
-from vlc_service.live_view import RerunLimits, RewardLog
-from vlc_service.server.app import Batching, CriticServer, default_server_id
+from vlc_service import checkpoint_files as checkpoint
+from vlc_service import entrypoint
+from vlc_service.live_view import RerunLimits
 from vlc_service.server.shard import Shard
-from vlc_service.streaming import Limits, LoadedModel
+from vlc_service.settings import Batching, Limits
+
+if TYPE_CHECKING:
+    from vlc_service.server.app import CriticServer
+
+# torch, the model and the server load in build() and main(), after the arguments are parsed:
+# --help and a bad argument answer in well under a second.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,6 +86,11 @@ class Args:
 
 def build(args: Args, session) -> CriticServer:
     """The server for `args` on `session` (loads the checkpoint, opens Rerun); not started."""
+    from vlc_service import checkpoint
+    from vlc_service.live_view import RewardLog
+    from vlc_service.server.app import CriticServer, default_server_id
+    from vlc_service.streaming import LoadedModel
+
     model, config = checkpoint.load(args.checkpoint, device=args.device)
     target = dataclasses.replace(RerunTarget.parse(args.rerun), bind=args.rerun_bind)
     server_id = args.server_id or default_server_id()
@@ -113,6 +123,9 @@ def bus_of(args: Args) -> BusConfig:
 
 
 def main(args: Args) -> None:
+    checkpoint.read_config(args.checkpoint)  # a wrong --checkpoint is named before torch loads (seconds)
+    import torch
+
     logging.basicConfig(level=args.log_level.upper(), format="%(asctime)s %(name)s %(levelname)s %(message)s")
     if args.threads:
         torch.set_num_threads(args.threads)

@@ -10,7 +10,6 @@ update costs.
 
 from __future__ import annotations
 
-import dataclasses
 import pathlib
 import statistics
 import subprocess
@@ -22,32 +21,13 @@ from vlc_client.bus import BusConfig, free_loopback_endpoint
 from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
+from vlc_trainer.bench.options import ActorBench
 from vlc_trainer.bench.results import write_json
 
 if TYPE_CHECKING:  # Meta-World comes with it: imported when a run needs it
     from vlc_client.actor.cli import TaskEnv
 
 NS = "bench"
-
-
-@dataclasses.dataclass(frozen=True)
-class ActorBench:
-    """Measure actor env steps/s for sparse, vlc-blocking and vlc-pipelined rewards."""
-
-    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
-    """The model the server serves (default: the shipped models/vlc-mw50)."""
-    task: str = "drawer-open-v3"
-    """Meta-World task."""
-    steps: int = 400
-    """Environment steps per run."""
-    episode_steps: int = 200
-    """Episode length."""
-    pipeline: int = 8
-    """Depth of the pipelined run."""
-    repeats: int = 3
-    """Runs per mode (the median is reported)."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
 
 def steps_per_s(args) -> float:

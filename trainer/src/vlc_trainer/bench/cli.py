@@ -8,39 +8,39 @@ vlc-bench sac               one SAC update's cost: plain vs fused, float32 vs bf
 vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)
 vlc-bench probe             the critic on the rl runs' own policies' episodes: which link fails
 vlc-bench soak              many actor processes x many steps: answers lost, duplicated, out of order; memory
+vlc-bench help              seconds for every command's --help and a bad argument
 """
 
 from __future__ import annotations
 
 from typing import Any
 
+from vlc_client.entrypoint import deferred
 from vlc_trainer import entrypoint
-from vlc_trainer.bench.actor import ActorBench
-from vlc_trainer.bench.actor import run as run_actor
-from vlc_trainer.bench.datagen import DatagenBench
-from vlc_trainer.bench.datagen import run as run_datagen
-from vlc_trainer.bench.probe import ProbeBench
-from vlc_trainer.bench.probe import run as run_probe
-from vlc_trainer.bench.rl import RLBench
-from vlc_trainer.bench.rl import run as run_rl
-from vlc_trainer.bench.sac import SACBench
-from vlc_trainer.bench.sac import run as run_sac
-from vlc_trainer.bench.serve import ServeBench
-from vlc_trainer.bench.serve import run as run_serve
-from vlc_trainer.bench.soak import SoakBench
-from vlc_trainer.bench.soak import run as run_soak
-from vlc_trainer.bench.train import TrainBench
-from vlc_trainer.bench.train import run as run_train
+from vlc_trainer.bench.options import (
+    ActorBench,
+    DatagenBench,
+    HelpBench,
+    ProbeBench,
+    RLBench,
+    SACBench,
+    ServeBench,
+    SoakBench,
+    TrainBench,
+)
+
+# Each bench's code (torch, the simulator) loads when it runs: --help is fast.
 
 BENCHES = {
-    "datagen": (DatagenBench, run_datagen),
-    "train": (TrainBench, run_train),
-    "serve": (ServeBench, run_serve),
-    "actor": (ActorBench, run_actor),
-    "sac": (SACBench, run_sac),
-    "rl": (RLBench, run_rl),
-    "probe": (ProbeBench, run_probe),
-    "soak": (SoakBench, run_soak),
+    "datagen": (DatagenBench, deferred("vlc_trainer.bench.datagen:run")),
+    "train": (TrainBench, deferred("vlc_trainer.bench.train:run")),
+    "serve": (ServeBench, deferred("vlc_trainer.bench.serve:run")),
+    "actor": (ActorBench, deferred("vlc_trainer.bench.actor:run")),
+    "sac": (SACBench, deferred("vlc_trainer.bench.sac:run")),
+    "rl": (RLBench, deferred("vlc_trainer.bench.rl:run")),
+    "probe": (ProbeBench, deferred("vlc_trainer.bench.probe:run")),
+    "soak": (SoakBench, deferred("vlc_trainer.bench.soak:run")),
+    "help": (HelpBench, deferred("vlc_trainer.bench.help:run")),
 }
 
 

@@ -10,7 +10,6 @@ Three measurements, each a median over repeats in the same run:
 
 from __future__ import annotations
 
-import dataclasses
 import pathlib
 import statistics
 import tempfile
@@ -21,30 +20,9 @@ import numpy as np
 
 from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
+from vlc_trainer.bench.options import DatagenBench
 from vlc_trainer.bench.results import write_json
 from vlc_trainer.datagen import cli as datagen
-
-
-@dataclasses.dataclass(frozen=True)
-class DatagenBench:
-    """Measure vlc-datagen throughput and project the full MW50 recipe."""
-
-    tasks: str = "reach-v3,drawer-open-v3,button-press-v3,door-open-v3,window-open-v3"
-    """Tasks of the throughput workload."""
-    successes: int = 2
-    """Expert episodes per task in the throughput workload."""
-    failures: int = 2
-    """Noisy episodes per task in the throughput workload."""
-    workers: tuple[int, ...] = (1, 2)
-    """Worker counts to compare."""
-    repeats: int = 3
-    """Repeats of each measurement (the median is reported)."""
-    resolution: int = 96
-    """Frame size of the workload."""
-    project: bool = True
-    """Also run the MW50 projection (one expert + one noisy episode per task, about 2 minutes)."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
 
 def frame_and_step_costs(repeats: int) -> dict[str, float]:

@@ -24,79 +24,16 @@ sees it: the frames behind a high score that is not a success).
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import pathlib
 import statistics
-from typing import Any, Literal
+from typing import Any
 
 import numpy as np
 
-from vlc_client.sim.tasks import caption_of
+from vlc_client.tasks import caption_of
+from vlc_trainer.bench.options import ProbeBench
 from vlc_trainer.bench.results import config_json, write_json
-
-Policy = Literal["random", "sparse", "dense", "vlc"]
-
-
-@dataclasses.dataclass(frozen=True)
-class ProbeBench:
-    """The critic's view of the RL policies' own episodes, beside the task's."""
-
-    runs: pathlib.Path = pathlib.Path("runs/bench-rl")
-    """A `vlc-bench rl --out` directory: its TASK-REWARD-SEED/policy.safetensors are replayed."""
-    tasks: tuple[str, ...] = ("reach-v3",)
-    """Tasks to probe."""
-    policies: tuple[Policy, ...] = ("random", "sparse", "dense", "vlc")
-    """Policies: the final policy of each reward mode's run, and random (uniform actions)."""
-    seed: int = 0
-    """Which seed's runs to replay."""
-    episodes: int = 10
-    """Episodes per policy: the evaluation scenes 0..N-1 that vlc-actor evaluates on."""
-    stochastic: bool = False
-    """Sample the policies' actions (what training visits) instead of their means (what evaluation runs)."""
-    filmstrip_steps: tuple[int, ...] = (0, 25, 50, 100, 150, 200)
-    """Steps of each policy's first episode shown in OUT-TASK-frames.png (empty: none)."""
-    threads: int = 1
-    """Torch CPU threads."""
-    out: pathlib.Path | None = None
-    """Writes OUT.json and OUT.png; default RUNS/probe-seedS."""
-
-    def __post_init__(self) -> None:
-        for task in self.tasks:
-            caption_of(task)  # an unknown task: ValueError naming close matches
-        if not self.tasks or not self.policies or self.episodes < 1:
-            raise ValueError("--tasks and --policies need a name each; --episodes must be >= 1")
-        self.rl_config()  # no vlc-bench rl output there: a clear error now, not after loading models
-        missing = [
-            str(self.run_dir(t, p)) for t in self.tasks for p in self.policies
-            if p != "random" and not (self.run_dir(t, p) / "policy.safetensors").is_file()
-        ]  # fmt: skip
-        if missing:
-            raise ValueError(f"no policy.safetensors in {missing}: run vlc-bench rl --out {self.runs} first")
-
-    def run_dir(self, task: str, policy: str) -> pathlib.Path:
-        return self.runs / f"{task}-{policy}-{self.seed}"
-
-    def rl_config(self) -> dict[str, Any]:
-        """The settings of the `vlc-bench rl` run that made --runs (its results.json): the critics,
-        which tasks were held out, the episode length. Read, not retyped, so the probe scores each
-        task with the critic that rewarded it."""
-        path = self.runs / "results.json"
-        try:
-            return json.loads(path.read_text())["config"]
-        except (OSError, ValueError, KeyError) as err:
-            raise ValueError(f"{path}: not a vlc-bench rl output ({err}); run vlc-bench rl --out {self.runs}") from None
-
-    def critic_of(self, task: str) -> pathlib.Path:
-        config = self.rl_config()
-        return pathlib.Path(config["held_out_checkpoint" if self.held_out(task) else "checkpoint"])
-
-    def held_out(self, task: str) -> bool:
-        return task in self.rl_config()["held_out_tasks"]
-
-    @property
-    def out_stem(self) -> pathlib.Path:
-        return self.out or self.runs / f"probe-seed{self.seed}"
 
 
 def load_policy(run_dir: pathlib.Path, env) -> Any:

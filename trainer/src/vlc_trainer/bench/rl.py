@@ -29,96 +29,14 @@ import statistics
 import subprocess
 import sys
 import time
-from typing import Any, Literal
+from typing import Any
 
 from vlc_client.actor.sac import SACConfig
 from vlc_client.bus import free_loopback_endpoint
 from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
-from vlc_client.sim.tasks import caption_of
-from vlc_service.checkpoint import default_checkpoint
+from vlc_trainer.bench.options import RLBench
 from vlc_trainer.bench.results import config_json, write_json
-
-
-@dataclasses.dataclass(frozen=True)
-class RLBench:
-    """Success-rate curves of SAC with VLC + sparse, sparse only and dense rewards."""
-
-    tasks: tuple[str, ...] = ("reach-v3", "button-press-topdown-v3")
-    """Meta-World tasks (easy ones: a CPU budget)."""
-    rewards: tuple[Literal["vlc", "sparse", "dense"], ...] = ("vlc", "sparse", "dense")
-    """Reward modes of vlc-actor."""
-    seeds: int = 3
-    """Seeds per task and reward."""
-    steps: int = 20_000
-    """Environment steps per run."""
-    episode_steps: int = 200
-    """Episode length."""
-    learning_starts: int = 2000
-    """Random steps before SAC's first update."""
-    eval_every: int = 2000
-    """Evaluate every this many steps."""
-    eval_episodes: int = 10
-    """Evaluation episodes (fixed scenes)."""
-    parallel: int = 2
-    """Runs at a time (one per core)."""
-    pipeline: int = 4
-    """--pipeline of the VLC runs."""
-    w_vlc: float = 1.0
-    """--w-vlc of the VLC runs: the weight of the scaled critic reward (the paper's 1)."""
-    checkpoint: pathlib.Path = default_checkpoint()
-    """The critic (default: the shipped models/vlc-mw50)."""
-    out: pathlib.Path = pathlib.Path("runs/bench-rl")
-    """Where runs, results.json and curves.png go."""
-    report_only: bool = False
-    """Run nothing: rebuild results.json, curves.png and the table from the runs already in --out."""
-    resume: bool = True
-    """Keep the runs in --out that reached --steps and run only the others (unfinished ones start over)."""
-    sac: SACConfig = SACConfig()
-    """SAC hyper-parameters of every run (vlc-actor's --sac.*)."""
-    device: str = "cpu"
-    """Torch device of every actor's SAC and of the server's critic (cuda on a GPU machine)."""
-    held_out_tasks: tuple[str, ...] = ()
-    """Tasks (of --tasks) whose VLC reward comes from --held-out-checkpoint, which must not have been trained on them."""
-    held_out_checkpoint: pathlib.Path = default_checkpoint().with_name("vlc-mw40")
-    """The critic for --held-out-tasks (default: the shipped models/vlc-mw40, MW10 held out)."""
-    summary_out: pathlib.Path | None = None
-    """Also write the summary table (per task and reward) as JSON here, e.g. docs/bench-rl.json."""
-
-    def __post_init__(self) -> None:
-        for task in self.tasks:
-            caption_of(task)  # an unknown task: ValueError naming close matches
-        if not self.tasks or not self.rewards:
-            raise ValueError("--tasks and --rewards need at least one name each")
-        if (
-            min(self.seeds, self.steps, self.episode_steps, self.parallel, self.eval_episodes) < 1
-            or self.eval_every < 0
-        ):
-            raise ValueError(
-                "--seeds, --steps, --episode-steps, --parallel, --eval-episodes must be >= 1, --eval-every >= 0"
-            )
-        stray = sorted(set(self.held_out_tasks) - set(self.tasks))
-        if stray:
-            raise ValueError(f"--held-out-tasks {stray} are not among --tasks")
-        if self.held_out_tasks and not self.report_only:
-            trained_on = set(checkpoint_captions(self.held_out_checkpoint))
-            seen = [t for t in self.held_out_tasks if caption_of(t) in trained_on]
-            if seen:
-                raise ValueError(f"{self.held_out_checkpoint} was trained on {seen}: they are not held out from it")
-
-    def critic_of(self, task: str) -> tuple[pathlib.Path, str]:
-        """The checkpoint that rewards `task` and the bus namespace of its server."""
-        if task in self.held_out_tasks:
-            return self.held_out_checkpoint, "bench-rl-held-out"
-        return self.checkpoint, "bench-rl"
-
-
-def checkpoint_captions(path: pathlib.Path) -> list[str]:
-    """The training captions a checkpoint's config.json records."""
-    try:
-        return json.loads((path / "config.json").read_text()).get("captions", [])
-    except (OSError, json.JSONDecodeError) as err:
-        raise ValueError(f"cannot read the checkpoint {path}: {err}") from None
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:

@@ -10,7 +10,6 @@ CleanRL's form with two separate Q-networks and unfused Adam, the baseline the f
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 import time
 from collections.abc import Callable
@@ -22,33 +21,10 @@ import torch.nn.functional as F
 from torch import nn
 
 from vlc_client.actor.sac import SAC, SACConfig, mlp
+from vlc_trainer.bench.options import SACBench
 from vlc_trainer.bench.results import write_json
 
 OBS, ACT = 39, 4  # Meta-World v3
-
-
-@dataclasses.dataclass(frozen=True)
-class SACBench:
-    """Milliseconds per SAC update: the plain form, the fused one, bf16, fewer updates, threads."""
-
-    hidden: tuple[int, ...] = (400, 400, 400)
-    """Hidden widths (the paper's 3 x 400)."""
-    batch_size: int = 256
-    """Transitions per update."""
-    threads: tuple[int, ...] = (1, 2)
-    """Torch thread counts (the fused float32 update is timed at each)."""
-    updates: int = 20
-    """Timed updates per variant per repeat (after 5 warm-up updates)."""
-    repeats: int = 5
-    """Repeats (the median is reported)."""
-    out: str = ""
-    """Also write the rows as JSON to this path."""
-
-    def __post_init__(self) -> None:
-        if not self.hidden or not self.threads or min(*self.hidden, *self.threads) < 1:
-            raise ValueError("--hidden and --threads need at least one value each, all >= 1")
-        if min(self.batch_size, self.updates, self.repeats) < 1:
-            raise ValueError("--batch-size, --updates and --repeats must be >= 1")
 
 
 class PlainSAC:

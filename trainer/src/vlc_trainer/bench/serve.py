@@ -28,8 +28,6 @@ serve_phases (each measurement on a real server), serve_report (the table).
 
 from __future__ import annotations
 
-import dataclasses
-import pathlib
 import time
 from typing import Any
 
@@ -40,6 +38,7 @@ from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
 from vlc_service.streaming import LoadedModel
+from vlc_trainer.bench.options import ServeBench
 from vlc_trainer.bench.results import write_json
 from vlc_trainer.bench.serve_actors import ActorProcesses, SimActor, random_frames, run_actors
 from vlc_trainer.bench.serve_baselines import in_process_floor
@@ -52,42 +51,6 @@ from vlc_trainer.bench.serve_phases import (
     wait_for_bench_server,
 )
 from vlc_trainer.bench.serve_report import print_rerun, print_table
-
-
-@dataclasses.dataclass(frozen=True)
-class ServeBench:
-    """Measure vlc-server latency and throughput against in-process baselines."""
-
-    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
-    """The model to serve (default: the shipped models/vlc-mw50)."""
-    actors: tuple[int, ...] = (1, 4, 16)
-    """Numbers of concurrent simulated actors."""
-    steps: int = 200
-    """Steps per actor per repeat."""
-    repeats: int = 3
-    """Repeats of each measurement (medians are reported)."""
-    long_steps: int = 500
-    """Length of the episode for the latency-vs-step-index check."""
-    memory_episodes: int = 128
-    """Live episodes opened for the memory-per-episode figure."""
-    memory_steps: int = 100
-    """Steps of each of those episodes."""
-    threads: int = 1
-    """Torch threads, for the server and the in-process baselines alike."""
-    pipeline: int = 2
-    """Observations in flight per actor in the pipelined runs (as vlc-actor --pipeline)."""
-    batch_delay_ms: float = 2.0
-    """The server's --batch-delay-ms."""
-    actor_processes: int = 0
-    """Run the simulated actors in this many processes of their own (0: threads of this process)."""
-    rerun_modes: tuple[str, ...] = ("off", "save", "serve")
-    """--rerun modes compared for the cost of the live view (empty: skip)."""
-    rerun_actors: int = 16
-    """Actors in the Rerun-cost runs."""
-    rerun_only: bool = False
-    """Run only the Rerun-cost comparison."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
 
 def run(bench: ServeBench) -> dict[str, Any]:

@@ -10,7 +10,6 @@ against the ones the server still holds at the end (each ends with `last`, so al
 from __future__ import annotations
 
 import collections
-import dataclasses
 import json
 import pathlib
 import subprocess
@@ -25,34 +24,11 @@ import tqdm
 from vlc_client import server_process
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_service import checkpoint
+from vlc_trainer.bench.options import SoakBench
 from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.serve_phases import pct, rss_bytes
 
 NS = "soak"
-
-
-@dataclasses.dataclass(frozen=True)
-class SoakBench:
-    """Soak a real vlc-server: N actor processes x S steps; losses, duplicates, order, latency, memory."""
-
-    actors: int = 16
-    """Actor processes."""
-    steps: int = 1000
-    """Observations per actor."""
-    episode_steps: int = 100
-    """Steps per episode."""
-    in_flight: int = 4
-    """Steps each actor may have awaiting their answer."""
-    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
-    """The model the server runs (default: the shipped models/vlc-mw50)."""
-    window_s: float = 10.0
-    """Latency percentiles per window of this many seconds."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
-
-    def __post_init__(self) -> None:
-        if self.actors < 1 or self.steps < 1 or self.episode_steps < 1 or self.in_flight < 1:
-            raise ValueError(f"soak sizes must be >= 1, got {self}")
 
 
 def run(bench: SoakBench) -> dict[str, Any]:

@@ -10,7 +10,6 @@ the same run.
 
 from __future__ import annotations
 
-import dataclasses
 import statistics
 import time
 from typing import Any
@@ -18,25 +17,8 @@ from typing import Any
 import torch
 
 from vlc_service.model import Critic, ModelConfig
+from vlc_trainer.bench.options import TrainBench
 from vlc_trainer.losses import vlc_loss
-
-
-@dataclasses.dataclass(frozen=True)
-class TrainBench:
-    """Measure training clips/s with the default CPU model."""
-
-    captions_per_batch: int = 16
-    """Captions (= matched successes) per batch."""
-    failures_per_batch: int = 16
-    """Failure clips per batch."""
-    threads: tuple[int, ...] = (1, 2)
-    """Torch thread counts to compare."""
-    encoders: tuple[str, ...] = ("cnn", "efficientnet-lite0")
-    """Image encoders to compare (a pretrained tower trains on cached features)."""
-    steps: int = 10
-    """Timed steps per repeat (after 2 warm-up steps)."""
-    repeats: int = 3
-    """Repeats (the median is reported)."""
 
 
 def run(bench: TrainBench) -> dict[str, Any]:

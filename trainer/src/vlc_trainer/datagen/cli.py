@@ -20,19 +20,22 @@ import os
 import pathlib
 import sys
 import time
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import tqdm
 
 import vlc_trainer
-from vlc_client.sim import resolve_tasks
-from vlc_client.sim.env import Scene
-from vlc_client.sim.render import RenderSpec
+from vlc_client.render_spec import RenderSpec
+from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
 from vlc_trainer.data import DatasetWriter
-from vlc_trainer.datagen import worker
 from vlc_trainer.datagen.policies import KINDS, PolicySpec
-from vlc_trainer.datagen.worker import Job, JobResult, Settings
+
+if TYPE_CHECKING:
+    from vlc_trainer.datagen.worker import Job, JobResult
+
+# The workers (the simulator and renderer) load in plan() and main(), after the arguments are
+# parsed: --help and a bad argument answer in well under a second.
 
 
 @dataclasses.dataclass(frozen=True)
@@ -112,6 +115,10 @@ class Args:
 
 def plan(args: Args) -> list[Job]:
     """Every episode of the run, sorted by task and scene so workers reuse their envs."""
+    from vlc_client.sim.env import Scene
+    from vlc_trainer.datagen import worker
+    from vlc_trainer.datagen.worker import Job
+
     jobs = []
     for task in resolve_tasks(args.tasks):
         for policy, count in args.policies():
@@ -126,6 +133,9 @@ def plan(args: Args) -> list[Job]:
 
 def main(args: Args) -> dict[str, Any]:
     """Generate (or finish) the dataset; returns the run's summary, also printed."""
+    from vlc_trainer.datagen import worker
+    from vlc_trainer.datagen.worker import Settings
+
     writer = DatasetWriter(args.out, args.dataset_info())
     jobs = plan(args)
     todo = [job for job in jobs if not writer.finished(job.episode_id)]

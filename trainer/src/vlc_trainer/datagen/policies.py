@@ -12,12 +12,14 @@ Whatever made it, an episode is labelled by the env's own success flag, never by
 from __future__ import annotations
 
 import dataclasses
+from typing import TYPE_CHECKING
 
 import numpy as np
-from metaworld.policies import ENV_POLICY_MAP
-from metaworld.sawyer_xyz_env import SawyerXYZEnv
 
-from vlc_client.sim.env import SimState
+if TYPE_CHECKING:  # the simulator loads when an episode runs, not when vlc-datagen parses its arguments
+    from metaworld.sawyer_xyz_env import SawyerXYZEnv
+
+    from vlc_client.sim.env import SimState
 
 KINDS = ("expert", "noisy", "expert-stopped")
 STOP_FRACTION = (0.5, 0.9)
@@ -65,6 +67,10 @@ def rollout(
     stop_on_success: bool,
 ) -> Rollout:
     """Run one episode from the env's current (just reset) state, physics only."""
+    from metaworld.policies import ENV_POLICY_MAP
+
+    from vlc_client.sim.env import SimState
+
     expert = ENV_POLICY_MAP[task]()
     states = [SimState.capture(env.data)]
     actions, rewards, success = [], [], [False]

@@ -16,9 +16,9 @@ from collections import OrderedDict
 
 import numpy as np
 
-from vlc_client.sim import caption_of
 from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
+from vlc_client.tasks import caption_of
 from vlc_trainer.data.episode import EpisodeRecord, write_episode
 from vlc_trainer.datagen.policies import PolicySpec, Rollout, rollout
 

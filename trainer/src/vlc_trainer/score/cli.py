@@ -22,7 +22,7 @@ from typing import Annotated
 
 import tyro
 
-from vlc_service.checkpoint_files import default_checkpoint
+from vlc_service.checkpoint_files import default_checkpoint, read_config
 
 
 @dataclasses.dataclass(frozen=True)
@@ -64,6 +64,8 @@ def main(args: Args) -> dict:
     from vlc_trainer.score.report import print_table, print_verdict, save_plot, save_rrd
     from vlc_trainer.score.video import read_video
 
+    if not args.connect:
+        read_config(args.checkpoint)  # a wrong --checkpoint is named before torch loads (seconds)
     video = read_video(args.video)
     captions = list(args.caption) or ([video.caption] if video.caption else [])
     if not captions:

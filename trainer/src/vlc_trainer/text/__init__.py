@@ -12,7 +12,7 @@ from __future__ import annotations
 import functools
 from importlib import resources
 
-from vlc_client.sim import caption_of
+from vlc_client.tasks import caption_of
 
 
 @functools.cache

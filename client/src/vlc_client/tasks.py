@@ -2,7 +2,7 @@
 
 Captions are the first sentences of the task descriptions in the Meta-World paper (VLC
 paper, App. D), with faucet open/close following what the v3 env shows. This module reads
-only its own data file, so it imports without the simulator.
+only its own data file, so it imports without the simulator (it is part of the client core).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from importlib import resources
 
 
 def _load_captions() -> dict[str, str]:
-    text = resources.files("vlc_client.sim").joinpath("captions.tsv").read_text("utf-8")
+    text = resources.files("vlc_client").joinpath("captions.tsv").read_text("utf-8")
     lines = [line.split("\t") for line in text.strip().splitlines()]
     header, rows = lines[0], lines[1:]
     assert header == ["task", "caption"], header

@@ -2,7 +2,7 @@ import pytest
 from metaworld.env_dict import ALL_V3_ENVIRONMENTS
 from metaworld.policies import ENV_POLICY_MAP
 
-from vlc_client.sim import MW10, MW40, MW50, caption_of, resolve_tasks
+from vlc_client.tasks import MW10, MW40, MW50, caption_of, resolve_tasks
 
 
 def test_captions_cover_exactly_the_v3_tasks_with_experts():

@@ -1,0 +1,43 @@
+"""The service's torch-free settings: the streaming scorer's `Limits` and the server's `Batching`.
+
+They are `vlc-server`'s options, so they live apart from the code that needs torch: the
+command parses its arguments (and answers `--help`) before loading any of it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+
+@dataclasses.dataclass(frozen=True)
+class Limits:
+    """Bounds on the scorer's state."""
+
+    max_episodes: int = 1024
+    """Live episodes at most; a new one beyond this gets TOO_MANY_EPISODES."""
+    episode_ttl_s: float = 300.0
+    """An episode idle this long is evicted (its state freed)."""
+    max_episode_steps: int = 100_000
+    """Steps per episode at most (bounds one episode's memory)."""
+    max_caption_chars: int = 1000
+    """Longest caption accepted."""
+
+    def __post_init__(self) -> None:
+        if self.max_episodes < 1 or self.max_episode_steps < 1 or self.episode_ttl_s <= 0:
+            raise ValueError(f"limits must be positive, got {self}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Batching:
+    """How observations of different streams are grouped into one model call."""
+
+    max_batch: int = 64
+    """Most observations per model call."""
+    batch_delay_ms: float = 2.0
+    """Wait up to this long for more observations while fewer are in hand than episodes are live (0: never wait)."""
+    max_queue: int = 4096
+    """Observations waiting at most; beyond it each gets an OVERLOADED Error."""
+
+    def __post_init__(self) -> None:
+        if self.max_batch < 1 or self.max_queue < 1 or self.batch_delay_ms < 0:
+            raise ValueError(f"batching limits must be positive, got {self}")

@@ -1,0 +1,320 @@
+"""The options of every bench, torch-free: `vlc-bench --help` and `vlc-bench NAME --help` parse
+them without loading torch or the simulator (each bench's code loads when it runs).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Any, Literal
+
+from vlc_client.actor.sac_config import SACConfig
+from vlc_client.tasks import caption_of
+from vlc_service import checkpoint_files as checkpoint
+from vlc_service.checkpoint_files import default_checkpoint
+
+Policy = Literal["random", "sparse", "dense", "vlc"]  # vlc-bench probe's policies
+
+
+def checkpoint_captions(path: pathlib.Path) -> list[str]:
+    """The training captions a checkpoint's config.json records."""
+    try:
+        return json.loads((path / "config.json").read_text()).get("captions", [])
+    except (OSError, json.JSONDecodeError) as err:
+        raise ValueError(f"cannot read the checkpoint {path}: {err}") from None
+
+
+@dataclasses.dataclass(frozen=True)
+class DatagenBench:
+    """Measure vlc-datagen throughput and project the full MW50 recipe."""
+
+    tasks: str = "reach-v3,drawer-open-v3,button-press-v3,door-open-v3,window-open-v3"
+    """Tasks of the throughput workload."""
+    successes: int = 2
+    """Expert episodes per task in the throughput workload."""
+    failures: int = 2
+    """Noisy episodes per task in the throughput workload."""
+    workers: tuple[int, ...] = (1, 2)
+    """Worker counts to compare."""
+    repeats: int = 3
+    """Repeats of each measurement (the median is reported)."""
+    resolution: int = 96
+    """Frame size of the workload."""
+    project: bool = True
+    """Also run the MW50 projection (one expert + one noisy episode per task, about 2 minutes)."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+
+@dataclasses.dataclass(frozen=True)
+class TrainBench:
+    """Measure training clips/s with the default CPU model."""
+
+    captions_per_batch: int = 16
+    """Captions (= matched successes) per batch."""
+    failures_per_batch: int = 16
+    """Failure clips per batch."""
+    threads: tuple[int, ...] = (1, 2)
+    """Torch thread counts to compare."""
+    encoders: tuple[str, ...] = ("cnn", "efficientnet-lite0")
+    """Image encoders to compare (a pretrained tower trains on cached features)."""
+    steps: int = 10
+    """Timed steps per repeat (after 2 warm-up steps)."""
+    repeats: int = 3
+    """Repeats (the median is reported)."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ServeBench:
+    """Measure vlc-server latency and throughput against in-process baselines."""
+
+    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    """The model to serve (default: the shipped models/vlc-mw50)."""
+    actors: tuple[int, ...] = (1, 4, 16)
+    """Numbers of concurrent simulated actors."""
+    steps: int = 200
+    """Steps per actor per repeat."""
+    repeats: int = 3
+    """Repeats of each measurement (medians are reported)."""
+    long_steps: int = 500
+    """Length of the episode for the latency-vs-step-index check."""
+    memory_episodes: int = 128
+    """Live episodes opened for the memory-per-episode figure."""
+    memory_steps: int = 100
+    """Steps of each of those episodes."""
+    threads: int = 1
+    """Torch threads, for the server and the in-process baselines alike."""
+    pipeline: int = 2
+    """Observations in flight per actor in the pipelined runs (as vlc-actor --pipeline)."""
+    batch_delay_ms: float = 2.0
+    """The server's --batch-delay-ms."""
+    actor_processes: int = 0
+    """Run the simulated actors in this many processes of their own (0: threads of this process)."""
+    rerun_modes: tuple[str, ...] = ("off", "save", "serve")
+    """--rerun modes compared for the cost of the live view (empty: skip)."""
+    rerun_actors: int = 16
+    """Actors in the Rerun-cost runs."""
+    rerun_only: bool = False
+    """Run only the Rerun-cost comparison."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+
+@dataclasses.dataclass(frozen=True)
+class ActorBench:
+    """Measure actor env steps/s for sparse, vlc-blocking and vlc-pipelined rewards."""
+
+    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    """The model the server serves (default: the shipped models/vlc-mw50)."""
+    task: str = "drawer-open-v3"
+    """Meta-World task."""
+    steps: int = 400
+    """Environment steps per run."""
+    episode_steps: int = 200
+    """Episode length."""
+    pipeline: int = 8
+    """Depth of the pipelined run."""
+    repeats: int = 3
+    """Runs per mode (the median is reported)."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SACBench:
+    """Milliseconds per SAC update: the plain form, the fused one, bf16, fewer updates, threads."""
+
+    hidden: tuple[int, ...] = (400, 400, 400)
+    """Hidden widths (the paper's 3 x 400)."""
+    batch_size: int = 256
+    """Transitions per update."""
+    threads: tuple[int, ...] = (1, 2)
+    """Torch thread counts (the fused float32 update is timed at each)."""
+    updates: int = 20
+    """Timed updates per variant per repeat (after 5 warm-up updates)."""
+    repeats: int = 5
+    """Repeats (the median is reported)."""
+    out: str = ""
+    """Also write the rows as JSON to this path."""
+
+    def __post_init__(self) -> None:
+        if not self.hidden or not self.threads or min(*self.hidden, *self.threads) < 1:
+            raise ValueError("--hidden and --threads need at least one value each, all >= 1")
+        if min(self.batch_size, self.updates, self.repeats) < 1:
+            raise ValueError("--batch-size, --updates and --repeats must be >= 1")
+
+
+@dataclasses.dataclass(frozen=True)
+class RLBench:
+    """Success-rate curves of SAC with VLC + sparse, sparse only and dense rewards."""
+
+    tasks: tuple[str, ...] = ("reach-v3", "button-press-topdown-v3")
+    """Meta-World tasks (easy ones: a CPU budget)."""
+    rewards: tuple[Literal["vlc", "sparse", "dense"], ...] = ("vlc", "sparse", "dense")
+    """Reward modes of vlc-actor."""
+    seeds: int = 3
+    """Seeds per task and reward."""
+    steps: int = 20_000
+    """Environment steps per run."""
+    episode_steps: int = 200
+    """Episode length."""
+    learning_starts: int = 2000
+    """Random steps before SAC's first update."""
+    eval_every: int = 2000
+    """Evaluate every this many steps."""
+    eval_episodes: int = 10
+    """Evaluation episodes (fixed scenes)."""
+    parallel: int = 2
+    """Runs at a time (one per core)."""
+    pipeline: int = 4
+    """--pipeline of the VLC runs."""
+    w_vlc: float = 1.0
+    """--w-vlc of the VLC runs: the weight of the scaled critic reward (the paper's 1)."""
+    checkpoint: pathlib.Path = default_checkpoint()
+    """The critic (default: the shipped models/vlc-mw50)."""
+    out: pathlib.Path = pathlib.Path("runs/bench-rl")
+    """Where runs, results.json and curves.png go."""
+    report_only: bool = False
+    """Run nothing: rebuild results.json, curves.png and the table from the runs already in --out."""
+    resume: bool = True
+    """Keep the runs in --out that reached --steps and run only the others (unfinished ones start over)."""
+    sac: SACConfig = SACConfig()
+    """SAC hyper-parameters of every run (vlc-actor's --sac.*)."""
+    device: str = "cpu"
+    """Torch device of every actor's SAC and of the server's critic (cuda on a GPU machine)."""
+    held_out_tasks: tuple[str, ...] = ()
+    """Tasks (of --tasks) whose VLC reward comes from --held-out-checkpoint, which must not have been trained on them."""
+    held_out_checkpoint: pathlib.Path = default_checkpoint().with_name("vlc-mw40")
+    """The critic for --held-out-tasks (default: the shipped models/vlc-mw40, MW10 held out)."""
+    summary_out: pathlib.Path | None = None
+    """Also write the summary table (per task and reward) as JSON here, e.g. docs/bench-rl.json."""
+
+    def __post_init__(self) -> None:
+        for task in self.tasks:
+            caption_of(task)  # an unknown task: ValueError naming close matches
+        if not self.tasks or not self.rewards:
+            raise ValueError("--tasks and --rewards need at least one name each")
+        if (
+            min(self.seeds, self.steps, self.episode_steps, self.parallel, self.eval_episodes) < 1
+            or self.eval_every < 0
+        ):
+            raise ValueError(
+                "--seeds, --steps, --episode-steps, --parallel, --eval-episodes must be >= 1, --eval-every >= 0"
+            )
+        stray = sorted(set(self.held_out_tasks) - set(self.tasks))
+        if stray:
+            raise ValueError(f"--held-out-tasks {stray} are not among --tasks")
+        if self.held_out_tasks and not self.report_only:
+            trained_on = set(checkpoint_captions(self.held_out_checkpoint))
+            seen = [t for t in self.held_out_tasks if caption_of(t) in trained_on]
+            if seen:
+                raise ValueError(f"{self.held_out_checkpoint} was trained on {seen}: they are not held out from it")
+
+    def critic_of(self, task: str) -> tuple[pathlib.Path, str]:
+        """The checkpoint that rewards `task` and the bus namespace of its server."""
+        if task in self.held_out_tasks:
+            return self.held_out_checkpoint, "bench-rl-held-out"
+        return self.checkpoint, "bench-rl"
+
+
+@dataclasses.dataclass(frozen=True)
+class ProbeBench:
+    """The critic's view of the RL policies' own episodes, beside the task's."""
+
+    runs: pathlib.Path = pathlib.Path("runs/bench-rl")
+    """A `vlc-bench rl --out` directory: its TASK-REWARD-SEED/policy.safetensors are replayed."""
+    tasks: tuple[str, ...] = ("reach-v3",)
+    """Tasks to probe."""
+    policies: tuple[Policy, ...] = ("random", "sparse", "dense", "vlc")
+    """Policies: the final policy of each reward mode's run, and random (uniform actions)."""
+    seed: int = 0
+    """Which seed's runs to replay."""
+    episodes: int = 10
+    """Episodes per policy: the evaluation scenes 0..N-1 that vlc-actor evaluates on."""
+    stochastic: bool = False
+    """Sample the policies' actions (what training visits) instead of their means (what evaluation runs)."""
+    filmstrip_steps: tuple[int, ...] = (0, 25, 50, 100, 150, 200)
+    """Steps of each policy's first episode shown in OUT-TASK-frames.png (empty: none)."""
+    threads: int = 1
+    """Torch CPU threads."""
+    out: pathlib.Path | None = None
+    """Writes OUT.json and OUT.png; default RUNS/probe-seedS."""
+
+    def __post_init__(self) -> None:
+        for task in self.tasks:
+            caption_of(task)  # an unknown task: ValueError naming close matches
+        if not self.tasks or not self.policies or self.episodes < 1:
+            raise ValueError("--tasks and --policies need a name each; --episodes must be >= 1")
+        self.rl_config()  # no vlc-bench rl output there: a clear error now, not after loading models
+        missing = [
+            str(self.run_dir(t, p)) for t in self.tasks for p in self.policies
+            if p != "random" and not (self.run_dir(t, p) / "policy.safetensors").is_file()
+        ]  # fmt: skip
+        if missing:
+            raise ValueError(f"no policy.safetensors in {missing}: run vlc-bench rl --out {self.runs} first")
+
+    def run_dir(self, task: str, policy: str) -> pathlib.Path:
+        return self.runs / f"{task}-{policy}-{self.seed}"
+
+    def rl_config(self) -> dict[str, Any]:
+        """The settings of the `vlc-bench rl` run that made --runs (its results.json): the critics,
+        which tasks were held out, the episode length. Read, not retyped, so the probe scores each
+        task with the critic that rewarded it."""
+        path = self.runs / "results.json"
+        try:
+            return json.loads(path.read_text())["config"]
+        except (OSError, ValueError, KeyError) as err:
+            raise ValueError(f"{path}: not a vlc-bench rl output ({err}); run vlc-bench rl --out {self.runs}") from None
+
+    def critic_of(self, task: str) -> pathlib.Path:
+        config = self.rl_config()
+        return pathlib.Path(config["held_out_checkpoint" if self.held_out(task) else "checkpoint"])
+
+    def held_out(self, task: str) -> bool:
+        return task in self.rl_config()["held_out_tasks"]
+
+    @property
+    def out_stem(self) -> pathlib.Path:
+        return self.out or self.runs / f"probe-seed{self.seed}"
+
+
+@dataclasses.dataclass(frozen=True)
+class SoakBench:
+    """Soak a real vlc-server: N actor processes x S steps; losses, duplicates, order, latency, memory."""
+
+    actors: int = 16
+    """Actor processes."""
+    steps: int = 1000
+    """Observations per actor."""
+    episode_steps: int = 100
+    """Steps per episode."""
+    in_flight: int = 4
+    """Steps each actor may have awaiting their answer."""
+    checkpoint: pathlib.Path = checkpoint.default_checkpoint()
+    """The model the server runs (default: the shipped models/vlc-mw50)."""
+    window_s: float = 10.0
+    """Latency percentiles per window of this many seconds."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+    def __post_init__(self) -> None:
+        if self.actors < 1 or self.steps < 1 or self.episode_steps < 1 or self.in_flight < 1:
+            raise ValueError(f"soak sizes must be >= 1, got {self}")
+
+
+@dataclasses.dataclass(frozen=True)
+class HelpBench:
+    """Seconds for each command's --help and for a bad argument, as a user runs them (min of repeats)."""
+
+    commands: tuple[str, ...] = ("vlc-server", "vlc-router", "vlc-actor", "vlc-record", "vlc-datagen", "vlc-features",
+                                 "vlc-train", "vlc-eval", "vlc-score", "vlc-bench")  # fmt: skip
+    """Console scripts to time (from this environment's bin directory)."""
+    repeats: int = 3
+    """Runs of each (the minimum is reported: the machine's noise only adds)."""
+    json_out: pathlib.Path | None = None
+    """Also write the rows as JSON here."""
+
+    def __post_init__(self) -> None:
+        if self.repeats < 1 or not self.commands:
+            raise ValueError("--repeats must be >= 1 and --commands non-empty")

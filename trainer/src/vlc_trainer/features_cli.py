@@ -1,0 +1,74 @@
+"""vlc-features: build the frozen tower's feature cache of datasets ahead of training.
+
+vlc-train and vlc-eval build what is missing on first use; this builds it ahead, e.g. one
+process per dataset side by side. What the cache holds and when it is rebuilt: features.py.
+
+    vlc-features --data data/mw50-train --image-encoder efficientnet-lite0
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import pathlib
+from typing import Any
+
+from vlc_service.model.config import PRETRAINED_TOWERS, ModelConfig
+from vlc_trainer import entrypoint
+
+# torch and the tower load in main(), after the arguments are parsed: --help is fast.
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    data: tuple[pathlib.Path, ...]
+    """vlc-datagen dataset directories whose cache to build."""
+    image_encoder: str = "efficientnet-lite0"
+    """The pretrained tower (as --model.image-encoder of vlc-train)."""
+    tower_tune_blocks: int = 0
+    """As --model.tower-tune-blocks of vlc-train: cache the input of the top this many blocks."""
+    tower_grid: int = 1
+    """As --model.tower-grid of vlc-train: cache the last feature map pooled to this grid."""
+    views: int = 1
+    """As --views of vlc-train."""
+    threads: int = 0
+    """Torch CPU threads (0 = torch's default)."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        if self.image_encoder not in PRETRAINED_TOWERS:
+            raise ValueError(f"--image-encoder must be one of {PRETRAINED_TOWERS}, got {self.image_encoder!r}")
+        if self.views < 1:
+            raise ValueError(f"--views must be >= 1, got {self.views}")
+
+
+def main(args: Args) -> dict[str, Any]:
+    import torch
+
+    from vlc_service.model import Critic
+    from vlc_trainer.data import Dataset
+    from vlc_trainer.features import FeatureCache, cache_spec
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    summary = {}
+    for root in args.data:
+        data = Dataset(root)
+        size = data.info["render"]["width"]
+        config = ModelConfig(image_encoder=args.image_encoder, tower_tune_blocks=args.tower_tune_blocks,
+                             tower_grid=args.tower_grid, image_size=size, text_encoder="hashed")  # fmt: skip
+        critic = Critic(config).eval()  # only its frozen tower runs
+        cache = FeatureCache(data, cache_spec(critic, data.info["render"], args.views))
+        computed = cache.build(critic, list(data), args.progress)
+        summary[str(root)] = {"cache": str(cache.root), "computed": computed, "episodes": len(data)}
+    print(json.dumps(summary))
+    return summary
+
+
+def cli() -> None:
+    entrypoint.run("vlc-features", Args, main, __doc__)
+
+
+if __name__ == "__main__":
+    cli()
