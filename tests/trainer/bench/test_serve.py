@@ -103,3 +103,10 @@ def test_the_report_prints_the_table_and_the_rerun_cost(capsys, tmp_path):
     assert "cost vs off: save 2.0%" in out and "extra vs off: save +10.0%" in out
     write_json(tmp_path / "sub" / "serve.json", RESULTS)
     assert (tmp_path / "sub" / "serve.json").read_text().endswith("}\n")
+
+
+def test_the_report_prints_ours_against_the_http_peer(capsys):
+    row = {**RESULTS["rows"][0], "http_p50_ms": 9.0, "http_p99_ms": 12.0, "http_steps_per_s": 100.0,
+           "http_pipelined_steps_per_s": 125.0}  # fmt: skip
+    print_table({**RESULTS, "rows": [row]})
+    assert "| 1 | 3.0 / 5.0 | 9.0 / 12.0 | 300.0 / 500.0 | 100.0 / 125.0 | 3.0x / 4.0x |" in capsys.readouterr().out

@@ -97,6 +97,16 @@ class ServeBench:
     """Actors in the Rerun-cost runs."""
     rerun_only: bool = False
     """Run only the Rerun-cost comparison."""
+    peers: tuple[Literal["http", "ray"], ...] = ("http",)
+    """Other reward servers measured beside ours with the same model and actors: http (FastAPI + uvicorn, OpenRLHF's serve_rm style: each step POSTs its window), ray (Ray Serve with @serve.batch; needs `pip install "ray[serve]"`); empty: none."""
+
+    def __post_init__(self) -> None:
+        if "ray" in self.peers:
+            import importlib.util
+
+            if importlib.util.find_spec("ray") is None:
+                raise ValueError('--peers ray needs Ray Serve, which is not in the lock: pip install "ray[serve]"')
+
     json_out: pathlib.Path | None = None
     """Also write the results as JSON here."""
 

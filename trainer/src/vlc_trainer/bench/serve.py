@@ -69,6 +69,8 @@ def run(bench: ServeBench) -> dict[str, Any]:
         results["rerun"] = rerun_cost(bench, frames)
     else:
         results.update(measure_on_one_server(bench, model, frames))
+        for name in bench.peers:
+            merge_rows(results["rows"], peer_rows(bench, model, frames, name))
         if bench.rerun_modes:
             results["rerun"] = rerun_cost(bench, frames)  # servers of its own, one per mode
         print_table(results)
@@ -76,6 +78,28 @@ def run(bench: ServeBench) -> dict[str, Any]:
         print_rerun(results["rerun"])
     write_json(bench.json_out, results)
     return results
+
+
+PEER_MODULES = {"http": "vlc_trainer.bench.serve_http", "ray": "vlc_trainer.bench.serve_ray"}
+
+
+def peer_rows(bench: ServeBench, model: LoadedModel, frames: np.ndarray, name: str) -> list[dict[str, Any]]:
+    """A peer server (serve_http.py, serve_ray.py) on the same checkpoint, actors and steps, after ours."""
+    from vlc_trainer.bench.serve_http import HTTPPeer, http_rows
+
+    port = int(free_loopback_endpoint().rsplit(":", 1)[1])
+    peer = HTTPPeer(str(bench.checkpoint), port, bench.threads, module=PEER_MODULES[name])
+    try:
+        return http_rows(peer, model.frames, frames, bench.actors, bench.steps, bench.repeats, bench.pipeline, name)
+    finally:
+        peer.close()
+
+
+def merge_rows(rows: list[dict[str, Any]], extra: list[dict[str, Any]]) -> None:
+    """Add a peer's figures to the row of the same actor count."""
+    by_actors = {r["actors"]: r for r in extra}
+    for row in rows:
+        row.update({k: v for k, v in by_actors.get(row["actors"], {}).items() if k != "actors"})
 
 
 def measure_on_one_server(bench: ServeBench, model: LoadedModel, frames: np.ndarray) -> dict[str, Any]:

@@ -9,6 +9,7 @@ from __future__ import annotations
 import collections
 import threading
 import time
+from collections.abc import Callable
 
 import numpy as np
 import zenoh
@@ -65,19 +66,31 @@ def run_actors(
 
     depth 0: closed loop (each step waits for its reward); depth > 0: pipelined, no latencies.
     """
-    results: list[list[float]] = [[] for _ in actors]
+
+    def job(i: int) -> Callable[[], list[float]]:
+        if depth:
+            return lambda: actors[i].pipelined(f"{tag}-{i}", frames, steps, depth) or []
+        return lambda: actors[i].episode(f"{tag}-{i}", frames, steps)
+
+    results, wall = in_threads([job(i) for i in range(len(actors))])
+    return [x for r in results for x in r], len(actors) * steps / wall
+
+
+def in_threads(jobs: list[Callable[[], list[float]]]) -> tuple[list[list[float]], float]:
+    """Every job at once, a thread each: what each returned, and the wall time of them all.
+
+    The first error of any job is raised after all have ended.
+    """
+    results: list[list[float]] = [[] for _ in jobs]
     errors: list[BaseException] = []
 
     def go(i: int) -> None:
         try:
-            if depth:
-                actors[i].pipelined(f"{tag}-{i}", frames, steps, depth)
-            else:
-                results[i] = actors[i].episode(f"{tag}-{i}", frames, steps)
+            results[i] = jobs[i]()
         except BaseException as err:  # surfaced below, after the join
             errors.append(err)
 
-    threads = [threading.Thread(target=go, args=(i,)) for i in range(len(actors))]
+    threads = [threading.Thread(target=go, args=(i,)) for i in range(len(jobs))]
     start = time.perf_counter()
     for thread in threads:
         thread.start()
@@ -86,7 +99,7 @@ def run_actors(
     wall = time.perf_counter() - start
     if errors:
         raise errors[0]
-    return [x for r in results for x in r], len(actors) * steps / wall
+    return results, wall
 
 
 class ActorProcesses:

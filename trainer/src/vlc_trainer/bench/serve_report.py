@@ -30,6 +30,9 @@ def print_table(results: dict[str, Any]) -> None:
             f"| {r['reencode_steps_per_s']} / {r['reencode_batched_steps_per_s']} "
             f"| {r['bus_steps_per_s'] / base:.1f}x / {r['bus_pipelined_steps_per_s'] / base:.1f}x |"
         )
+    for name in ("http", "ray"):
+        if f"{name}_steps_per_s" in results["rows"][0]:
+            print_peers(results["rows"], name)
     one = results["rows"][0]
     print(f"bus p50 at 1 actor vs goal 1.3 x floor + 1 ms: {one['bus_p50_ms']} vs "
           f"{1.3 * one['floor_p50_ms'] + 1:.2f} ms")  # fmt: skip
@@ -40,3 +43,17 @@ def print_table(results: dict[str, Any]) -> None:
     print(f"{mem['episodes']} live episodes of {mem['steps_each']} steps: cached state {mem['state_kb_per_episode']} KB "
           f"per episode (features: {mem['feature_kb_per_step']} KB per step, buffers grown by doubling); "
           f"server RSS {mem['rss_base_mb']} -> {mem['rss_open_mb']} MB, {mem['rss_kb_per_episode']} KB per episode")  # fmt: skip
+
+
+def print_peers(rows: list[dict[str, Any]], name: str) -> None:
+    """Ours against a reward server a user would otherwise deploy (same model, actors, steps)."""
+    label = {"http": "HTTP", "ray": "Ray Serve"}[name]
+    print(f"\n| actors | ours p50 / p99 ms | {label} p50 / p99 ms | ours steps/s: closed / pipelined "
+          f"| {label} steps/s: closed / pipelined | ours vs {label}: closed / pipelined |")  # fmt: skip
+    print("|---|---|---|---|---|---|")
+    for r in rows:
+        print(f"| {r['actors']} | {r['bus_p50_ms']} / {r['bus_p99_ms']} | {r[name + '_p50_ms']} / {r[name + '_p99_ms']} "
+              f"| {r['bus_steps_per_s']} / {r['bus_pipelined_steps_per_s']} "
+              f"| {r[name + '_steps_per_s']} / {r[name + '_pipelined_steps_per_s']} "
+              f"| {r['bus_steps_per_s'] / r[name + '_steps_per_s']:.1f}x "
+              f"/ {r['bus_pipelined_steps_per_s'] / r[name + '_pipelined_steps_per_s']:.1f}x |")  # fmt: skip
