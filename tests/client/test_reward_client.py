@@ -73,6 +73,22 @@ def test_waiting_futures_fail_when_the_last_server_token_goes(sessions, kit):
         assert client.pending == 0
 
 
+def test_a_replica_that_goes_fails_the_episodes_it_may_hold_and_keeps_the_survivors(sessions, kit):
+    # Two replicas (tokens with no server behind them). An episode whose step 0 is still in flight
+    # may have gone to the one that dies; the survivor took it for the dead one's, so no answer
+    # would ever come: it must fail at once, not time out. The survivor's episode waits on.
+    tokens = [sessions[0].liveliness().declare_token(f"vlc/test/alive/server/mute{i}") for i in range(2)]
+    with RewardClient(sessions[1], "arm-0", kit.NS, timeout=30) as client:
+        client._served_by["kept"] = "mute1"  # as if mute1 had answered its step 0
+        kept = client.submit("kept", 1, kit.frames(1)[0], kit.CAPTION)
+        new = client.submit("new", 0, kit.frames(1)[0], kit.CAPTION)
+        tokens[0].undeclare()
+        assert isinstance(new.exception(timeout=5), NoServerError)
+        time.sleep(0.2)
+        assert not kept.done() and client.pending == 1
+    tokens[1].undeclare()
+
+
 def test_status_tells_the_actor_what_to_render(sessions, serve, kit):
     from vlc_client.render_spec import RenderSpec
 

@@ -247,7 +247,9 @@ class RewardClient:
             self._servers.discard(server)
             if self._servers:  # a replica went: only the episodes it served end (the others move theirs)
                 moved = {e for e, s in self._served_by.items() if s == server}
-                gone = [k for k in self._pending if k[0] in moved]
+                # An episode not answered yet (its step 0 in flight) may have gone to that replica
+                # too: the survivors took it for the dead one's, so no answer would ever come.
+                gone = [k for k in self._pending if k[0] in moved or k[0] not in self._served_by]
                 waiting = [self._pending.pop(k) for k in gone]
                 for episode in moved:
                     del self._served_by[episode]
