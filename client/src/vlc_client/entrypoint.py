@@ -1,7 +1,8 @@
 """The one skeleton of the project's commands: `main(tyro.cli(Args))`, clear errors, exit codes.
 
 Every command (`vlc-server`, `vlc-actor`, `vlc-train`, `vlc-bench`, the demo, ...) runs
-through `run` (its options in a torch-free module, its work behind `deferred` where heavy), so each prints a bad input the same way (`NAME: error: ...`, exit 2, nothing
+through `run` (its options in a torch-free module, its work behind `deferred` where heavy),
+so each prints a bad input the same way (`NAME: error: ...`, exit 2, nothing
 lost) and an interrupt the same way (exit 130). The service and the trainer add the errors
 of their own layers (a bad checkpoint, a bad dataset) to `expected`.
 """

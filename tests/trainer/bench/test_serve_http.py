@@ -24,16 +24,21 @@ def peer(tmp_path):
     server.close()
 
 
-def test_the_peer_gives_the_score_the_bus_gives_for_each_step(peer):
-    server, directory = peer
+def assert_the_bus_scores(port, directory):
+    """A 20-step episode through the peer at `port` scores as the bus streams it."""
     model, config = checkpoint.load(directory)
     frames = np.random.default_rng(0).integers(0, 256, (20, 32, 32, 3), dtype=np.uint8)
-    actor = HTTPActor(server.port, model.config.max_frames)
+    actor = HTTPActor(port, model.config.max_frames)
     latencies = actor.episode(frames, 20)
     actor.close()
     streamed = LoadedModel(model, config["version"], config).score_video(frames, CAPTION)  # (20,): the bus's scores
     np.testing.assert_allclose(actor.scores, streamed, rtol=1e-4, atol=1e-4)
     assert len(latencies) == 20 and min(latencies) > 0
+
+
+def test_the_peer_gives_the_score_the_bus_gives_for_each_step(peer):
+    server, directory = peer
+    assert_the_bus_scores(server.port, directory)
 
 
 def test_concurrent_and_pipelined_actors_are_all_answered_and_a_bad_body_is_refused(peer):
@@ -54,13 +59,8 @@ def test_the_ray_serve_peer_batches_and_gives_the_same_scores(tmp_path):
     port = int(free_loopback_endpoint().rsplit(":", 1)[1])
     server = HTTPPeer(str(tmp_path / "tiny"), port, threads=1, module="vlc_trainer.bench.serve_ray")
     try:
+        assert_the_bus_scores(port, tmp_path / "tiny")
         frames = np.random.default_rng(0).integers(0, 256, (20, 32, 32, 3), dtype=np.uint8)
-        actor = HTTPActor(port, 12)
-        actor.episode(frames, 20)
-        actor.close()
-        model, config = checkpoint.load(tmp_path / "tiny")
-        streamed = LoadedModel(model, config["version"], config).score_video(frames, CAPTION)
-        np.testing.assert_allclose(actor.scores, streamed, rtol=1e-4, atol=1e-4)
         latencies, rate = run_http_actors(port, 12, frames, n=4, steps=10, depth=2)  # batched across actors
         assert len(latencies) == 40 and rate > 0
     finally:
