@@ -129,7 +129,7 @@ endef
 MW10_RECIPE := vlc-eval $(call eval_args,mw40,mw10)
 export MODEL_RECIPE MW10_RECIPE
 
-# The wheels and GL libraries scripts/device-rl.sh carries to a GPU machine (see that script).
+# The wheels and GL libraries scripts/device-rl.sh and device-serve.sh carry to a GPU machine (see those scripts).
 device-wheels: install
 	scripts/device-wheels.sh
 

@@ -10,6 +10,7 @@ import pytest
 from vlc_client.server_process import (
     ServerNotUp,
     query_status,
+    server_command,
     server_executable,
     start_server,
     wait_for_server,
@@ -21,6 +22,15 @@ from vlc_client.signals import stop_processes
 def test_the_server_executable_is_the_one_beside_this_interpreter():
     assert server_executable().parent == pathlib.Path(sys.executable).parent
     assert server_executable().exists()  # installed with vlc-service in this venv
+    assert server_command() == [str(server_executable())]
+
+
+def test_without_an_installed_script_the_server_runs_as_a_module_of_the_interpreter(tmp_path):
+    bare = str(tmp_path / "python3")  # an image's interpreter with our packages on PYTHONPATH only
+    assert server_command(bare) == [bare, "-m", "vlc_service.server.cli"]
+    help_ = subprocess.run([sys.executable, "-m", "vlc_service.server.cli", "--help"], capture_output=True, text=True,
+                           timeout=60)  # fmt: skip
+    assert help_.returncode == 0 and "--checkpoint" in help_.stdout
 
 
 def test_a_process_that_exits_at_once_fails_the_wait_quickly_quoting_its_stderr(sessions):

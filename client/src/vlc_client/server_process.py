@@ -3,8 +3,9 @@
 The one harness behind every place that runs a server of its own (the benchmarks, `make
 demo`, the tests) or asks one what it serves (the actors' render spec, vlc-record). It lives
 in the client core although it starts the service: it runs the `vlc-server` executable
-installed beside this interpreter and learns everything else over the bus, as any actor
-would, so it imports no service code (client <- service <- trainer) and no torch.
+installed beside this interpreter (or, with the packages on PYTHONPATH uninstalled, the module
+vlc_service.server.cli) and learns everything else over the bus, as any actor would, so it
+imports no service code (client <- service <- trainer) and no torch.
 
     server = start_server(["--listen", endpoint, "--namespace", "lab"], stderr=subprocess.PIPE)
     wait_for_server(session, "lab", server)          # ServerNotUp, with its stderr, if it dies first
@@ -14,6 +15,7 @@ would, so it imports no service code (client <- service <- trainer) and no torch
 
 from __future__ import annotations
 
+import importlib.util
 import pathlib
 import subprocess
 import sys
@@ -45,6 +47,18 @@ def server_executable() -> pathlib.Path:
     return pathlib.Path(sys.executable).with_name(SERVER_EXECUTABLE)
 
 
+def server_command(python: str = sys.executable) -> list[str]:
+    """How to run vlc-server from `python`: its console script beside the interpreter, or, where
+    the packages are on PYTHONPATH without being installed (a GPU machine's image, say), the
+    module `vlc_service.server.cli` run by the interpreter itself."""
+    script = pathlib.Path(python).with_name(SERVER_EXECUTABLE)
+    if script.exists():
+        return [str(script)]
+    if importlib.util.find_spec("vlc_service") is not None:  # a name lookup: the client imports no service code
+        return [python, "-m", "vlc_service.server.cli"]
+    raise FileNotFoundError(f"no {SERVER_EXECUTABLE} beside {python} and no vlc_service to import: install vlc-service")
+
+
 def start_server(
     argv_extra: Sequence[str],
     *,
@@ -58,12 +72,7 @@ def start_server(
     stderr=subprocess.PIPE for `wait_for_server` to quote a failed start, but only to a server
     that logs little (--log-level warning): an unread pipe that fills up stalls it.
     """
-    executable = server_executable()
-    if not executable.exists():
-        raise FileNotFoundError(
-            f"no {SERVER_EXECUTABLE} beside {sys.executable}: install vlc-service in this environment"
-        )
-    argv = [str(executable), *argv_extra]
+    argv = [*server_command(), *argv_extra]
     return subprocess.Popen(argv, stdout=stdout, stderr=stderr, env=None if env is None else dict(env), text=True)
 
 

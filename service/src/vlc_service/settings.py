@@ -1,4 +1,5 @@
-"""The service's torch-free settings: the streaming scorer's `Limits` and the server's `Batching`.
+"""The service's torch-free settings: the streaming scorer's `Limits`, the server's `Batching`
+and how the critic runs (`Inference`).
 
 They are `vlc-server`'s options, so they live apart from the code that needs torch: the
 command parses its arguments (and answers `--help`) before loading any of it.
@@ -7,6 +8,7 @@ command parses its arguments (and answers `--help`) before loading any of it.
 from __future__ import annotations
 
 import dataclasses
+from typing import Literal
 
 
 @dataclasses.dataclass(frozen=True)
@@ -41,3 +43,13 @@ class Batching:
     def __post_init__(self) -> None:
         if self.max_batch < 1 or self.max_queue < 1 or self.batch_delay_ms < 0:
             raise ValueError(f"batching limits must be positive, got {self}")
+
+
+@dataclasses.dataclass(frozen=True)
+class Inference:
+    """How the critic runs while serving."""
+
+    graph: Literal["eager", "trace", "compile"] = "trace"
+    """The frozen image tower as: eager (PyTorch modules); trace (a frozen TorchScript graph of the same ops, the same numbers, made in a second at start; less CPU time per frame, see BENCHMARKS.md); compile (CUDA only: torch.compile with CUDA graphs over batches padded to powers of two, compiled at start)."""
+    bf16: bool = False
+    """Run the tower and the temporal model under bfloat16 autocast: for a GPU (on a CPU without AMX it is many times slower). Scores change by bf16's rounding."""

@@ -13,7 +13,10 @@ pass, never F image-encoder passes:
 episode may share a batch), runs one image-encoder call and one aggregator call per model
 version, and returns one outcome per observation, in order. An observation that gets an
 error leaves its episode exactly as it was, so the actor may send that step again.
-Model calls run under torch.inference_mode (a few percent faster than no_grad on the CPU).
+Model calls run under torch.inference_mode (a few percent faster than no_grad on the CPU),
+through `LoadedModel`, which runs the tower as a graph and under autocast as its `Inference`
+says (model/graph.py). Cached features stay on the model's device, so on a GPU a step moves
+one frame in and one score out.
 """
 
 from __future__ import annotations
@@ -28,18 +31,32 @@ import torch
 
 from vlc_client.proto import ErrorCode
 from vlc_service.model import Critic
+from vlc_service.model.graph import tower_graph
 from vlc_service.model.scoring import CaptionTokens, step_scores, window_of
-from vlc_service.settings import Limits  # noqa: F401  (re-exported)
+from vlc_service.settings import Inference, Limits  # noqa: F401  (Limits re-exported)
+
+EAGER = Inference(graph="eager")
+"""What a LoadedModel runs as unless told: the plain modules (the server's default, --graph, is trace)."""
 
 
 class LoadedModel:
-    """A model ready to serve: weights, version, config.json, and a cache of caption tokens."""
+    """A model ready to serve: weights, version, config.json, a cache of caption tokens, and how
+    it runs (`Inference`: the tower as a traced or compiled graph, bf16 autocast)."""
 
-    def __init__(self, model: Critic, version: str, config: dict[str, Any] | None = None, captions: int = 1024):
+    def __init__(
+        self,
+        model: Critic,
+        version: str,
+        config: dict[str, Any] | None = None,
+        captions: int = 1024,
+        inference: Inference = EAGER,
+    ) -> None:
         self.model = model.eval()
         self.version = version
         self.config = config or {}
+        self.inference = inference
         self._captions = CaptionTokens(self.model, captions)  # the score queryable and the batch worker share it
+        self._tower_graph = tower_graph(self.model, inference.graph)  # None: the tower runs eagerly
 
     @property
     def image_size(self) -> int:
@@ -49,16 +66,40 @@ class LoadedModel:
     def frames(self) -> int:
         return self.model.config.max_frames
 
+    @property
+    def device(self) -> torch.device:
+        return self.model.device
+
+    def _autocast(self):
+        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.inference.bf16)
+
+    @torch.inference_mode()
+    def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
+        """uint8 frames (N, H, W, 3) -> float32 features (N, width) on the model's device."""
+        frames = frames.to(self.device, non_blocking=True)  # (N, H, W, 3)
+        with self._autocast():
+            if self._tower_graph is None:
+                return self.model.encode_frames(frames).float()  # (N, width)
+            return self.model.frames_from_frozen(self._tower_graph(frames)).float()  # (N, width)
+
+    @torch.inference_mode()
+    def score_windows(self, tokens: torch.Tensor, windows: torch.Tensor) -> torch.Tensor:
+        """Caption tokens (B, width) and feature windows (B, F, width) -> float32 S at the last frame (B,)."""
+        with self._autocast():
+            return self.model.score(tokens, windows)[:, -1].float()  # (B,)
+
     @torch.inference_mode()
     def warm_up(self) -> None:
-        """Run each part once: loads the text encoder (seconds, for MiniLM) and torch's kernels.
+        """Run each part once: loads the text encoder (seconds, for MiniLM) and torch's kernels,
+        and compiles a compiled tower for batches of 1 and 2 (a dynamic batch size from then on).
 
         It warms up on a training caption, which a checkpoint's caption table already holds
         (then MiniLM itself stays unloaded until a caption outside the table arrives)."""
         size = self.image_size
-        feats = self.model.encode_frames(torch.zeros(1, size, size, 3, dtype=torch.uint8))  # (1, width)
-        text = self.model.encode_text((self.config.get("captions") or ["warm up"])[:1])  # (1, width)
-        self.model.score(text, feats.unsqueeze(1).expand(1, self.frames, -1))  # (1, frames)
+        for n in (1, 2):
+            feats = self.encode_frames(torch.zeros(n, size, size, 3, dtype=torch.uint8))  # (n, width)
+        text = self.caption_tokens((self.config.get("captions") or ["warm up"])[:1])  # (1, width)
+        self.score_windows(text, feats[:1].unsqueeze(1).expand(1, self.frames, -1))  # (1,)
 
     @torch.inference_mode()
     def caption_tokens(self, captions: list[str]) -> torch.Tensor:
@@ -69,22 +110,24 @@ class LoadedModel:
     def score_video(self, frames: np.ndarray, caption: str, chunk: int = 64) -> np.ndarray:
         """Per-step scores (T,) of a whole video (T, H, W, 3): what streaming would give at each step."""
         feats = torch.cat(
-            [self.model.encode_frames(torch.from_numpy(frames[i : i + chunk])) for i in range(0, len(frames), chunk)]
+            [self.encode_frames(torch.from_numpy(frames[i : i + chunk])) for i in range(0, len(frames), chunk)]
         )  # (T, width)
         text = self.caption_tokens([caption])  # (1, width)
-        return step_scores(self.model, text, feats, chunk).float().cpu().numpy()  # (T,)
+        with self._autocast():
+            return step_scores(self.model, text, feats, chunk).float().cpu().numpy()  # (T,)
 
 
 class FeatureBuffer:
-    """The features of one episode's frames, (n, width), in a buffer that doubles as it fills."""
+    """The features of one episode's frames, (n, width), in a buffer on the model's device that
+    doubles as it fills."""
 
-    def __init__(self, width: int, capacity: int = 64) -> None:
-        self._data = torch.empty(capacity, width)
+    def __init__(self, width: int, capacity: int = 64, device: torch.device | str = "cpu") -> None:
+        self._data = torch.empty(capacity, width, device=device)  # (capacity, width)
         self.n = 0
 
     def append(self, feats: torch.Tensor) -> None:
         while self.n + len(feats) > len(self._data):
-            grown = torch.empty(2 * len(self._data), self._data.shape[1])
+            grown = self._data.new_empty(2 * len(self._data), self._data.shape[1])  # (2 * capacity, width)
             grown[: self.n] = self._data[: self.n]
             self._data = grown
         self._data[self.n : self.n + len(feats)] = feats
@@ -219,7 +262,7 @@ class StreamingScorer:
                 item.caption,
                 model,
                 model.caption_tokens([item.caption])[0],  # (width,)
-                FeatureBuffer(model.model.config.width),
+                FeatureBuffer(model.model.config.width, device=model.device),
             )
             self.episodes[key] = episode
             self._gone.pop(key, None)
@@ -298,8 +341,8 @@ class StreamingScorer:
         """Score one step each of several episodes that share a model: one encoder and one aggregator call."""
         model = group[0][1].model
         frames = torch.from_numpy(np.stack([items[i].frame for i, _ in group]))  # (N, H, W, 3)
-        feats = model.model.encode_frames(frames).float().cpu()  # (N, width): one pass per new frame
-        finite = torch.isfinite(feats).all(dim=1)  # (N,)
+        feats = model.encode_frames(frames)  # (N, width) on the model's device: one pass per new frame
+        finite = torch.isfinite(feats).all(dim=1).tolist()  # N flags (one device sync)
         kept = []
         for row, (i, episode) in enumerate(group):
             if finite[row]:
@@ -311,7 +354,7 @@ class StreamingScorer:
             return
         windows = torch.stack([e.feats.take(window_of(items[i].step, model.frames)) for i, e in kept])  # (B, 12, W)
         tokens = torch.stack([e.tokens for _, e in kept])  # (B, W)
-        scores = model.model.score(tokens, windows)[:, -1].float().cpu().tolist()  # (B,): S at step t
+        scores = model.score_windows(tokens, windows).cpu().tolist()  # B floats: S at step t
         for (i, episode), score in zip(kept, scores, strict=True):
             step = items[i].step
             if not np.isfinite(score):

@@ -63,6 +63,20 @@ def frozen_tower(name: str) -> EfficientNetLite:
     return _towers[name]
 
 
+class FrozenPart(nn.Module):
+    """The frozen bottom of a `PretrainedTower` as a module of its own: what `frozen` runs, and
+    what the server traces or compiles (graph.py). It holds the shared tower, not the critic."""
+
+    def __init__(self, tower: PretrainedTower) -> None:
+        super().__init__()
+        self.base = frozen_tower(tower.name)
+        self.cut, self.grid, self.pooled = tower.cut, tower.grid, not tower.tune_blocks
+
+    def forward(self, images: torch.Tensor) -> torch.Tensor:
+        x = self.base.run_blocks(self.base.stem(self.base.normalise(images)), stop=self.cut)  # (N, C, h, w)
+        return self.base.head(x, self.grid) if self.pooled else x  # (N, 1280[, g, g]) or (N, C, h, w)
+
+
 class PretrainedTower(nn.Module):
     """An ImageNet EfficientNet-Lite: a frozen bottom and, optionally, a tuned top.
 
@@ -99,9 +113,7 @@ class PretrainedTower(nn.Module):
     def frozen(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 (N, H, W, 3) -> (N, 1280) (or (N, 1280, g, g) with a grid), or (N, C, h, w) at
         the cut when the top is tuned."""
-        base = frozen_tower(self.name).to(images.device)
-        x = base.run_blocks(base.stem(base.normalise(images)), stop=self.cut)  # (N, C, h, w)
-        return base.head(x, self.grid) if not self.tune_blocks else x  # (N, 1280[, g, g]) or (N, C, h, w)
+        return FrozenPart(self).to(images.device)(images)  # (N, 1280[, g, g]) or (N, C, h, w)
 
     def forward(self, frozen: torch.Tensor) -> torch.Tensor:
         x = frozen.to(self.proj.weight.device).float()  # (N, 1280) or (N, C, h, w)

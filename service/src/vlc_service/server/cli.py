@@ -6,7 +6,7 @@ Error on vlc/<ns>/error/<actor_id>. Out of the box: the shipped models/vlc-mw50,
 a Zenoh peer listening on tcp/127.0.0.1:7447 (no router needed), namespace "default".
 
     vlc-server                                        # defaults
-    vlc-server --checkpoint runs/train/best --device cuda --rerun serve
+    vlc-server --checkpoint runs/train/best --device cuda --graph compile --bf16 --rerun serve
     vlc-server --mode client --connect tcp/router-host:7447           # through a router
     vlc-server --mode client --connect tcp/127.0.0.1:7447 --shard auto  # one of several replicas (shard.py)
 """
@@ -29,7 +29,7 @@ from vlc_service import checkpoint_files as checkpoint
 from vlc_service import entrypoint
 from vlc_service.live_view import RerunLimits
 from vlc_service.server.shard import Shard
-from vlc_service.settings import Batching, Limits
+from vlc_service.settings import Batching, Inference, Limits
 
 if TYPE_CHECKING:
     from vlc_service.server.app import CriticServer
@@ -44,6 +44,8 @@ class Args:
     """Checkpoint directory (config.json + model.safetensors); default: the shipped models/vlc-mw50."""
     device: str = "cpu"
     """Torch device: cpu, cuda, cuda:1, ..."""
+    inference: Annotated[Inference, tyro.conf.OmitArgPrefixes] = Inference()
+    """How the critic runs: the tower as a graph, bf16."""
     namespace: str = "default"
     """Bus namespace: keys live under vlc/<namespace>/."""
     server_id: str = ""
@@ -103,7 +105,7 @@ def build(args: Args, session) -> CriticServer:
                   "can see it", flush=True)  # fmt: skip
     return CriticServer(
         session,
-        LoadedModel(model, config["version"], config),
+        LoadedModel(model, config["version"], config, inference=args.inference),
         namespace=args.namespace,
         server_id=server_id,
         limits=args.limits,

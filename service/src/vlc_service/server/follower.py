@@ -20,6 +20,7 @@ import zenoh
 
 from vlc_client.proto import CheckpointAnnounce
 from vlc_service import checkpoint, checkpoint_bus
+from vlc_service.settings import Inference
 from vlc_service.streaming import LoadedModel
 
 log = logging.getLogger("vlc.server")
@@ -102,14 +103,15 @@ class ModelFollower:
         log.info("loaded checkpoint %s from %s; new episodes use it", model.version, announce.source or "?")
 
 
-def bus_loader(session: zenoh.Session, namespace: str, device: str) -> Loader:
-    """The loader a server uses: fetch the announced files over the bus, verify, load on `device`, warm up."""
+def bus_loader(session: zenoh.Session, namespace: str, device: str, inference: Inference) -> Loader:
+    """The loader a server uses: fetch the announced files over the bus, verify, load on `device`
+    to run as `inference` says, warm up (a graph of the same tower is reused, not made again)."""
 
     def load(announce: CheckpointAnnounce) -> LoadedModel:
         with tempfile.TemporaryDirectory(prefix="vlc-server-model-") as tmp:
             checkpoint_bus.fetch(session, namespace, announce, tmp)
             model, config = checkpoint.load(tmp, device=device)
-        loaded = LoadedModel(model, config["version"], config)
+        loaded = LoadedModel(model, config["version"], config, inference=inference)
         loaded.warm_up()
         return loaded
 

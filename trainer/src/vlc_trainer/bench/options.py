@@ -63,6 +63,10 @@ class TrainBench:
     """Timed steps per repeat (after 2 warm-up steps)."""
     repeats: int = 3
     """Repeats (the median is reported)."""
+    device: str = "cpu"
+    """Torch device of the model and its optimizer (cuda on a GPU machine)."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -97,10 +101,18 @@ class ServeBench:
     """Actors in the Rerun-cost runs."""
     rerun_only: bool = False
     """Run only the Rerun-cost comparison."""
+    device: str = "cpu"
+    """Torch device of the bench's server and of the in-process baselines (the peers run on the CPU)."""
+    graph: Literal["eager", "trace", "compile"] = "trace"
+    """How the tower runs, in our server, the in-process baselines and the peers alike (vlc-server --graph)."""
+    bf16: bool = False
+    """bf16 autocast in our server and the in-process baselines (vlc-server --bf16; for a GPU)."""
     peers: tuple[Literal["http", "ray"], ...] = ("http",)
     """Other reward servers measured beside ours with the same model and actors: http (FastAPI + uvicorn, OpenRLHF's serve_rm style: each step POSTs its window), ray (Ray Serve with @serve.batch; needs `pip install "ray[serve]"`); empty: none."""
 
     def __post_init__(self) -> None:
+        if self.long_steps < 30:
+            raise ValueError(f"--long-steps must be >= 30 (steps 5-15 against the last ones), got {self.long_steps}")
         if "ray" in self.peers:
             import importlib.util
 

@@ -37,6 +37,7 @@ import torch
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
+from vlc_service.settings import Inference
 from vlc_service.streaming import LoadedModel
 from vlc_trainer.bench.options import ServeBench
 from vlc_trainer.bench.results import write_json
@@ -55,12 +56,16 @@ from vlc_trainer.bench.serve_report import print_rerun, print_table
 
 def run(bench: ServeBench) -> dict[str, Any]:
     torch.set_num_threads(bench.threads)
-    critic, config = checkpoint.load(bench.checkpoint)
-    model = LoadedModel(critic, config["version"], config)
+    critic, config = checkpoint.load(bench.checkpoint, device=bench.device)
+    model = LoadedModel(critic, config["version"], config, inference=Inference(graph=bench.graph, bf16=bench.bf16))
+    model.warm_up()
     frames = random_frames(model.image_size)
     results: dict[str, Any] = {
         "model": model.version,
         "threads": bench.threads,
+        "device": bench.device,
+        "graph": bench.graph,
+        "bf16": bench.bf16,
         "batch_delay_ms": bench.batch_delay_ms,
         "actor_processes": bench.actor_processes,
         "rows": [],
@@ -88,7 +93,7 @@ def peer_rows(bench: ServeBench, model: LoadedModel, frames: np.ndarray, name: s
     from vlc_trainer.bench.serve_http import HTTPPeer, http_rows
 
     port = int(free_loopback_endpoint().rsplit(":", 1)[1])
-    peer = HTTPPeer(str(bench.checkpoint), port, bench.threads, module=PEER_MODULES[name])
+    peer = HTTPPeer(str(bench.checkpoint), port, bench.threads, module=PEER_MODULES[name], graph=bench.graph)
     try:
         return http_rows(peer, model.frames, frames, bench.actors, bench.steps, bench.repeats, bench.pipeline, name)
     finally:

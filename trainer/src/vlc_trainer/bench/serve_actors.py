@@ -16,10 +16,13 @@ import zenoh
 
 from vlc_client.bus import BusConfig, open_session
 from vlc_client.reward_client import RewardClient
+from vlc_client.tasks import caption_of
 
 NS = "bench"
 """The bus namespace of the bench's servers and actors."""
-CAPTION = "open the drawer"
+CAPTION = caption_of("drawer-open-v3")
+"""A training caption: the shipped checkpoints' caption tables hold its embedding, so no server
+loads MiniLM for it (a GPU machine without the MiniLM wheel runs the bench too)."""
 
 
 def random_frames(image_size: int, count: int = 64) -> np.ndarray:

@@ -4,8 +4,9 @@ OpenRLHF's `serve_rm` is the pattern: a FastAPI app behind uvicorn, one POST per
 batching only within a request. Here each actor POSTs its current window (the model's
 max_frames frames, window(t) of its episode, as raw uint8 bytes, not base64 JSON, so the
 peer is not slowed by an encoding we chose for it) and the server runs the whole window
-through the same critic (`Critic.forward`, the re-encode scheme) and answers the score at the
-window's last position, the number the bus gives for step t. Same checkpoint, same machine,
+through the same critic (the re-encode scheme; the tower runs as the bench's server runs it,
+--graph) and answers the score at the window's last position, the number the bus gives for
+step t. Same checkpoint, same machine,
 same torch threads, one uvicorn worker. OpenRLHF calls its model inside the async handler,
 which serialises requests; this peer hands the model call to the thread pool instead, so
 requests of different actors overlap on the cores (the stronger baseline).
@@ -30,15 +31,20 @@ from vlc_client.signals import stop_processes
 from vlc_trainer.bench.serve_actors import CAPTION, in_threads
 
 
-def build_app(checkpoint_dir: str):
-    """The FastAPI app: POST /score (raw uint8 window, ?caption=), GET /health."""
+def build_app(checkpoint_dir: str, graph: str = "eager"):
+    """The FastAPI app: POST /score (raw uint8 window, ?caption=), GET /health; the tower runs as `graph`."""
     import torch
     from fastapi import FastAPI, HTTPException, Request, Response
     from starlette.concurrency import run_in_threadpool
 
     from vlc_service import checkpoint
+    from vlc_service.settings import Inference
+    from vlc_service.streaming import LoadedModel
+    from vlc_trainer.bench.serve_baselines import window_scores
 
-    critic, _ = checkpoint.load(checkpoint_dir)
+    critic, config = checkpoint.load(checkpoint_dir)
+    model = LoadedModel(critic, config["version"], config, inference=Inference(graph=graph))
+    model.warm_up()
     size, frames = critic.config.image_size, critic.config.max_frames
     shape = (1, frames, size, size, 3)
     app = FastAPI()
@@ -56,28 +62,27 @@ def build_app(checkpoint_dir: str):
         value = await run_in_threadpool(window_score, video, caption)  # off the event loop: requests overlap
         return Response(f'{{"score": {value}}}', media_type="application/json")
 
-    @torch.inference_mode()
     def window_score(video: torch.Tensor, caption: str) -> float:
-        return float(critic(video, [caption])[0, -1])  # S at the window's last position
+        return float(window_scores(model, video, [caption])[0])  # S at the window's last position
 
     return app
 
 
-def serve(checkpoint_dir: str, port: int, threads: int) -> None:
+def serve(checkpoint_dir: str, port: int, threads: int, graph: str = "eager") -> None:
     import torch
     import uvicorn
 
     torch.set_num_threads(threads)
-    uvicorn.run(build_app(checkpoint_dir), host="127.0.0.1", port=port, log_level="warning", access_log=False)
+    uvicorn.run(build_app(checkpoint_dir, graph), host="127.0.0.1", port=port, log_level="warning", access_log=False)
 
 
 class HTTPPeer:
     """A peer server as a subprocess (`module`: this one, or serve_ray), up once GET /health is 200."""
 
     def __init__(self, checkpoint_dir: str, port: int, threads: int, timeout: float = 180.0,
-                 module: str = "vlc_trainer.bench.serve_http") -> None:  # fmt: skip
+                 module: str = "vlc_trainer.bench.serve_http", graph: str = "eager") -> None:  # fmt: skip
         argv = [sys.executable, "-m", module, "--checkpoint", checkpoint_dir,
-                "--port", str(port), "--threads", str(threads)]  # fmt: skip
+                "--port", str(port), "--threads", str(threads), "--graph", graph]  # fmt: skip
         self.port = port
         self.process = subprocess.Popen(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
         deadline = time.monotonic() + timeout
@@ -184,5 +189,6 @@ if __name__ == "__main__":
     parser.add_argument("--checkpoint", required=True)
     parser.add_argument("--port", type=int, required=True)
     parser.add_argument("--threads", type=int, default=1)
+    parser.add_argument("--graph", choices=("eager", "trace", "compile"), default="eager")
     options = parser.parse_args()
-    serve(options.checkpoint, options.port, options.threads)
+    serve(options.checkpoint, options.port, options.threads, options.graph)

@@ -43,7 +43,8 @@ def start_bench_server(bench: ServeBench, endpoint: str, rerun: str = "off") -> 
     argv = ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--server-id", SERVER_ID,
             "--threads", str(bench.threads), "--no-follow-models", "--log-level", "warning",
             "--batch-delay-ms", str(bench.batch_delay_ms), "--max-episodes", str(max(1024, bench.memory_episodes + 64)),
-            "--rerun", rerun]  # fmt: skip
+            "--rerun", rerun, "--device", bench.device, "--graph", bench.graph,
+            "--bf16" if bench.bf16 else "--no-bf16"]  # fmt: skip
     return server_process.start_server(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 

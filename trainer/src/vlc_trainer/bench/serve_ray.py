@@ -16,7 +16,8 @@ import signal
 import threading
 
 
-def serve_forever(checkpoint_dir: str, port: int, threads: int, max_batch: int, batch_wait_ms: float) -> None:
+def serve_forever(checkpoint_dir: str, port: int, threads: int, max_batch: int, batch_wait_ms: float,
+                  graph: str = "eager") -> None:  # fmt: skip
     import ray
     import torch
     from ray import serve
@@ -27,17 +28,20 @@ def serve_forever(checkpoint_dir: str, port: int, threads: int, max_batch: int, 
     class Critic:
         def __init__(self) -> None:
             from vlc_service import checkpoint
+            from vlc_service.settings import Inference
+            from vlc_service.streaming import LoadedModel
 
             torch.set_num_threads(threads)
-            self.critic, _ = checkpoint.load(checkpoint_dir)
-            config = self.critic.config
-            self.shape = (config.max_frames, config.image_size, config.image_size, 3)
+            critic, saved = checkpoint.load(checkpoint_dir)
+            self.model = LoadedModel(critic, saved["version"], saved, inference=Inference(graph=graph))
+            self.shape = (critic.config.max_frames, critic.config.image_size, critic.config.image_size, 3)
 
         @serve.batch(max_batch_size=max_batch, batch_wait_timeout_s=batch_wait_ms / 1000)
         async def scores(self, items: list[tuple[bytes, str]]) -> list[float]:
+            from vlc_trainer.bench.serve_baselines import window_scores
+
             videos = torch.stack([torch.frombuffer(bytearray(b), dtype=torch.uint8).view(self.shape) for b, _ in items])
-            with torch.inference_mode():
-                return self.critic(videos, [c for _, c in items])[:, -1].tolist()  # (B,): S at each window's end
+            return window_scores(self.model, videos, [c for _, c in items]).tolist()  # (B,): S at each window's end
 
         async def __call__(self, request: Request) -> JSONResponse:
             body = await request.body()
@@ -67,5 +71,7 @@ if __name__ == "__main__":
     parser.add_argument("--threads", type=int, default=1)
     parser.add_argument("--max-batch", type=int, default=16)
     parser.add_argument("--batch-wait-ms", type=float, default=2.0)
+    parser.add_argument("--graph", choices=("eager", "trace", "compile"), default="eager")
     options = parser.parse_args()
-    serve_forever(options.checkpoint, options.port, options.threads, options.max_batch, options.batch_wait_ms)
+    serve_forever(options.checkpoint, options.port, options.threads, options.max_batch, options.batch_wait_ms,
+                  options.graph)  # fmt: skip

@@ -1,4 +1,4 @@
-"""`vlc-bench train`: training throughput (clips/s) of the critic on this machine.
+"""`vlc-bench train`: training throughput (clips/s) of the critic on this machine (or a GPU: --device).
 
 Times full optimizer steps (frame encoder, pairwise transformer, VLC loss, AdamW) on random
 uint8 clips, so no dataset is needed; the median over repeats for each thread count. For a
@@ -18,12 +18,14 @@ import torch
 
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.bench.options import TrainBench
+from vlc_trainer.bench.results import write_json
 from vlc_trainer.losses import vlc_loss
 
 
 def run(bench: TrainBench) -> dict[str, Any]:
     clips = bench.captions_per_batch + bench.failures_per_batch
     rows = [row for encoder in bench.encoders for row in measure(encoder, bench)]
+    results = {"clips_per_batch": clips, "device": bench.device, "rows": rows}
     print(f"\n## training throughput ({clips} clips of 12 frames per step)")
     print(
         "| image encoder | trained parameters | torch threads | clips/s | steps/s | tower frames/s (once per dataset) |"
@@ -32,7 +34,8 @@ def run(bench: TrainBench) -> dict[str, Any]:
     for row in rows:
         print(f"| {row['encoder']} | {row['trained_params']:,} | {row['threads']} | {row['clips_per_s']} | "
               f"{row['clips_per_s'] / clips:.2f} | {row.get('tower_frames_per_s', '')} |")  # fmt: skip
-    return {"clips_per_batch": clips, "rows": rows}
+    write_json(bench.json_out, results)
+    return results
 
 
 def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
@@ -41,10 +44,12 @@ def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
 
     torch.manual_seed(0)
     clips = bench.captions_per_batch + bench.failures_per_batch
-    critic = Critic(ModelConfig(image_encoder=encoder)).train()
+    device = torch.device(bench.device)
+    critic = Critic(ModelConfig(image_encoder=encoder)).to(device).train()
     scorer = PairScorer(critic)
     optimizer = torch.optim.AdamW(critic.parameters(), lr=1e-4)
     videos, captions = critic.fake_batch(clips)  # (clips, 12, 96, 96, 3) uint8
+    videos = videos.to(device)
     captions = captions[: bench.captions_per_batch]
     inputs = videos
     if critic.tower is not None:  # what vlc-train feeds it: the cached frozen features
@@ -58,6 +63,24 @@ def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
         loss.backward()
         optimizer.step()
 
+    def timed(work) -> float:
+        """Seconds of `work()`, with the GPU's queue drained before and after."""
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        start = time.perf_counter()
+        work()
+        if device.type == "cuda":
+            torch.cuda.synchronize(device)
+        return time.perf_counter() - start
+
+    def steps() -> None:
+        for _ in range(bench.steps):
+            step()
+
+    def tower_pass() -> None:
+        with torch.no_grad():
+            critic.encode_frozen(videos[:4].flatten(0, 1))  # 48 frames
+
     rows = []
     for threads in bench.threads:
         torch.set_num_threads(threads)
@@ -65,15 +88,9 @@ def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
             step()
         rates, tower = [], []
         for _ in range(bench.repeats):
-            start = time.perf_counter()
-            for _ in range(bench.steps):
-                step()
-            rates.append(bench.steps * clips / (time.perf_counter() - start))
+            rates.append(bench.steps * clips / timed(steps))
             if critic.tower is not None:
-                start = time.perf_counter()
-                with torch.no_grad():
-                    critic.encode_frozen(videos[:4].flatten(0, 1))  # 48 frames
-                tower.append(48 / (time.perf_counter() - start))
+                tower.append(48 / timed(tower_pass))
         row = {"encoder": encoder, "threads": threads, "trained_params": sum(p.numel() for p in critic.parameters()),
                "clips_per_s": round(statistics.median(rates), 1)}  # fmt: skip
         if tower:
