@@ -12,7 +12,9 @@
 #   bash scripts/device-serve.sh dry-run               # here, on the CPU, with the local venv, tiny settings
 #
 # A variant that fails or runs out of time is logged and the next one runs: what finished comes
-# back. MiniLM never travels: the bench's caption is in the shipped checkpoint's caption table.
+# back. MiniLM never travels: the serve bench's caption is in the shipped checkpoint's caption
+# table, and the train bench uses the hashed caption encoder (frozen MiniLM's embeddings are
+# cached, so neither costs anything in a training step).
 # What comes back in $OUT: serve-<graph>-<precision>.json per variant, train.json, bench.log,
 # env.txt (the card, driver and versions).
 #
@@ -31,13 +33,13 @@ run)
     export PYTHONPATH="$SITE:$PWD/client/src:$PWD/service/src:$PWD/trainer/src"
     PY=python3 DEVICE="${DEVICE:-cuda}" OUT_DIR="${OUT:?device-serve: run it through the device tool, which sets OUT}"
     VARIANTS="${VARIANTS:-trace:fp32 compile:bf16}" ACTORS="${ACTORS:-1 16 64}" STEPS="${STEPS:-100}"
-    REPEATS="${REPEATS:-2}" PROCS="${PROCS:-8}" TRAIN=(--encoders efficientnet-lite0 cnn --threads 4)
+    REPEATS="${REPEATS:-2}" PROCS="${PROCS:-8}" TRAIN=(--encoders efficientnet-lite0 cnn --threads 4 --text-encoder hashed)
     LONG=(--long-steps 200 --memory-episodes 256 --memory-steps 50)
     ;;
 dry-run)
     PY="${PY:-.venv/bin/python}" DEVICE="${DEVICE:-cpu}" OUT_DIR="${OUT:-runs/device-serve-dry}"
     VARIANTS="${VARIANTS:-trace:fp32}" ACTORS="${ACTORS:-1 2}" STEPS="${STEPS:-30}"
-    REPEATS="${REPEATS:-1}" PROCS="${PROCS:-2}" TRAIN=(--encoders cnn --threads 1 --steps 2 --repeats 1)
+    REPEATS="${REPEATS:-1}" PROCS="${PROCS:-2}" TRAIN=(--encoders cnn --threads 1 --steps 2 --repeats 1 --text-encoder hashed)
     LONG=(--long-steps 30 --memory-episodes 4 --memory-steps 5)
     ;;
 *)

@@ -38,7 +38,7 @@ def test_the_dry_run_measures_serving_and_training_with_a_real_server_and_return
         assert [row["actors"] for row in serve["rows"]] == [1, 2]
         assert all(row["bus_steps_per_s"] > 0 and row["reencode_steps_per_s"] > 0 for row in serve["rows"])
     train = json.loads((out / "train.json").read_text())
-    assert train["device"] == "cpu" and train["rows"][0]["clips_per_s"] > 0
+    assert train["device"] == "cpu" and train["text_encoder"] == "hashed" and train["rows"][0]["clips_per_s"] > 0
     log = (out / "bench.log").read_text()
     assert "serve trace:fp32: exit 0" in log and "serve eager:fp32: exit 0" in log and "train: exit 0" in log
     assert "DEVICE=cpu" in (out / "env.txt").read_text()

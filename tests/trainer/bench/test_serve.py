@@ -57,6 +57,9 @@ def test_a_server_that_cannot_start_fails_the_bench_with_its_own_error(tmp_path,
 RESULTS = {
     "model": "vlc-tiny",
     "threads": 1,
+    "device": "cpu",
+    "graph": "trace",
+    "bf16": False,
     "batch_delay_ms": 2.0,
     "actor_processes": 0,
     "rows": [
@@ -80,6 +83,7 @@ RESULTS = {
         "rss_base_mb": 300.0,
         "rss_open_mb": 310.0,
         "rss_kb_per_episode": 80.0,
+        "rss_kb_per_episode_second_half": 70.0,
         "state_kb_per_episode": 50.0,
         "feature_kb_per_step": 0.5,
     },  # fmt: skip
@@ -97,7 +101,9 @@ def test_the_report_prints_the_table_and_the_rerun_cost(capsys, tmp_path):
     print_table(RESULTS)
     print_rerun(RESULTS["rerun"])
     out = capsys.readouterr().out
-    assert "## vlc-server (vlc-tiny, 1 torch thread(s), --batch-delay-ms 2.0, actors as threads; medians)" in out
+    assert ("## vlc-server (vlc-tiny, cpu, --graph trace, 1 torch thread(s), --batch-delay-ms 2.0, actors as threads; "
+            "medians)") in out  # fmt: skip
+    assert "80.0 KB per episode (70.0 over the second half)" in out
     assert "| 1 | 3.0 / 5.0 | 2.0 / 3.0 | 300.0 / 500.0 | 450.0 | 100.0 / 150.0 | 2.0x / 3.3x |" in out
     assert "bus p50 at 1 actor vs goal 1.3 x floor + 1 ms: 3.0 vs 3.60 ms" in out
     assert "cost vs off: save 2.0%" in out and "extra vs off: save +10.0%" in out

@@ -59,6 +59,8 @@ class TrainBench:
     """Torch thread counts to compare."""
     encoders: tuple[str, ...] = ("cnn", "efficientnet-lite0")
     """Image encoders to compare (a pretrained tower trains on cached features)."""
+    text_encoder: Literal["minilm", "hashed"] = "minilm"
+    """Caption encoder: minilm (the shipped models'; frozen, so its embeddings are cached and its cost is out of the step) or hashed (needs no MiniLM wheel, as on a GPU machine; as cheap in the step)."""
     steps: int = 10
     """Timed steps per repeat (after 2 warm-up steps)."""
     repeats: int = 3
@@ -111,6 +113,9 @@ class ServeBench:
     """Other reward servers measured beside ours with the same model and actors: http (FastAPI + uvicorn, OpenRLHF's serve_rm style: each step POSTs its window), ray (Ray Serve with @serve.batch; needs `pip install "ray[serve]"`); empty: none."""
 
     def __post_init__(self) -> None:
+        if self.memory_episodes < 2 or self.memory_steps < 1:
+            raise ValueError(f"--memory-episodes must be >= 2 and --memory-steps >= 1, got {self.memory_episodes}, "
+                             f"{self.memory_steps}")  # fmt: skip
         if self.long_steps < 30:
             raise ValueError(f"--long-steps must be >= 30 (steps 5-15 against the last ones), got {self.long_steps}")
         if "ray" in self.peers:

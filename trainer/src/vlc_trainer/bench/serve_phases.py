@@ -43,6 +43,7 @@ def start_bench_server(bench: ServeBench, endpoint: str, rerun: str = "off") -> 
     argv = ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--server-id", SERVER_ID,
             "--threads", str(bench.threads), "--no-follow-models", "--log-level", "warning",
             "--batch-delay-ms", str(bench.batch_delay_ms), "--max-episodes", str(max(1024, bench.memory_episodes + 64)),
+            "--episode-ttl-s", "86400",  # the memory phase's first episodes idle for minutes: none may be evicted
             "--rerun", rerun, "--device", bench.device, "--graph", bench.graph,
             "--bf16" if bench.bf16 else "--no-bf16"]  # fmt: skip
     return server_process.start_server(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -123,9 +124,14 @@ def memory_per_episode(
     feature_width: int,
 ) -> dict[str, Any]:  # fmt: skip
     """The server's RSS growth over --memory-episodes episodes left open, against the state its
-    status says they hold."""
+    status says they hold. RSS also moves with what the allocator keeps or returns after the
+    earlier phases (it fell by 100 MB over 256 episodes once), so the growth over the second
+    half of the episodes, opened once the first half has warmed the allocator, is given too."""
     base = rss_bytes(server.pid)
+    half = bench.memory_episodes // 2
     for e in range(bench.memory_episodes):
+        if e == half:
+            middle = rss_bytes(server.pid)
         actor.episode(f"mem-{e}", frames, bench.memory_steps, last=False)
     grown = rss_bytes(server.pid)
     status = server_process.query_status(session, NS, timeout=10)
@@ -136,7 +142,8 @@ def memory_per_episode(
         "steps_each": bench.memory_steps,
         "rss_base_mb": round(base / 2**20, 1),
         "rss_open_mb": round(grown / 2**20, 1),
-        "rss_kb_per_episode": round((grown - base) / bench.memory_episodes / 1024, 1),
+        "rss_kb_per_episode": round((grown - base) / max(1, status.live_episodes) / 1024, 1),
+        "rss_kb_per_episode_second_half": round((grown - middle) / (bench.memory_episodes - half) / 1024, 1),
         "state_kb_per_episode": round(status.state_bytes / max(1, status.live_episodes) / 1024, 1),
         "feature_kb_per_step": round(feature_width * 4 / 1024, 2),
     }

@@ -17,7 +17,9 @@ def print_rerun(rerun: dict[str, Any]) -> None:
 
 def print_table(results: dict[str, Any]) -> None:
     where = f"in {results['actor_processes']} processes" if results.get("actor_processes") else "as threads"
-    print(f"\n## vlc-server ({results['model']}, {results['threads']} torch thread(s), "
+    runs = f"{results.get('device', 'cpu')}, --graph {results.get('graph', 'eager')}" + (
+        ", bf16" if results.get("bf16") else "")  # fmt: skip
+    print(f"\n## vlc-server ({results['model']}, {runs}, {results['threads']} torch thread(s), "
           f"--batch-delay-ms {results['batch_delay_ms']}, actors {where}; medians)")  # fmt: skip
     print("| actors | bus p50 / p99 ms | floor p50 / p99 ms | bus steps/s: closed loop / pipelined | floor steps/s "
           "| re-encode steps/s: per actor / batched | bus (closed / pipelined) vs the faster re-encode |")  # fmt: skip
@@ -42,7 +44,8 @@ def print_table(results: dict[str, Any]) -> None:
     mem = results["memory"]
     print(f"{mem['episodes']} live episodes of {mem['steps_each']} steps: cached state {mem['state_kb_per_episode']} KB "
           f"per episode (features: {mem['feature_kb_per_step']} KB per step, buffers grown by doubling); "
-          f"server RSS {mem['rss_base_mb']} -> {mem['rss_open_mb']} MB, {mem['rss_kb_per_episode']} KB per episode")  # fmt: skip
+          f"server RSS {mem['rss_base_mb']} -> {mem['rss_open_mb']} MB, {mem['rss_kb_per_episode']} KB per episode "
+          f"({mem['rss_kb_per_episode_second_half']} over the second half)")  # fmt: skip
 
 
 def print_peers(rows: list[dict[str, Any]], name: str) -> None:

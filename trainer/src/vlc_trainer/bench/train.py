@@ -25,7 +25,7 @@ from vlc_trainer.losses import vlc_loss
 def run(bench: TrainBench) -> dict[str, Any]:
     clips = bench.captions_per_batch + bench.failures_per_batch
     rows = [row for encoder in bench.encoders for row in measure(encoder, bench)]
-    results = {"clips_per_batch": clips, "device": bench.device, "rows": rows}
+    results = {"clips_per_batch": clips, "device": bench.device, "text_encoder": bench.text_encoder, "rows": rows}
     print(f"\n## training throughput ({clips} clips of 12 frames per step)")
     print(
         "| image encoder | trained parameters | torch threads | clips/s | steps/s | tower frames/s (once per dataset) |"
@@ -45,7 +45,7 @@ def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
     torch.manual_seed(0)
     clips = bench.captions_per_batch + bench.failures_per_batch
     device = torch.device(bench.device)
-    critic = Critic(ModelConfig(image_encoder=encoder)).to(device).train()
+    critic = Critic(ModelConfig(image_encoder=encoder, text_encoder=bench.text_encoder)).to(device).train()
     scorer = PairScorer(critic)
     optimizer = torch.optim.AdamW(critic.parameters(), lr=1e-4)
     videos, captions = critic.fake_batch(clips)  # (clips, 12, 96, 96, 3) uint8
