@@ -18,6 +18,7 @@ import tqdm
 from torch import nn
 
 from vlc_client.tasks import resolve_tasks
+from vlc_service.devices import torch_device
 from vlc_service.model import Critic
 from vlc_service.model.scoring import clip_features, final_scores
 from vlc_trainer import entrypoint, train_cli
@@ -196,7 +197,7 @@ def start(args: Args) -> tuple[int, int, torch.device]:
     rank, world = int(os.environ.get("RANK", 0)), int(os.environ.get("WORLD_SIZE", 1))
     if world > 1:
         dist.init_process_group("nccl" if args.device.startswith("cuda") else "gloo")
-    device = torch.device(
+    device = torch_device(
         f"cuda:{int(os.environ.get('LOCAL_RANK', 0))}" if world > 1 and args.device == "cuda" else args.device
     )
     if args.threads:
