@@ -19,8 +19,9 @@
 # env.txt (the card, driver and versions).
 #
 # Settings (environment): VARIANTS ("trace:fp32 compile:bf16"), ACTORS ("1 16 64"), STEPS (100),
-# REPEATS (2), PROCS (8: processes the simulated actors run in), BUDGET_S (420), DEVICE (cuda;
-# cpu for dry-run), WHEELS (.whl/serve), SITE (/tmp/vlc-site).
+# REPEATS (2), PROCS (8: processes the simulated actors run in), LONG_STEPS (200), MEMORY_EPISODES
+# (256), MEMORY_STEPS (50), BUDGET_S (420), DEVICE (cuda; cpu for dry-run), WHEELS (.whl/serve),
+# SITE (/tmp/vlc-site), TRAIN_FLAGS (more vlc-bench train flags). dry-run's defaults are tiny.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 mode="${1:-}"
@@ -34,13 +35,13 @@ run)
     PY=python3 DEVICE="${DEVICE:-cuda}" OUT_DIR="${OUT:?device-serve: run it through the device tool, which sets OUT}"
     VARIANTS="${VARIANTS:-trace:fp32 compile:bf16}" ACTORS="${ACTORS:-1 16 64}" STEPS="${STEPS:-100}"
     REPEATS="${REPEATS:-2}" PROCS="${PROCS:-8}" TRAIN=(--encoders efficientnet-lite0 cnn --threads 4 --text-encoder hashed)
-    LONG=(--long-steps 200 --memory-episodes 256 --memory-steps 50)
+    LONG=(--long-steps "${LONG_STEPS:-200}" --memory-episodes "${MEMORY_EPISODES:-256}" --memory-steps "${MEMORY_STEPS:-50}")
     ;;
 dry-run)
     PY="${PY:-.venv/bin/python}" DEVICE="${DEVICE:-cpu}" OUT_DIR="${OUT:-runs/device-serve-dry}"
     VARIANTS="${VARIANTS:-trace:fp32}" ACTORS="${ACTORS:-1 2}" STEPS="${STEPS:-30}"
     REPEATS="${REPEATS:-1}" PROCS="${PROCS:-2}" TRAIN=(--encoders cnn --threads 1 --steps 2 --repeats 1 --text-encoder hashed)
-    LONG=(--long-steps 30 --memory-episodes 4 --memory-steps 5)
+    LONG=(--long-steps "${LONG_STEPS:-30}" --memory-episodes "${MEMORY_EPISODES:-4}" --memory-steps "${MEMORY_STEPS:-5}")
     ;;
 *)
     echo "usage: bash scripts/device-serve.sh run|dry-run" >&2
@@ -48,6 +49,8 @@ dry-run)
     ;;
 esac
 
+read -ra extra <<<"${TRAIN_FLAGS:-}"  # more vlc-bench train flags (a shorter run: --steps 2 --repeats 1)
+TRAIN+=("${extra[@]}")
 export PYTHONUNBUFFERED=1
 mkdir -p "$OUT_DIR"
 deadline=$((SECONDS + BUDGET_S))

@@ -54,6 +54,38 @@ def test_a_live_share_keeps_an_episode_on_its_replica_while_that_one_lives():
     assert b.owns(actor, served_by="a") and b.owns(actor)
 
 
+def test_a_survivor_takes_back_the_recent_first_steps_it_passed_over_when_their_replica_leaves(sessions, kit):
+    """The client may see a replica's token go, and start a new episode, before a survivor does:
+    the survivor must not leave that step 0 unanswered (the fresh-clone CI saw a 5 s gap)."""
+    import time
+
+    from vlc_service.server import app
+
+    survivor = CriticServer(sessions[0], kit.tiny_model(), namespace=kit.NS, server_id="b", follow_models=False,
+                            shard=Shard.parse("auto")).start()  # fmt: skip
+    dying = sessions[1].liveliness().declare_token(keys.alive_server(kit.NS, "a"))  # a replica that is only a token
+    names = [f"actor-{i}" for i in range(100)]
+    stale, fresh = [kit.Actor(sessions[1], n) for n in names if owner(n, {"a", "b"}) == "a"][:2]
+    try:
+        deadline = time.monotonic() + 5
+        while "a" not in survivor.shard.live and time.monotonic() < deadline:
+            time.sleep(0.02)
+        assert "a" in survivor.shard.live
+        video = kit.frames(1)
+        stale.send("e0", 0, video[0])
+        time.sleep(app.PASSED_OVER_S + 0.2)  # too old to be taken back: its replica had a second to answer
+        fresh.send("e0", 0, video[0])
+        assert stale.nothing_more(0.2) and fresh.nothing_more(0.2)  # both passed over to "a"
+        dying.undeclare()
+        [answer] = fresh.answers(1, timeout=5)
+        assert isinstance(answer, Reward) and answer.step == 0 and answer.server_id == "b"
+        assert stale.nothing_more(0.3)
+    finally:
+        stale.close()
+        fresh.close()
+        survivor.close()
+
+
 def test_two_replicas_behind_a_router_answer_four_actors_exactly_once(endpoint, kit):
     router = open_session(BusConfig(mode="router", listen=(endpoint,)))
     client = BusConfig(mode="client", connect=(endpoint,))

@@ -51,6 +51,10 @@ log = logging.getLogger("vlc.server")
 
 # Past this many times --max-queue waiting, arrivals are dropped unanswered (counted).
 HARD_QUEUE_FACTOR = 8
+# How long, and how many bytes of, first steps passed over to another replica are kept, to be
+# taken back if that replica dies meanwhile (shard.py).
+PASSED_OVER_S = 1.0
+PASSED_OVER_BYTES = 32 << 20
 
 
 @dataclasses.dataclass(frozen=True)
@@ -92,6 +96,7 @@ class CriticServer:
         self.shard = shard or Shard()
         if isinstance(self.shard, LiveShare):
             self.shard.me = self.server_id
+            self.shard.on_left = self._take_back
         self.stats = ServerStats()
         # Unbounded as a queue, bounded in what it holds: past max_queue, arrivals are queued
         # as image-less records that become OVERLOADED Errors (so order per episode holds).
@@ -99,6 +104,9 @@ class CriticServer:
         # Answers, worker -> publisher thread (bounded by the batches in flight: the worker
         # produces at most one answer per arrival it took).
         self._outbox: queue.Queue = queue.Queue()
+        self._passed_over: collections.deque[Arrival] = collections.deque()
+        self._passed_over_bytes = 0
+        self._passed_lock = threading.Lock()
         self._score_queries: queue.Queue = queue.Queue(maxsize=16)
         self._status_queries: queue.Queue = queue.Queue(maxsize=64)
         self.follower = ModelFollower(
@@ -186,8 +194,12 @@ class CriticServer:
             log.warning("observation on an invalid key %s ignored", sample.key_expr)
             return
         payload = sample.payload.to_bytes()
-        if self.shard.shared and not self.shard.owns(actor_id, peek_identity(actor_id, payload).served_by):
-            return  # another replica's (see shard.py)
+        if self.shard.shared:
+            served_by = peek_identity(actor_id, payload).served_by
+            if not self.shard.owns(actor_id, served_by):  # another replica's (see shard.py)
+                if isinstance(self.shard, LiveShare) and not served_by:
+                    self._pass_over(Arrival(actor_id, payload, t_ns))
+                return
         size = len(payload)
         depth = self._intake.qsize()
         if size > self.max_payload_bytes:
@@ -205,6 +217,28 @@ class CriticServer:
         # Answered in arrival order with the others, from a record that holds no image.
         prefix = payload[:4096]
         self._intake.put(Arrival(actor_id, None, t_ns, peek_identity(actor_id, prefix), rejection))
+
+    def _pass_over(self, arrival: Arrival) -> None:
+        """Keep a first step another replica owns for PASSED_OVER_S, in case that replica is dying."""
+        with self._passed_lock:
+            self._passed_over.append(arrival)
+            self._passed_over_bytes += len(arrival.payload)
+            cutoff = arrival.t_ns - int(PASSED_OVER_S * 1e9)
+            while self._passed_over and (
+                self._passed_over[0].t_ns < cutoff or self._passed_over_bytes > PASSED_OVER_BYTES
+            ):
+                self._passed_over_bytes -= len(self._passed_over.popleft().payload)
+
+    def _take_back(self, replica: str) -> None:
+        """`replica` left (a Zenoh callback): queue the recent first steps passed over that are ours now."""
+        cutoff = time.perf_counter_ns() - int(PASSED_OVER_S * 1e9)
+        with self._passed_lock:
+            passed, self._passed_over, self._passed_over_bytes = list(self._passed_over), collections.deque(), 0
+        taken = [a for a in passed if a.t_ns >= cutoff and self.shard.owns(a.actor_id)]
+        for arrival in taken:
+            self._intake.put(arrival)
+        if taken:
+            log.info("took back %d first steps passed over to %s, which left", len(taken), replica)
 
     # -- the batch worker -------------------------------------------------------------------
 

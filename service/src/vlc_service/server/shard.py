@@ -14,6 +14,13 @@ only what it owns. Two rules:
   only that replica answers it while it lives. When it is gone, the actor's rendezvous owner
   answers the next step with UNKNOWN_EPISODE (it never saw the episode), and the client
   starts a new episode, which the owner then serves.
+
+A client may see a replica's token go before a survivor does, and start its new episode in
+between: the survivor, still counting the dead replica, passes over that step 0. So each
+replica keeps, for a second, the first steps it passed over (observations that name no
+replica), and when a replica leaves it takes back those it now owns (`on_left`; app.py). A step
+0 the dying replica answered in its last second may so be answered twice; the client keeps the
+first answer of each step.
 """
 
 from __future__ import annotations
@@ -23,6 +30,7 @@ import hashlib
 import logging
 import threading
 import zlib
+from collections.abc import Callable
 
 import zenoh
 
@@ -78,6 +86,8 @@ class LiveShare:
         self.me = ""
         self._live: frozenset[str] = frozenset()
         self._lock = threading.Lock()
+        self.on_left: Callable[[str], None] | None = None
+        """Called (on Zenoh's thread: it must not block) after a replica has left the live set."""
 
     shared = True
 
@@ -116,6 +126,8 @@ class LiveShare:
         else:
             self.left(replica)
             log.info("replica %s left; its actors move to the others (%s)", replica, self)
+            if self.on_left is not None:
+                self.on_left(replica)
 
     def __str__(self) -> str:
         return f"auto ({len(self.live)} live)"
