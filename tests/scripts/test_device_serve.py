@@ -47,6 +47,7 @@ def test_the_dry_run_measures_serving_and_training_with_a_real_server_and_return
     assert "DEVICE=cpu" in (out / "env.txt").read_text()
 
 
+@pytest.mark.slow
 def test_a_spent_budget_skips_what_is_left_and_says_so(tmp_path):
     out = tmp_path / "out"
     done = device_serve("dry-run", OUT=str(out), BUDGET_S="20")

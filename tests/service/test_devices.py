@@ -25,6 +25,7 @@ def test_cuda_without_a_cuda_device_is_refused_naming_this_torch():
         torch_device("cuda:1")
 
 
+@pytest.mark.slow
 @NO_CUDA
 def test_the_server_asked_for_cuda_on_a_cpu_machine_exits_2_with_that_message():
     done = subprocess.run([sys.executable, "-m", "vlc_service.server.cli", "--device", "cuda", "--duration-s", "1",
