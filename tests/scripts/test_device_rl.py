@@ -1,25 +1,21 @@
 """scripts/device-rl.sh, the GPU machine's RL comparison: its CPU dry run end to end, and its
 clear refusals. The GPU run itself needs a lent device (mocked nowhere: it is not run here)."""
 
+import functools
 import json
-import os
-import pathlib
-import subprocess
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-SCRIPT = ROOT / "scripts" / "device-rl.sh"
 TINY = ["--learning-starts", "100", "--episode-steps", "50", "--eval-every", "100", "--eval-episodes", "1",
         "--sac.hidden", "32", "32", "--sac.batch-size", "32"]  # fmt: skip
 
 
-def device_rl(*argv, **env):
-    return subprocess.run(["bash", str(SCRIPT), *argv], capture_output=True, text=True, timeout=600,
-                          env={**os.environ, **env}, cwd=ROOT)  # fmt: skip
+@pytest.fixture
+def device_rl(bash_script):
+    return functools.partial(bash_script, "device-rl.sh")
 
 
-def test_a_missing_mode_or_missing_wheels_or_a_skipped_stage_is_refused_clearly(tmp_path):
+def test_a_missing_mode_or_missing_wheels_or_a_skipped_stage_is_refused_clearly(device_rl, tmp_path):
     usage = device_rl()
     assert usage.returncode == 2 and "usage: bash scripts/device-rl.sh stage|run|dry-run" in usage.stderr
     no_wheels = device_rl("stage", WHEELS=str(tmp_path / "none"), SITE=str(tmp_path / "site"))
@@ -29,7 +25,7 @@ def test_a_missing_mode_or_missing_wheels_or_a_skipped_stage_is_refused_clearly(
 
 
 @pytest.mark.slow
-def test_the_dry_run_runs_the_bench_with_a_real_server_and_returns_its_few_files(tmp_path):
+def test_the_dry_run_runs_the_bench_with_a_real_server_and_returns_its_few_files(device_rl, tmp_path):
     out = tmp_path / "out"
     done = device_rl("dry-run", *TINY, OUT=str(out), STEPS="200", SEEDS="1", PARALLEL="2", TASKS="reach-v3",
                      HELD_OUT="", REWARDS="vlc sparse")  # fmt: skip

@@ -2,26 +2,23 @@
 to end, and its clear refusals. The GPU run itself needs a lent device (mocked nowhere: it is not
 run here)."""
 
+import functools
 import json
 import os
 import pathlib
 import shutil
-import subprocess
 import sys
 import zipfile
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[2]
-SCRIPT = ROOT / "scripts" / "device-serve.sh"
+
+@pytest.fixture
+def device_serve(bash_script):
+    return functools.partial(bash_script, "device-serve.sh")
 
 
-def device_serve(*argv, **env):
-    return subprocess.run(["bash", str(SCRIPT), *argv], capture_output=True, text=True, timeout=600,
-                          env={**os.environ, **env}, cwd=ROOT)  # fmt: skip
-
-
-def test_a_missing_mode_or_missing_wheels_is_refused_clearly(tmp_path):
+def test_a_missing_mode_or_missing_wheels_is_refused_clearly(device_serve, tmp_path):
     usage = device_serve()
     assert usage.returncode == 2 and "usage: bash scripts/device-serve.sh run|dry-run" in usage.stderr
     no_wheels = device_serve("run", WHEELS=str(tmp_path / "none"), OUT=str(tmp_path / "out"))
@@ -29,7 +26,7 @@ def test_a_missing_mode_or_missing_wheels_is_refused_clearly(tmp_path):
 
 
 @pytest.mark.slow
-def test_the_dry_run_measures_serving_and_training_with_a_real_server_and_returns_its_files(tmp_path):
+def test_the_dry_run_measures_serving_and_training_with_a_real_server_and_returns_its_files(device_serve, tmp_path):
     out = tmp_path / "out"
     done = device_serve("dry-run", OUT=str(out), VARIANTS="trace:fp32 eager:fp32", ACTORS="1 2", STEPS="30")
     assert done.returncode == 0, done.stdout[-2000:] + done.stderr[-2000:]
@@ -48,7 +45,7 @@ def test_the_dry_run_measures_serving_and_training_with_a_real_server_and_return
 
 
 @pytest.mark.slow
-def test_a_spent_budget_skips_what_is_left_and_says_so(tmp_path):
+def test_a_spent_budget_skips_what_is_left_and_says_so(device_serve, tmp_path):
     out = tmp_path / "out"
     done = device_serve("dry-run", OUT=str(out), BUDGET_S="20")
     assert done.returncode == 0, done.stderr[-2000:]
@@ -79,7 +76,7 @@ def bare_interpreter(root: pathlib.Path) -> pathlib.Path:
 
 
 @pytest.mark.slow
-def test_the_run_mode_installs_the_carried_wheels_and_serves_with_no_installed_server_script(tmp_path):
+def test_the_run_mode_installs_the_carried_wheels_and_serves_with_no_installed_server_script(device_serve, tmp_path):
     wheels, site, out = tmp_path / "whl", tmp_path / "site", tmp_path / "out"
     probe_wheel(wheels)
     bin_ = bare_interpreter(tmp_path / "image")

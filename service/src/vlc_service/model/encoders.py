@@ -63,9 +63,16 @@ def frozen_tower(name: str) -> EfficientNetLite:
     return _towers[name]
 
 
+def run_frozen(base: EfficientNetLite, images: torch.Tensor, cut: int, grid: int, pooled: bool) -> torch.Tensor:
+    """The frozen bottom of a tower: uint8 (N, H, W, 3) through blocks [0, cut), then pooled per
+    grid cell when nothing above is tuned -> (N, 1280[, g, g]), else the map at the cut (N, C, h, w)."""
+    x = base.run_blocks(base.stem(base.normalise(images)), stop=cut)  # (N, C, h, w)
+    return base.head(x, grid) if pooled else x  # (N, 1280[, g, g]) or (N, C, h, w)
+
+
 class FrozenPart(nn.Module):
-    """The frozen bottom of a `PretrainedTower` as a module of its own: what `frozen` runs, and
-    what the server traces or compiles (graph.py). It holds the shared tower, not the critic."""
+    """`run_frozen` of a `PretrainedTower` as a module of its own, for the server to trace or
+    compile (graph.py). It holds the shared tower, not the critic."""
 
     def __init__(self, tower: PretrainedTower) -> None:
         super().__init__()
@@ -73,8 +80,7 @@ class FrozenPart(nn.Module):
         self.cut, self.grid, self.pooled = tower.cut, tower.grid, not tower.tune_blocks
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        x = self.base.run_blocks(self.base.stem(self.base.normalise(images)), stop=self.cut)  # (N, C, h, w)
-        return self.base.head(x, self.grid) if self.pooled else x  # (N, 1280[, g, g]) or (N, C, h, w)
+        return run_frozen(self.base, images, self.cut, self.grid, self.pooled)  # (N, 1280[, g, g]) or (N, C, h, w)
 
 
 class PretrainedTower(nn.Module):
@@ -113,7 +119,8 @@ class PretrainedTower(nn.Module):
     def frozen(self, images: torch.Tensor) -> torch.Tensor:
         """uint8 (N, H, W, 3) -> (N, 1280) (or (N, 1280, g, g) with a grid), or (N, C, h, w) at
         the cut when the top is tuned."""
-        return FrozenPart(self).to(images.device)(images)  # (N, 1280[, g, g]) or (N, C, h, w)
+        base = frozen_tower(self.name).to(images.device)
+        return run_frozen(base, images, self.cut, self.grid, not self.tune_blocks)  # (N, 1280[, g, g]) or (N, C, h, w)
 
     def forward(self, frozen: torch.Tensor) -> torch.Tensor:
         x = frozen.to(self.proj.weight.device).float()  # (N, 1280) or (N, C, h, w)

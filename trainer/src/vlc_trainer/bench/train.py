@@ -16,6 +16,7 @@ from typing import Any
 
 import torch
 
+from vlc_service.devices import torch_device
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.bench.options import TrainBench
 from vlc_trainer.bench.results import write_json
@@ -44,7 +45,7 @@ def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
 
     torch.manual_seed(0)
     clips = bench.captions_per_batch + bench.failures_per_batch
-    device = torch.device(bench.device)
+    device = torch_device(bench.device)
     critic = Critic(ModelConfig(image_encoder=encoder, text_encoder=bench.text_encoder)).to(device).train()
     scorer = PairScorer(critic)
     optimizer = torch.optim.AdamW(critic.parameters(), lr=1e-4)
