@@ -83,6 +83,7 @@ def test_the_dense_rank_term_trains_on_the_episodes_rewards(tiny_dataset, tmp_pa
         args(tiny_dataset, tmp_path / "bad", dense_rank=-1.0)
 
 
+@pytest.mark.slow
 def test_bad_input(tiny_dataset, tmp_path):
     with pytest.raises(Exception, match="32x32 frames but the model takes 96x96"):
         main(args(tiny_dataset, tmp_path / "r", model=ModelConfig(text_encoder="hashed", text_dim=16)))

@@ -51,6 +51,7 @@ def test_a_loaded_policy_acts_as_the_saved_one(rl_out):
     torch.testing.assert_close(mean, expected)
 
 
+@pytest.mark.slow
 def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
     bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=2,
                        out=rl_out / "probe", filmstrip_steps=(0, 6, 12, 50))  # fmt: skip
