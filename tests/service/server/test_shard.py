@@ -158,10 +158,10 @@ def test_a_killed_replica_moves_its_actors_to_the_survivor_within_seconds(endpoi
     names = [f"actor-{i}" for i in range(40)]
     victims = [n for n in names if owner(n, {"r0", "r1"}) == "r0"][:2]  # two actors on the replica to kill
     others = [n for n in names if owner(n, {"r0", "r1"}) == "r1"][:2]
-    # 1000 steps each: about 30 ms of offscreen rendering per step, 4 actors and 2 replicas on 2 cores,
-    # so well past the kill at 8 s (3000 steps took 255-300 s on a loaded machine, past the 240 s wait).
+    # 600 steps each: about 30 ms of offscreen rendering per step, 4 actors, 2 replicas and the probe on
+    # 2 cores, so well past the kill at 8 s (3000 steps took 255-300 s, past the old 240 s wait).
     actors = [subprocess.Popen([sys.executable, "-m", "vlc_client.actor.cli", "--task", "reach-v3", "--reward", "vlc",
-                                *client, "--actor-id", name, "--total-steps", "1000", "--learning-starts", "1000",
+                                *client, "--actor-id", name, "--total-steps", "600", "--learning-starts", "600",
                                 "--max-episode-steps", "50", "--eval-every", "0", "--eval-episodes", "1",
                                 "--sac.hidden", "32", "32", "--out", str(tmp_path / name)],
                                stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -200,7 +200,7 @@ def test_a_killed_replica_moves_its_actors_to_the_survivor_within_seconds(endpoi
         assert gap < 5.0
         for name in victims + others:
             summary = json.loads((tmp_path / name / "policy.json").read_text())
-            assert summary["steps"] == 1000 and summary["critic_losses"] == 0, (name, summary)
+            assert summary["steps"] == 600 and summary["critic_losses"] == 0, (name, summary)
             if name in others:
                 assert summary["episodes_moved"] == 0, (name, summary)  # the survivor's actors never noticed
     finally:
