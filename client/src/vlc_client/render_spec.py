@@ -5,7 +5,10 @@ JSON, and served in `Status.render` as the `vlc.v1.RenderSpec` message, so the c
 at RL time what it saw in training. This module imports neither mujoco nor torch: the server
 and any client compare specs with it; `vlc_client.sim.render` renders them. Shadows and
 reflections are off by default: on this project's CPU machines they cost about 5x per frame
-(BENCHMARKS.md) and carry nothing a reward needs.
+(BENCHMARKS.md) and carry nothing a reward needs. Multisampling (MSAA) stays at MuJoCo's 4
+samples, what every shipped dataset and checkpoint was rendered with: 0 makes a frame about
+2x cheaper on llvmpipe, but a critic trained at 4 scores such frames differently, so it
+is part of the spec like the rest.
 """
 
 from __future__ import annotations
@@ -29,6 +32,9 @@ CAMERA_ROTATE_180: dict[str, bool] = {
 }
 CAMERAS: tuple[str, ...] = tuple(CAMERA_ROTATE_180)
 MIN_SIZE, MAX_SIZE = 16, 1024
+MULTISAMPLE = (0, 2, 4, 8, 16)
+# What a spec that names no multisampling means: MuJoCo's default, in every file written before the field.
+DEFAULT_MULTISAMPLE = 4
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,6 +51,8 @@ class RenderSpec:
     """MuJoCo shadows (about 5x slower on the CPU)."""
     reflections: bool = False
     """MuJoCo reflections."""
+    multisample: int = DEFAULT_MULTISAMPLE
+    """MSAA samples per pixel (0, 2, 4, 8, 16): 0 is about 2x cheaper on the CPU, but the critic must be trained on the same."""
 
     def __post_init__(self) -> None:
         if self.camera not in CAMERA_ROTATE_180:
@@ -56,6 +64,10 @@ class RenderSpec:
         for name in ("shadows", "reflections"):
             if not isinstance(getattr(self, name), bool):
                 raise ValueError(f"{name} must be true or false, got {getattr(self, name)!r}")
+        if isinstance(self.multisample, bool) or self.multisample not in MULTISAMPLE:
+            raise ValueError(
+                f"bad multisample={self.multisample!r}, expected one of {', '.join(map(str, MULTISAMPLE))}"
+            )
 
     @property
     def rotate_180(self) -> bool:
@@ -64,7 +76,12 @@ class RenderSpec:
     # -- JSON (dataset.json, config.json) ----------------------------------------------------
 
     def to_dict(self) -> dict[str, Any]:
-        return {**dataclasses.asdict(self), "rotate_180": self.rotate_180}
+        """The JSON object; `multisample` only when it is not 4, so that every file written before
+        the field (datasets, checkpoints, feature-cache keys) still equals what is written now."""
+        fields = dataclasses.asdict(self)
+        if self.multisample == DEFAULT_MULTISAMPLE:
+            del fields["multisample"]
+        return {**fields, "rotate_180": self.rotate_180}
 
     @classmethod
     def from_dict(cls, data: Any) -> RenderSpec:
@@ -82,11 +99,12 @@ class RenderSpec:
     # -- the wire (Status.render) ------------------------------------------------------------
 
     def to_proto(self) -> proto.RenderSpec:
-        return proto.RenderSpec(**self.to_dict())
+        return proto.RenderSpec(**dataclasses.asdict(self), rotate_180=self.rotate_180)  # multisample always
 
     @classmethod
     def from_proto(cls, message: proto.RenderSpec) -> RenderSpec:
-        spec = cls(message.camera, message.width, message.height, message.shadows, message.reflections)
+        multisample = message.multisample if message.HasField("multisample") else DEFAULT_MULTISAMPLE  # an older server
+        spec = cls(message.camera, message.width, message.height, message.shadows, message.reflections, multisample)
         spec._check_rotation(message.rotate_180)
         return spec
 

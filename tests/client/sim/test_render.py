@@ -44,6 +44,26 @@ def test_shadow_flag_changes_the_frame(env):
     assert not np.array_equal(plain, shaded)
 
 
+def test_the_default_multisampling_is_the_scenes_own_and_zero_turns_it_off():
+    import mujoco
+
+    fresh = bare_env("reach-v3")  # a model no FrameRenderer has touched
+    try:
+        reset_to_scene(fresh, SceneBank(), Scene.numbered("reach-v3", 0, 0))
+        assert fresh.model.vis.quality.offsamples == 4  # what every shipped dataset was rendered with
+        with mujoco.Renderer(fresh.model, height=32, width=32) as plain:  # MuJoCo's own, spec flags
+            plain.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = False
+            plain.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = False
+            plain.update_scene(fresh.data, camera="corner")
+            own = plain.render()[::-1, ::-1]
+        assert np.array_equal(render(fresh, RenderSpec(width=32, height=32)), own)
+        aliased = render(fresh, RenderSpec(width=32, height=32, multisample=0))
+        assert not np.array_equal(aliased, own) and np.abs(aliased.astype(int) - own).mean() < 10  # edges only
+        assert np.array_equal(render(fresh, RenderSpec(width=32, height=32)), own)  # and back to 4
+    finally:
+        fresh.close()
+
+
 def test_large_frames_grow_the_offscreen_buffer(env):
     assert render(env, RenderSpec(width=800, height=700)).shape == (700, 800, 3)
 

@@ -18,8 +18,11 @@ def test_datagen_bench_prints_its_table(tmp_path):
     done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
     assert "| workers | episodes | frames |" in done.stdout and "render_ms_96px_fast" in done.stdout
+    assert "render_ms_96px_msaa0" in done.stdout and "multisampling off (--multisample 0), 1 workers" in done.stdout
     results = json.loads((tmp_path / "b.json").read_text())
     assert results["throughput"][0]["episodes"] == 2 and results["throughput"][0]["frames_per_s"] > 0
+    off = results["throughput_msaa_off"]
+    assert off["multisample"] == 0 and off["episodes"] == 2 and results["msaa_off_speedup"] > 0
 
 
 @pytest.mark.slow

@@ -115,6 +115,8 @@ def test_resuming_with_other_settings_changes_nothing(dataset_copy, tiny_args):
     info = (dataset_copy / "dataset.json").read_text()
     with pytest.raises(DatasetError, match="render"):
         main(tiny_args(dataset_copy, resolution=48))
+    with pytest.raises(DatasetError, match="render"):  # frames without MSAA do not join frames with it
+        main(tiny_args(dataset_copy, multisample=0))
     with pytest.raises(DatasetError, match="seed: 0 there, 3 now"):
         main(tiny_args(dataset_copy, seed=3))
     assert (dataset_copy / "dataset.json").read_text() == info
@@ -154,6 +156,7 @@ def test_cli_help_and_a_real_run(tmp_path):
         (["--tasks", "reach-v2"], "unknown Meta-World v3 task 'reach-v2'; did you mean reach-v3"),
         (["--resolution", "8"], "bad resolution: width=8"),
         (["--camera", "side"], "unknown camera 'side'"),
+        (["--multisample", "3"], "bad multisample=3"),
         (["--successes", "-1"], "--successes must be >= 0"),
         (["--noise-prob", "2"], "noise probability must be in [0, 1]"),
     ],

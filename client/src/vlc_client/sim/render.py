@@ -26,6 +26,7 @@ class FrameRenderer:
         # The offscreen buffer must be at least as large as the frame.
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, spec.height)
+        model.vis.quality.offsamples = spec.multisample  # read when the GL context is made, just below
         self._renderer = mujoco.Renderer(model, height=spec.height, width=spec.width)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = spec.shadows
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = spec.reflections

@@ -1,8 +1,9 @@
 """`vlc-bench datagen`: data-generation throughput with 1 and 2 workers, and what it projects.
 
 Three measurements, each a median over repeats in the same run:
-1. the cost of one frame (shadows/reflections on vs off) and of one physics step;
-2. the real `vlc-datagen` on a fixed workload with each worker count: episodes/min, frames/s;
+1. the cost of one frame (shadows/reflections on vs off, multisampling off) and of one physics step;
+2. the real `vlc-datagen` on a fixed workload with each worker count: episodes/min, frames/s
+   (and with multisampling off, the largest worker count);
 3. a projection of the paper's MW50 recipe (40 expert + 32 noisy episodes per task) from one
    expert and one noisy episode of every task: mean frames per episode of each policy, over
    the frames/s measured with the largest worker count.
@@ -10,6 +11,7 @@ Three measurements, each a median over repeats in the same run:
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import statistics
 import tempfile
@@ -30,9 +32,14 @@ def frame_and_step_costs(repeats: int) -> dict[str, float]:
     env = bare_env("drawer-open-v3")
     obs = reset_to_scene(env, SceneBank(), Scene.numbered("drawer-open-v3", 0, 0))
     out: dict[str, float] = {}
+    variants = {
+        "fast": RenderSpec(),
+        "shadows": RenderSpec(shadows=True, reflections=True),
+        "msaa0": RenderSpec(multisample=0),
+    }
     for size in (96, 224):
-        for shadows in (False, True):
-            spec = RenderSpec(width=size, height=size, shadows=shadows, reflections=shadows)
+        for name, variant in variants.items():
+            spec = dataclasses.replace(variant, width=size, height=size)
             with FrameRenderer(env.model, spec) as renderer:
                 renderer.render(env.data)  # warm-up
                 times = []
@@ -41,7 +48,7 @@ def frame_and_step_costs(repeats: int) -> dict[str, float]:
                     for _ in range(20):
                         renderer.render(env.data)
                     times.append((time.perf_counter() - start) / 20 * 1e3)
-            out[f"render_ms_{size}px_{'shadows' if shadows else 'fast'}"] = round(statistics.median(times), 2)
+            out[f"render_ms_{size}px_{name}"] = round(statistics.median(times), 2)
     rng, times = np.random.default_rng(0), []
     for _ in range(repeats):
         start = time.perf_counter()
@@ -55,7 +62,7 @@ def frame_and_step_costs(repeats: int) -> dict[str, float]:
     return out
 
 
-def throughput(bench: DatagenBench, workers: int) -> dict[str, Any]:
+def throughput(bench: DatagenBench, workers: int, multisample: int = 4) -> dict[str, Any]:
     runs = []
     for _ in range(bench.repeats):
         with tempfile.TemporaryDirectory() as tmp:
@@ -65,12 +72,14 @@ def throughput(bench: DatagenBench, workers: int) -> dict[str, Any]:
                 successes=bench.successes,
                 failures=bench.failures,
                 resolution=bench.resolution,
+                multisample=multisample,
                 workers=workers,
                 progress=False,
             )
             runs.append(datagen.main(args))
     return {
         "workers": workers,
+        "multisample": multisample,
         "episodes": runs[0]["written"],
         "frames": runs[0]["frames"],
         "wall_s": statistics.median(r["wall_s"] for r in runs),
@@ -115,6 +124,9 @@ def run(bench: DatagenBench) -> dict[str, Any]:
     best = max(results["throughput"], key=lambda r: r["workers"])
     base = min(results["throughput"], key=lambda r: r["workers"])
     results["speedup"] = round(best["frames_per_s"] / base["frames_per_s"], 2)
+    if bench.msaa_off:
+        results["throughput_msaa_off"] = off = throughput(bench, best["workers"], multisample=0)
+        results["msaa_off_speedup"] = round(off["frames_per_s"] / best["frames_per_s"], 2)
     if bench.project:
         results["mw50_projection"] = project_mw50(bench, best["frames_per_s"], best["workers"])
     _print(bench, results)
@@ -135,6 +147,10 @@ def _print(bench: DatagenBench, r: dict[str, Any]) -> None:
             f"| {t['workers']} | {t['episodes']} | {t['frames']} | {t['wall_s']} | {t['episodes_per_min']} | {t['frames_per_s']} |"
         )
     print(f"\nspeed-up of {max(bench.workers)} workers over {min(bench.workers)}: {r['speedup']}x")
+    if "throughput_msaa_off" in r:
+        off = r["throughput_msaa_off"]
+        print(f"multisampling off (--multisample 0), {off['workers']} workers: {off['frames_per_s']} frames/s, "
+              f"{r['msaa_off_speedup']}x the default 4 samples")  # fmt: skip
     if "mw50_projection" in r:
         p = r["mw50_projection"]
         print("\n## MW50 recipe (40 expert + 32 noisy per task), projected")

@@ -41,6 +41,8 @@ class DatagenBench:
     """Repeats of each measurement (the median is reported)."""
     resolution: int = 96
     """Frame size of the workload."""
+    msaa_off: bool = True
+    """Also run the workload with the largest worker count and multisampling off (--multisample 0)."""
     project: bool = True
     """Also run the MW50 projection (one expert + one noisy episode per task, about 2 minutes)."""
     json_out: pathlib.Path | None = None

@@ -64,6 +64,8 @@ class Args:
     """Square frame size in pixels (16-1024)."""
     shadows: bool = False
     """Render shadows (about 5x slower on the CPU)."""
+    multisample: int = 4
+    """MSAA samples per pixel (0, 2, 4, 8, 16). 4 is what the shipped critics were trained on; 0 renders about 2x faster, for a critic trained on such data."""
     scenes: int = 0
     """0: a scene of its own for every episode. S > 0: episode i of every policy uses scene i mod S, so successes and failures share initial states (the evaluation protocol)."""
     seed: int = 0
@@ -81,13 +83,15 @@ class Args:
             raise ValueError(f"--max-steps must be in 1-500 (Meta-World's limit), got {self.max_steps}")
         if self.frame_stride < 1:
             raise ValueError(f"--frame-stride must be >= 1, got {self.frame_stride}")
-        _ = self.render_spec  # validates camera and resolution
+        _ = self.render_spec  # validates camera, resolution and multisampling
         PolicySpec("noisy", self.noise_prob)
         resolve_tasks(self.tasks)
 
     @property
     def render_spec(self) -> RenderSpec:
-        return RenderSpec(self.camera, self.resolution, self.resolution, shadows=self.shadows)
+        return RenderSpec(
+            self.camera, self.resolution, self.resolution, shadows=self.shadows, multisample=self.multisample
+        )
 
     def policies(self) -> list[tuple[PolicySpec, int]]:
         return [

@@ -177,20 +177,22 @@ class Status(_message.Message):
     def __init__(self, server_id: _Optional[str] = ..., model_version: _Optional[str] = ..., device: _Optional[str] = ..., live_episodes: _Optional[int] = ..., queue_depth: _Optional[int] = ..., observations: _Optional[int] = ..., rewards: _Optional[int] = ..., errors: _Optional[int] = ..., latency_p50_ms: _Optional[float] = ..., latency_p99_ms: _Optional[float] = ..., uptime_s: _Optional[float] = ..., mean_batch_size: _Optional[float] = ..., state_bytes: _Optional[int] = ..., dropped: _Optional[int] = ..., render_json: _Optional[str] = ..., render: _Optional[_Union[RenderSpec, _Mapping]] = ..., max_payload_bytes: _Optional[int] = ...) -> None: ...
 
 class RenderSpec(_message.Message):
-    __slots__ = ("camera", "width", "height", "shadows", "reflections", "rotate_180")
+    __slots__ = ("camera", "width", "height", "shadows", "reflections", "rotate_180", "multisample")
     CAMERA_FIELD_NUMBER: _ClassVar[int]
     WIDTH_FIELD_NUMBER: _ClassVar[int]
     HEIGHT_FIELD_NUMBER: _ClassVar[int]
     SHADOWS_FIELD_NUMBER: _ClassVar[int]
     REFLECTIONS_FIELD_NUMBER: _ClassVar[int]
     ROTATE_180_FIELD_NUMBER: _ClassVar[int]
+    MULTISAMPLE_FIELD_NUMBER: _ClassVar[int]
     camera: str
     width: int
     height: int
     shadows: bool
     reflections: bool
     rotate_180: bool
-    def __init__(self, camera: _Optional[str] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., shadows: _Optional[bool] = ..., reflections: _Optional[bool] = ..., rotate_180: _Optional[bool] = ...) -> None: ...
+    multisample: int
+    def __init__(self, camera: _Optional[str] = ..., width: _Optional[int] = ..., height: _Optional[int] = ..., shadows: _Optional[bool] = ..., reflections: _Optional[bool] = ..., rotate_180: _Optional[bool] = ..., multisample: _Optional[int] = ...) -> None: ...
 
 class CheckpointFile(_message.Message):
     __slots__ = ("name", "size", "sha256")
