@@ -15,7 +15,7 @@ SCRIPT = [sys.executable, str(pathlib.Path(__file__).parents[2] / "scripts" / "s
 def test_a_subset_lists_the_first_episodes_of_the_chosen_policies(tmp_path):
     source = tmp_path / "source"
     main(Args(out=source, tasks="reach-v3", successes=2, failures=2, stopped=1, max_steps=40, resolution=32,
-              workers=1, progress=False))  # fmt: skip
+              multisample=0, workers=1, progress=False))  # fmt: skip
     out = tmp_path / "subset"
     run = subprocess.run([*SCRIPT, str(source), str(out), "--tasks", "reach-v3", "--per-policy", "1",
                           "--policies", "expert", "noisy-0.7"], capture_output=True, text=True)  # fmt: skip

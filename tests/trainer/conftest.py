@@ -4,10 +4,11 @@ import pytest
 
 from vlc_trainer.datagen.cli import Args, main
 
-# Tiny but real: two tasks, real Meta-World physics, real EGL rendering at 32 px.
+# Tiny but real: two tasks, real Meta-World physics, real EGL rendering at 32 px, without
+# multisampling (half a frame's cost on llvmpipe; what it changes is tested in tests/client/sim).
 TINY = dict(
     tasks="reach-v3,drawer-open-v3", successes=1, failures=1, stopped=1,
-    max_steps=120, resolution=32, workers=1, progress=False,
+    max_steps=120, resolution=32, multisample=0, workers=1, progress=False,
 )  # fmt: skip
 
 

@@ -111,6 +111,7 @@ def test_records_a_bus_stream_that_vlc_train_then_reads(tiny_dataset, tmp_path, 
     assert summary["history"][-1]["step"] == 2
 
 
+@pytest.mark.slow  # a vlc-server/vlc-record process: 6-8 s, kept out of the 5-minute quick tier
 def test_the_cli_records_until_its_duration_and_reports(tmp_path, endpoint, sessions, kit):
     import subprocess
     import sys

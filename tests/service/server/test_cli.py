@@ -8,6 +8,7 @@ import sys
 import threading
 import time
 
+import pytest
 import torch
 from rerun.chunk import RrdReader
 
@@ -44,6 +45,7 @@ def test_a_missing_checkpoint_is_a_clear_error(tmp_path, endpoint):
     assert "vlc-server: error:" in result.stderr and "nope is not a checkpoint" in result.stderr
 
 
+@pytest.mark.slow  # a vlc-server/vlc-record process: 6-8 s, kept out of the 5-minute quick tier
 def test_a_taken_port_is_a_clear_error(tmp_path, endpoint):
     blocker = open_session(BusConfig(listen=(endpoint,)))
     try:
@@ -115,6 +117,7 @@ def rrd_contents(path):
     return data, views
 
 
+@pytest.mark.slow  # a vlc-server/vlc-record process: 6-8 s, kept out of the 5-minute quick tier
 def test_main_with_tiny_settings_logs_the_live_view_to_a_rerun_file(tmp_path, endpoint, kit):
     rrd = tmp_path / "rewards.rrd"
     args = Args(

@@ -14,8 +14,9 @@ from vlc_trainer.bench.serve_actors import CAPTION
 from vlc_trainer.bench.serve_http import HTTPActor, HTTPPeer, run_http_actors
 
 
-@pytest.fixture
-def peer(tmp_path):
+@pytest.fixture(scope="module")  # one server process (about 7 s to start) for the module: no test changes it
+def peer(tmp_path_factory):
+    tmp_path = tmp_path_factory.mktemp("peer")
     torch.manual_seed(0)
     checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
     port = int(free_loopback_endpoint().rsplit(":", 1)[1])

@@ -116,7 +116,7 @@ def test_resuming_with_other_settings_changes_nothing(dataset_copy, tiny_args):
     with pytest.raises(DatasetError, match="render"):
         main(tiny_args(dataset_copy, resolution=48))
     with pytest.raises(DatasetError, match="render"):  # frames without MSAA do not join frames with it
-        main(tiny_args(dataset_copy, multisample=0))
+        main(tiny_args(dataset_copy, multisample=4))
     with pytest.raises(DatasetError, match="seed: 0 there, 3 now"):
         main(tiny_args(dataset_copy, seed=3))
     assert (dataset_copy / "dataset.json").read_text() == info

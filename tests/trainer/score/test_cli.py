@@ -55,6 +55,7 @@ def run_cli(*argv):
                           text=True, timeout=300, env=env)  # fmt: skip
 
 
+@pytest.mark.slow  # a vlc-server/vlc-record process: 6-8 s, kept out of the 5-minute quick tier
 def test_the_same_scores_in_process_as_a_subprocess_and_through_a_real_server(
     clip, tiny, tmp_path, serve, kit, endpoint
 ):
