@@ -239,8 +239,9 @@ def test_the_render_spec_travels_typed_from_the_data_to_the_actors_camera(tiny_a
     from vlc_service.streaming import LoadedModel
     from vlc_trainer.datagen.cli import main as datagen
 
-    spec = RenderSpec(camera="topview", width=32, height=32)  # not the default camera, and not turned
-    datagen(tiny_args(tmp_path / "data", camera=spec.camera))
+    # Not the default camera, not turned, and without multisampling: each must reach the actor.
+    spec = RenderSpec(camera="topview", width=32, height=32, multisample=0)
+    datagen(tiny_args(tmp_path / "data", camera=spec.camera, multisample=spec.multisample))
     model, config = checkpoint.load(main(args(tmp_path / "data", tmp_path / "run", steps=2))["best"])
     assert checkpoint.render_of(config) == spec
     server = CriticServer(sessions[0], LoadedModel(model, config["version"], config), namespace=kit.NS,
