@@ -24,31 +24,24 @@ from vlc_client.render_spec import RenderSpec
 from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer
 from vlc_client.tasks import caption_of
+from vlc_trainer.datagen.policies import PolicySpec, rollout
 
 
-def episode(task: str, noise: float, specs: list, steps: int) -> tuple[list[np.ndarray], bool]:
-    """Frames of one rollout under each spec (the same states), and whether it succeeded."""
-    from metaworld.policies import ENV_POLICY_MAP
-
+def episode(task: str, policy: PolicySpec, specs: list[RenderSpec], steps: int) -> tuple[list[np.ndarray], bool]:
+    """Frames of one datagen rollout under each spec (the same states), and whether it succeeded."""
     env = bare_env(task)
     obs = reset_to_scene(env, SceneBank(), Scene.numbered(task, 0, 7))
-    policy, rng, success = ENV_POLICY_MAP[task](), np.random.default_rng(0), False
-    renderers = [FrameRenderer(env.model, spec) for spec in specs]
-    # One renderer per spec on one model: each sets the model's offscreen settings when made,
-    # and MuJoCo reads them then, so both keep their own.
-    videos = [[r.render(env.data)] for r in renderers]
-    for _ in range(steps):
-        action = np.clip(policy.get_action(obs), -1.0, 1.0)
-        if rng.random() < noise:
-            action = rng.uniform(-1.0, 1.0, 4)
-        obs, _, _, _, info = env.step(action.astype(np.float32))
-        success |= bool(info["success"])
-        for video, renderer in zip(videos, renderers, strict=True):
-            video.append(renderer.render(env.data))
-    for renderer in renderers:
-        renderer.close()
+    run = rollout(env, obs, task, policy, np.random.default_rng(0), steps, stop_on_success=False)
+    videos = []
+    for spec in specs:
+        with FrameRenderer(env.model, spec) as renderer:
+            frames = []
+            for state in run.states:
+                state.restore(env.model, env.data)
+                frames.append(renderer.render(env.data))
+        videos.append(np.stack(frames))  # (T + 1, H, W, 3)
     env.close()
-    return [np.stack(v) for v in videos], success  # each (T, H, W, 3)
+    return videos, bool(run.success.any())
 
 
 def main() -> None:
@@ -73,12 +66,12 @@ def main() -> None:
     print(f"{critic.version}: {critic.spec} vs {field}={value}")
     rows = []
     for task in args.tasks.split(","):
-        for kind, noise in (("expert", 0.0), ("noisy", 0.5)):
-            (own, changed), success = episode(task, noise, [critic.spec, other], args.steps)
+        for policy in (PolicySpec("expert"), PolicySpec("noisy", 0.5)):
+            (own, changed), success = episode(task, policy, [critic.spec, other], args.steps)
             a, b = critic.score(own, caption_of(task)), critic.score(changed, caption_of(task))  # (T,) each
             row = {
                 "task": task,
-                "policy": kind,
+                "policy": policy.kind,
                 "success": success,
                 "pixel_diff": float(np.abs(own.astype(int) - changed).mean()),
                 "correlation": float(np.corrcoef(a, b)[0, 1]),

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from vlc_client.render_spec import DEFAULT_MULTISAMPLE
 from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
 from vlc_trainer.bench.options import DatagenBench
@@ -62,7 +63,7 @@ def frame_and_step_costs(repeats: int) -> dict[str, float]:
     return out
 
 
-def throughput(bench: DatagenBench, workers: int, multisample: int = 4) -> dict[str, Any]:
+def throughput(bench: DatagenBench, workers: int, multisample: int = DEFAULT_MULTISAMPLE) -> dict[str, Any]:
     runs = []
     for _ in range(bench.repeats):
         with tempfile.TemporaryDirectory() as tmp:

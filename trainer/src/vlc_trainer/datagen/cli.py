@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import tqdm
 
 import vlc_trainer
-from vlc_client.render_spec import RenderSpec
+from vlc_client.render_spec import DEFAULT_MULTISAMPLE, RenderSpec
 from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
 from vlc_trainer.data import DatasetWriter
@@ -64,7 +64,7 @@ class Args:
     """Square frame size in pixels (16-1024)."""
     shadows: bool = False
     """Render shadows (about 5x slower on the CPU)."""
-    multisample: int = 4
+    multisample: int = DEFAULT_MULTISAMPLE
     """MSAA samples per pixel (0, 2, 4, 8, 16). 4 is what the shipped critics were trained on; 0 renders about 2x faster, for a critic trained on such data."""
     scenes: int = 0
     """0: a scene of its own for every episode. S > 0: episode i of every policy uses scene i mod S, so successes and failures share initial states (the evaluation protocol)."""
