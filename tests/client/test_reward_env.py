@@ -1,9 +1,12 @@
 """The VLC-rewarded env: reward arithmetic on known numbers, and a real Meta-World episode."""
 
+import threading
+
 import gymnasium as gym
 import numpy as np
 import pytest
 
+from vlc_client.camera_thread import CameraThread
 from vlc_client.reward_client import RewardClient
 from vlc_client.reward_env import ReturnScaler, VLCRewardEnv, metaworld_camera
 
@@ -74,15 +77,64 @@ def test_pipelined_and_blocking_modes_give_the_same_rewards_for_the_same_frames(
     serve(kit.tiny_model())
     frames = list(kit.frames(40, seed=4))
 
-    def run(pipelined):
+    def run(pipelined, threaded=False):
         feed = iter(frames)
-        env = VLCRewardEnv(Scripted([0.0] * 40, terminal_at=[]), client, kit.CAPTION, render=lambda: next(feed))
+        camera = CameraThread(lambda: lambda: next(feed)) if threaded else (lambda: next(feed))
+        env = VLCRewardEnv(Scripted([0.0] * 40, terminal_at=[]), client, kit.CAPTION, render=camera)
         env.reset()
         if not pipelined:
             return [env.step(np.zeros(1))[1] for _ in range(15)]
         pending = [env.step_pipelined(np.zeros(1))[1] for _ in range(15)]  # all in flight at once
-        return [env.resolve(p)[0] for p in pending]
+        rewards = [env.resolve(p)[0] for p in pending]
+        env.close()
+        return rewards
 
     with RewardClient(sessions[1], "arm-0", kit.NS) as client:
-        blocking, pipelined = run(False), run(True)
+        blocking, pipelined, threaded = run(False), run(True), run(True, threaded=True)
     assert pipelined == pytest.approx(blocking, abs=1e-6)  # same scores, same scaling, same order
+    assert threaded == pytest.approx(blocking, abs=1e-6)  # and rendered on the camera's thread
+
+
+class CountingEnv(Scripted):
+    """Scripted, noting whether a step ever came while the camera was rendering."""
+
+    def __init__(self, rendering: threading.Event):
+        super().__init__([0.0] * 10, terminal_at=[])
+        self.rendering, self.stepped_while_rendering = rendering, False
+
+    def step(self, action):
+        self.stepped_while_rendering |= self.rendering.is_set()
+        return super().step(action)
+
+
+def test_with_a_camera_thread_a_pipelined_step_returns_before_its_frame_and_the_next_step_waits_for_it(
+    sessions, serve, kit
+):
+    serve(kit.tiny_model())
+    frame = next(iter(kit.frames(1, seed=1)))
+    rendering, release = threading.Event(), threading.Event()
+
+    def gated_camera():  # holds each frame until the test lets it go
+        rendering.set()
+        release.wait(10)
+        rendering.clear()
+        release.clear()
+        return frame
+
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        camera = CameraThread(lambda: gated_camera)
+        inner = CountingEnv(rendering)
+        env = VLCRewardEnv(inner, client, kit.CAPTION, render=camera, normalize=False)
+        release.set()
+        env.reset()  # step 0 is blocking: rendered and answered before reset returns
+        _, pending, *_ = env.step_pipelined(np.zeros(1))
+        assert rendering.wait(5) and not pending.done()  # the caller has its step back; the frame is not done
+        second = threading.Thread(target=env.step_pipelined, args=(np.zeros(1),))
+        second.start()
+        second.join(0.3)
+        assert second.is_alive() and not inner.stepped_while_rendering  # the next step waits for the camera
+        release.set()
+        second.join(10)
+        release.set()
+        assert np.isfinite(env.resolve(pending)[0]) and not inner.stepped_while_rendering
+        env.close()

@@ -21,10 +21,12 @@ Needs the `sim` extra (gymnasium); the core client does not.
 
 from __future__ import annotations
 
+import collections
 import concurrent.futures
 import dataclasses
 import itertools
 import math
+import time
 import uuid
 from collections.abc import Callable
 from typing import Any
@@ -32,6 +34,7 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from vlc_client.camera_thread import CameraThread, flatten
 from vlc_client.reward_client import RewardClient
 
 
@@ -96,7 +99,14 @@ class PendingReward:
 
 
 class VLCRewardEnv(gym.Wrapper):
-    """Rewards from vlc-server: one observation per env step, answered before `step` returns."""
+    """Rewards from vlc-server: one observation per env step, answered before `step` returns.
+
+    `render` is the camera: a callable giving the current frame, or a `CameraThread`, with
+    which `step_pipelined` returns as soon as the env has stepped and the frame is rendered and
+    sent on the camera's thread meanwhile (the next step or reset waits for it, and so must
+    anything else that moves the simulator: `finish_frames()`). `seconds` adds up the time
+    spent in each part of a step, for profiling.
+    """
 
     def __init__(
         self,
@@ -118,6 +128,10 @@ class VLCRewardEnv(gym.Wrapper):
             raise ValueError("a VLC-rewarded env needs a caption: the task in words")
         self.client, self.caption = client, caption
         self.render_frame = render or env.render
+        self.camera_thread = render if isinstance(render, CameraThread) else None
+        # Seconds in: env (the wrapped env's step), render (the camera, on this thread),
+        # camera_wait (waiting for the camera's thread), send (encoding and publishing).
+        self.seconds: collections.Counter[str] = collections.Counter()
         self.w_vlc, self.w_sparse = w_vlc, w_sparse
         self.scaler = ReturnScaler(gamma) if normalize else None
         self._prefix = episode_prefix or f"{client.actor_id}-{uuid.uuid4().hex[:8]}"
@@ -127,27 +141,50 @@ class VLCRewardEnv(gym.Wrapper):
         self._closing = closing
 
     def close(self) -> None:
+        self.finish_frames()
         super().close()
         for resource in self._closing:
             resource.close()
         self._closing = ()
 
+    def finish_frames(self) -> None:
+        """Wait until the camera's thread has rendered every frame asked of it (nothing to do
+        with a plain camera): the simulator may move again."""
+        if self.camera_thread is not None:
+            started = time.perf_counter()
+            self.camera_thread.finish()
+            self.seconds["camera_wait"] += time.perf_counter() - started
+
+    def _env_step(self, action) -> tuple:
+        self.finish_frames()
+        started = time.perf_counter()
+        out = self.env.step(action)
+        self.seconds["env"] += time.perf_counter() - started
+        return out
+
+    def _frame(self) -> np.ndarray:
+        started = time.perf_counter()
+        frame = self.render_frame()
+        self.seconds["render"] += time.perf_counter() - started
+        return frame
+
     def reset(self, **kwargs) -> tuple[Any, dict[str, Any]]:
+        self.finish_frames()
         obs, info = self.env.reset(**kwargs)
         self.episode_id, self.t = f"{self._prefix}-{next(self._episodes)}", 0
-        answer = self.client.reward(self.episode_id, 0, self.render_frame(), self.caption)
+        answer = self.client.reward(self.episode_id, 0, self._frame(), self.caption)
         info = {**info, "vlc_score": answer.score, "vlc_episode": self.episode_id}
         return obs, info
 
     def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        obs, env_reward, terminated, truncated, info = self._env_step(action)
         self.t += 1
         success = bool(info.get("success", False))
         answer = self.client.reward(
-            self.episode_id, self.t, self.render_frame(), self.caption, last=terminated or truncated, success=success
+            self.episode_id, self.t, self._frame(), self.caption, last=terminated or truncated, success=success
         )
         reward, info = self.combine(answer.reward, answer.score, success, terminated, env_reward, info)
-        info["model_version"] = answer.model_version
+        info.update(model_version=answer.model_version, server_us=answer.server_us, latency_s=answer.latency_s)
         return obs, reward, terminated, truncated, info
 
     def step_pipelined(self, action) -> tuple[Any, PendingReward, bool, bool, dict[str, Any]]:
@@ -157,12 +194,20 @@ class VLCRewardEnv(gym.Wrapper):
         reward when it arrives. Resolve pending rewards in step order, since the scaling
         keeps a running discounted return.
         """
-        obs, env_reward, terminated, truncated, info = self.env.step(action)
+        obs, env_reward, terminated, truncated, info = self._env_step(action)
         self.t += 1
         success = bool(info.get("success", False))
-        future = self.client.submit(
-            self.episode_id, self.t, self.render_frame(), self.caption, last=terminated or truncated, success=success
-        )
+        episode, t, last = self.episode_id, self.t, terminated or truncated
+        if self.camera_thread is not None:  # rendered and sent there, while the caller goes on
+            job = self.camera_thread.submit(
+                lambda frame: self.client.submit(episode, t, frame, self.caption, last=last, success=success)
+            )
+            future = flatten(job)
+        else:
+            frame = self._frame()
+            started = time.perf_counter()
+            future = self.client.submit(episode, t, frame, self.caption, last=last, success=success)
+            self.seconds["send"] += time.perf_counter() - started
         return obs, PendingReward(future, success, terminated, float(env_reward), info), terminated, truncated, info
 
     def resolve(self, pending: PendingReward, timeout: float | None = None) -> tuple[float, dict[str, Any]]:
@@ -171,7 +216,7 @@ class VLCRewardEnv(gym.Wrapper):
         reward, info = self.combine(
             answer.reward, answer.score, pending.success, pending.terminated, pending.env_reward, pending.info
         )
-        info["model_version"] = answer.model_version
+        info.update(model_version=answer.model_version, server_us=answer.server_us, latency_s=answer.latency_s)
         return reward, info
 
     def combine(

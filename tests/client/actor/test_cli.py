@@ -70,11 +70,13 @@ def wait_for_episodes(metrics, n, process, timeout=90):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("pipeline", ["0", "4"])
-def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, server, pipeline):
+@pytest.mark.parametrize(
+    "pipeline,camera", [("0", "--camera-thread"), ("4", "--camera-thread"), ("4", "--no-camera-thread")]
+)
+def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, server, pipeline, camera):
     run = subprocess.run(
         ACTOR + TINY_RUN + ["--reward", "vlc", "--connect", endpoint, "--namespace", "test", "--out", str(tmp_path / "a"),
-                            "--pipeline", pipeline],
+                            "--pipeline", pipeline, camera],
         capture_output=True, text=True, timeout=240,
     )  # fmt: skip
     assert run.returncode == 0, run.stderr
@@ -83,6 +85,15 @@ def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, s
     # 200 steps + 5 resets (step 0 of each episode: the first, and one after each of the 4 that
     # ended at steps 50, 100, 150, 200), every one answered with a reward.
     assert "205 observations, 205 rewards, 0 errors" in out
+    profile = json.loads((tmp_path / "a" / "policy.json").read_text())["profile"]
+    assert profile["steps"] == 200 and profile["ms_per_step"]["update"] > 0 and profile["server_ms_per_answer"] > 0
+    # The parts add up to the loop's wall time ("other" being the rest, never negative).
+    assert sum(profile["ms_per_step"].values()) * 200 / 1e3 == pytest.approx(profile["wall_s"], rel=0.01)
+    assert profile["ms_per_step"]["other"] >= 0
+    if camera == "--camera-thread":
+        assert profile["camera_thread"]["frames"] == 205 and "camera_wait" in profile["critic_step_ms_per_step"]
+    else:
+        assert "camera_thread" not in profile and profile["critic_step_ms_per_step"]["render"] > 0
 
 
 @pytest.mark.slow
@@ -257,3 +268,11 @@ def test_a_router_restarted_behind_client_mode_processes_has_the_actor_stepping_
         for process in reversed(processes):
             process.kill()
             process.wait()
+
+
+def test_vlc_runs_pipeline_four_rewards_by_default_and_other_rewards_ignore_it():
+    assert Args().pipeline == 4 and Args().camera_thread
+    assert Args(reward="sparse", learning_starts=2).pipeline == 4  # nothing in flight without a critic
+    with pytest.raises(ValueError, match="--pipeline must be in"):
+        Args(reward="vlc", learning_starts=3)
+    assert Args(reward="vlc", learning_starts=3, pipeline=0).pipeline == 0

@@ -61,3 +61,12 @@ def test_bf16_updates_stay_close_to_float32_and_update_every_skips_steps():
     assert [s for s in range(1, 10) if every3.due(s)] == [3, 6, 9]
     with pytest.raises(ValueError, match="update-every"):
         SACConfig(update_every=0)
+
+
+def test_bf16_units_are_told_from_the_cpu_flags():
+    from vlc_client.actor.sac_config import cpu_has_bf16_units
+
+    sapphire = "processor\t: 0\nflags\t\t: fpu avx2 avx512f amx_bf16 amx_tile\n"
+    epyc = "processor\t: 0\nflags\t\t: fpu avx2 fma sha_ni\n"
+    assert cpu_has_bf16_units(sapphire) is True and cpu_has_bf16_units(epyc) is False
+    assert cpu_has_bf16_units("no flags line here") is None

@@ -2,6 +2,7 @@
 
 import pathlib
 
+import pytest
 import tyro
 
 from vlc_client.actor.cli import Args
@@ -61,3 +62,78 @@ def test_the_report_gives_intervals_steps_to_sparse_final_and_the_offline_alignm
     assert row["rewards"]["sparse"]["steps_to_sparse_final"] == 3000
     assert json.loads((tmp_path / "docs" / "bench-rl.json").read_text()) == summary
     assert "| reach-v3 (critic, 0.55) |" in capsys.readouterr().out
+
+
+def test_the_camera_thread_reaches_the_vlc_actors_and_before_turns_it_off():
+    from vlc_trainer.bench.options import RLSpeedBench
+    from vlc_trainer.bench.rl_speed import rl_bench
+
+    assert parsed(RLBench(checkpoint=pathlib.Path("models/vlc-mw50")), reward="vlc").camera_thread
+    config = RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=pathlib.Path("/tmp/speed"))
+    before, after = rl_bench(config, "before", 2, 0), rl_bench(config, "after", 1, 0)
+    assert not parsed(before, reward="vlc").camera_thread and parsed(after, reward="vlc").camera_thread
+    assert (before.seeds, before.parallel, before.rewards, before.tasks) == (2, 2, ("vlc",), ("door-close-v3",))
+    assert before.out != after.out and not before.resume  # every case runs afresh, in a directory of its own
+    # Every other setting is the same for both.
+    differs = {f for f in RLBench.__dataclass_fields__ if getattr(before, f) != getattr(after, f)}
+    assert differs == {"camera_thread", "seeds", "parallel", "out"}
+
+
+def test_two_runs_rate_is_all_their_steps_over_the_longest_loop():
+    from vlc_trainer.bench.rl_speed import summed_rate
+
+    profiles = {"a": {"steps": 3000, "wall_s": 100.0}, "b": {"steps": 3000, "wall_s": 150.0}}
+    assert summed_rate(profiles) == 40.0
+    assert summed_rate({"a": {"steps": 300, "wall_s": 30.0}}) == 10.0
+
+
+def test_rl_speed_refuses_a_budget_without_updates():
+    from vlc_trainer.bench.options import RLSpeedBench
+
+    with pytest.raises(ValueError, match="learning-starts"):
+        RLSpeedBench(steps=100, learning_starts=100)
+
+
+@pytest.mark.slow
+def test_rl_speed_runs_real_actors_both_ways_and_writes_the_four_rates(tmp_path):
+    import json
+    import subprocess
+    import sys
+
+    summary = tmp_path / "docs" / "bench-rl-speed.json"
+    run = subprocess.run(
+        [sys.executable, "-m", "vlc_trainer.bench.cli", "rl-speed", "--steps", "80", "--learning-starts", "40",
+         "--eval-every", "40", "--eval-episodes", "1", "--episode-steps", "40", "--sac.hidden", "32", "32",
+         "--sac.batch-size", "32", "--out", str(tmp_path / "speed"), "--json-out", str(summary)],
+        capture_output=True, text=True, timeout=400,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    rates = json.loads(summary.read_text())
+    assert set(rates) == {"one_run", "two_runs"} and all(set(r) == {"before", "after"} for r in rates.values())
+    assert all(v > 0 for r in rates.values() for v in r.values())
+    report = json.loads((tmp_path / "speed" / "report.json").read_text())
+    after_one = report["cases"]["1"]["after"][0]["profiles"]
+    assert (
+        list(after_one) == ["door-close-v3-vlc-0"] and after_one["door-close-v3-vlc-0"]["camera_thread"]["frames"] > 80
+    )
+    assert "camera_thread" not in report["cases"]["2"]["before"][0]["profiles"]["door-close-v3-vlc-1"]
+    assert "Where a step's time goes" in run.stdout
+
+
+def test_rl_speed_keeps_the_repeats_it_has_and_refuses_a_report_of_other_settings(tmp_path, monkeypatch):
+    from vlc_trainer.bench import rl_speed
+    from vlc_trainer.bench.options import RLSpeedBench
+
+    config = RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, runs=(1,), repeats=2)
+    done = {"steps_per_s": 10.0, "profiles": {}, "server_cpu_ms_per_step": 5.0}
+    rl_speed.write_report(config, {"1": {"before": [done], "after": [done]}})
+    measured = []
+    monkeypatch.setattr(
+        rl_speed, "measure", lambda c, s, r, rep: measured.append((s, rep)) or {**done, "steps_per_s": 20.0}
+    )
+    monkeypatch.setattr(rl_speed, "print_tables", lambda *a: None)
+    report = rl_speed.run(config)
+    assert measured == [("before", 1), ("after", 1)]  # only the second repeat of each
+    assert report["medians"] == {"1": {"before": 15.0, "after": 15.0}}
+    with pytest.raises(ValueError, match="other settings"):
+        rl_speed.kept_cases(RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, steps=6000))

@@ -55,8 +55,10 @@ class Args:
     """Weight of the sparse success reward (vlc and sparse modes)."""
     normalize: bool = True
     """Scale the critic reward as Gymnasium's NormalizeReward does."""
-    pipeline: int = 0
-    """vlc mode: steps that may await their reward while the actor goes on (0: wait for each)."""
+    pipeline: int = 4
+    """vlc mode: steps that may await their reward while the actor goes on (0: wait for each; other rewards have none)."""
+    camera_thread: bool = True
+    """vlc mode: render each frame on a thread of its own, so that with --pipeline > 0 it overlaps the SAC update."""
     on_server_loss: Literal["exit", "wait", "sparse"] = "exit"
     """When the critic goes away: exit with an error, wait for a server (back-off), or go on with sparse reward."""
     seed: int = 0
@@ -86,9 +88,7 @@ class Args:
         from vlc_client.tasks import caption_of
 
         RerunTarget.parse(self.rerun)
-        if self.pipeline and self.reward != "vlc":
-            raise ValueError("--pipeline applies to --reward vlc only")
-        if not 0 <= self.pipeline < self.learning_starts:
+        if self.reward == "vlc" and not 0 <= self.pipeline < self.learning_starts:
             raise ValueError(f"--pipeline must be in 0..--learning-starts - 1, got {self.pipeline}")
         caption_of(self.task)  # ValueError naming the task when unknown
         if self.total_steps < 1 or self.max_episode_steps < 1 or self.eval_episodes < 0:
@@ -152,6 +152,7 @@ def main(args: Args) -> dict:
     from vlc_client.actor.training import CriticLink, TrainingLoop, make_learner
 
     torch.set_num_threads(args.threads)
+    warn_of_emulated_bf16(args)
     out = args.run_dir
     out.mkdir(parents=True, exist_ok=True)
     train = TaskEnv(args.task, args.seed, args.max_episode_steps)
@@ -166,6 +167,7 @@ def main(args: Args) -> dict:
     try:
         loop.run(evaluation, metrics)
     finally:
+        summary["profile"] = loop.profile()
         metrics.close()
         save_file(agent.state_dict(), str(out / "policy.safetensors"))
         (out / "policy.json").write_text(json.dumps({**summary, "args": _jsonable(args)}, indent=2) + "\n")
@@ -179,6 +181,15 @@ def main(args: Args) -> dict:
     print(f"vlc-actor: {summary['steps']} steps, {summary['episodes']} episodes in {summary['wall_s']} s{lost}; "
           f"policy in {out}/policy.safetensors", flush=True)  # fmt: skip
     return summary
+
+
+def warn_of_emulated_bf16(args: Args) -> None:
+    from vlc_client.actor.sac_config import cpu_has_bf16_units
+
+    if args.sac.bf16 and args.device == "cpu" and cpu_has_bf16_units() is False:
+        print("vlc-actor: warning: --sac.bf16 on a CPU without bf16 units (no amx_bf16 or avx512_bf16 in "
+              "/proc/cpuinfo): the update is emulated, many times slower than float32 (13x on an AMD EPYC; "
+              "vlc-bench sac measures it here)", flush=True)  # fmt: skip
 
 
 def _jsonable(args: Args) -> dict:

@@ -9,7 +9,9 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
+import contextlib
 import dataclasses
+import resource
 import time
 from typing import TYPE_CHECKING, Any
 
@@ -74,6 +76,7 @@ class CriticLink:
 
     @classmethod
     def open(cls, args: Args, train: TaskEnv, actor_id: str) -> CriticLink:
+        from vlc_client.camera_thread import CameraThread
         from vlc_client.render_spec import RenderSpec
         from vlc_client.reward_env import VLCRewardEnv, metaworld_camera
         from vlc_client.tasks import caption_of
@@ -82,7 +85,9 @@ class CriticLink:
         client = RewardClient(
             session, actor_id, args.namespace, timeout=args.reward_timeout_s, wait_for_server=args.server_wait_s
         )
-        camera = metaworld_camera(train.env, RenderSpec.served_in(client.status()) or RenderSpec())
+        spec = RenderSpec.served_in(client.status()) or RenderSpec()
+        camera = CameraThread(lambda: metaworld_camera(train.env, spec)) if args.camera_thread else None
+        camera = camera or metaworld_camera(train.env, spec)
         env = VLCRewardEnv(
             train.env, client, caption_of(args.task), render=camera,
             w_vlc=args.w_vlc, w_sparse=args.w_sparse, normalize=args.normalize, gamma=args.sac.gamma,
@@ -90,9 +95,25 @@ class CriticLink:
         return cls(session, client, camera, env)
 
     def close(self) -> None:
+        self.env.finish_frames()
         self.client.close()
         self.camera.close()
         self.session.close()
+
+
+class PhaseClock:
+    """Wall seconds per named part of the loop (`with clock("update"): ...`), for the run's profile."""
+
+    def __init__(self) -> None:
+        self.seconds: collections.Counter[str] = collections.Counter()
+
+    @contextlib.contextmanager
+    def __call__(self, name: str):
+        started = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] += time.perf_counter() - started
 
 
 class TrainingLoop:
@@ -108,7 +129,11 @@ class TrainingLoop:
         self.critic_steps = 0
         self.summary = {"task": args.task, "reward": args.reward, "steps": 0, "episodes": 0, "evals": []}
         self.summary["critic_losses"], self.summary["sparse_fallback_steps"], self.summary["episodes_moved"] = 0, 0, 0
+        self.clock = PhaseClock()  # the loop's parts, which add up to its wall time
+        self.inner = PhaseClock()  # parts of the loop's "step": waiting for rewards
+        self.answers, self.server_s, self.round_trip_s = 0, 0.0, 0.0  # the critic's answers, timed
         self.started = time.perf_counter()
+        self.cpu_started = time.process_time()
 
     def run(self, evaluation: TaskEnv, metrics: MetricsLog) -> None:
         """--total-steps steps: act, learn, log each episode, evaluate every --eval-every and at the end."""
@@ -116,11 +141,14 @@ class TrainingLoop:
         space = self.train.env.action_space
         obs = self.new_episode()
         episode_return, episode_success = 0.0, False
+        clock = self.clock
         for step in range(1, args.total_steps + 1):
-            action = space.sample() if step <= args.learning_starts else self.agent.act(obs)
+            with clock("act"):
+                action = space.sample() if step <= args.learning_starts else self.agent.act(obs)
             try:
                 try:
-                    next_obs, reward, terminated, truncated, info = self.step(obs, action)
+                    with clock("step"):
+                        next_obs, reward, terminated, truncated, info = self.step(obs, action)
                 except CriticError as err:
                     raise lost_or_moved(err) from err
             except (*LOST, MovedEpisode) as err:
@@ -132,14 +160,17 @@ class TrainingLoop:
             episode_return += reward
             episode_success |= bool(info.get("success", False))
             if step > args.learning_starts and self.agent.due(step):
-                self.agent.update(self.buffer.sample(args.sac.batch_size))
+                with clock("update"):
+                    self.agent.update(self.buffer.sample(args.sac.batch_size))
             if terminated or truncated:
                 summary["episodes"] += 1
                 record = {"step": step, "return": round(episode_return, 3), "success": episode_success}
                 metrics.write(record)
-                obs, episode_return, episode_success = self.new_episode(), 0.0, False
+                with clock("new_episode"):
+                    obs, episode_return, episode_success = self.new_episode(), 0.0, False
             if (args.eval_every and step % args.eval_every == 0) or step == args.total_steps:
-                self.log_evaluation(step, evaluation, metrics)
+                with clock("eval"):
+                    self.log_evaluation(step, evaluation, metrics)
 
     def step(self, obs: np.ndarray, action: np.ndarray) -> tuple:
         """One env step and its transition in the buffer: (next_obs, reward, terminated, truncated,
@@ -153,6 +184,7 @@ class TrainingLoop:
         elif args.reward == "vlc" and not self.degraded:
             next_obs, reward, terminated, truncated, info = self.env.step(action)  # the wrapper's sum
             self.critic_steps += 1
+            self.timed_answer(info)
             self.buffer.add(obs, action, reward, next_obs, terminated)
         else:
             next_obs, env_reward, terminated, truncated, info = self.train.env.step(action)
@@ -168,12 +200,20 @@ class TrainingLoop:
         """Fill in arrived rewards, in step order, waiting for the oldest while more than `keep`
         are out; returns their sum."""
         total = 0.0
-        while self.in_flight and (len(self.in_flight) > keep or self.in_flight[0][1].done()):
-            slot, pending = self.in_flight.popleft()
-            reward = self.env.resolve(pending)[0]
-            self.buffer.fill(slot, reward)
-            total += reward
+        with self.inner("reward_wait"):
+            while self.in_flight and (len(self.in_flight) > keep or self.in_flight[0][1].done()):
+                slot, pending = self.in_flight.popleft()
+                reward, info = self.env.resolve(pending)
+                self.buffer.fill(slot, reward)
+                self.timed_answer(info)
+                total += reward
         return total
+
+    def timed_answer(self, info: dict) -> None:
+        """Count one answer of the critic: its time inside the server and its round trip."""
+        self.answers += 1
+        self.server_s += info["server_us"] / 1e6
+        self.round_trip_s += info["latency_s"]
 
     def lose(self, err: Exception) -> None:
         """The critic is gone: drop the rewardless transitions (never trained on), then as asked.
@@ -207,6 +247,8 @@ class TrainingLoop:
         """The first observation of an episode on a scene drawn at random; through the critic in
         vlc mode (its step 0), unless it is lost and still gone."""
         while True:
+            if self.critic is not None:
+                self.critic.env.finish_frames()  # the camera's thread has read the simulator: it may move
             self.train.set_scene(int(self.rng.integers(50)))
             if self.args.reward != "vlc" or (self.degraded and not self.critic.client.servers()):
                 return self.train.env.reset()[0]
@@ -220,6 +262,34 @@ class TrainingLoop:
                 self.degraded = False
             return obs
 
+    def profile(self) -> dict[str, Any]:
+        """Where the run's time went: wall milliseconds per env step in each part of the loop
+        (they add up to the wall time, `other` being the rest), the wrapper's parts of a
+        critic step, the camera thread's render time, the server's time per answer, and the
+        process's CPU time. `vlc-bench rl` collects it from policy.json."""
+        steps = max(1, self.summary["steps"])
+        wall = time.perf_counter() - self.started
+        per_step = {name: 1e3 * s / steps for name, s in sorted(self.clock.seconds.items())}
+        per_step["other"] = 1e3 * wall / steps - sum(per_step.values())
+        out: dict[str, Any] = {"steps": self.summary["steps"], "wall_s": wall, "steps_per_s": steps / wall}
+        out["ms_per_step"] = per_step
+        usage = resource.getrusage(resource.RUSAGE_SELF)
+        out["cpu_ms_per_step"] = 1e3 * (time.process_time() - self.cpu_started) / steps
+        out["max_rss_mib"] = usage.ru_maxrss / 1024
+        if self.critic is not None:
+            inside = {**self.critic.env.seconds, **self.inner.seconds}
+            out["critic_step_ms_per_step"] = {name: 1e3 * s / steps for name, s in sorted(inside.items())}
+            camera = self.critic.env.camera_thread
+            if camera is not None:
+                out["camera_thread"] = {
+                    "frames": camera.frames,
+                    "render_ms": 1e3 * camera.render_s / max(1, camera.frames),
+                }
+            if self.answers:
+                out["server_ms_per_answer"] = 1e3 * self.server_s / self.answers
+                out["round_trip_ms_per_answer"] = 1e3 * self.round_trip_s / self.answers
+        return {k: _rounded(v) for k, v in out.items()}
+
     def log_evaluation(self, step: int, evaluation: TaskEnv, metrics: MetricsLog) -> None:
         """The deterministic policy's success rate now: to the summary, the metrics and the terminal."""
         rate = evaluate(self.agent, evaluation, self.args.eval_episodes)
@@ -228,3 +298,9 @@ class TrainingLoop:
         print(
             f"vlc-actor: step {step}: eval success {rate:.0%} ({time.perf_counter() - self.started:.0f} s)", flush=True
         )
+
+
+def _rounded(value: Any) -> Any:
+    if isinstance(value, dict):
+        return {k: _rounded(v) for k, v in value.items()}
+    return round(value, 3) if isinstance(value, float) else value

@@ -6,6 +6,7 @@ vlc-bench serve             vlc-server latency and steps/s vs the model in-proce
 vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelined
 vlc-bench sac               one SAC update's cost: plain vs fused, float32 vs bf16, 1 vs 2 threads
 vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)
+vlc-bench rl-speed          env steps/s of VLC + sparse runs (one, two at once), old settings vs new; each step's profile
 vlc-bench probe             the critic on the rl runs' own policies' episodes: which link fails
 vlc-bench soak              many actor processes x many steps: answers lost, duplicated, out of order; memory
 vlc-bench help              seconds for every command's --help and a bad argument
@@ -23,6 +24,7 @@ from vlc_trainer.bench.options import (
     HelpBench,
     ProbeBench,
     RLBench,
+    RLSpeedBench,
     SACBench,
     ServeBench,
     SoakBench,
@@ -38,6 +40,7 @@ BENCHES = {
     "actor": (ActorBench, deferred("vlc_trainer.bench.actor:run")),
     "sac": (SACBench, deferred("vlc_trainer.bench.sac:run")),
     "rl": (RLBench, deferred("vlc_trainer.bench.rl:run")),
+    "rl-speed": (RLSpeedBench, deferred("vlc_trainer.bench.rl_speed:run")),
     "probe": (ProbeBench, deferred("vlc_trainer.bench.probe:run")),
     "soak": (SoakBench, deferred("vlc_trainer.bench.soak:run")),
     "help": (HelpBench, deferred("vlc_trainer.bench.help:run")),

@@ -57,6 +57,7 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
             "--w-vlc",
             str(bench.w_vlc),
         ]
+        argv += [] if bench.camera_thread else ["--no-camera-thread"]
     return argv
 
 
@@ -153,16 +154,26 @@ def run(bench: RLBench) -> dict[str, Any]:
         for job, _, log in running:
             log.close()
             print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: it starts over next time)", flush=True)
+        servers_cpu_s = [cpu_seconds(server.pid) for server in servers]  # before they stop: their work for the runs
         stop_processes(servers)
-    results = report(bench, failed, round(time.monotonic() - started))
+    results = report(bench, failed, round(time.monotonic() - started), servers_cpu_s)
     if interrupted:
         raise KeyboardInterrupt  # the CLI's exit status 130 says the bench was stopped
     return results
 
 
-def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
+def cpu_seconds(pid: int) -> float | None:
+    """User + system CPU seconds a live process has used (Linux /proc); None where unreadable."""
+    try:
+        fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
+    except (OSError, IndexError):
+        return None
+    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
+
+
+def report(bench: RLBench, failed: list, wall_s: int | None, servers_cpu_s: list | None = None) -> dict[str, Any]:
     """results.json, curves.png and the table from the runs' metrics; unfinished runs are listed apart."""
-    results: dict[str, Any] = {"config": config_json(bench), "runs": {}}
+    results: dict[str, Any] = {"config": config_json(bench), "runs": {}, "servers_cpu_s": servers_cpu_s or []}
     unfinished = []
     for t in bench.tasks:
         for r in bench.rewards:
@@ -175,6 +186,7 @@ def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
                     unfinished.append({"run": f"{t}/{r}/{s}", "curve": curve})
             results["runs"][f"{t}/{r}"] = runs
     results["unfinished"] = unfinished
+    results["profiles"] = profiles(bench)
     results["failed"] = [list(j) for j in failed]
     results["wall_s"] = wall_s
     results["summary"] = summarise(bench, results["runs"])
@@ -183,6 +195,19 @@ def report(bench: RLBench, failed: list, wall_s: int | None) -> dict[str, Any]:
     plot(bench, results)
     print_table(bench, results)
     return results
+
+
+def profiles(bench: RLBench) -> dict[str, Any]:
+    """Each finished run's profile (vlc-actor's policy.json: steps/s, where each step's time went)."""
+    out = {}
+    for path in sorted(bench.out.glob("*/policy.json")):
+        try:
+            profile = json.loads(path.read_text()).get("profile")
+        except (OSError, json.JSONDecodeError):
+            continue
+        if profile:
+            out[path.parent.name] = profile
+    return out
 
 
 # Two-sided 95% Student t quantiles by degrees of freedom (seeds - 1); 1.96 beyond the table.
@@ -301,6 +326,8 @@ def print_table(bench: RLBench, results: dict[str, Any]) -> None:
             cells.append(f"{row['final']:.0%} [{low:.0%}, {high:.0%}] / {row['best']:.0%} / {reach} ({row['seeds']})")
         alignment = "n/a" if rows["alignment"] is None else f"{rows['alignment']:.2f}"
         print(f"| {task} ({rows['critic']}, {alignment}) | " + " | ".join(cells) + " |")
+    rates = ", ".join(f"{name} {p['steps_per_s']:.1f}" for name, p in results["profiles"].items()) or "none"
+    print(f"env steps/s per run (vlc-actor's loop; profiles in results.json): {rates}")
     unfinished = ", ".join(f"{u['run']} (to step {u['curve'][-1][0]})" for u in results["unfinished"]) or "none"
     print(f"curves: {bench.out / 'curves.png'}; wall {results['wall_s']} s; failed runs: {results['failed'] or 'none'}; "
           f"unfinished (left out): {unfinished}")  # fmt: skip
