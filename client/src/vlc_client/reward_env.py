@@ -105,7 +105,9 @@ class VLCRewardEnv(gym.Wrapper):
     which `step_pipelined` returns as soon as the env has stepped and the frame is rendered and
     sent on the camera's thread meanwhile (the next step or reset waits for it, and so must
     anything else that moves the simulator: `finish_frames()`). `seconds` adds up the time
-    spent in each part of a step, for profiling.
+    spent in each part of a step and `answer_seconds` the answers' time in the server and on the
+    round trip (over `answers` answers), for profiling; `info` stays free of timings, so that
+    a seeded episode's infos repeat (Gymnasium's check_env).
     """
 
     def __init__(
@@ -132,6 +134,8 @@ class VLCRewardEnv(gym.Wrapper):
         # Seconds in: env (the wrapped env's step), render (the camera, on this thread),
         # camera_wait (waiting for the camera's thread), send (encoding and publishing).
         self.seconds: collections.Counter[str] = collections.Counter()
+        # The answers had, and the seconds they spent inside the server and on the round trip.
+        self.answers, self.answer_seconds = 0, collections.Counter()
         self.w_vlc, self.w_sparse = w_vlc, w_sparse
         self.scaler = ReturnScaler(gamma) if normalize else None
         self._prefix = episode_prefix or f"{client.actor_id}-{uuid.uuid4().hex[:8]}"
@@ -168,11 +172,17 @@ class VLCRewardEnv(gym.Wrapper):
         self.seconds["render"] += time.perf_counter() - started
         return frame
 
+    def _count(self, answer) -> None:
+        self.answers += 1
+        self.answer_seconds["server"] += answer.server_us / 1e6
+        self.answer_seconds["round_trip"] += answer.latency_s
+
     def reset(self, **kwargs) -> tuple[Any, dict[str, Any]]:
         self.finish_frames()
         obs, info = self.env.reset(**kwargs)
         self.episode_id, self.t = f"{self._prefix}-{next(self._episodes)}", 0
         answer = self.client.reward(self.episode_id, 0, self._frame(), self.caption)
+        self._count(answer)
         info = {**info, "vlc_score": answer.score, "vlc_episode": self.episode_id}
         return obs, info
 
@@ -184,7 +194,8 @@ class VLCRewardEnv(gym.Wrapper):
             self.episode_id, self.t, self._frame(), self.caption, last=terminated or truncated, success=success
         )
         reward, info = self.combine(answer.reward, answer.score, success, terminated, env_reward, info)
-        info.update(model_version=answer.model_version, server_us=answer.server_us, latency_s=answer.latency_s)
+        info["model_version"] = answer.model_version
+        self._count(answer)
         return obs, reward, terminated, truncated, info
 
     def step_pipelined(self, action) -> tuple[Any, PendingReward, bool, bool, dict[str, Any]]:
@@ -216,7 +227,8 @@ class VLCRewardEnv(gym.Wrapper):
         reward, info = self.combine(
             answer.reward, answer.score, pending.success, pending.terminated, pending.env_reward, pending.info
         )
-        info.update(model_version=answer.model_version, server_us=answer.server_us, latency_s=answer.latency_s)
+        info["model_version"] = answer.model_version
+        self._count(answer)
         return reward, info
 
     def combine(

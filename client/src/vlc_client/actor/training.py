@@ -131,7 +131,6 @@ class TrainingLoop:
         self.summary["critic_losses"], self.summary["sparse_fallback_steps"], self.summary["episodes_moved"] = 0, 0, 0
         self.clock = PhaseClock()  # the loop's parts, which add up to its wall time
         self.inner = PhaseClock()  # parts of the loop's "step": waiting for rewards
-        self.answers, self.server_s, self.round_trip_s = 0, 0.0, 0.0  # the critic's answers, timed
         self.started = time.perf_counter()
         self.cpu_started = time.process_time()
 
@@ -184,7 +183,6 @@ class TrainingLoop:
         elif args.reward == "vlc" and not self.degraded:
             next_obs, reward, terminated, truncated, info = self.env.step(action)  # the wrapper's sum
             self.critic_steps += 1
-            self.timed_answer(info)
             self.buffer.add(obs, action, reward, next_obs, terminated)
         else:
             next_obs, env_reward, terminated, truncated, info = self.train.env.step(action)
@@ -203,17 +201,10 @@ class TrainingLoop:
         with self.inner("reward_wait"):
             while self.in_flight and (len(self.in_flight) > keep or self.in_flight[0][1].done()):
                 slot, pending = self.in_flight.popleft()
-                reward, info = self.env.resolve(pending)
+                reward = self.env.resolve(pending)[0]
                 self.buffer.fill(slot, reward)
-                self.timed_answer(info)
                 total += reward
         return total
-
-    def timed_answer(self, info: dict) -> None:
-        """Count one answer of the critic: its time inside the server and its round trip."""
-        self.answers += 1
-        self.server_s += info["server_us"] / 1e6
-        self.round_trip_s += info["latency_s"]
 
     def lose(self, err: Exception) -> None:
         """The critic is gone: drop the rewardless transitions (never trained on), then as asked.
@@ -285,9 +276,10 @@ class TrainingLoop:
                     "frames": camera.frames,
                     "render_ms": 1e3 * camera.render_s / max(1, camera.frames),
                 }
-            if self.answers:
-                out["server_ms_per_answer"] = 1e3 * self.server_s / self.answers
-                out["round_trip_ms_per_answer"] = 1e3 * self.round_trip_s / self.answers
+            env = self.critic.env
+            if env.answers:
+                out["server_ms_per_answer"] = 1e3 * env.answer_seconds["server"] / env.answers
+                out["round_trip_ms_per_answer"] = 1e3 * env.answer_seconds["round_trip"] / env.answers
         return {k: _rounded(v) for k, v in out.items()}
 
     def log_evaluation(self, step: int, evaluation: TaskEnv, metrics: MetricsLog) -> None:

@@ -282,7 +282,7 @@ class RLSpeedBench:
     json_out: pathlib.Path | None = None
     """Also write {"one_run": {"before": ., "after": .}, "two_runs": {...}} here, e.g. docs/bench-rl-speed.json."""
     report_only: bool = False
-    """Run nothing: print the tables again from OUT/report.json."""
+    """Run nothing: the tables (and --json-out) again from OUT/report.json."""
     resume: bool = True
     """Keep the cases OUT/report.json already holds (same run settings) and run only the repeats it lacks."""
 

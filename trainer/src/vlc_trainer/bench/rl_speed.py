@@ -85,18 +85,17 @@ def measure(config: RLSpeedBench, setting: str, runs: int, repeat: int) -> dict[
 def run(config: RLSpeedBench) -> dict[str, Any]:
     if config.report_only:
         report = json.loads((config.out / "report.json").read_text())
-        print_tables(config, report["cases"], report["medians"])
-        return report
-    cases = kept_cases(config)
-    for repeat in range(config.repeats):
-        for runs in config.runs:
-            for setting in config.settings:
-                done = cases.setdefault(f"{runs}", {}).setdefault(setting, [])
-                if len(done) <= repeat:  # else measured by an earlier call with the same settings
-                    done.append(measure(config, setting, runs, repeat))
-                    write_report(config, cases)  # as it goes: a stopped bench keeps what it measured
-    report = write_report(config, cases)
-    medians = report["medians"]
+    else:
+        cases = kept_cases(config)
+        for repeat in range(config.repeats):
+            for runs in config.runs:
+                for setting in config.settings:
+                    done = cases.setdefault(f"{runs}", {}).setdefault(setting, [])
+                    if len(done) <= repeat:  # else measured by an earlier call with the same settings
+                        done.append(measure(config, setting, runs, repeat))
+                        write_report(config, cases)  # as it goes: a stopped bench keeps what it measured
+        report = write_report(config, cases)
+    cases, medians = report["cases"], report["medians"]
     if config.json_out:
         write_json(config.json_out, {CASE_NAMES.get(int(n), f"{n}_runs"): m for n, m in medians.items()})
     print_tables(config, cases, medians)
