@@ -26,7 +26,6 @@ import concurrent.futures
 import dataclasses
 import itertools
 import math
-import time
 import uuid
 from collections.abc import Callable
 from typing import Any
@@ -35,6 +34,7 @@ import gymnasium as gym
 import numpy as np
 
 from vlc_client.camera_thread import CameraThread, flatten
+from vlc_client.phase_clock import PhaseClock
 from vlc_client.reward_client import RewardClient
 
 
@@ -104,8 +104,8 @@ class VLCRewardEnv(gym.Wrapper):
     `render` is the camera: a callable giving the current frame, or a `CameraThread`, with
     which `step_pipelined` returns as soon as the env has stepped and the frame is rendered and
     sent on the camera's thread meanwhile (the next step or reset waits for it, and so must
-    anything else that moves the simulator: `finish_frames()`). `seconds` adds up the time
-    spent in each part of a step and `answer_seconds` the answers' time in the server and on the
+    anything else that moves the simulator: `finish_frames()`). `clock.seconds` adds up the
+    time spent in each part of a step and `answer_seconds` the answers' time in the server and on the
     round trip (over `answers` answers), for profiling; `info` stays free of timings, so that
     a seeded episode's infos repeat (Gymnasium's check_env).
     """
@@ -133,7 +133,7 @@ class VLCRewardEnv(gym.Wrapper):
         self.camera_thread = render if isinstance(render, CameraThread) else None
         # Seconds in: env (the wrapped env's step), render (the camera, on this thread),
         # camera_wait (waiting for the camera's thread), send (encoding and publishing).
-        self.seconds: collections.Counter[str] = collections.Counter()
+        self.clock = PhaseClock()
         # The answers had, and the seconds they spent inside the server and on the round trip.
         self.answers, self.answer_seconds = 0, collections.Counter()
         self.w_vlc, self.w_sparse = w_vlc, w_sparse
@@ -155,22 +155,17 @@ class VLCRewardEnv(gym.Wrapper):
         """Wait until the camera's thread has rendered every frame asked of it (nothing to do
         with a plain camera): the simulator may move again."""
         if self.camera_thread is not None:
-            started = time.perf_counter()
-            self.camera_thread.finish()
-            self.seconds["camera_wait"] += time.perf_counter() - started
+            with self.clock("camera_wait"):
+                self.camera_thread.finish()
 
     def _env_step(self, action) -> tuple:
         self.finish_frames()
-        started = time.perf_counter()
-        out = self.env.step(action)
-        self.seconds["env"] += time.perf_counter() - started
-        return out
+        with self.clock("env"):
+            return self.env.step(action)
 
     def _frame(self) -> np.ndarray:
-        started = time.perf_counter()
-        frame = self.render_frame()
-        self.seconds["render"] += time.perf_counter() - started
-        return frame
+        with self.clock("render"):
+            return self.render_frame()
 
     def _count(self, answer) -> None:
         self.answers += 1
@@ -216,9 +211,8 @@ class VLCRewardEnv(gym.Wrapper):
             future = flatten(job)
         else:
             frame = self._frame()
-            started = time.perf_counter()
-            future = self.client.submit(episode, t, frame, self.caption, last=last, success=success)
-            self.seconds["send"] += time.perf_counter() - started
+            with self.clock("send"):
+                future = self.client.submit(episode, t, frame, self.caption, last=last, success=success)
         return obs, PendingReward(future, success, terminated, float(env_reward), info), terminated, truncated, info
 
     def resolve(self, pending: PendingReward, timeout: float | None = None) -> tuple[float, dict[str, Any]]:

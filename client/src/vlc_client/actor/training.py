@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import collections
 import concurrent.futures
-import contextlib
 import dataclasses
 import resource
 import time
@@ -20,6 +19,7 @@ import zenoh
 
 from vlc_client.actor.sac import SAC, ReplayBuffer
 from vlc_client.bus import DEFAULT_ENDPOINT, open_session
+from vlc_client.phase_clock import PhaseClock
 from vlc_client.proto import ErrorCode
 from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
 
@@ -86,8 +86,10 @@ class CriticLink:
             session, actor_id, args.namespace, timeout=args.reward_timeout_s, wait_for_server=args.server_wait_s
         )
         spec = RenderSpec.served_in(client.status()) or RenderSpec()
-        camera = CameraThread(lambda: metaworld_camera(train.env, spec)) if args.camera_thread else None
-        camera = camera or metaworld_camera(train.env, spec)
+        if args.camera_thread:
+            camera = CameraThread(lambda: metaworld_camera(train.env, spec))
+        else:
+            camera = metaworld_camera(train.env, spec)
         env = VLCRewardEnv(
             train.env, client, caption_of(args.task), render=camera,
             w_vlc=args.w_vlc, w_sparse=args.w_sparse, normalize=args.normalize, gamma=args.sac.gamma,
@@ -99,21 +101,6 @@ class CriticLink:
         self.client.close()
         self.camera.close()
         self.session.close()
-
-
-class PhaseClock:
-    """Wall seconds per named part of the loop (`with clock("update"): ...`), for the run's profile."""
-
-    def __init__(self) -> None:
-        self.seconds: collections.Counter[str] = collections.Counter()
-
-    @contextlib.contextmanager
-    def __call__(self, name: str):
-        started = time.perf_counter()
-        try:
-            yield
-        finally:
-            self.seconds[name] += time.perf_counter() - started
 
 
 class TrainingLoop:
@@ -268,7 +255,7 @@ class TrainingLoop:
         out["cpu_ms_per_step"] = 1e3 * (time.process_time() - self.cpu_started) / steps
         out["max_rss_mib"] = usage.ru_maxrss / 1024
         if self.critic is not None:
-            inside = {**self.critic.env.seconds, **self.inner.seconds}
+            inside = {**self.critic.env.clock.seconds, **self.inner.seconds}
             out["critic_step_ms_per_step"] = {name: 1e3 * s / steps for name, s in sorted(inside.items())}
             camera = self.critic.env.camera_thread
             if camera is not None:
