@@ -137,3 +137,11 @@ def test_rl_speed_keeps_the_repeats_it_has_and_refuses_a_report_of_other_setting
     assert report["medians"] == {"1": {"before": 15.0, "after": 15.0}}
     with pytest.raises(ValueError, match="other settings"):
         rl_speed.kept_cases(RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, steps=6000))
+
+
+def test_rl_speed_report_only_without_a_report_is_a_clear_error(tmp_path):
+    from vlc_trainer.bench import rl_speed
+    from vlc_trainer.bench.options import RLSpeedBench
+
+    with pytest.raises(ValueError, match="no .*report.json to report from"):
+        rl_speed.run(RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, report_only=True))

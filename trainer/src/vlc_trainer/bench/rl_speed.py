@@ -84,6 +84,10 @@ def measure(config: RLSpeedBench, setting: str, runs: int, repeat: int) -> dict[
 
 def run(config: RLSpeedBench) -> dict[str, Any]:
     if config.report_only:
+        if not (config.out / "report.json").exists():
+            raise ValueError(
+                f"no {config.out / 'report.json'} to report from: run vlc-bench rl-speed --out {config.out}"
+            )
         report = json.loads((config.out / "report.json").read_text())
     else:
         cases = kept_cases(config)
