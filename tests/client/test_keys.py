@@ -39,3 +39,13 @@ def test_one_subscription_covers_an_actors_rewards_and_errors():
         "obs",
         "error",
     ]
+
+
+def test_an_actors_answers_never_match_its_episodes_for_the_loop():
+    import zenoh
+
+    answers = zenoh.KeyExpr(keys.answers("default", "arm-1"))
+    episode = zenoh.KeyExpr(keys.loop_episode("default", "arm-1"))
+    assert str(episode) == "vlc/default/loop/episode/arm-1"
+    assert not answers.intersects(episode)
+    assert zenoh.KeyExpr(keys.loop_episodes("default")).intersects(episode)

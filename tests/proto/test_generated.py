@@ -34,6 +34,11 @@ def test_landed_field_numbers_never_change():
         },
         "Error": {"actor_id": 1, "episode_id": 2, "step": 3, "code": 4, "message": 5, "stamp_ns": 6, "server_id": 7},
         "Status": {"render_json": 15, "render": 16, "max_payload_bytes": 17},
+        "EpisodeFeatures": {
+            "actor_id": 1, "episode_id": 2, "caption": 3, "model_version": 4, "success": 5,
+            "first_success_step": 6, "steps": 7, "feature_shape": 8, "features": 9,
+            "feature_spec_json": 10, "scores": 11, "server_id": 12, "stamp_ns": 13,
+        },
         "RenderSpec": {"camera": 1, "width": 2, "height": 3, "shadows": 4, "reflections": 5, "rotate_180": 6},
     }  # fmt: skip
     for name, fields in expected.items():

@@ -104,6 +104,19 @@ def model_chunk(namespace: str) -> str:
     return f"{_ns(namespace)}/model/chunk"
 
 
+def loop_episode(namespace: str, actor_id: str) -> str:
+    """Pub/sub: EpisodeFeatures, server -> online trainer (vlc-server --publish-episodes).
+
+    One chunk deeper than the per-actor keys, so an actor's `answers` subscription
+    (`vlc/<ns>/*/<actor>`) never matches it."""
+    return f"{_ns(namespace)}/loop/episode/{check_name(actor_id, 'actor id')}"
+
+
+def loop_episodes(namespace: str) -> str:
+    """What an online trainer subscribes to: every actor's finished episodes."""
+    return f"{_ns(namespace)}/loop/episode/*"
+
+
 def actor_of(key: str) -> str:
     """The actor id at the end of an obs/reward/error key (what a server reads off a sample)."""
     parts = str(key).split("/")

@@ -24,97 +24,15 @@ from __future__ import annotations
 import collections
 import dataclasses
 import time
-from typing import Any
 
 import numpy as np
 import torch
 
 from vlc_client.proto import ErrorCode
-from vlc_service.model import Critic
-from vlc_service.model.graph import tower_graph
-from vlc_service.model.scoring import CaptionTokens, step_scores, window_of
-from vlc_service.settings import Inference, Limits  # noqa: F401  (Limits re-exported)
-
-EAGER = Inference(graph="eager")
-"""What a LoadedModel runs as unless told: the plain modules (the server's default, --graph, is trace)."""
-
-
-class LoadedModel:
-    """A model ready to serve: weights, version, config.json, a cache of caption tokens, and how
-    it runs (`Inference`: the tower as a traced or compiled graph, bf16 autocast)."""
-
-    def __init__(
-        self,
-        model: Critic,
-        version: str,
-        config: dict[str, Any] | None = None,
-        captions: int = 1024,
-        inference: Inference = EAGER,
-    ) -> None:
-        self.model = model.eval()
-        self.version = version
-        self.config = config or {}
-        self.inference = inference
-        self._captions = CaptionTokens(self.model, captions)  # the score queryable and the batch worker share it
-        self._tower_graph = tower_graph(self.model, inference.graph)  # None: the tower runs eagerly
-
-    @property
-    def image_size(self) -> int:
-        return self.model.config.image_size
-
-    @property
-    def frames(self) -> int:
-        return self.model.config.max_frames
-
-    @property
-    def device(self) -> torch.device:
-        return self.model.device
-
-    def _autocast(self):
-        return torch.autocast(self.device.type, dtype=torch.bfloat16, enabled=self.inference.bf16)
-
-    @torch.inference_mode()
-    def encode_frames(self, frames: torch.Tensor) -> torch.Tensor:
-        """uint8 frames (N, H, W, 3) -> float32 features (N, width) on the model's device."""
-        frames = frames.to(self.device, non_blocking=True)  # (N, H, W, 3)
-        with self._autocast():
-            if self._tower_graph is None:
-                return self.model.encode_frames(frames).float()  # (N, width)
-            return self.model.frames_from_frozen(self._tower_graph(frames)).float()  # (N, width)
-
-    @torch.inference_mode()
-    def score_windows(self, tokens: torch.Tensor, windows: torch.Tensor) -> torch.Tensor:
-        """Caption tokens (B, width) and feature windows (B, F, width) -> float32 S at the last frame (B,)."""
-        with self._autocast():
-            return self.model.score(tokens, windows)[:, -1].float()  # (B,)
-
-    @torch.inference_mode()
-    def warm_up(self) -> None:
-        """Run each part once: loads the text encoder (seconds, for MiniLM) and torch's kernels,
-        and compiles a compiled tower for batches of 1 and 2 (a dynamic batch size from then on).
-
-        It warms up on a training caption, which a checkpoint's caption table already holds
-        (then MiniLM itself stays unloaded until a caption outside the table arrives)."""
-        size = self.image_size
-        for n in (1, 2):
-            feats = self.encode_frames(torch.zeros(n, size, size, 3, dtype=torch.uint8))  # (n, width)
-        text = self.caption_tokens((self.config.get("captions") or ["warm up"])[:1])  # (1, width)
-        self.score_windows(text, feats[:1].unsqueeze(1).expand(1, self.frames, -1))  # (1,)
-
-    @torch.inference_mode()
-    def caption_tokens(self, captions: list[str]) -> torch.Tensor:
-        """Caption tokens (B, width), each caption encoded once and kept (LRU-bounded)."""
-        return self._captions(captions)  # (B, width)
-
-    @torch.inference_mode()
-    def score_video(self, frames: np.ndarray, caption: str, chunk: int = 64) -> np.ndarray:
-        """Per-step scores (T,) of a whole video (T, H, W, 3): what streaming would give at each step."""
-        feats = torch.cat(
-            [self.encode_frames(torch.from_numpy(frames[i : i + chunk])) for i in range(0, len(frames), chunk)]
-        )  # (T, width)
-        text = self.caption_tokens([caption])  # (1, width)
-        with self._autocast():
-            return step_scores(self.model, text, feats, chunk).float().cpu().numpy()  # (T,)
+from vlc_service.episodes import EpisodeTrail, FinishedEpisode, finish
+from vlc_service.loaded_model import EAGER, LoadedModel  # noqa: F401  (re-exported)
+from vlc_service.model.scoring import window_of
+from vlc_service.settings import Inference, Limits  # noqa: F401  (re-exported)
 
 
 class FeatureBuffer:
@@ -159,6 +77,8 @@ class LiveEpisode:
     next_step: int = 0
     score0: float = 0.0
     last_seen: float = 0.0
+    trail: EpisodeTrail | None = None
+    """Kept for the closed loop (the scorer's keep_episodes): frozen features, scores, success."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -196,10 +116,17 @@ Outcome = Scored | Rejected
 class StreamingScorer:
     """Live episodes and their cached features; `process` scores a batch of observations."""
 
-    def __init__(self, model: LoadedModel, limits: Limits = Limits(), clock=time.monotonic) -> None:
+    def __init__(
+        self, model: LoadedModel, limits: Limits = Limits(), clock=time.monotonic, keep_episodes: bool = False
+    ) -> None:
         self.model = model
         self.limits = limits
         self.clock = clock
+        self.keep_episodes = keep_episodes
+        """Keep each episode's trail and hand complete episodes over in `finished`."""
+        self.finished: collections.deque[FinishedEpisode] = collections.deque()
+        """Complete episodes (with keep_episodes) not yet taken; at most 64, the oldest dropped."""
+        self.finished_dropped = 0
         self.episodes: dict[tuple[str, str], LiveEpisode] = {}
         # Why recently gone episodes went, so a late step gets a useful message.
         self._gone: collections.OrderedDict[tuple[str, str], str] = collections.OrderedDict()
@@ -263,6 +190,7 @@ class StreamingScorer:
                 model,
                 model.caption_tokens([item.caption])[0],  # (width,)
                 FeatureBuffer(model.model.config.width, device=model.device),
+                trail=EpisodeTrail() if self.keep_episodes and model.feature_spec is not None else None,
             )
             self.episodes[key] = episode
             self._gone.pop(key, None)
@@ -334,14 +262,29 @@ class StreamingScorer:
             self._score_group(items, group, outcomes)
         for item, outcome in zip(items, outcomes, strict=True):
             if item.last and isinstance(outcome, Scored):
+                self._hand_over(self.episodes.get((item.actor_id, item.episode_id)))
                 self._forget((item.actor_id, item.episode_id), f"it ended at step {item.step}")
         return outcomes  # type: ignore[return-value]
+
+    def _hand_over(self, episode: LiveEpisode | None) -> None:
+        if episode is None or episode.trail is None:
+            return
+        if len(self.finished) >= 64:
+            self.finished.popleft()
+            self.finished_dropped += 1
+        model = episode.model
+        self.finished.append(finish(episode.actor_id, episode.episode_id, episode.caption, model.version,
+                                    episode.trail, model.feature_spec))  # fmt: skip
 
     def _score_group(self, items: list[StepInput], group: list[tuple[int, LiveEpisode]], outcomes: list) -> None:
         """Score one step each of several episodes that share a model: one encoder and one aggregator call."""
         model = group[0][1].model
         frames = torch.from_numpy(np.stack([items[i].frame for i, _ in group]))  # (N, H, W, 3)
-        feats = model.encode_frames(frames)  # (N, width) on the model's device: one pass per new frame
+        frozen = None
+        if any(e.trail is not None for _, e in group):  # the loop's episodes: the frozen features too
+            feats, frozen = model.encode_frames_keeping(frames)  # (N, width), (N, ...) float16 on the CPU
+        else:
+            feats = model.encode_frames(frames)  # (N, width) on the model's device: one pass per new frame
         finite = torch.isfinite(feats).all(dim=1).tolist()  # N flags (one device sync)
         kept = []
         for row, (i, episode) in enumerate(group):
@@ -355,6 +298,7 @@ class StreamingScorer:
         windows = torch.stack([e.feats.take(window_of(items[i].step, model.frames)) for i, e in kept])  # (B, 12, W)
         tokens = torch.stack([e.tokens for _, e in kept])  # (B, W)
         scores = model.score_windows(tokens, windows).cpu().tolist()  # B floats: S at step t
+        rows = {i: row for row, (i, _) in enumerate(group)}
         for (i, episode), score in zip(kept, scores, strict=True):
             step = items[i].step
             if not np.isfinite(score):
@@ -362,6 +306,8 @@ class StreamingScorer:
                 continue
             if step == 0:
                 episode.score0 = score
+            if episode.trail is not None:
+                episode.trail.add(step, frozen[rows[i]], score, items[i].success)
             outcomes[i] = Scored(score, score - episode.score0, model.version)
 
     @staticmethod

@@ -39,6 +39,7 @@ import torch
 import tqdm
 
 from vlc_service.model import Critic
+from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer.clips import augment, clip_augmentation
 from vlc_trainer.data import Dataset, EpisodeRecord
 
@@ -47,15 +48,8 @@ BATCH = 64  # frames per tower call
 
 
 def cache_spec(critic: Critic, render: dict[str, Any], views: int) -> dict[str, Any]:
-    """Everything the cached numbers depend on."""
-    config = critic.config
-    if critic.tower is None:
-        raise ValueError(f"the {config.image_encoder!r} image encoder has no frozen part to cache")
-    spec = {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
-            "image_size": config.image_size, "render": render, "views": views, "format": 1}  # fmt: skip
-    if config.tower_grid > 1 and not config.tower_tune_blocks:  # a tuned top pools after the cache
-        spec["grid"] = config.tower_grid  # absent at 1, so caches made before the grid keep their key
-    return spec
+    """Everything the cached numbers depend on (one definition, shared with the server)."""
+    return feature_spec(critic, render, views)
 
 
 def cache_key(spec: dict[str, Any]) -> str:

@@ -38,6 +38,7 @@ import zenoh
 from vlc_client import keys
 from vlc_client.proto import ErrorCode
 from vlc_service import checkpoint_bus
+from vlc_service.episodes import FinishedEpisode, encode_episode
 from vlc_service.live_view import RewardLog, Step
 from vlc_service.server import queries
 from vlc_service.server.follower import ModelFollower, bus_loader
@@ -82,11 +83,20 @@ class CriticServer:
         rerun: RewardLog | None = None,
         device: str = "cpu",
         shard: Shard | LiveShare | None = None,
+        publish_episodes: bool = False,
     ) -> None:
         self.session = session
         self.namespace = keys.check_name(namespace, "namespace")
         self.server_id = keys.check_name(server_id or default_server_id(), "server id")
-        self.scorer = StreamingScorer(model, limits or Limits())
+        if publish_episodes and model.feature_spec is None:
+            raise ValueError(
+                f"--publish-episodes needs a model with a frozen image tower; {model.version} has none "
+                f"({model.model.config.image_encoder!r})"
+            )
+        self.scorer = StreamingScorer(model, limits or Limits(), keep_episodes=publish_episodes)
+        self.publish_episodes = publish_episodes
+        self.episodes_published = 0
+        self.episode_bytes = 0
         self.batching = batching = batching or Batching()
         self.max_payload_bytes = max_payload_bytes
         self.max_score_frames = max_score_frames
@@ -310,6 +320,8 @@ class CriticServer:
         outcomes = iter(scored)
         for identity, t_ns, outcome in answers:
             self._outbox.put((identity, t_ns, outcome if outcome is not None else next(outcomes)))
+        while self.scorer.finished:  # after its last step's answer
+            self._outbox.put((None, 0, self.scorer.finished.popleft()))
         if self.rerun is not None and items:
             self._to_rerun(items, scored)
 
@@ -332,9 +344,13 @@ class CriticServer:
             except queue.Empty:
                 continue
             try:
-                self._answer(identity, t_ns, outcome)
+                if identity is None:
+                    self._publish_episode(outcome)
+                else:
+                    self._answer(identity, t_ns, outcome)
             except Exception:  # e.g. the session closed under us at shutdown
-                log.exception("publishing the answer to %s/%s failed", identity.actor_id, identity.episode_id)
+                who = identity or outcome
+                log.exception("publishing to %s/%s failed", who.actor_id, who.episode_id)
 
     def _answer(self, who: Identity, t_ns: int, outcome: Scored | Rejected) -> None:
         server_us = min((time.perf_counter_ns() - t_ns) // 1000, 2**32 - 1)
@@ -343,6 +359,14 @@ class CriticServer:
         self._publishers_of(who.actor_id)[0 if ok else 1].put(encode_answer(who, outcome, server_us, self.server_id))
         if not ok:
             log.debug("error to %s/%s step %d: %s", who.actor_id, who.episode_id, who.step, outcome.message)
+
+    def _publish_episode(self, episode: FinishedEpisode) -> None:
+        """A finished episode for the closed loop (vlc-loop), once its last answer is out."""
+        payload = encode_episode(episode, self.server_id)
+        key = keys.loop_episode(self.namespace, episode.actor_id)
+        self.session.put(key, payload, congestion_control=zenoh.CongestionControl.BLOCK)
+        self.episodes_published += 1
+        self.episode_bytes += len(payload)
 
     def _publishers_of(self, actor_id: str) -> tuple[zenoh.Publisher, zenoh.Publisher]:
         """(reward, error) publishers of one actor, declared together before either is used:

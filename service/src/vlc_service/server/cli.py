@@ -64,6 +64,8 @@ class Args:
     """Most frames in one score query."""
     follow_models: bool = True
     """Hot-swap to checkpoints announced on vlc/<ns>/model/announce (and the latest one at start)."""
+    publish_episodes: bool = False
+    """The closed loop: publish every finished episode (its frames' frozen tower features, caption, success, scores) on vlc/<ns>/loop/episode/<actor> for vlc-loop to train on."""
     rerun: str = "off"
     """The live view in Rerun: off, serve (browser viewer; prints its URL), save:PATH.rrd, connect:URL."""
     rerun_bind: str = "127.0.0.1"
@@ -116,6 +118,7 @@ def build(args: Args, session) -> CriticServer:
         rerun=rerun,
         device=args.device,
         shard=Shard.parse(args.shard),
+        publish_episodes=args.publish_episodes,
     )
 
 

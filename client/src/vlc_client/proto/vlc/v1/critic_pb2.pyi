@@ -245,3 +245,33 @@ class Chunk(_message.Message):
     data: bytes
     error: Error
     def __init__(self, version: _Optional[str] = ..., file: _Optional[str] = ..., index: _Optional[int] = ..., count: _Optional[int] = ..., data: _Optional[bytes] = ..., error: _Optional[_Union[Error, _Mapping]] = ...) -> None: ...
+
+class EpisodeFeatures(_message.Message):
+    __slots__ = ("actor_id", "episode_id", "caption", "model_version", "success", "first_success_step", "steps", "feature_shape", "features", "feature_spec_json", "scores", "server_id", "stamp_ns")
+    ACTOR_ID_FIELD_NUMBER: _ClassVar[int]
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    CAPTION_FIELD_NUMBER: _ClassVar[int]
+    MODEL_VERSION_FIELD_NUMBER: _ClassVar[int]
+    SUCCESS_FIELD_NUMBER: _ClassVar[int]
+    FIRST_SUCCESS_STEP_FIELD_NUMBER: _ClassVar[int]
+    STEPS_FIELD_NUMBER: _ClassVar[int]
+    FEATURE_SHAPE_FIELD_NUMBER: _ClassVar[int]
+    FEATURES_FIELD_NUMBER: _ClassVar[int]
+    FEATURE_SPEC_JSON_FIELD_NUMBER: _ClassVar[int]
+    SCORES_FIELD_NUMBER: _ClassVar[int]
+    SERVER_ID_FIELD_NUMBER: _ClassVar[int]
+    STAMP_NS_FIELD_NUMBER: _ClassVar[int]
+    actor_id: str
+    episode_id: str
+    caption: str
+    model_version: str
+    success: bool
+    first_success_step: int
+    steps: int
+    feature_shape: _containers.RepeatedScalarFieldContainer[int]
+    features: bytes
+    feature_spec_json: str
+    scores: _containers.RepeatedScalarFieldContainer[float]
+    server_id: str
+    stamp_ns: int
+    def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., caption: _Optional[str] = ..., model_version: _Optional[str] = ..., success: _Optional[bool] = ..., first_success_step: _Optional[int] = ..., steps: _Optional[int] = ..., feature_shape: _Optional[_Iterable[int]] = ..., features: _Optional[bytes] = ..., feature_spec_json: _Optional[str] = ..., scores: _Optional[_Iterable[float]] = ..., server_id: _Optional[str] = ..., stamp_ns: _Optional[int] = ...) -> None: ...

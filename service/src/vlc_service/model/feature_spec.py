@@ -1,0 +1,24 @@
+"""What a frozen tower's cached features depend on, as one JSON-able dict.
+
+The trainer's feature cache is keyed by it (`vlc_trainer.features`), and the server sends it
+with every episode it hands to the closed loop (`vlc_service.episodes`), so features made by
+another tower, cut, frame size or rendering are never mixed with these.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from vlc_service.model.critic import Critic
+
+
+def feature_spec(critic: Critic, render: dict[str, Any], views: int = 1) -> dict[str, Any]:
+    """Everything the cached numbers depend on (format 1)."""
+    config = critic.config
+    if critic.tower is None:
+        raise ValueError(f"the {config.image_encoder!r} image encoder has no frozen part to cache")
+    spec = {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
+            "image_size": config.image_size, "render": render, "views": views, "format": 1}  # fmt: skip
+    if config.tower_grid > 1 and not config.tower_tune_blocks:  # a tuned top pools after the cache
+        spec["grid"] = config.tower_grid  # absent at 1, so caches made before the grid keep their key
+    return spec

@@ -1,0 +1,120 @@
+"""The closed loop: a real server publishes its episodes, vlc-loop trains a round, gates it,
+publishes it, and the server swaps it in for new episodes (real Zenoh on loopback, the tiny
+real dataset, a tiny critic on an EfficientNet-Lite0 tower at 32 px)."""
+
+import json
+import threading
+import time
+import types
+
+import numpy as np
+import pytest
+
+from vlc_client import reward_client
+from vlc_client.bus import BusConfig
+from vlc_client.proto import Reward
+from vlc_client.tasks import caption_of
+from vlc_service import checkpoint
+from vlc_service.episodes import FinishedEpisode
+from vlc_service.model import ModelConfig
+from vlc_service.streaming import LoadedModel
+from vlc_trainer.loop.ring import EpisodeRing, record_of
+from vlc_trainer.loop.rounds import ranking
+from vlc_trainer.loop_cli import Args
+from vlc_trainer.train import Args as TrainArgs
+from vlc_trainer.train import main as train
+
+TASKS = "reach-v3,drawer-open-v3"
+TOWER = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32,
+                    heads=2)  # fmt: skip
+CAPTION = caption_of("reach-v3")
+
+
+@pytest.fixture
+def trained(dataset_copy, tmp_path):
+    """(the tiny dataset with cached features, a tiny tower checkpoint trained on it)."""
+    run = TrainArgs(data=(dataset_copy,), out=tmp_path / "train", tasks=TASKS, steps=2, captions_per_batch=2,
+                    failures_per_batch=2, eval_every=2, val_fraction=0.3, model=TOWER, progress=False)  # fmt: skip
+    train(run)
+    return dataset_copy, tmp_path / "train" / "best"
+
+
+def episode(caption, steps, success_at=-1, spec=None, actor="a0", name="e0"):
+    frozen = np.zeros((steps, 4), np.float16)
+    return FinishedEpisode(actor, name, caption, "vlc-x", frozen, np.arange(steps, dtype=np.float32), success_at,
+                           spec or {"tower": "t"})  # fmt: skip
+
+
+def test_the_ring_keeps_the_last_n_of_each_caption_and_refuses_other_features():
+    ring = EpisodeRing(2, {"tower": "t"})
+    for i in range(3):
+        ring.add(episode("a", 5, name=f"a{i}"))
+    ring.add(episode("b", 5, success_at=2))
+    assert ring.add(episode("b", 5, spec={"tower": "other"})) is None
+    assert [e.episode.episode_id for e in ring.by_caption["a"]] == ["a1", "a2"]
+    assert ring.received == 4 and ring.refused["other features"] == 1
+    record = ring.by_caption["b"][0].record
+    assert (record.success, record.first_success_step, record.n_frames, record.policy) == (True, 2, 5, "on-policy")
+    assert [e.arrival for e in ring.since(2)] == [2, 3]
+
+
+def test_ranking_is_the_share_of_same_caption_pairs_a_success_wins():
+    eps = [types.SimpleNamespace(record=record_of(episode(c, 3, s), i)) for i, (c, s) in
+           enumerate([("a", 1), ("a", -1), ("a", -1), ("b", -1)])]  # fmt: skip
+    assert ranking(eps, [1.0, 0.5, 2.0, 9.0]) == 0.5  # a: wins over 0.5, loses to 2.0; b has no pair
+    assert ranking(eps[1:], [0.0, 0.0, 0.0]) is None
+
+
+def loop_args(data, ckpt, out, endpoint, **overrides):
+    base = dict(checkpoint=ckpt, data=(data,), out=out, tasks=TASKS, episodes_per_round=2, steps_per_round=2,
+                captions_per_batch=2, failures_per_batch=2, on_policy_failures=2, val_fraction=0.3, max_rounds=1,
+                max_minutes=2.0, publish_hold_s=5.0, namespace="test", bus=BusConfig(connect=(endpoint,)), progress=False)  # fmt: skip
+    return Args(**{**base, **overrides})
+
+
+def send_episode(actor, name, frames, succeed_from=None):
+    for t, frame in enumerate(frames):
+        success = succeed_from is not None and t >= succeed_from
+        obs = reward_client.observation(actor.actor_id, name, t, frame, CAPTION, last=t == len(frames) - 1,
+                                        success=success)  # fmt: skip
+        actor.send_raw(obs.SerializeToString())
+    return actor.answers(len(frames))
+
+
+def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trained, sessions, serve, endpoint,
+                                                                             tmp_path, kit):  # fmt: skip
+    data, ckpt = trained
+    model, config = checkpoint.load(ckpt)
+    server = serve(LoadedModel(model, config["version"], config), publish_episodes=True, follow_models=True)
+    out = tmp_path / "loop"
+    from vlc_trainer.loop.main import main
+
+    result = {}
+    thread = threading.Thread(target=lambda: result.update(main(loop_args(data, ckpt, out, endpoint))))
+    thread.start()
+    actor = kit.Actor(sessions[1], "arm-0")
+    deadline = time.monotonic() + 60
+    while not (out / "rounds.jsonl").exists() and time.monotonic() < deadline:
+        time.sleep(0.1)  # round 0 (the reference) is written once vlc-loop listens
+    time.sleep(0.5)
+    frames = kit.frames(10, size=32)
+    first = send_episode(actor, "ep-0", frames, succeed_from=6) + send_episode(actor, "ep-1", frames[::-1])
+    assert all(isinstance(a, Reward) and a.model_version == config["version"] for a in first)
+    deadline = time.monotonic() + 120
+    while len((out / "rounds.jsonl").read_text().splitlines()) < 2 and time.monotonic() < deadline:
+        time.sleep(0.1)
+    rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
+    assert [r["round"] for r in rounds] == [0, 1]
+    one = rounds[1]
+    assert one["new_episodes"] == 2 and one["new_successes"] == 1 and one["gate_passed"]
+    assert one["served_by"] == {config["version"]: 2} and one["bus_bytes_per_episode"] > 10 * 1280 * 2
+    assert one["version"] and one["version"] != config["version"]
+    deadline = time.monotonic() + 30
+    while server.model_version != one["version"] and time.monotonic() < deadline:
+        time.sleep(0.1)
+    assert server.model_version == one["version"]  # hot-swapped: new episodes get the loop's model
+    later = send_episode(actor, "ep-2", frames)
+    assert {a.model_version for a in later} == {one["version"]}
+    thread.join(timeout=60)  # the loop stops after its --publish-hold-s
+    assert result["published"] == [one["version"]]
+    actor.close()

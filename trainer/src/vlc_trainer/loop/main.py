@@ -1,0 +1,161 @@
+"""`vlc-loop`'s process: collect the episodes, run a round when due, gate, publish (options: loop_cli.py)."""
+
+from __future__ import annotations
+
+import collections
+import json
+import os
+import shutil
+import signal
+import socket
+import sys
+import threading
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from vlc_client.bus import DEFAULT_ENDPOINT, open_session
+from vlc_client.render_spec import RenderSpec
+from vlc_service import checkpoint
+from vlc_service.model.feature_spec import feature_spec
+from vlc_trainer import train_cli
+from vlc_trainer.data import DatasetError
+from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
+from vlc_trainer.loop.rounds import RoundTrainer
+from vlc_trainer.loop_cli import Args
+from vlc_trainer.train import batch_sampler, is_val, load_records, param_groups, stores
+
+
+def offline_part(args: Args, critic, config: dict[str, Any], rng: np.random.Generator):
+    """The offline data as vlc-train reads it: sampler (training split), store, validation records, captions."""
+    train_args = train_cli.Args(
+        data=args.data, out=args.out, tasks=args.tasks, model=critic.config, negatives=args.negatives,
+        captions_per_batch=args.captions_per_batch, failures_per_batch=args.failures_per_batch,
+        val_fraction=args.val_fraction, seed=args.seed, progress=args.progress,
+    )  # fmt: skip
+    info, pairs = load_records(train_args)
+    if RenderSpec.from_dict(info["render"]) != RenderSpec.from_dict(config.get("render") or {}):
+        raise DatasetError(
+            f"{args.data[0]} was rendered as {info['render']}, but {args.checkpoint} serves frames rendered as "
+            f"{config.get('render')}: their features would not match the episodes' (use the checkpoint's own data)"
+        )
+    store, augment = stores(critic, pairs, train_args, rng, 0, 1)
+    sampler = batch_sampler(train_args, pairs, store, augment, rng)
+    records = [r for _, r in pairs]
+    val = [r for r in records if is_val(r, args.val_fraction)]
+    return train_args, sampler, store, val, sorted({r.caption for r in records})
+
+
+class RoundLog:
+    """OUT/rounds.jsonl, and the Rerun view when asked."""
+
+    def __init__(self, out, rerun: str | None) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.path = out / "rounds.jsonl"
+        self.rr = None
+        if rerun:
+            import rerun as rr
+
+            rr.init("vlc-loop")
+            kind, _, where = rerun.partition(":")
+            rr.save(where) if kind == "save" else rr.connect_grpc(where)
+            self.rr = rr
+
+    def write(self, entry: dict[str, Any]) -> None:
+        with open(self.path, "a") as f:
+            f.write(json.dumps(entry) + "\n")
+        print("vlc-loop: " + json.dumps(entry), flush=True)
+        if self.rr is not None:
+            self.rr.set_time("round", sequence=entry["round"])
+            for name, value in entry.items():
+                if isinstance(value, (int, float)) and not isinstance(value, bool):
+                    self.rr.log(f"loop/{name}", self.rr.Scalars(value))
+
+    def close(self) -> None:
+        if self.rr is not None:
+            self.rr.disconnect()
+
+
+def publish_round(trainer: RoundTrainer, config: dict[str, Any], args: Args, ring: EpisodeRing, round_: int,
+                  publisher) -> str:  # fmt: skip
+    """Save the round's weights as a checkpoint (the last --keep-published kept) and announce them."""
+    root = args.out / "published"
+    directory = root / f"round-{round_:04d}"
+    captions = sorted(set(config.get("captions") or []) | set(ring.by_caption))
+    extra = {k: config[k] for k in ("render", "tasks") if k in config} | {
+        "captions": captions, "loop": {"round": round_, "from": config["version"]}}  # fmt: skip
+    version = checkpoint.save(directory, trainer.critic, extra=extra)
+    if publisher is not None:
+        publisher.publish(directory)
+    for old in sorted(root.glob("round-*"))[: -args.keep_published]:
+        shutil.rmtree(old, ignore_errors=True)
+    return version
+
+
+def main(args: Args) -> dict[str, Any]:
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    critic, config = checkpoint.load(args.checkpoint)
+    if critic.tower is None:
+        raise DatasetError(f"{args.checkpoint} has no frozen image tower: the loop trains on its cached features")
+    train_args, sampler, store, val, captions = offline_part(args, critic, config, rng)
+    optimizer = torch.optim.AdamW(param_groups(critic, train_args), lr=args.lr, weight_decay=args.weight_decay)
+    for group in optimizer.param_groups:
+        group["lr"] = args.lr * group["lr_scale"]
+    session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
+    ring = EpisodeRing(args.ring, feature_spec(critic, config.get("render") or {}, views=1))
+    collector = EpisodeCollector(session, args.namespace, ring)
+    publisher = None
+    if args.publish:
+        from vlc_service.checkpoint_bus import CheckpointPublisher
+
+        publisher = CheckpointPublisher(
+            session, args.namespace, source=f"vlc-loop@{socket.gethostname()}:{os.getpid()}"
+        )
+    trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
+    log = RoundLog(args.out, args.rerun)
+    log.write({"round": 0, "version": config["version"], "val_r1": trainer.reference["val_r1"],
+               "val_video_to_text": trainer.reference["val_video_to_text"], "time": time.time()})  # fmt: skip
+    stop = threading.Event()
+    if threading.current_thread() is threading.main_thread():  # Ctrl-C and SIGTERM end the loop between rounds
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, lambda *_: stop.set())
+    rounds, since, began = [], 0, time.monotonic()
+    last_round = began
+    try:
+        while not stop.is_set():
+            collector.drain()
+            new = ring.received - since
+            waited = time.monotonic() - last_round
+            if new >= args.episodes_per_round or (new >= args.min_episodes and waited >= 60 * args.round_minutes):
+                fresh = ring.since(since)
+                entry = {"round": len(rounds) + 1, **trainer.run(ring.episodes(), fresh)}
+                since, last_round = ring.received, time.monotonic()
+                entry["served_by"] = dict(collections.Counter(e.episode.model_version for e in fresh))
+                entry["version"] = publish_round(trainer, config, args, ring, entry["round"], publisher) if (
+                    entry["gate_passed"]) else None  # fmt: skip
+                entry |= {"bus_bytes_per_episode": round(collector.bytes_received / max(1, ring.received)),
+                          "ring_bytes": ring.nbytes, "dropped": collector.dropped, "refused": dict(ring.refused),
+                          "time": time.time()}  # fmt: skip
+                log.write(entry)
+                rounds.append(entry)
+                if args.max_rounds and len(rounds) >= args.max_rounds:
+                    break
+            if args.max_minutes and time.monotonic() - began >= 60 * args.max_minutes:
+                break
+            stop.wait(0.2)
+    finally:
+        collector.close()
+        if publisher is not None:
+            if any(r["version"] for r in rounds) and not stop.is_set():
+                stop.wait(args.publish_hold_s)  # a server may still be fetching the last one
+            publisher.close()
+        session.close()
+        log.close()
+    summary = {"rounds": len(rounds), "published": [r["version"] for r in rounds if r["version"]],
+               "episodes": ring.received, "out": str(args.out)}  # fmt: skip
+    print(json.dumps(summary), file=sys.stderr)
+    return summary

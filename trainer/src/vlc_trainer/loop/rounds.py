@@ -1,0 +1,147 @@
+"""One round of the closed loop: fine-tune on offline + on-policy batches, measure, gate.
+
+A round starts from the last published weights, takes `steps` optimizer steps (each on one
+offline batch and one on-policy batch, `batches.py`), then measures:
+
+- offline validation (`train.validate` on the offline data's validation split, never trained
+  on): video->text cross-entropy and R@1 over the offline captions;
+- on-policy ranking: P(a success's critic return > a failure's of the same caption), the
+  return being the mean reward (score_t - score_0) over the episode's steps, as SAC sums it.
+  Before = the model that served the episodes (the scores the server sent: out of sample);
+  after = the new weights on the same episodes (in sample: they were just trained on).
+
+The gate: the new weights are published only if offline R@1 stays within `gate_margin` of
+the starting checkpoint's (a fixed reference, so small losses cannot pile up round after
+round); otherwise the round's weights are dropped and the next round starts again from the
+last published ones.
+"""
+
+from __future__ import annotations
+
+import copy
+import time
+from typing import Any
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from vlc_service.model import Critic
+from vlc_service.model.scoring import clip_features, step_scores
+from vlc_trainer.clips import Batch
+from vlc_trainer.loop.batches import OnPolicyBatches
+from vlc_trainer.loop.ring import OnPolicyEpisode
+from vlc_trainer.losses import vlc_loss
+from vlc_trainer.train import PairScorer, validate
+
+
+def returns_of(scores: np.ndarray) -> float:
+    """The critic return per step of one episode: mean of score_t - score_0."""
+    return float(np.mean(scores - scores[0]))
+
+
+def ranking(episodes: list[OnPolicyEpisode], returns: list[float]) -> float | None:
+    """P(success's return > failure's) over same-caption pairs (ties count half); None without a pair."""
+    wins, pairs = 0.0, 0
+    for caption in {e.record.caption for e in episodes}:
+        ours = [(e.record.success, r) for e, r in zip(episodes, returns, strict=True) if e.record.caption == caption]
+        good = np.array([r for s, r in ours if s])
+        bad = np.array([r for s, r in ours if not s])
+        if len(good) and len(bad):
+            diff = good[:, None] - bad[None, :]  # (S, F)
+            wins += float((diff > 0).sum() + 0.5 * (diff == 0).sum())
+            pairs += diff.size
+    return wins / pairs if pairs else None
+
+
+@torch.no_grad()
+def model_returns(critic: Critic, episodes: list[OnPolicyEpisode]) -> list[float]:
+    """Each episode's critic return under `critic`, from its cached frozen features (as served)."""
+    was_training = critic.training
+    critic.eval()
+    out = []
+    for e in episodes:
+        feats = critic.frames_from_frozen(torch.from_numpy(e.episode.frozen).to(critic.device))  # (T, W)
+        text = critic.encode_text([e.record.caption])  # (1, W)
+        out.append(returns_of(step_scores(critic, text, feats).float().cpu().numpy()))
+    critic.train(was_training)
+    return out
+
+
+def own_caption_rise(critic: Critic, batch: Batch, captions: list[str]) -> torch.Tensor:
+    """Mean rise of each failure column's prefix score under its own caption (`captions`: each clip's)."""
+    C, V = len(batch.captions), len(batch.ids)  # the failures are columns C..V-1
+    if V == C:
+        return torch.zeros((), device=critic.device)
+    feats = clip_features(critic, torch.from_numpy(batch.videos[C:]))  # (n, T, W)
+    text = critic.encode_text(captions[C:])  # (n, W)
+    scores = critic.score(text, feats)  # (n, T)
+    return F.relu(scores[:, 1:] - scores[:, :-1]).mean()  # ()
+
+
+class RoundTrainer:
+    """Holds the critic, its optimizer and the last published weights across rounds."""
+
+    def __init__(self, critic: Critic, optimizer, offline_sampler, offline_store, offline_positives, val,
+                 captions: list[str], settings, rng: np.random.Generator) -> None:  # fmt: skip
+        self.critic, self.optimizer, self.rng, self.settings = critic, optimizer, rng, settings
+        self.offline_sampler, self.offline_store = offline_sampler, offline_store
+        self.offline_positives, self.val, self.captions = offline_positives, val, captions
+        self.scorer = PairScorer(critic)
+        self.published_state = copy.deepcopy(critic.state_dict())
+        self.reference = self.validate()  # the starting checkpoint's offline validation: the gate's fixed mark
+
+    def validate(self) -> dict[str, float]:
+        return validate(self.critic, self.offline_store, self.val, self.captions)
+
+    def _step(self, batches: OnPolicyBatches) -> dict[str, float]:
+        s = self.settings
+        offline = self.offline_sampler.sample()
+        loss, parts = self._batch_loss(offline, s.alpha)
+        on, own = batches.sample()
+        on_loss, on_parts = self._batch_loss(on, s.alpha) if on.captions else (torch.zeros(()), {})
+        rise = own_caption_rise(self.critic, on, own)
+        total = loss + s.on_policy_weight * (on_loss + s.failure_rise * rise)
+        self.optimizer.zero_grad(set_to_none=True)
+        total.backward()
+        self.optimizer.step()
+        return {"loss": total.item(), "offline": loss.item(), "on_policy": float(on_loss.detach()), "own_rise": rise.item(),
+                **{f"on_{k}": v for k, v in on_parts.items()}, **{f"off_{k}": v for k, v in parts.items()}}  # fmt: skip
+
+    def _batch_loss(self, batch: Batch, alpha: float) -> tuple[torch.Tensor, dict[str, float]]:
+        videos = torch.from_numpy(batch.videos).to(self.critic.device)
+        pair_scores, scale = self.scorer(videos, batch.captions)  # (C, V, T), ()
+        losses = vlc_loss(pair_scores, scale, alpha)
+        return losses["loss"], {k: round(losses[k].item(), 5) for k in ("contrastive", "ranking")}
+
+    def run(self, episodes: list[OnPolicyEpisode], new: list[OnPolicyEpisode]) -> dict[str, Any]:
+        """One round on the ring's `episodes` (`new`: those that arrived since the last round)."""
+        s, started = self.settings, time.perf_counter()
+        served = [returns_of(e.episode.scores) for e in new]
+        before = model_returns(self.critic, episodes)
+        batches = OnPolicyBatches(episodes, self.offline_positives, self.offline_store, self.rng,
+                                  captions_per_batch=s.captions_per_batch, failures_per_batch=s.on_policy_failures,
+                                  frames=self.critic.config.max_frames, p_on_policy=s.p_on_policy)  # fmt: skip
+        self.critic.train()
+        losses = [self._step(batches) for _ in range(s.steps_per_round)]
+        after = model_returns(self.critic, episodes)
+        val = self.validate()
+        drop = self.reference["val_r1"] - val["val_r1"]
+        passed = not drop > s.gate_margin  # NaN (no validation successes) passes
+        if passed:
+            self.published_state = copy.deepcopy(self.critic.state_dict())
+        else:
+            self.critic.load_state_dict(self.published_state)
+        failures_new = [r for e, r in zip(new, served, strict=True) if not e.record.success]
+        return {
+            "episodes": len(episodes), "new_episodes": len(new),
+            "new_successes": sum(e.record.success for e in new),
+            "served_ranking_new": ranking(new, served),
+            "ranking_before": ranking(episodes, before), "ranking_after": ranking(episodes, after),
+            "served_failure_return_new": float(np.mean(failures_new)) if failures_new else None,
+            "val_r1": val["val_r1"], "val_video_to_text": val["val_video_to_text"],
+            "reference_val_r1": self.reference["val_r1"], "gate_passed": passed,
+            "loss_first": losses[0]["loss"] if losses else None, "loss_last": losses[-1]["loss"] if losses else None,
+            "own_rise_last": losses[-1]["own_rise"] if losses else None,
+            "train_s": round(time.perf_counter() - started, 2),
+        }  # fmt: skip

@@ -1,0 +1,114 @@
+"""vlc-loop: the closed loop. The critic keeps learning from the actors' own episodes.
+
+Runs beside `vlc-server --publish-episodes` and the actors. Every finished episode the server
+scored arrives as its frames' frozen tower features with its caption and outcome (success at
+any step); the last --ring of each caption are kept. Every --episodes-per-round new episodes
+(or --round-minutes, with at least --min-episodes), a round fine-tunes the temporal model
+(the tower stays frozen) for --steps-per-round steps, each on one batch of the offline
+training data (so it does not forget) and one on-policy batch, where the policy's failures
+are negatives for their own caption and its successes are positives. The new weights are
+published to the servers (hot-swapped for new episodes) only if offline validation R@1 stays
+within --gate-margin of the starting checkpoint's; otherwise the round says so and is dropped.
+Every round is a line of OUT/rounds.jsonl. If vlc-loop dies, the servers keep serving the last
+model it published.
+
+    vlc-server --checkpoint models/vlc-mw50 --publish-episodes &
+    vlc-loop --checkpoint models/vlc-mw50 --data data/mw50-paper --out runs/loop &
+    vlc-actor --task door-close-v3 --reward vlc+sparse --out runs/door-close
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+from vlc_client.bus import BusConfig
+from vlc_client.entrypoint import deferred
+from vlc_client.tasks import resolve_tasks
+from vlc_trainer import entrypoint
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    checkpoint: pathlib.Path
+    """The checkpoint the servers start with (the loop fine-tunes from it)."""
+    data: tuple[pathlib.Path, ...]
+    """Offline datasets rendered as the checkpoint's frames (its training data): mixed into every step, and their validation split gates each round."""
+    out: pathlib.Path = pathlib.Path("runs/loop")
+    """Run directory: OUT/rounds.jsonl (one line a round), OUT/published/<round> (the last few published checkpoints)."""
+    tasks: str = "mw50"
+    """Offline tasks to mix in: mw50, mw40, mw10 or a comma list."""
+    ring: int = 64
+    """On-policy episodes kept per caption (the oldest go first)."""
+    episodes_per_round: int = 10
+    """A round starts once this many new episodes arrived ..."""
+    round_minutes: float = 10.0
+    """... or this long after the last round, if at least --min-episodes arrived."""
+    min_episodes: int = 2
+    steps_per_round: int = 100
+    """Optimizer steps of a round (each: one offline batch and one on-policy batch)."""
+    lr: float = 1e-4
+    """AdamW learning rate, constant (the weights start trained)."""
+    weight_decay: float = 0.01
+    captions_per_batch: int = 16
+    failures_per_batch: int = 16
+    """Offline batch, as vlc-train: captions (one success each) and failures."""
+    on_policy_failures: int = 16
+    """On-policy failures per on-policy batch."""
+    p_on_policy: float = 0.5
+    """For a caption with on-policy successes and offline ones: how often its positive is on-policy."""
+    on_policy_weight: float = 1.0
+    """Weight of the on-policy batch's loss beside the offline batch's."""
+    failure_rise: float = 1.0
+    """Weight of the on-policy failures' rise under their own caption (their scores held flat)."""
+    alpha: float = 33.0
+    """The ranking term's weight (the paper's)."""
+    negatives: str = "noisy"
+    """Offline failures used as negatives: all, noisy or none (the shipped recipe: noisy)."""
+    gate_margin: float = 0.05
+    """Publish only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
+    val_fraction: float = 0.1
+    """Offline episodes held out for the gate (vlc-train's split: the same episodes for the same fraction)."""
+    max_rounds: int = 0
+    """Stop after this many rounds (0: until Ctrl-C or --max-minutes)."""
+    max_minutes: float = 0.0
+    """Stop after this long (0: no limit)."""
+    keep_published: int = 3
+    """Published checkpoints kept on disk in OUT/published."""
+    publish: bool = True
+    """Hand the gated checkpoints to the servers over the bus."""
+    publish_hold_s: float = 30.0
+    """When the loop stops (--max-rounds, --max-minutes, Ctrl-C), keep serving the last published model's bytes this long, for servers still fetching it."""
+    namespace: str = "default"
+    bus: BusConfig = BusConfig()
+    """Where to join the bus (no --listen/--connect: connect to tcp/127.0.0.1:7447, where vlc-server listens)."""
+    rerun: str | None = None
+    """Each round's figures to Rerun too: save:PATH.rrd or connect:URL."""
+    seed: int = 0
+    threads: int = 1
+    """Torch threads (leave the other cores to the server and the actors)."""
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("ring", "episodes_per_round", "min_episodes", "steps_per_round", "captions_per_batch",
+                     "keep_published", "threads"):  # fmt: skip
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        for name in ("lr", "round_minutes"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
+        for name in ("failures_per_batch", "on_policy_failures", "on_policy_weight", "failure_rise", "alpha",
+                     "gate_margin", "max_rounds", "max_minutes", "publish_hold_s"):  # fmt: skip
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.p_on_policy <= 1 or not 0 < self.val_fraction < 1:
+            raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
+        if self.negatives not in ("all", "noisy", "none"):
+            raise ValueError(f"--negatives must be all, noisy or none, got {self.negatives!r}")
+        if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
+            raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
+        resolve_tasks(self.tasks)
+
+
+def cli() -> None:
+    entrypoint.run("vlc-loop", Args, deferred("vlc_trainer.loop.main:main"), __doc__)
