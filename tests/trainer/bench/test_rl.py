@@ -145,3 +145,24 @@ def test_rl_speed_report_only_without_a_report_is_a_clear_error(tmp_path):
 
     with pytest.raises(ValueError, match="no .*report.json to report from"):
         rl_speed.run(RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, report_only=True))
+
+
+def test_a_vlc_loop_run_is_a_vlc_actor_on_its_own_loop_and_its_vlc_loop_parses(tmp_path):
+    from vlc_trainer.bench.options import LoopBench
+    from vlc_trainer.bench.rl_loop import loop_command, namespace_of
+    from vlc_trainer.loop_cli import Args as LoopArgs
+
+    loop = LoopBench(data=(tmp_path / "offline",), episodes_per_round=5, lr=3e-4)
+    bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), rewards=("vlc-loop",), loop=loop, out=tmp_path)
+    args = parsed(bench, reward="vlc-loop")
+    assert args.reward == "vlc" and args.namespace == namespace_of("reach-v3", 1)
+    argv = actor_command(bench, "reach-v3", "vlc-loop", 1, "tcp/127.0.0.1:7000")
+    assert argv[argv.index("--namespace") + 1] == namespace_of("reach-v3", 1) != namespace_of("reach-v3", 2)
+    command = loop_command(bench, "reach-v3", 1, "tcp/127.0.0.1:7000")
+    assert command[1:3] == ["-m", "vlc_trainer.loop_cli"]
+    parsed_loop = tyro.cli(LoopArgs, args=command[3:])
+    assert parsed_loop.data == loop.data and parsed_loop.episodes_per_round == 5 and parsed_loop.lr == 3e-4
+    assert parsed_loop.namespace == namespace_of("reach-v3", 1) and parsed_loop.bus.connect == ("tcp/127.0.0.1:7000",)
+    assert parsed_loop.out == tmp_path / "reach-v3-vlc-loop-1" / "loop" and parsed_loop.tasks.count(",") == 49
+    with pytest.raises(ValueError, match="loop.data"):
+        RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), rewards=("vlc-loop",))

@@ -118,3 +118,99 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     thread.join(timeout=60)  # the loop stops after its --publish-hold-s
     assert result["published"] == [one["version"]]
     actor.close()
+
+
+def test_a_gate_that_fails_publishes_nothing_and_the_next_round_starts_from_the_published_weights(trained, kit):
+    import torch
+
+    from vlc_trainer.loop.main import offline_part
+    from vlc_trainer.loop.rounds import RoundTrainer
+    from vlc_trainer.train import param_groups
+
+    data, ckpt = trained
+    critic, config = checkpoint.load(ckpt)
+    args = loop_args(data, ckpt, ckpt.parent / "loop", "tcp/127.0.0.1:1", lr=0.05)
+    rng = np.random.default_rng(0)
+    train_args, sampler, store, val, captions = offline_part(args, critic, config, rng)
+    optimizer = torch.optim.AdamW(param_groups(critic, train_args), lr=args.lr)
+    trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
+    trainer.reference = {**trainer.reference, "val_r1": 2.0}  # unreachable: every round falls short of it
+    width = store.clip(val[0], np.arange(1)).shape[1:]  # one frame's frozen feature
+    episodes = []
+    for i, success_at in enumerate([3, -1, -1]):
+        frozen = np.random.default_rng(i).standard_normal((8, *width)).astype(np.float16)
+        done = FinishedEpisode("a0", f"e{i}", CAPTION, "vlc-x", frozen, np.arange(8, dtype=np.float32), success_at,
+                               {"tower": "t"})  # fmt: skip
+        episodes.append(types.SimpleNamespace(record=record_of(done, i), episode=done, arrival=i))
+    before = {k: v.clone() for k, v in critic.state_dict().items()}
+    entry = trainer.run(episodes, episodes)
+    assert not entry["gate_passed"] and entry["reference_val_r1"] == 2.0
+    for key, value in critic.state_dict().items():  # the round's weights were dropped
+        torch.testing.assert_close(value, before[key], msg=key)
+
+
+@pytest.mark.slow
+def test_the_server_keeps_serving_the_last_published_model_when_vlc_loop_is_killed(trained, sessions, serve, endpoint,
+                                                                                   tmp_path, kit):  # fmt: skip
+    import signal
+    import subprocess
+    import sys
+
+    data, ckpt = trained
+    model, config = checkpoint.load(ckpt)
+    server = serve(LoadedModel(model, config["version"], config), publish_episodes=True, follow_models=True)
+    out = tmp_path / "loop"
+    args = ["--checkpoint", str(ckpt), "--data", str(data), "--out", str(out), "--tasks", TASKS, "--namespace", "test",
+            "--connect", endpoint, "--episodes-per-round", "2", "--steps-per-round", "2", "--captions-per-batch", "2",
+            "--failures-per-batch", "2", "--val-fraction", "0.3", "--no-progress"]  # fmt: skip
+    loop = subprocess.Popen([sys.executable, "-m", "vlc_trainer.loop_cli", *args], stdout=subprocess.PIPE,
+                            stderr=subprocess.STDOUT, text=True)  # fmt: skip
+    try:
+        deadline = time.monotonic() + 120
+        while not (out / "rounds.jsonl").exists() and time.monotonic() < deadline and loop.poll() is None:
+            time.sleep(0.2)
+        assert (out / "rounds.jsonl").exists(), loop.communicate(timeout=10)[0][-3000:]
+        time.sleep(0.5)
+        actor = kit.Actor(sessions[1], "arm-0")
+        frames = kit.frames(10, size=32)
+        send_episode(actor, "ep-0", frames, succeed_from=5)
+        send_episode(actor, "ep-1", frames[::-1])
+        deadline = time.monotonic() + 120
+        while server.model_version == config["version"] and time.monotonic() < deadline:
+            time.sleep(0.2)
+        published = server.model_version
+        assert published != config["version"], "vlc-loop published nothing"
+        loop.send_signal(signal.SIGKILL)  # the trainer dies mid-run, no goodbye
+        loop.wait(timeout=30)
+        answers = send_episode(actor, "ep-2", frames)  # the server goes on with the last model it took
+        assert {a.model_version for a in answers} == {published}
+        actor.close()
+    finally:
+        if loop.poll() is None:
+            loop.kill()
+
+
+@pytest.mark.slow
+def test_vlc_bench_rl_runs_a_vlc_loop_run_with_its_own_server_and_trainer(trained, tmp_path):
+    import subprocess
+    import sys
+
+    data, ckpt = trained
+    out = tmp_path / "bench"
+    run = subprocess.run(
+        [sys.executable, "-m", "vlc_trainer.bench.cli", "rl", "--tasks", "reach-v3", "--rewards", "vlc-loop",
+         "--seeds", "1", "--steps", "120", "--learning-starts", "40", "--eval-every", "60", "--eval-episodes", "1",
+         "--episode-steps", "20", "--parallel", "1", "--sac.hidden", "32", "32", "--sac.batch-size", "32",
+         "--checkpoint", str(ckpt), "--out", str(out), "--loop.data", str(data), "--loop.episodes-per-round", "2",
+         "--loop.steps-per-round", "2"],
+        capture_output=True, text=True, timeout=600,
+    )  # fmt: skip
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    results = json.loads((out / "results.json").read_text())
+    assert (
+        len(results["runs"]["reach-v3/vlc-loop"]) == 1
+        and results["summary"]["tasks"]["reach-v3"]["rewards"]["vlc-loop"]
+    )
+    rounds = [json.loads(x) for x in (out / "reach-v3-vlc-loop-0" / "loop" / "rounds.jsonl").read_text().splitlines()]
+    assert len(rounds) >= 2 and rounds[1]["new_episodes"] >= 2  # 6 training episodes + evaluations: rounds ran
+    assert all(cpu is not None and cpu > 0 for cpu in results["loops_cpu_s"]["reach-v3/vlc-loop/0"])

@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import Annotated
+
+import tyro
 
 from vlc_client.bus import BusConfig
 from vlc_client.entrypoint import deferred
@@ -80,7 +83,7 @@ class Args:
     publish_hold_s: float = 30.0
     """When the loop stops (--max-rounds, --max-minutes, Ctrl-C), keep serving the last published model's bytes this long, for servers still fetching it."""
     namespace: str = "default"
-    bus: BusConfig = BusConfig()
+    bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig()
     """Where to join the bus (no --listen/--connect: connect to tcp/127.0.0.1:7447, where vlc-server listens)."""
     rerun: str | None = None
     """Each round's figures to Rerun too: save:PATH.rrd or connect:URL."""
@@ -112,3 +115,7 @@ class Args:
 
 def cli() -> None:
     entrypoint.run("vlc-loop", Args, deferred("vlc_trainer.loop.main:main"), __doc__)
+
+
+if __name__ == "__main__":  # python -m vlc_trainer.loop_cli (vlc-bench rl runs it so)
+    cli()

@@ -13,6 +13,7 @@ from vlc_client.actor.sac_config import SACConfig
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files as checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
+from vlc_trainer.bench.loop_options import LoopBench
 
 Policy = Literal["random", "sparse", "dense", "vlc"]  # vlc-bench probe's policies
 
@@ -180,8 +181,8 @@ class RLBench:
 
     tasks: tuple[str, ...] = ("reach-v3", "button-press-topdown-v3")
     """Meta-World tasks (easy ones: a CPU budget)."""
-    rewards: tuple[Literal["vlc", "sparse", "dense"], ...] = ("vlc", "sparse", "dense")
-    """Reward modes of vlc-actor."""
+    rewards: tuple[Literal["vlc", "vlc-loop", "sparse", "dense"], ...] = ("vlc", "sparse", "dense")
+    """Reward modes of vlc-actor; vlc-loop: VLC + sparse from a critic that learns from that run's own episodes (--loop.*)."""
     seeds: int = 3
     """Seeds per task and reward."""
     steps: int = 20_000
@@ -220,8 +221,12 @@ class RLBench:
     """The critic for --held-out-tasks (default: the shipped models/vlc-mw40, MW10 held out)."""
     summary_out: pathlib.Path | None = None
     """Also write the summary table (per task and reward) as JSON here, e.g. docs/bench-rl.json."""
+    loop: LoopBench = LoopBench()
+    """The closed loop of the vlc-loop runs."""
 
     def __post_init__(self) -> None:
+        if "vlc-loop" in self.rewards and not self.loop.data and not self.report_only:
+            raise ValueError("--rewards vlc-loop needs --loop.data: offline data rendered as the critic's frames")
         for task in self.tasks:
             caption_of(task)  # an unknown task: ValueError naming close matches
         if not self.tasks or not self.rewards:

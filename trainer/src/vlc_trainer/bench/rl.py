@@ -37,21 +37,24 @@ from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_trainer.bench.options import RLBench
 from vlc_trainer.bench.results import config_json, write_json
+from vlc_trainer.bench.rl_loop import namespace_of, start_loop
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
-    argv = [sys.executable, "-m", "vlc_client.actor.cli", "--task", task, "--reward", reward, "--seed", str(seed),
+    """vlc-actor's command line; a vlc-loop run is a VLC run against its own loop's server."""
+    mode = "vlc" if reward == "vlc-loop" else reward
+    argv = [sys.executable, "-m", "vlc_client.actor.cli", "--task", task, "--reward", mode, "--seed", str(seed),
             "--total-steps", str(bench.steps), "--learning-starts", str(bench.learning_starts),
             "--max-episode-steps", str(bench.episode_steps), "--eval-every", str(bench.eval_every),
             "--eval-episodes", str(bench.eval_episodes), "--out", str(bench.out / f"{task}-{reward}-{seed}"),
             "--threads", "1", "--device", bench.device]  # fmt: skip
     argv += sac_flags(bench.sac)
-    if reward == "vlc":
+    if mode == "vlc":
         argv += [
             "--connect",
             endpoint,
             "--namespace",
-            bench.critic_of(task)[1],
+            namespace_of(task, seed) if reward == "vlc-loop" else bench.critic_of(task)[1],
             "--pipeline",
             str(bench.pipeline),
             "--w-vlc",
@@ -92,7 +95,7 @@ def curves(run_dir: pathlib.Path) -> list[tuple[int, float]]:
 def start_servers(bench: RLBench, jobs: list[tuple[str, str, int]]) -> tuple[list[subprocess.Popen], dict[str, str]]:
     """One vlc-server per critic the VLC jobs need, each on its own loopback endpoint (the
     endpoints by namespace), every one up before an actor is started to wait for it."""
-    critics = sorted({bench.critic_of(t) for t, r, _ in jobs if r == "vlc"})
+    critics = sorted({bench.critic_of(t) for t, r, _ in jobs if r == "vlc"})  # vlc-loop runs start their own
     endpoints = {namespace: free_loopback_endpoint() for _, namespace in critics}
     servers: list[subprocess.Popen] = []
     try:
@@ -124,6 +127,8 @@ def run(bench: RLBench) -> dict[str, Any]:
         shutil.rmtree(bench.out / f"{job[0]}-{job[1]}-{job[2]}", ignore_errors=True)
     servers: list[subprocess.Popen] = []
     running: list[tuple[tuple[str, str, int], subprocess.Popen, Any]] = []
+    loops: dict[tuple[str, str, int], list[subprocess.Popen]] = {}  # a vlc-loop run's server and trainer
+    loop_cpu_s: dict[str, list] = {}
     failed = []
     started = time.monotonic()
     interrupted = False
@@ -133,7 +138,11 @@ def run(bench: RLBench) -> dict[str, Any]:
             while jobs and len(running) < bench.parallel:
                 job = jobs.pop(0)
                 log = (bench.out / f"{job[0]}-{job[1]}-{job[2]}.log").open("w")
-                argv = actor_command(bench, *job, endpoints.get(bench.critic_of(job[0])[1], ""))
+                endpoint = endpoints.get(bench.critic_of(job[0])[1], "")
+                if job[1] == "vlc-loop":
+                    loop_log = (bench.out / f"{job[0]}-{job[1]}-{job[2]}.loop.log").open("w")
+                    endpoint, loops[job] = start_loop(bench, job[0], job[2], loop_log)
+                argv = actor_command(bench, *job, endpoint)
                 env = {**os.environ, "PYTHONUNBUFFERED": "1"}
                 running.append((job, subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env), log))
                 print(f"  started {job[0]} / {job[1]} / seed {job[2]}", flush=True)
@@ -143,6 +152,9 @@ def run(bench: RLBench) -> dict[str, Any]:
                 if process.poll() is not None:
                     running.remove(entry)
                     log.close()
+                    if job in loops:  # its critic's work, then its server and trainer stop
+                        loop_cpu_s["/".join(map(str, job))] = [cpu_seconds(p.pid) for p in loops[job]]
+                        stop_processes(loops.pop(job))
                     if process.returncode != 0:
                         failed.append(job)
                     print(f"  done {job[0]} / {job[1]} / seed {job[2]}: exit {process.returncode} "
@@ -155,8 +167,10 @@ def run(bench: RLBench) -> dict[str, Any]:
             log.close()
             print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: it starts over next time)", flush=True)
         servers_cpu_s = [cpu_seconds(server.pid) for server in servers]  # before they stop: their work for the runs
-        stop_processes(servers)
+        stop_processes([*servers, *(p for procs in loops.values() for p in procs)])
     results = report(bench, failed, round(time.monotonic() - started), servers_cpu_s)
+    results["loops_cpu_s"] = loop_cpu_s  # per vlc-loop run: [its server's, its vlc-loop's] CPU seconds
+    write_json(bench.out / "results.json", results)
     if interrupted:
         raise KeyboardInterrupt  # the CLI's exit status 130 says the bench was stopped
     return results
