@@ -30,9 +30,14 @@ TOWER = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_enco
 CAPTION = caption_of("reach-v3")
 
 
-@pytest.fixture
-def trained(dataset_copy, tmp_path):
-    """(the tiny dataset with cached features, a tiny tower checkpoint trained on it)."""
+@pytest.fixture(scope="module")
+def trained(tiny_dataset, tmp_path_factory):
+    """(a copy of the tiny dataset with cached features, a tiny tower checkpoint trained on it), once per module."""
+    import shutil
+
+    tmp_path = tmp_path_factory.mktemp("loop")
+    dataset_copy = tmp_path / "data"
+    shutil.copytree(tiny_dataset, dataset_copy)
     run = TrainArgs(data=(dataset_copy,), out=tmp_path / "train", tasks=TASKS, steps=2, captions_per_batch=2,
                     failures_per_batch=2, eval_every=2, val_fraction=0.3, model=TOWER, progress=False)  # fmt: skip
     train(run)
@@ -129,7 +134,7 @@ def test_a_gate_that_fails_publishes_nothing_and_the_next_round_starts_from_the_
 
     data, ckpt = trained
     critic, config = checkpoint.load(ckpt)
-    args = loop_args(data, ckpt, ckpt.parent / "loop", "tcp/127.0.0.1:1", lr=0.05)
+    args = loop_args(data, ckpt, ckpt.parent.parent / "gate", "tcp/127.0.0.1:1", lr=0.05)
     rng = np.random.default_rng(0)
     train_args, sampler, store, val, captions = offline_part(args, critic, config, rng)
     optimizer = torch.optim.AdamW(param_groups(critic, train_args), lr=args.lr)
