@@ -14,8 +14,9 @@ from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files as checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
 from vlc_trainer.bench.loop_options import LoopBench
+from vlc_trainer.bench.rl_speed_options import RLSpeedBench  # noqa: F401  (re-exported: vlc-bench's options)
 
-Policy = Literal["random", "sparse", "dense", "vlc"]  # vlc-bench probe's policies
+Policy = Literal["random", "sparse", "dense", "vlc", "vlc-loop"]  # vlc-bench probe's policies
 
 
 def checkpoint_captions(path: pathlib.Path) -> list[str]:
@@ -255,53 +256,6 @@ class RLBench:
 
 
 @dataclasses.dataclass(frozen=True)
-class RLSpeedBench:
-    """Env steps per wall-clock second of VLC + sparse runs as `vlc-bench rl` runs them, old settings vs new."""
-
-    task: str = "door-close-v3"
-    """Meta-World task of every run."""
-    steps: int = 3000
-    """Environment steps per run: the rl protocol's proportions at a smaller budget (below)."""
-    learning_starts: int = 300
-    """Random steps before the first update (10%, as 2000 of the protocol's 20 000)."""
-    eval_every: int = 1500
-    """Evaluate every this many steps (10 episodes of 200 steps per 2000, as in the protocol: one
-    evaluation step per training step)."""
-    eval_episodes: int = 10
-    """Episodes per evaluation; with --eval-every and --episode-steps, as many eval steps as training steps."""
-    episode_steps: int = 200
-    """Episode length."""
-    settings: tuple[Literal["before", "after"], ...] = ("before", "after")
-    """Which settings to run: before (the frame rendered in the actor's loop, between env step and
-    update) and after (the current defaults of vlc-bench rl)."""
-    runs: tuple[int, ...] = (1, 2)
-    """How many runs at a time (each case is its own vlc-bench rl call with one server)."""
-    repeats: int = 1
-    """Repeats of every case, interleaved (the median is reported)."""
-    sac: SACConfig = SACConfig()
-    """SAC hyper-parameters of every run (vlc-actor's --sac.*)."""
-    checkpoint: pathlib.Path = default_checkpoint()
-    """The critic (default: the shipped models/vlc-mw50)."""
-    out: pathlib.Path = pathlib.Path("runs/bench-rl-speed")
-    """Where the runs and the full report (report.json: every run's profile) go."""
-    json_out: pathlib.Path | None = None
-    """Also write {"one_run": {"before": ., "after": .}, "two_runs": {...}} here, e.g. docs/bench-rl-speed.json."""
-    report_only: bool = False
-    """Run nothing: the tables (and --json-out) again from OUT/report.json."""
-    resume: bool = True
-    """Keep the cases OUT/report.json already holds (same run settings) and run only the repeats it lacks."""
-
-    def __post_init__(self) -> None:
-        caption_of(self.task)
-        if min(self.steps, self.episode_steps, self.eval_episodes, self.repeats, *self.runs) < 1:
-            raise ValueError("--steps, --episode-steps, --eval-episodes, --repeats and --runs must be >= 1")
-        if not 0 < self.learning_starts < self.steps:
-            raise ValueError("--learning-starts must be in 1..--steps - 1")
-        if not self.settings or not self.runs:
-            raise ValueError("--settings and --runs need at least one value each")
-
-
-@dataclasses.dataclass(frozen=True)
 class ProbeBench:
     """The critic's view of the RL policies' own episodes, beside the task's."""
 
@@ -321,6 +275,8 @@ class ProbeBench:
     """Steps of each policy's first episode shown in OUT-TASK-frames.png (empty: none)."""
     threads: int = 1
     """Torch CPU threads."""
+    critic: pathlib.Path | None = None
+    """Score with this checkpoint instead of the one that rewarded the runs (e.g. a vlc-loop run's last published, RUN/loop/published/round-N)."""
     out: pathlib.Path | None = None
     """Writes OUT.json and OUT.png; default RUNS/probe-seedS."""
 
@@ -351,6 +307,8 @@ class ProbeBench:
             raise ValueError(f"{path}: not a vlc-bench rl output ({err}); run vlc-bench rl --out {self.runs}") from None
 
     def critic_of(self, task: str) -> pathlib.Path:
+        if self.critic is not None:
+            return self.critic
         config = self.rl_config()
         return pathlib.Path(config["held_out_checkpoint" if self.held_out(task) else "checkpoint"])
 
