@@ -77,6 +77,13 @@ def loop_args(data, ckpt, out, endpoint, **overrides):
     return Args(**{**base, **overrides})
 
 
+def wait_until(done, timeout: float) -> None:
+    """Poll `done()` every 0.1 s until it holds or `timeout` seconds pass (the caller asserts)."""
+    deadline = time.monotonic() + timeout
+    while not done() and time.monotonic() < deadline:
+        time.sleep(0.1)
+
+
 def send_episode(actor, name, frames, succeed_from=None):
     for t, frame in enumerate(frames):
         success = succeed_from is not None and t >= succeed_from
@@ -98,25 +105,19 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     thread = threading.Thread(target=lambda: result.update(main(loop_args(data, ckpt, out, endpoint))))
     thread.start()
     actor = kit.Actor(sessions[1], "arm-0")
-    deadline = time.monotonic() + 60
-    while not (out / "rounds.jsonl").exists() and time.monotonic() < deadline:
-        time.sleep(0.1)  # round 0 (the reference) is written once vlc-loop listens
+    wait_until((out / "rounds.jsonl").exists, 60)  # round 0 (the reference) is written once vlc-loop listens
     time.sleep(0.5)
     frames = kit.frames(10, size=32)
     first = send_episode(actor, "ep-0", frames, succeed_from=6) + send_episode(actor, "ep-1", frames[::-1])
     assert all(isinstance(a, Reward) and a.model_version == config["version"] for a in first)
-    deadline = time.monotonic() + 120
-    while len((out / "rounds.jsonl").read_text().splitlines()) < 2 and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_until(lambda: len((out / "rounds.jsonl").read_text().splitlines()) >= 2, 120)
     rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rounds] == [0, 1]
     one = rounds[1]
     assert one["new_episodes"] == 2 and one["new_successes"] == 1 and one["gate_passed"]
     assert one["served_by"] == {config["version"]: 2} and one["bus_bytes_per_episode"] > 10 * 1280 * 2
     assert one["version"] and one["version"] != config["version"]
-    deadline = time.monotonic() + 30
-    while server.model_version != one["version"] and time.monotonic() < deadline:
-        time.sleep(0.1)
+    wait_until(lambda: server.model_version == one["version"], 30)
     assert server.model_version == one["version"]  # hot-swapped: new episodes get the loop's model
     later = send_episode(actor, "ep-2", frames)
     assert {a.model_version for a in later} == {one["version"]}
@@ -171,18 +172,14 @@ def test_the_server_keeps_serving_the_last_published_model_when_vlc_loop_is_kill
     loop = subprocess.Popen([sys.executable, "-m", "vlc_trainer.loop_cli", *args], stdout=subprocess.PIPE,
                             stderr=subprocess.STDOUT, text=True)  # fmt: skip
     try:
-        deadline = time.monotonic() + 120
-        while not (out / "rounds.jsonl").exists() and time.monotonic() < deadline and loop.poll() is None:
-            time.sleep(0.2)
+        wait_until(lambda: (out / "rounds.jsonl").exists() or loop.poll() is not None, 120)
         assert (out / "rounds.jsonl").exists(), loop.communicate(timeout=10)[0][-3000:]
         time.sleep(0.5)
         actor = kit.Actor(sessions[1], "arm-0")
         frames = kit.frames(10, size=32)
         send_episode(actor, "ep-0", frames, succeed_from=5)
         send_episode(actor, "ep-1", frames[::-1])
-        deadline = time.monotonic() + 120
-        while server.model_version == config["version"] and time.monotonic() < deadline:
-            time.sleep(0.2)
+        wait_until(lambda: server.model_version != config["version"], 120)
         published = server.model_version
         assert published != config["version"], "vlc-loop published nothing"
         loop.send_signal(signal.SIGKILL)  # the trainer dies mid-run, no goodbye
