@@ -73,6 +73,32 @@ def test_a_real_metaworld_episode_gets_its_rewards_from_a_real_server(sessions, 
     camera.close()
 
 
+def test_a_model_swapped_in_mid_episode_serves_the_next_episode_and_the_reward_scale_runs_on(sessions, serve, kit):
+    """The closed loop's swaps, as an actor sees them (docs/loop.md): the running episode keeps its
+    model; the next one gets the new model; the return scaler's statistics are not reset."""
+    from vlc_client.sim.env import make_env
+    from vlc_client.sim.render import RenderSpec
+
+    server = serve(kit.tiny_model())
+    raw = make_env("reach-v3")
+    raw.unwrapped.max_path_length = 20
+    camera = metaworld_camera(raw, RenderSpec(camera="corner", width=32, height=32))
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        env = VLCRewardEnv(raw, client, "reach the goal", render=camera)
+        env.reset(seed=0)
+        versions = []
+        for t in range(6):
+            versions.append(env.step(env.action_space.sample())[-1]["model_version"])
+            if t == 2:
+                server._swap_in(kit.tiny_model(seed=1, version="vlc-tiny111111"))
+        seen = env.scaler.returns.count
+        env.reset(seed=1)
+        versions += [env.step(env.action_space.sample())[-1]["model_version"] for _ in range(3)]
+    camera.close()
+    assert versions == ["vlc-tiny000000"] * 6 + ["vlc-tiny111111"] * 3
+    assert env.scaler.returns.count == pytest.approx(seen + 3) and seen > 6  # one running scale over both models
+
+
 def test_pipelined_and_blocking_modes_give_the_same_rewards_for_the_same_frames(sessions, serve, kit):
     serve(kit.tiny_model())
     frames = list(kit.frames(40, seed=4))
