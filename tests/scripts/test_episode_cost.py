@@ -5,6 +5,7 @@ import pathlib
 import subprocess
 import sys
 
+import pytest
 import torch
 
 from vlc_service import checkpoint
@@ -13,6 +14,7 @@ from vlc_service.model import Critic, ModelConfig
 ROOT = pathlib.Path(__file__).resolve().parents[2]
 
 
+@pytest.mark.slow  # a subprocess that loads torch and the tower: about 20 s
 def test_it_measures_both_ways_and_the_episode_message(tmp_path):
     torch.manual_seed(0)
     tower = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16,

@@ -93,6 +93,7 @@ def send_episode(actor, name, frames, succeed_from=None):
     return actor.answers(len(frames))
 
 
+@pytest.mark.slow  # a tiny critic trained, then a real round: about 25 s here
 def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trained, sessions, serve, endpoint,
                                                                              tmp_path, kit):  # fmt: skip
     data, ckpt = trained
@@ -126,6 +127,7 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     actor.close()
 
 
+@pytest.mark.slow  # the same tiny critic and a real round
 def test_a_gate_that_fails_publishes_nothing_and_the_next_round_starts_from_the_published_weights(trained, kit):
     import torch
 
