@@ -73,6 +73,7 @@ def test_a_real_metaworld_episode_gets_its_rewards_from_a_real_server(sessions, 
     camera.close()
 
 
+@pytest.mark.slow  # a real server, a swap and two Meta-World episodes: about 10 s here
 def test_a_model_swapped_in_mid_episode_serves_the_next_episode_and_the_reward_scale_runs_on(sessions, serve, kit):
     """The closed loop's swaps, as an actor sees them (docs/loop.md): the running episode keeps its
     model; the next one gets the new model; the return scaler's statistics are not reset."""
