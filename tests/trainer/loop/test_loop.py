@@ -77,6 +77,12 @@ def loop_args(data, ckpt, out, endpoint, **overrides):
     return Args(**{**base, **overrides})
 
 
+def serve_for_the_loop(serve, ckpt):
+    """(a server of `ckpt` that publishes its episodes and follows announced models, its config)."""
+    model, config = checkpoint.load(ckpt)
+    return serve(LoadedModel(model, config["version"], config), publish_episodes=True, follow_models=True), config
+
+
 def wait_until(done, timeout: float) -> None:
     """Poll `done()` every 0.1 s until it holds or `timeout` seconds pass (the caller asserts)."""
     deadline = time.monotonic() + timeout
@@ -97,8 +103,7 @@ def send_episode(actor, name, frames, succeed_from=None):
 def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trained, sessions, serve, endpoint,
                                                                              tmp_path, kit):  # fmt: skip
     data, ckpt = trained
-    model, config = checkpoint.load(ckpt)
-    server = serve(LoadedModel(model, config["version"], config), publish_episodes=True, follow_models=True)
+    server, config = serve_for_the_loop(serve, ckpt)
     out = tmp_path / "loop"
     from vlc_trainer.loop.main import main
 
@@ -165,8 +170,7 @@ def test_the_server_keeps_serving_the_last_published_model_when_vlc_loop_is_kill
     import sys
 
     data, ckpt = trained
-    model, config = checkpoint.load(ckpt)
-    server = serve(LoadedModel(model, config["version"], config), publish_episodes=True, follow_models=True)
+    server, config = serve_for_the_loop(serve, ckpt)
     out = tmp_path / "loop"
     args = ["--checkpoint", str(ckpt), "--data", str(data), "--out", str(out), "--tasks", TASKS, "--namespace", "test",
             "--connect", endpoint, "--episodes-per-round", "2", "--steps-per-round", "2", "--captions-per-batch", "2",
