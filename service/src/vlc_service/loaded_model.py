@@ -4,6 +4,7 @@ scorer, the score queryable and the closed loop's episodes all go through it."""
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -71,7 +72,7 @@ class LoadedModel:
             feats = self.model.frames_from_frozen(frozen).float()  # (N, width)
         return feats, frozen.to("cpu", torch.float16).numpy()  # (N, width), (N, ...)
 
-    @property
+    @functools.cached_property
     def feature_spec(self) -> dict[str, Any] | None:
         """What the frozen features are (model.feature_spec); None for a model without a frozen tower."""
         if self.model.tower is None:

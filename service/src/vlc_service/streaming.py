@@ -298,7 +298,7 @@ class StreamingScorer:
         windows = torch.stack([e.feats.take(window_of(items[i].step, model.frames)) for i, e in kept])  # (B, 12, W)
         tokens = torch.stack([e.tokens for _, e in kept])  # (B, W)
         scores = model.score_windows(tokens, windows).cpu().tolist()  # B floats: S at step t
-        rows = {i: row for row, (i, _) in enumerate(group)}
+        rows = {i: row for row, (i, _) in enumerate(group)} if frozen is not None else {}
         for (i, episode), score in zip(kept, scores, strict=True):
             step = items[i].step
             if not np.isfinite(score):
