@@ -49,3 +49,13 @@ def test_an_actors_answers_never_match_its_episodes_for_the_loop():
     assert str(episode) == "vlc/default/loop/episode/arm-1"
     assert not answers.intersects(episode)
     assert zenoh.KeyExpr(keys.loop_episodes("default")).intersects(episode)
+
+
+def test_relabels_reach_only_their_actor_and_never_its_answers_or_the_loops_episodes():
+    import zenoh
+
+    relabel = zenoh.KeyExpr(keys.loop_relabel("default", "arm-1"))
+    assert str(relabel) == "vlc/default/loop/relabel/arm-1"
+    assert not zenoh.KeyExpr(keys.answers("default", "arm-1")).intersects(relabel)
+    assert not zenoh.KeyExpr(keys.loop_episodes("default")).intersects(relabel)
+    assert not zenoh.KeyExpr(keys.loop_relabel("default", "arm-2")).intersects(relabel)

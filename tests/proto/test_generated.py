@@ -39,6 +39,8 @@ def test_landed_field_numbers_never_change():
             "first_success_step": 6, "steps": 7, "feature_shape": 8, "features": 9,
             "feature_spec_json": 10, "scores": 11, "server_id": 12, "stamp_ns": 13,
         },
+        "Relabel": {"model_version": 1, "episodes": 2, "stamp_ns": 3},
+        "RelabelledEpisode": {"episode_id": 1, "scores": 2, "served_by": 3},
         "RenderSpec": {"camera": 1, "width": 2, "height": 3, "shadows": 4, "reflections": 5, "rotate_180": 6},
     }  # fmt: skip
     for name, fields in expected.items():

@@ -117,6 +117,13 @@ def loop_episodes(namespace: str) -> str:
     return f"{_ns(namespace)}/loop/episode/*"
 
 
+def loop_relabel(namespace: str, actor_id: str) -> str:
+    """Pub/sub: Relabel, online trainer -> one actor (vlc-loop --relabel): new scores of its
+    finished episodes after a checkpoint is published. One chunk deeper than the per-actor keys,
+    like loop_episode."""
+    return f"{_ns(namespace)}/loop/relabel/{check_name(actor_id, 'actor id')}"
+
+
 def actor_of(key: str) -> str:
     """The actor id at the end of an obs/reward/error key (what a server reads off a sample)."""
     parts = str(key).split("/")

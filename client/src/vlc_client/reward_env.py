@@ -64,6 +64,10 @@ class ReturnScaler:
     def __call__(self, reward: float, terminated: bool) -> float:
         self._discounted = self._discounted * self.gamma * (1.0 - float(terminated)) + reward
         self.returns.update(self._discounted)
+        return self.scale(reward)
+
+    def scale(self, reward):
+        """`reward` (a float or an array) divided as the statistics stand now, without updating them."""
         return reward / math.sqrt(self.returns.var + self.epsilon)
 
 
@@ -224,6 +228,14 @@ class VLCRewardEnv(gym.Wrapper):
         info["model_version"] = answer.model_version
         self._count(answer)
         return reward, info
+
+    def rewards_for(self, scores: np.ndarray, success: np.ndarray) -> np.ndarray:
+        """Steps 1..T's rewards from an episode's per-step scores (T + 1,) and successes (T,), as
+        `combine` gives them, but with the scaler as it stands now and not updated: for a relabel
+        under a newer critic (`vlc_client.actor.relabelling`)."""
+        raw = np.asarray(scores[1:], np.float64) - float(scores[0])  # (T,): score_t - score_0
+        scaled = self.scaler.scale(raw) if self.scaler is not None else raw  # (T,)
+        return (self.w_vlc * scaled + self.w_sparse * np.asarray(success, np.float64)).astype(np.float32)  # (T,)
 
     def combine(
         self, raw: float, score: float, success: bool, terminated: bool, env_reward: float, info: dict[str, Any]

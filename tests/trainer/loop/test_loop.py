@@ -13,6 +13,7 @@ import pytest
 from vlc_client import reward_client
 from vlc_client.bus import BusConfig
 from vlc_client.proto import Reward
+from vlc_client.relabel import RelabelInbox
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint
 from vlc_service.episodes import FinishedEpisode
@@ -111,6 +112,7 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     thread = threading.Thread(target=lambda: result.update(main(loop_args(data, ckpt, out, endpoint))))
     thread.start()
     actor = kit.Actor(sessions[1], "arm-0")
+    inbox = RelabelInbox(sessions[1], "test", "arm-0")
     wait_until((out / "rounds.jsonl").exists, 60)  # round 0 (the reference) is written once vlc-loop listens
     time.sleep(0.5)
     frames = kit.frames(10, size=32)
@@ -127,6 +129,13 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     assert server.model_version == one["version"]  # hot-swapped: new episodes get the loop's model
     later = send_episode(actor, "ep-2", frames)
     assert {a.model_version for a in later} == {one["version"]}
+    # The relabel: the new critic's scores of both stored episodes, as its server scores the same frames.
+    relabels = inbox.drain()
+    assert [r.model_version for r in relabels] == [one["version"]] and one["relabelled_episodes"] == 2
+    by_episode = {e.episode_id: e for e in relabels[0].episodes}
+    assert sorted(by_episode) == ["ep-0", "ep-1"] and by_episode["ep-0"].served_by == config["version"]
+    np.testing.assert_allclose(by_episode["ep-0"].scores, [a.score for a in later], atol=2e-3)  # float16 features
+    inbox.close()
     thread.join(timeout=60)  # the loop stops after its --publish-hold-s
     assert result["published"] == [one["version"]]
     actor.close()
@@ -156,7 +165,7 @@ def test_a_gate_that_fails_publishes_nothing_and_the_next_round_starts_from_the_
                                {"tower": "t"})  # fmt: skip
         episodes.append(types.SimpleNamespace(record=record_of(done, i), episode=done, arrival=i))
     before = {k: v.clone() for k, v in critic.state_dict().items()}
-    entry = trainer.run(episodes, episodes)
+    entry, _ = trainer.run(episodes, episodes)
     assert not entry["gate_passed"] and entry["reference_val_r1"] == 2.0
     for key, value in critic.state_dict().items():  # the round's weights were dropped
         torch.testing.assert_close(value, before[key], msg=key)
@@ -222,3 +231,7 @@ def test_vlc_bench_rl_runs_a_vlc_loop_run_with_its_own_server_and_trainer(traine
     rounds = [json.loads(x) for x in (out / "reach-v3-vlc-loop-0" / "loop" / "rounds.jsonl").read_text().splitlines()]
     assert len(rounds) >= 2 and rounds[1]["new_episodes"] >= 2  # 6 training episodes + evaluations: rounds ran
     assert all(cpu is not None and cpu > 0 for cpu in results["loops_cpu_s"]["reach-v3/vlc-loop/0"])
+    # The first round was published, so the actor rewrote the rewards of the episodes it had stored.
+    assert rounds[1]["version"] and rounds[1]["relabelled_episodes"] >= 2
+    relabel = json.loads((out / "reach-v3-vlc-loop-0" / "policy.json").read_text())["relabel"]
+    assert relabel["relabels"] >= 1 and relabel["relabelled_transitions"] >= 2 * 19, relabel

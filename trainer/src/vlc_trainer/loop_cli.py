@@ -9,6 +9,8 @@ training data (so it does not forget) and one on-policy batch, where the policy'
 are negatives for their own caption and its successes are positives. The new weights are
 published to the servers (hot-swapped for new episodes) only if offline validation R@1 stays
 within --gate-margin of the starting checkpoint's; otherwise the round says so and is dropped.
+With each published checkpoint every actor is sent the new critic's scores of its episodes
+still in the ring (--relabel), and rewrites the rewards its replay buffer holds for them.
 Every round is a line of OUT/rounds.jsonl. If vlc-loop dies, the servers keep serving the last
 model it published.
 
@@ -80,6 +82,8 @@ class Args:
     """Published checkpoints kept on disk in OUT/published."""
     publish: bool = True
     """Hand the gated checkpoints to the servers over the bus."""
+    relabel: bool = True
+    """With each published checkpoint, send every actor the new critic's scores of its episodes in the ring, so it rewrites the rewards its replay buffer holds for them (vlc-actor --relabel)."""
     publish_hold_s: float = 30.0
     """When the loop stops (--max-rounds, --max-minutes, Ctrl-C), keep serving the last published model's bytes this long, for servers still fetching it."""
     namespace: str = "default"

@@ -59,6 +59,8 @@ class Args:
     """vlc mode: steps that may await their reward while the actor goes on (0: wait for each; other rewards have none)."""
     camera_thread: bool = True
     """vlc mode: render each frame on a thread of its own, so that with --pipeline > 0 it overlaps the SAC update."""
+    relabel: bool = True
+    """vlc mode: take the closed loop's relabels (vlc-loop --relabel): when it publishes a new critic, the critic part of the stored rewards of this run's episodes is rewritten with the new critic's scores."""
     on_server_loss: Literal["exit", "wait", "sparse"] = "exit"
     """When the critic goes away: exit with an error, wait for a server (back-off), or go on with sparse reward."""
     seed: int = 0

@@ -107,6 +107,7 @@ class ReplayBuffer:
         # False while a transition's reward is still on its way (pipelined actors).
         self.ready = np.zeros(size, bool)
         self.size, self.n, self.i = size, 0, 0
+        self.added = 0  # transitions ever added: slot s last written at add number k holds it while added - k <= size
         self.rng = np.random.default_rng(seed)
 
     def add(self, obs, act, rew: float, next_obs, terminated: bool, ready: bool = True) -> int:
@@ -116,11 +117,16 @@ class ReplayBuffer:
         self.next_obs[slot], self.done[slot], self.ready[slot] = next_obs, float(terminated), ready
         self.i = (self.i + 1) % self.size
         self.n = min(self.n + 1, self.size)
+        self.added += 1
         return slot
 
     def fill(self, slot: int, rew: float) -> None:
         """The reward of a stored transition has arrived: it may now be trained on."""
         self.rew[slot], self.ready[slot] = rew, True
+
+    def relabel(self, slots: np.ndarray, rew: np.ndarray) -> None:
+        """New rewards for stored transitions whose rewards are in (a newer critic's, `actor.relabelling`)."""
+        self.rew[slots] = rew
 
     def sample(self, batch: int) -> dict[str, torch.Tensor]:
         """A batch of transitions whose rewards are in (never one still waiting for its reward)."""

@@ -73,6 +73,7 @@ class CriticLink:
     client: RewardClient
     camera: Any
     env: Any  # a VLCRewardEnv
+    relabels: Any = None  # a RelabelInbox (--relabel): the closed loop's new scores of stored episodes
 
     @classmethod
     def open(cls, args: Args, train: TaskEnv, actor_id: str) -> CriticLink:
@@ -94,9 +95,16 @@ class CriticLink:
             train.env, client, caption_of(args.task), render=camera,
             w_vlc=args.w_vlc, w_sparse=args.w_sparse, normalize=args.normalize, gamma=args.sac.gamma,
         )  # fmt: skip
-        return cls(session, client, camera, env)
+        relabels = None
+        if args.relabel:
+            from vlc_client.relabel import RelabelInbox
+
+            relabels = RelabelInbox(session, args.namespace, actor_id)
+        return cls(session, client, camera, env, relabels)
 
     def close(self) -> None:
+        if self.relabels is not None:
+            self.relabels.close()
         self.env.finish_frames()
         self.client.close()
         self.camera.close()
@@ -114,6 +122,11 @@ class TrainingLoop:
         self.in_flight: collections.deque = collections.deque()  # (slot, PendingReward), oldest first
         self.degraded = False  # --on-server-loss sparse, while no server is up
         self.critic_steps = 0
+        self.slots = None  # where each critic-rewarded episode is stored, for the loop's relabels
+        if critic is not None and critic.relabels is not None:
+            from vlc_client.actor.relabelling import EpisodeSlots
+
+            self.slots = EpisodeSlots(buffer)
         self.summary = {"task": args.task, "reward": args.reward, "steps": 0, "episodes": 0, "evals": []}
         self.summary["critic_losses"], self.summary["sparse_fallback_steps"], self.summary["episodes_moved"] = 0, 0, 0
         self.clock = PhaseClock()  # the loop's parts, which add up to its wall time
@@ -165,12 +178,14 @@ class TrainingLoop:
         if args.reward == "vlc" and not self.degraded and args.pipeline:
             next_obs, pending, terminated, truncated, info = self.env.step_pipelined(action)
             self.critic_steps += 1
-            self.in_flight.append((self.buffer.add(obs, action, 0.0, next_obs, terminated, ready=False), pending))
+            slot = self.buffer.add(obs, action, 0.0, next_obs, terminated, ready=False)
+            self.in_flight.append((slot, pending))
+            self.remember(slot, pending.success)
             reward = self.settle(args.pipeline)
         elif args.reward == "vlc" and not self.degraded:
             next_obs, reward, terminated, truncated, info = self.env.step(action)  # the wrapper's sum
             self.critic_steps += 1
-            self.buffer.add(obs, action, reward, next_obs, terminated)
+            self.remember(self.buffer.add(obs, action, reward, next_obs, terminated), bool(info.get("success", False)))
         else:
             next_obs, env_reward, terminated, truncated, info = self.train.env.step(action)
             success = bool(info.get("success", False))
@@ -180,6 +195,22 @@ class TrainingLoop:
         if terminated or truncated:
             reward += self.settle(0)  # the episode's rewards are all in before the next starts
         return next_obs, reward, terminated, truncated, info
+
+    def remember(self, slot: int, success: bool) -> None:
+        """Step env.t of the critic's current episode is at `slot` (for a later relabel)."""
+        if self.slots is not None:
+            self.slots.add(self.env.episode_id, slot, success)
+
+    def apply_relabels(self) -> None:
+        """Rewrite the stored rewards the closed loop has sent new scores for (between episodes)."""
+        if self.slots is None:
+            return
+        for batch in self.critic.relabels.drain():
+            rewritten = self.slots.apply(batch, self.env.rewards_for)
+            print(f"vlc-actor: relabelled {rewritten} stored transitions of {len(batch.episodes)} episodes "
+                  f"with {batch.model_version}", flush=True)  # fmt: skip
+        self.summary["relabel"] = {**self.slots.counts, "dropped": self.critic.relabels.dropped,
+                                   "refused": self.critic.relabels.refused}  # fmt: skip
 
     def settle(self, keep: int) -> float:
         """Fill in arrived rewards, in step order, waiting for the oldest while more than `keep`
@@ -227,6 +258,7 @@ class TrainingLoop:
         while True:
             if self.critic is not None:
                 self.critic.env.finish_frames()  # the camera's thread has read the simulator: it may move
+                self.apply_relabels()
             self.train.set_scene(int(self.rng.integers(50)))
             if self.args.reward != "vlc" or (self.degraded and not self.critic.client.servers()):
                 return self.train.env.reset()[0]

@@ -12,6 +12,10 @@ class LoopBench:
 
     data: tuple[pathlib.Path, ...] = ()
     """Offline data for vlc-loop, rendered as the critics' frames (required with --rewards vlc-loop); only each critic's own training tasks are read from it."""
+    ring: int = 128
+    """vlc-loop --ring: on-policy episodes kept (one caption a run): 128 holds all of a 20 000-step run's, so every stored transition can be relabelled."""
+    relabel: bool = True
+    """vlc-loop --relabel: rewrite the actor's stored rewards with each published critic."""
     episodes_per_round: int = 10
     """vlc-loop --episodes-per-round."""
     steps_per_round: int = 100
@@ -22,6 +26,6 @@ class LoopBench:
     """vlc-loop --gate-margin."""
 
     def __post_init__(self) -> None:
-        if min(self.episodes_per_round, self.steps_per_round) < 1 or self.lr <= 0 or self.gate_margin < 0:
-            raise ValueError("--loop.episodes-per-round, --loop.steps-per-round >= 1, --loop.lr > 0, "
+        if min(self.ring, self.episodes_per_round, self.steps_per_round) < 1 or self.lr <= 0 or self.gate_margin < 0:
+            raise ValueError("--loop.ring, --loop.episodes-per-round, --loop.steps-per-round >= 1, --loop.lr > 0, "
                              "--loop.gate-margin >= 0")  # fmt: skip

@@ -22,6 +22,7 @@ from vlc_service import checkpoint
 from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer import train_cli
 from vlc_trainer.data import DatasetError
+from vlc_trainer.loop.relabels import relabel_payloads, send_relabels
 from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
 from vlc_trainer.loop.rounds import RoundTrainer
 from vlc_trainer.loop_cli import Args
@@ -131,12 +132,17 @@ def main(args: Args) -> dict[str, Any]:
             new = ring.received - since
             waited = time.monotonic() - last_round
             if new >= args.episodes_per_round or (new >= args.min_episodes and waited >= 60 * args.round_minutes):
-                fresh = ring.since(since)
-                entry = {"round": len(rounds) + 1, **trainer.run(ring.episodes(), fresh)}
+                fresh, kept = ring.since(since), ring.episodes()
+                entry, scores = trainer.run(kept, fresh)
+                entry = {"round": len(rounds) + 1, **entry}
                 since, last_round = ring.received, time.monotonic()
                 entry["served_by"] = dict(collections.Counter(e.episode.model_version for e in fresh))
                 entry["version"] = publish_round(trainer, config, args, ring, entry["round"], publisher) if (
                     entry["gate_passed"]) else None  # fmt: skip
+                if entry["version"] and args.relabel and publisher is not None:
+                    payloads = relabel_payloads(kept, scores, entry["version"])
+                    entry["relabelled_episodes"] = len(kept)
+                    entry["relabel_bytes"] = send_relabels(session, args.namespace, payloads)
                 entry |= {"bus_bytes_per_episode": round(collector.bytes_received / max(1, ring.received)),
                           "ring_bytes": ring.nbytes, "dropped": collector.dropped, "refused": dict(ring.refused),
                           "time": time.time()}  # fmt: skip

@@ -55,15 +55,16 @@ def ranking(episodes: list[OnPolicyEpisode], returns: list[float]) -> float | No
 
 
 @torch.no_grad()
-def model_returns(critic: Critic, episodes: list[OnPolicyEpisode]) -> list[float]:
-    """Each episode's critic return under `critic`, from its cached frozen features (as served)."""
+def model_scores(critic: Critic, episodes: list[OnPolicyEpisode]) -> list[np.ndarray]:
+    """Each episode's per-step scores (T + 1,) under `critic`, from its cached frozen features, as
+    a server of `critic` would have sent them."""
     was_training = critic.training
     critic.eval()
     out = []
     for e in episodes:
-        feats = critic.frames_from_frozen(torch.from_numpy(e.episode.frozen).to(critic.device))  # (T, W)
+        feats = critic.frames_from_frozen(torch.from_numpy(e.episode.frozen).to(critic.device))  # (T + 1, W)
         text = critic.encode_text([e.record.caption])  # (1, W)
-        out.append(returns_of(step_scores(critic, text, feats).float().cpu().numpy()))
+        out.append(step_scores(critic, text, feats).float().cpu().numpy())  # (T + 1,)
     critic.train(was_training)
     return out
 
@@ -114,17 +115,19 @@ class RoundTrainer:
         losses = vlc_loss(pair_scores, scale, alpha)
         return losses["loss"], {k: round(losses[k].item(), 5) for k in ("contrastive", "ranking")}
 
-    def run(self, episodes: list[OnPolicyEpisode], new: list[OnPolicyEpisode]) -> dict[str, Any]:
-        """One round on the ring's `episodes` (`new`: those that arrived since the last round)."""
+    def run(self, episodes: list[OnPolicyEpisode], new: list[OnPolicyEpisode]) -> tuple[dict[str, Any], list]:
+        """One round on the ring's `episodes` (`new`: those that arrived since the last round):
+        (its log entry, the per-step scores (T + 1,) of `episodes` under the round's weights)."""
         s, started = self.settings, time.perf_counter()
         served = [returns_of(e.episode.scores) for e in new]
-        before = model_returns(self.critic, episodes)
+        before = [returns_of(x) for x in model_scores(self.critic, episodes)]
         batches = OnPolicyBatches(episodes, self.offline_positives, self.offline_store, self.rng,
                                   captions_per_batch=s.captions_per_batch, failures_per_batch=s.on_policy_failures,
                                   frames=self.critic.config.max_frames, p_on_policy=s.p_on_policy)  # fmt: skip
         self.critic.train()
         losses = [self._step(batches) for _ in range(s.steps_per_round)]
-        after = model_returns(self.critic, episodes)
+        after_scores = model_scores(self.critic, episodes)
+        after = [returns_of(x) for x in after_scores]
         val = self.validate()
         drop = self.reference["val_r1"] - val["val_r1"]
         passed = not drop > s.gate_margin  # NaN (no validation successes) passes
@@ -133,7 +136,7 @@ class RoundTrainer:
         else:
             self.critic.load_state_dict(self.published_state)
         failures_new = [r for e, r in zip(new, served, strict=True) if not e.record.success]
-        return {
+        entry = {
             "episodes": len(episodes), "new_episodes": len(new),
             "new_successes": sum(e.record.success for e in new),
             "served_ranking_new": ranking(new, served),
@@ -145,3 +148,4 @@ class RoundTrainer:
             "own_rise_last": losses[-1]["own_rise"] if losses else None,
             "train_s": round(time.perf_counter() - started, 2),
         }  # fmt: skip
+        return entry, after_scores

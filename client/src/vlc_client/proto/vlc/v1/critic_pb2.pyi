@@ -275,3 +275,23 @@ class EpisodeFeatures(_message.Message):
     server_id: str
     stamp_ns: int
     def __init__(self, actor_id: _Optional[str] = ..., episode_id: _Optional[str] = ..., caption: _Optional[str] = ..., model_version: _Optional[str] = ..., success: _Optional[bool] = ..., first_success_step: _Optional[int] = ..., steps: _Optional[int] = ..., feature_shape: _Optional[_Iterable[int]] = ..., features: _Optional[bytes] = ..., feature_spec_json: _Optional[str] = ..., scores: _Optional[_Iterable[float]] = ..., server_id: _Optional[str] = ..., stamp_ns: _Optional[int] = ...) -> None: ...
+
+class Relabel(_message.Message):
+    __slots__ = ("model_version", "episodes", "stamp_ns")
+    MODEL_VERSION_FIELD_NUMBER: _ClassVar[int]
+    EPISODES_FIELD_NUMBER: _ClassVar[int]
+    STAMP_NS_FIELD_NUMBER: _ClassVar[int]
+    model_version: str
+    episodes: _containers.RepeatedCompositeFieldContainer[RelabelledEpisode]
+    stamp_ns: int
+    def __init__(self, model_version: _Optional[str] = ..., episodes: _Optional[_Iterable[_Union[RelabelledEpisode, _Mapping]]] = ..., stamp_ns: _Optional[int] = ...) -> None: ...
+
+class RelabelledEpisode(_message.Message):
+    __slots__ = ("episode_id", "scores", "served_by")
+    EPISODE_ID_FIELD_NUMBER: _ClassVar[int]
+    SCORES_FIELD_NUMBER: _ClassVar[int]
+    SERVED_BY_FIELD_NUMBER: _ClassVar[int]
+    episode_id: str
+    scores: _containers.RepeatedScalarFieldContainer[float]
+    served_by: str
+    def __init__(self, episode_id: _Optional[str] = ..., scores: _Optional[_Iterable[float]] = ..., served_by: _Optional[str] = ...) -> None: ...
