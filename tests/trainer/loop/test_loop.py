@@ -138,6 +138,9 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     inbox.close()
     thread.join(timeout=60)  # the loop stops after its --publish-hold-s
     assert result["published"] == [one["version"]]
+    from vlc_trainer.data import Dataset
+
+    assert sorted(r.success for r in Dataset(out / "episodes")) == [False, True]  # the ring on disk too
     actor.close()
 
 
@@ -235,3 +238,37 @@ def test_vlc_bench_rl_runs_a_vlc_loop_run_with_its_own_server_and_trainer(traine
     assert rounds[1]["version"] and rounds[1]["relabelled_episodes"] >= 2
     relabel = json.loads((out / "reach-v3-vlc-loop-0" / "policy.json").read_text())["relabel"]
     assert relabel["relabels"] >= 1 and relabel["relabelled_transitions"] >= 2 * 19, relabel
+
+
+def test_the_ring_on_disk_is_a_bounded_dataset_vlc_train_trains_on_with_the_cached_features(trained, tmp_path):
+    import torch
+
+    from vlc_service.model.feature_spec import feature_spec
+    from vlc_trainer.data import Dataset, DatasetError
+    from vlc_trainer.data.dataset import read_info
+    from vlc_trainer.loop.archive import EpisodeArchive
+
+    data, ckpt = trained
+    critic, config = checkpoint.load(ckpt)
+    spec = feature_spec(critic, config["render"], views=1)
+    ring = EpisodeRing(2, spec)
+    archive = EpisodeArchive(tmp_path / "episodes", read_info(data)["render"], ring.spec, per_caption=2)
+    width = critic.encode_frozen(torch.zeros(1, 32, 32, 3, dtype=torch.uint8)).shape[1:]  # one frame's feature
+    for i, success_at in enumerate([-1, 4, -1]):
+        frozen = np.random.default_rng(i).standard_normal((9, *width)).astype(np.float16)
+        done = FinishedEpisode("a0", f"e{i}", CAPTION, "vlc-x", frozen, np.arange(9, dtype=np.float32), success_at,
+                               spec)  # fmt: skip
+        archive.add(ring.add(done))
+    on_disk = Dataset(tmp_path / "episodes")
+    assert [r.id for r in on_disk] == ["reach-v3/on-policy-000001", "reach-v3/on-policy-000002"]  # the bound
+    assert (
+        len(list((tmp_path / "episodes").rglob("*.npy"))) == 2
+        and len(list((tmp_path / "episodes").rglob("*.npz"))) == 2
+    )
+    with pytest.raises(DatasetError, match="holds no frames"):
+        on_disk.load(on_disk.records[0])
+    run = TrainArgs(data=(data, tmp_path / "episodes"), out=tmp_path / "train", tasks=TASKS, steps=2,
+                    captions_per_batch=2, failures_per_batch=2, eval_every=2, val_fraction=0.3, model=TOWER,
+                    positives="all", negatives="all", progress=False)  # fmt: skip
+    result = train(run)  # reads the archive's cached features: it would fail on the frames it lacks
+    assert result["steps"] == 2

@@ -40,7 +40,7 @@ class Args:
     data: tuple[pathlib.Path, ...]
     """Offline datasets rendered as the checkpoint's frames (its training data): mixed into every step, and their validation split gates each round."""
     out: pathlib.Path = pathlib.Path("runs/loop")
-    """Run directory: OUT/rounds.jsonl (one line a round), OUT/published/<round> (the last few published checkpoints)."""
+    """Run directory: OUT/rounds.jsonl (one line a round), OUT/published/<round> (the last few published checkpoints), OUT/episodes (the ring as a dataset)."""
     tasks: str = "mw50"
     """Offline tasks to mix in: mw50, mw40, mw10 or a comma list."""
     ring: int = 64
@@ -82,6 +82,8 @@ class Args:
     """Published checkpoints kept on disk in OUT/published."""
     publish: bool = True
     """Hand the gated checkpoints to the servers over the bus."""
+    save_episodes: bool = True
+    """Keep the ring on disk too, as a dataset vlc-train reads (OUT/episodes: records, scores and the frozen features, no frames; bounded as the ring)."""
     relabel: bool = True
     """With each published checkpoint, send every actor the new critic's scores of its episodes in the ring, so it rewrites the rewards its replay buffer holds for them (vlc-actor --relabel)."""
     publish_hold_s: float = 30.0

@@ -122,6 +122,12 @@ class Dataset:
 
     def load(self, record: EpisodeRecord, verify: bool = False) -> EpisodeArrays:
         """The episode's arrays; `verify` also checks the file's sha256 against the manifest."""
+        if self.info.get("frames") is False:
+            raise DatasetError(
+                f"{self.root} holds no frames, only the frozen tower features of its episodes ({self.info.get('created_by')}: "
+                f"they never crossed the bus as pixels): train on it with the tower and views it was cached for "
+                f"({self.info.get('feature_spec', {}).get('tower', {}).get('name')}, 1 view)"
+            )
         path = self.root / record.file
         if verify and path.is_file() and record.sha256 and sha256_of(path) != record.sha256:
             raise DatasetError(f"episode file {path} does not match its manifest checksum (corrupted?)")

@@ -22,6 +22,8 @@ from vlc_service import checkpoint
 from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer import train_cli
 from vlc_trainer.data import DatasetError
+from vlc_trainer.data.dataset import read_info
+from vlc_trainer.loop.archive import EpisodeArchive
 from vlc_trainer.loop.relabels import relabel_payloads, send_relabels
 from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
 from vlc_trainer.loop.rounds import RoundTrainer
@@ -109,6 +111,9 @@ def main(args: Args) -> dict[str, Any]:
     session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
     ring = EpisodeRing(args.ring, feature_spec(critic, config.get("render") or {}, views=1))
     collector = EpisodeCollector(session, args.namespace, ring)
+    archive = None
+    if args.save_episodes:  # the ring on disk, as a dataset vlc-train reads
+        archive = EpisodeArchive(args.out / "episodes", read_info(args.data[0])["render"], ring.spec, args.ring)
     publisher = None
     if args.publish:
         from vlc_service.checkpoint_bus import CheckpointPublisher
@@ -128,7 +133,9 @@ def main(args: Args) -> dict[str, Any]:
     last_round = began
     try:
         while not stop.is_set():
-            collector.drain()
+            for kept in collector.drain():
+                if archive is not None:
+                    archive.add(kept)
             new = ring.received - since
             waited = time.monotonic() - last_round
             if new >= args.episodes_per_round or (new >= args.min_episodes and waited >= 60 * args.round_minutes):

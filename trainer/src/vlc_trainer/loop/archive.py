@@ -1,0 +1,93 @@
+"""The ring on disk (`vlc-loop --save-episodes`): the on-policy episodes as a dataset vlc-train reads.
+
+    OUT/episodes/
+      dataset.json               format vlc-episodes, the offline data's render spec, "frames": false
+      manifest.jsonl             one EpisodeRecord per kept episode (policy "on-policy")
+      episodes/<task>/on-policy-<n>.npz     frame_steps, success, scores, served_by (no frames)
+      features/<key>/            the frozen tower features, as vlc-features caches them:
+        cache.json, index.jsonl, <task>/on-policy-<n>.npy   float16 (1, F, ...)
+
+So `vlc-train --data OFFLINE OUT/episodes --positives all --negatives all` trains on the
+policy's episodes with the same tower (its cache key matches; nothing is recomputed). The
+frames never crossed the bus, so the dataset says `"frames": false` and anything that would
+need them (another tower, more views, vlc-eval on pixels) stops with an error naming that.
+Bounded as the ring is: the last `per_caption` episodes of each caption; an episode that
+leaves the ring leaves the disk (manifest and index rewritten atomically, files removed).
+"""
+
+from __future__ import annotations
+
+import collections
+import dataclasses
+import hashlib
+import io
+import json
+import os
+import pathlib
+from typing import Any
+
+import numpy as np
+
+from vlc_trainer.data.dataset import FORMAT, FORMAT_VERSION, INFO_FILE, MANIFEST_FILE, read_manifest
+from vlc_trainer.features import CACHE_DIR, cache_key
+from vlc_trainer.loop.ring import OnPolicyEpisode
+
+
+def _write_atomic(path: pathlib.Path, data: bytes) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_bytes(data)
+    os.replace(tmp, path)
+
+
+class EpisodeArchive:
+    """Writes each kept on-policy episode as a record, a small episode file and its cached features."""
+
+    def __init__(self, root: pathlib.Path, render: dict[str, Any], spec: dict[str, Any], per_caption: int) -> None:
+        self.root, self.spec, self.per_caption = root, spec, per_caption
+        self.features = root / CACHE_DIR / cache_key(spec)
+        info = {"format": FORMAT, "version": FORMAT_VERSION, "created_by": "vlc-loop", "frames": False,
+                "frame_stride": 1, "render": render, "feature_spec": spec}  # fmt: skip
+        _write_atomic(root / INFO_FILE, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
+        _write_atomic(self.features / "cache.json", (json.dumps(spec, indent=2, sort_keys=True) + "\n").encode())
+        self.kept: dict[str, collections.deque] = {}  # caption -> records, oldest first
+        for stale in read_manifest(root):  # a run starts its archive afresh, as its ring starts empty
+            self._remove(stale)
+        self._rewrite()
+
+    def add(self, kept: OnPolicyEpisode) -> None:
+        episode = kept.episode
+        name = f"episodes/{kept.record.task}/on-policy-{kept.arrival:06d}"
+        buffer = io.BytesIO()
+        success = np.zeros(episode.steps, bool)  # (T + 1,): from the first success on (the outcome's flag)
+        if episode.success:
+            success[episode.first_success_step :] = True
+        np.savez_compressed(buffer, frame_steps=np.arange(episode.steps, dtype=np.int32), success=success,
+                            scores=episode.scores, served_by=np.array(episode.model_version))  # fmt: skip
+        data = buffer.getvalue()
+        _write_atomic(self.root / f"{name}.npz", data)
+        record = dataclasses.replace(kept.record, id=f"{kept.record.task}/on-policy-{kept.arrival:06d}",
+                                     file=f"{name}.npz", sha256=hashlib.sha256(data).hexdigest())  # fmt: skip
+        out = io.BytesIO()
+        np.save(out, episode.frozen[None], allow_pickle=False)  # (1, F, ...) float16: view 0, as served
+        _write_atomic(self.features / f"{pathlib.Path(name).relative_to('episodes')}.npy", out.getvalue())
+        ring = self.kept.setdefault(record.caption, collections.deque())
+        ring.append(record)
+        while len(ring) > self.per_caption:
+            self._remove(ring.popleft())
+        self._rewrite()
+
+    def _remove(self, record) -> None:
+        (self.root / record.file).unlink(missing_ok=True)
+        (self.features / pathlib.Path(record.file).relative_to("episodes").with_suffix(".npy")).unlink(missing_ok=True)
+
+    def _rewrite(self) -> None:
+        records = [r for ring in self.kept.values() for r in ring]
+        manifest = "".join(r.to_json() + "\n" for r in records)
+        index = "".join(json.dumps({"id": r.id, "sha256": r.sha256, "file": r.file}) + "\n" for r in records)
+        _write_atomic(self.root / MANIFEST_FILE, manifest.encode())
+        _write_atomic(self.features / "index.jsonl", index.encode())
+
+    @property
+    def episodes(self) -> int:
+        return sum(map(len, self.kept.values()))
