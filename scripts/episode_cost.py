@@ -6,7 +6,10 @@ Streams one episode of random frames of the checkpoint's size through a `Streami
 one step per call as a lone actor's steps arrive, with and without `keep_episodes` (what
 `vlc-server --publish-episodes` turns on), alternating, and prints the median milliseconds
 per step of each, the extra, and the size and encoding time of the episode's EpisodeFeatures
-message. One torch thread, as the server runs beside the actors.
+message. Then the relabel's share (vlc-loop --relabel): the round's rescoring of the episode
+from its features, the size of its entry in a Relabel message, and the actor's time to
+rewrite its stored rewards (a real replay buffer). One torch thread, as the server runs
+beside the actors.
 """
 
 from __future__ import annotations
@@ -34,6 +37,35 @@ def stream(model: LoadedModel, frames: np.ndarray, keep: bool, name: str) -> tup
     return (time.perf_counter() - started) / len(frames), scorer
 
 
+def relabel_cost(critic, episode, repeats: int) -> dict:
+    """ms to rescore the episode from its features, its bytes in a Relabel, ms for the actor to apply it."""
+    from types import SimpleNamespace
+
+    from vlc_client.actor.relabelling import EpisodeSlots
+    from vlc_client.actor.sac import ReplayBuffer
+    from vlc_client.relabel import RelabelledScores, decode_relabel, encode_relabel
+    from vlc_trainer.loop.rounds import model_scores
+
+    kept = SimpleNamespace(episode=episode, record=SimpleNamespace(caption=episode.caption))
+    rescore = []
+    for _ in range(repeats):
+        started = time.perf_counter()
+        scores = model_scores(critic, [kept])[0]  # (T + 1,)
+        rescore.append(time.perf_counter() - started)
+    one = len(encode_relabel("vlc-x", [RelabelledScores(episode.episode_id, scores, episode.model_version)]))
+    empty = len(encode_relabel("vlc-x", []))
+    buffer = ReplayBuffer(39, 4, 20_000)
+    slots = EpisodeSlots(buffer)
+    for _ in range(len(scores) - 1):
+        slots.add(episode.episode_id, buffer.add(np.zeros(39), np.zeros(4), 0.0, np.zeros(39), False), False)
+    payload = encode_relabel("vlc-x", [RelabelledScores(episode.episode_id, scores, episode.model_version)])
+    started = time.perf_counter()
+    slots.apply(decode_relabel(payload), lambda s, ok: (s[1:] - s[0] + 50 * ok).astype(np.float32))
+    apply_ms = 1e3 * (time.perf_counter() - started)
+    return {"rescore_ms_per_episode": round(1e3 * statistics.median(rescore), 2),
+            "relabel_bytes_per_episode": one - empty, "relabel_apply_ms_per_episode": round(apply_ms, 3)}  # fmt: skip
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("checkpoint")
@@ -56,7 +88,8 @@ def main() -> None:
     started = time.perf_counter()
     payload = encode_episode(episode)
     encode_ms = 1e3 * (time.perf_counter() - started)
-    result = {"steps": args.steps, "ms_per_step_plain": round(1e3 * statistics.median(plain), 3),
+    result = relabel_cost(critic, episode, args.repeats)
+    result |= {"steps": args.steps, "ms_per_step_plain": round(1e3 * statistics.median(plain), 3),
               "ms_per_step_keeping": round(1e3 * statistics.median(kept), 3),
               "extra_ms_per_step": round(1e3 * (statistics.median(kept) - statistics.median(plain)), 3),
               "episode_bytes": len(payload), "bytes_per_step": round(len(payload) / args.steps),

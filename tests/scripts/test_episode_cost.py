@@ -26,3 +26,5 @@ def test_it_measures_both_ways_and_the_episode_message(tmp_path):
     result = json.loads(done.stdout.strip().splitlines()[-1])
     assert result["ms_per_step_plain"] > 0 and result["ms_per_step_keeping"] > 0
     assert result["episode_bytes"] > 12 * 1280 * 2  # 12 frames of 1280 float16 features, and the rest
+    assert result["relabel_bytes_per_episode"] >= 12 * 4  # 12 float32 scores, and the episode's ids
+    assert result["rescore_ms_per_episode"] > 0 and result["relabel_apply_ms_per_episode"] > 0
