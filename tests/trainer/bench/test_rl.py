@@ -1,5 +1,6 @@
 """`vlc-bench rl` hands its SAC settings to every vlc-actor it starts, as vlc-actor parses them."""
 
+import json
 import pathlib
 
 import pytest
@@ -166,3 +167,31 @@ def test_a_vlc_loop_run_is_a_vlc_actor_on_its_own_loop_and_its_vlc_loop_parses(t
     assert parsed_loop.out == tmp_path / "reach-v3-vlc-loop-1" / "loop" and parsed_loop.tasks.count(",") == 49
     with pytest.raises(ValueError, match="loop.data"):
         RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), rewards=("vlc-loop",))
+
+
+def test_a_loop_runs_rounds_are_summarised_from_its_rounds_log(tmp_path):
+    from vlc_trainer.bench.rl_loop import round_summary
+
+    run = tmp_path / "door-close-v3-vlc-loop-0"
+    assert round_summary(run) is None  # no rounds yet
+    (run / "loop").mkdir(parents=True)
+    rounds = [{"round": 0, "val_r1": 0.9},
+              {"round": 1, "new_episodes": 10, "new_successes": 0, "served_failure_return_new": 0.2,
+               "served_ranking_new": None, "val_r1": 0.9, "gate_passed": True, "version": "v1", "relabelled_episodes": 10,
+               "train_s": 300.0},
+              {"round": 2, "new_episodes": 10, "new_successes": 2, "served_failure_return_new": -0.1,
+               "served_ranking_new": 0.75, "val_r1": 0.8, "gate_passed": False, "version": None, "train_s": 400.0}]  # fmt: skip
+    (run / "loop" / "rounds.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rounds))
+    s = round_summary(run)
+    assert (s["rounds"], s["published"], s["gate_refused"], s["episodes"], s["new_successes"]) == (2, 1, 1, 20, 2)
+    assert (s["served_failure_return_first"], s["served_failure_return_last"], s["served_ranking_last"]) == (
+        0.2,
+        -0.1,
+        0.75,
+    )
+    assert (s["val_r1_min"], s["reference_val_r1"], s["relabelled_episodes"], s["train_s_median"]) == (
+        0.8,
+        0.9,
+        10,
+        350.0,
+    )

@@ -236,6 +236,7 @@ def test_vlc_bench_rl_runs_a_vlc_loop_run_with_its_own_server_and_trainer(traine
     assert all(cpu is not None and cpu > 0 for cpu in results["loops_cpu_s"]["reach-v3/vlc-loop/0"])
     # The first round was published, so the actor rewrote the rewards of the episodes it had stored.
     assert rounds[1]["version"] and rounds[1]["relabelled_episodes"] >= 2
+    assert results["loop_rounds"]["reach-v3/vlc-loop/0"]["rounds"] == len(rounds) - 1
     relabel = json.loads((out / "reach-v3-vlc-loop-0" / "policy.json").read_text())["relabel"]
     assert relabel["relabels"] >= 1 and relabel["relabelled_transitions"] >= 2 * 19, relabel
 

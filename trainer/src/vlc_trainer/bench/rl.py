@@ -37,7 +37,7 @@ from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_trainer.bench.options import RLBench
 from vlc_trainer.bench.results import config_json, write_json
-from vlc_trainer.bench.rl_loop import namespace_of, start_loop
+from vlc_trainer.bench.rl_loop import namespace_of, print_round_table, round_summary, start_loop
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
@@ -204,10 +204,13 @@ def report(bench: RLBench, failed: list, wall_s: int | None, servers_cpu_s: list
     results["failed"] = [list(j) for j in failed]
     results["wall_s"] = wall_s
     results["summary"] = summarise(bench, results["runs"])
+    results["loop_rounds"] = {f"{t}/vlc-loop/{s}": round_summary(bench.out / f"{t}-vlc-loop-{s}")
+                              for t in bench.tasks for s in range(bench.seeds) if "vlc-loop" in bench.rewards}  # fmt: skip
     write_json(bench.out / "results.json", results)
     write_json(bench.summary_out, results["summary"])
     plot(bench, results)
     print_table(bench, results)
+    print_round_table(results["loop_rounds"])
     return results
 
 
