@@ -8,21 +8,21 @@ frozen features the server sent: no frame is sent again) and sends each actor on
 message on vlc/<ns>/loop/relabel/<actor>: per episode, the new critic's score at every step.
 The actor rewrites the critic part of those episodes' stored rewards (`actor.relabelling`).
 
-`RelabelInbox` is the actor's end: Zenoh's callback only queues the bytes (bounded: when full
-a relabel is dropped and counted, and the next one, which covers the same ring, makes up for
-it); the training loop decodes them between episodes.
+`RelabelInbox` is the actor's end: a `BoundedInbox` (when full a relabel is dropped and
+counted, and the next one, which covers the same ring, makes up for it); the training loop
+decodes them between episodes.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import queue
 import time
 
 import numpy as np
 import zenoh
 
 from vlc_client import keys
+from vlc_client.inbox import BoundedInbox
 from vlc_client.proto import Relabel
 
 MAX_RELABEL_BYTES = 32 * 1024 * 1024
@@ -81,29 +81,22 @@ class RelabelInbox:
     """Subscribes to this actor's relabels; `drain` decodes those that arrived (bad ones counted)."""
 
     def __init__(self, session: zenoh.Session, namespace: str, actor_id: str, max_queued: int = 4) -> None:
-        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=max_queued)
-        self.dropped = 0
+        self._inbox = BoundedInbox(session, keys.loop_relabel(namespace, actor_id), max_queued)
         self.refused = 0
-        self._sub = session.declare_subscriber(keys.loop_relabel(namespace, actor_id), self._on_sample)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:  # Zenoh's thread: copy and queue, nothing else
-        try:
-            self._queue.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            self.dropped += 1
+    @property
+    def dropped(self) -> int:
+        return self._inbox.dropped
 
     def drain(self) -> list[RelabelBatch]:
         batches = []
-        while True:
-            try:
-                payload = self._queue.get_nowait()
-            except queue.Empty:
-                return batches
+        for payload in self._inbox.payloads():
             try:
                 batches.append(decode_relabel(payload))
             except RelabelDecodeError as err:
                 self.refused += 1
                 print(f"vlc-actor: a relabel was refused: {err}", flush=True)
+        return batches
 
     def close(self) -> None:
-        self._sub.undeclare()
+        self._inbox.close()

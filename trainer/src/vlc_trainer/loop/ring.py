@@ -2,9 +2,8 @@
 
 `vlc-server --publish-episodes` sends every complete episode as an `EpisodeFeatures` message
 (its frames' frozen tower features, caption, outcome, the model that scored it and its
-scores). `EpisodeCollector` subscribes to them; Zenoh's callback only queues the bytes (a
-bounded queue: when full, episodes are dropped and counted), and the trainer's thread decodes
-them into the ring in `drain`. Each kept episode becomes an `EpisodeRecord` (task from its
+scores). `EpisodeCollector` subscribes to them through a `BoundedInbox` (when full, episodes are
+dropped and counted), and the trainer's thread decodes them into the ring in `drain`. Each kept episode becomes an `EpisodeRecord` (task from its
 caption, policy "on-policy", success at any step) whose features a `BatchSampler` reads
 through `RingStore`, so on-policy episodes train exactly as cached offline ones do.
 """
@@ -15,13 +14,13 @@ import collections
 import dataclasses
 import json
 import logging
-import queue
 from typing import Any
 
 import numpy as np
 import zenoh
 
 from vlc_client import keys
+from vlc_client.inbox import BoundedInbox
 from vlc_client.tasks import MW50, caption_of
 from vlc_service.episodes import EpisodeDecodeError, FinishedEpisode, decode_episode
 from vlc_trainer.data import EpisodeRecord
@@ -109,25 +108,17 @@ class EpisodeCollector:
     def __init__(self, session: zenoh.Session, namespace: str, ring: EpisodeRing, max_queued: int = 256,
                  max_steps: int = 100_000) -> None:  # fmt: skip
         self.ring, self.max_steps = ring, max_steps
-        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=max_queued)
-        self.dropped = 0
+        self._inbox = BoundedInbox(session, keys.loop_episodes(namespace), max_queued)
         self.bytes_received = 0
-        self._sub = session.declare_subscriber(keys.loop_episodes(namespace), self._on_sample)
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:  # Zenoh's thread: copy and queue, nothing else
-        try:
-            self._queue.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            self.dropped += 1
+    @property
+    def dropped(self) -> int:
+        return self._inbox.dropped
 
     def drain(self) -> list[OnPolicyEpisode]:
         """Every episode queued so far, decoded and kept (the bad ones counted and logged)."""
         kept = []
-        while True:
-            try:
-                payload = self._queue.get_nowait()
-            except queue.Empty:
-                return kept
+        for payload in self._inbox.payloads():
             self.bytes_received += len(payload)
             try:
                 episode = decode_episode(payload, self.max_steps)
@@ -138,6 +129,7 @@ class EpisodeCollector:
             added = self.ring.add(episode)
             if added is not None:
                 kept.append(added)
+        return kept
 
     def close(self) -> None:
-        self._sub.undeclare()
+        self._inbox.close()
