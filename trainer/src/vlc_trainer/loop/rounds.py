@@ -60,11 +60,12 @@ def model_scores(critic: Critic, episodes: list[OnPolicyEpisode]) -> list[np.nda
     a server of `critic` would have sent them."""
     was_training = critic.training
     critic.eval()
+    captions = sorted({e.record.caption for e in episodes})
+    texts = dict(zip(captions, critic.encode_text(captions).split(1), strict=True)) if captions else {}  # each (1, W)
     out = []
     for e in episodes:
         feats = critic.frames_from_frozen(torch.from_numpy(e.episode.frozen).to(critic.device))  # (T + 1, W)
-        text = critic.encode_text([e.record.caption])  # (1, W)
-        out.append(step_scores(critic, text, feats).float().cpu().numpy())  # (T + 1,)
+        out.append(step_scores(critic, texts[e.record.caption], feats).float().cpu().numpy())  # (T + 1,)
     critic.train(was_training)
     return out
 
