@@ -1,5 +1,6 @@
 """The checkpoints in models/ load, match their recorded version, and score a real frame."""
 
+import json
 import pathlib
 
 import numpy as np
@@ -25,3 +26,18 @@ def test_shipped_checkpoint(name, tasks):
     with torch.no_grad():
         scores = critic(frames, ["Open a drawer"])
     assert scores.shape == (1, 12) and torch.isfinite(scores).all()
+
+
+@pytest.mark.parametrize("name", ["vlc-mw50", "vlc-mw40"])
+def test_shipped_checkpoint_scores_as_recorded(name):
+    """The scores the shipped checkpoints gave fixed frames when they were made (data/shipped-scores.json,
+    recorded before the config owner and the retired flags): a refactor must not move them."""
+    recorded = json.loads((pathlib.Path(__file__).parent / "data" / "shipped-scores.json").read_text())[name]
+    critic, config = checkpoint.load(MODELS / name)
+    spec = RenderSpec.from_dict(config["render"])
+    frames = torch.from_numpy(
+        np.random.default_rng(0).integers(0, 256, (2, 12, spec.height, spec.width, 3), dtype=np.uint8)
+    )  # (2, 12, H, W, 3)
+    with torch.no_grad():
+        scores = critic(frames, recorded["captions"])  # (2, 12): video i under caption i
+    np.testing.assert_allclose(scores.numpy(), np.array(recorded["scores"]), atol=1e-4)
