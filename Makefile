@@ -79,16 +79,15 @@ serve: install
 # cached features, side by side. MW50 shows its progress bar; MW40 writes runs/train-mw40.log.
 TRAIN_DATA ?= data/mw50-paper
 EVAL_DATA ?= data/mw50-eval10
-TRAIN_STEPS ?= 1200
 BIN := $(VENV)/bin
 TOWER := efficientnet-lite0
-# The paper's loss with the noisy policy's failures as negatives: the expert-stopped episodes
-# cost 11 points of held-out selection (models/README.md); the data still makes them, as the paper's counts.
-TRAIN_RECIPE := --negatives noisy --warmup 60 --eval-every 200
+# vlc-train's defaults are the recipe (the paper's loss with the noisy policy's failures as
+# negatives: the expert-stopped episodes cost 11 points of held-out selection, models/README.md;
+# the data still makes them, as the paper's counts), so it takes only the data and one thread.
 # One definition of each command's arguments, for make model and the recipe the cards quote.
 TRAIN_DATAGEN := --tasks mw50 --successes 40 --failures 32 --stopped 8 --seed 0 --out $(TRAIN_DATA)
 EVAL_DATAGEN := --tasks mw50 --scenes 10 --successes 10 --failures 50 --frame-stride 4 --seed 1 --out $(EVAL_DATA)
-TRAIN_ARGS := --data $(TRAIN_DATA) --steps $(TRAIN_STEPS) --threads 1 --model.image-encoder $(TOWER) $(TRAIN_RECIPE)
+TRAIN_ARGS := --data $(TRAIN_DATA) --threads 1
 eval_args = --checkpoint models/vlc-$(1) --data $(EVAL_DATA) --tasks $(2) --out models/vlc-$(1) --name eval-$(2)
 TRAIN := $(BIN)/vlc-train $(TRAIN_ARGS)
 model: install

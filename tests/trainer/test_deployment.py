@@ -15,7 +15,7 @@ from vlc_service.model import ModelConfig
 from vlc_trainer.train import Args, main
 
 TASKS = "reach-v3,drawer-open-v3"
-TINY = ["--model.image-size", "32", "--model.cnn-channels", "8", "16", "--model.text-encoder", "hashed",
+TINY = ["--model.image-encoder", "cnn", "--model.text-encoder", "hashed",
         "--model.text-dim", "16", "--model.width", "32", "--model.heads", "2"]  # fmt: skip
 
 

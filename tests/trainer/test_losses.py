@@ -5,7 +5,7 @@ import math
 import pytest
 import torch
 
-from vlc_trainer.losses import contrastive_loss, failure_rise_loss, ranking_loss, vlc_loss
+from vlc_trainer.losses import contrastive_loss, failure_rise, ranking_loss, vlc_loss
 
 
 def test_contrastive_by_hand():
@@ -64,68 +64,14 @@ def test_gradients_flow_through_both_terms():
     assert scores.grad is not None and scores.grad[:, :, :-1].abs().sum() > 0  # ranking reaches early steps
 
 
-def test_failure_rise_by_hand_and_off_by_default():
+def test_failure_rise_by_hand_is_measured_and_not_trained_on():
     failures = torch.tensor([[[0.0, 1.0, 1.0, 3.0]], [[2.0, 1.0, 0.0, 0.0]]])  # (C=2, F=1, T=4)
-    assert failure_rise_loss(failures).item() == pytest.approx((1 + 0 + 2 + 0 + 0 + 0) / 6)
-    pair = torch.zeros(2, 3, 4)  # 2 captions, 2 successes, 1 failure
-    pair[:, 2] = failures[:, 0]
+    assert failure_rise(failures).item() == pytest.approx((1 + 0 + 2 + 0 + 0 + 0) / 6)
+    pair = torch.zeros(2, 3, 4, requires_grad=True)  # 2 captions, 2 successes, 1 failure
+    with torch.no_grad():
+        pair[:, 2] = failures[:, 0]
     paper = vlc_loss(pair, 1.0)
     assert paper["failure_rise"].item() == pytest.approx(0.5)
     assert paper["loss"].item() == pytest.approx((paper["contrastive"] + 33 * paper["ranking"]).item())
-    with_term = vlc_loss(pair, 1.0, beta=2.0)
-    assert with_term["loss"].item() == pytest.approx(paper["loss"].item() + 2 * 0.5)
-    assert failure_rise_loss(torch.zeros(2, 0, 4)).item() == 0.0  # a batch without failures
-
-
-def test_rewind_by_hand():
-    from vlc_trainer.losses import rewind_loss
-
-    turns = torch.tensor([2])
-    falling = torch.tensor([[0.0, 1.0, 0.5, 0.2]])  # rises to the peak at t=1, then falls
-    assert rewind_loss(falling, turns).item() == 0.0
-    rising = torch.tensor([[0.0, 1.0, 1.5, 2.5]])  # keeps rising while time runs backwards
-    assert rewind_loss(rising, turns).item() == pytest.approx((0.5 + 1.0) / 2)
-    early = torch.tensor([[1.0, 0.0, 0.0, 0.0]])  # a fall before the turn is not this term's business
-    assert rewind_loss(early, turns).item() == 0.0
-
-
-def test_rewound_columns_are_negatives_and_their_own_caption_must_fall():
-    C, F, R, T = 2, 1, 1, 4
-    scores = torch.zeros(C, C + F + R, T)
-    scores[0, 3] = torch.tensor([0.0, 1.0, 2.0, 3.0])  # rewound copy of caption 0's success, still rising
-    with_rewind = vlc_loss(scores, 1.0, gamma=1.0, rewind_captions=[0], rewind_turns=[2])
-    assert with_rewind["rewind"].item() == pytest.approx(1.0)
-    assert with_rewind["failure_rise"].item() == 0.0  # the rewound column is not taken for a failure
-    off = vlc_loss(scores, 1.0, gamma=0.0, rewind_captions=[0], rewind_turns=[2])
-    assert off["loss"].item() == pytest.approx(with_rewind["loss"].item() - 1.0)
-    # As a negative, a rewound clip that outscores the success raises the contrastive term.
-    beaten = scores.clone()
-    beaten[0, 3, -1] = 10.0
-    assert vlc_loss(beaten, 1.0, rewind_captions=[0], rewind_turns=[2])["contrastive"] > off["contrastive"]
-
-
-def test_dense_rank_by_hand():
-    from vlc_trainer.losses import dense_rank_loss
-
-    rewards = torch.tensor([[0.0, 2.0, 1.0]])  # frame 1 is clearly ahead of 0; 2 of 0; 1 vs 2 by 1
-    agreeing = torch.tensor([[0.0, 3.0, 2.0]])
-    assert dense_rank_loss(agreeing, rewards, delta=0.5).item() == 0.0
-    # A score rising with time where the reward falls back: pairs (0,1), (0,2), (2,1) count.
-    rising = torch.tensor([[0.0, 1.0, 3.0]])
-    assert dense_rank_loss(rising, rewards, delta=0.5).item() == pytest.approx((0 + 0 + 2) / 3)
-    # A wider delta leaves the 1-point pairs out: only (0, 1) is ordered.
-    assert dense_rank_loss(rising, rewards, delta=1.5).item() == 0.0
-    assert dense_rank_loss(torch.tensor([[1.0, 0.0, 0.0]]), rewards, delta=1.5).item() == pytest.approx(1.0)
-
-
-def test_dense_rank_reads_each_clip_under_its_own_caption_and_is_off_by_default():
-    scores = torch.zeros(2, 3, 3)  # 2 captions; videos: 2 successes + 1 failure of caption 1
-    scores[1, 2] = torch.tensor([2.0, 1.0, 0.0])  # the failure falls under its own caption ...
-    scores[0, 2] = torch.tensor([0.0, 5.0, 9.0])  # ... and would be penalised under caption 0
-    rewards = torch.tensor([[0.0, 1.0, 2.0], [0.0, 1.0, 2.0], [0.0, 1.0, 2.0]])
-    on = vlc_loss(scores, 1.0, dense_weight=1.0, dense_rewards=rewards, own_captions=[0, 1, 1])
-    assert on["dense_rank"].item() == pytest.approx((1 + 1 + 2) / 3 / 3)  # only the failure's 3 pairs drop
-    off = vlc_loss(scores, 1.0, dense_rewards=rewards, own_captions=[0, 1, 1])
-    assert off["loss"].item() == pytest.approx(on["loss"].item() - on["dense_rank"].item())
-    skipped = vlc_loss(scores, 1.0, dense_weight=1.0, dense_rewards=rewards, own_captions=[0, 1, -1])
-    assert skipped["dense_rank"].item() == 0.0  # a clip with no caption in the batch is left out
+    assert not paper["failure_rise"].requires_grad  # a diagnostic: no gradient
+    assert failure_rise(torch.zeros(2, 0, 4)).item() == 0.0  # a batch without failures

@@ -53,7 +53,7 @@ def test_checkpoints_record_what_serving_needs(tiny_dataset, tmp_path):
 
 def test_lightly_tuned_text_layers_train_at_their_own_learning_rate(tiny_dataset, tmp_path):
     model = ModelConfig(image_size=32, cnn_channels=(8,), width=32, heads=2, text_tune_layers=1)
-    main(args(tiny_dataset, tmp_path / "run", steps=2, model=model, lr=1e-3, text_lr_scale=0.1))
+    main(args(tiny_dataset, tmp_path / "run", steps=2, model=model, lr=1e-3))
     trained = weights(tmp_path / "run" / "last")
     from vlc_service.model.encoders import minilm
 
@@ -61,7 +61,7 @@ def test_lightly_tuned_text_layers_train_at_their_own_learning_rate(tiny_dataset
     moved = {k: (trained[f"text_top.layers.0.{k}"] - v).abs().max().item() for k, v in start.items()}
     assert max(moved.values()) > 0  # the top layer learned
     critic = Critic(model)
-    groups = param_groups(critic, args(tiny_dataset, tmp_path, model=model, text_lr_scale=0.1))
+    groups = param_groups(critic)
     assert [g["lr_scale"] for g in groups] == [1.0, 0.1]
     assert sum(len(g["params"]) for g in groups) == len(list(critic.parameters()))
     assert {id(p) for p in groups[1]["params"]} == {id(p) for p in critic.text_top.parameters()}
@@ -74,19 +74,15 @@ def test_training_lowers_the_loss(tiny_dataset, tmp_path):
     assert last["contrastive"] < first["contrastive"] or last["val_video_to_text"] < first["val_video_to_text"]
 
 
-def test_the_dense_rank_term_trains_on_the_episodes_rewards(tiny_dataset, tmp_path):
-    summary = main(args(tiny_dataset, tmp_path / "run", dense_rank=1.0, dense_rank_delta=0.01, same_task_failures=2))
-    assert all(entry["dense_rank"] > 0 for entry in summary["history"])  # an untrained critic disagrees somewhere
-    off = main(args(tiny_dataset, tmp_path / "off", same_task_failures=2))
-    assert all(entry["dense_rank"] == 0 for entry in off["history"])  # off: not computed, no reward read
-    with pytest.raises(ValueError, match="dense-rank"):
-        args(tiny_dataset, tmp_path / "bad", dense_rank=-1.0)
+def test_the_model_takes_the_frame_size_of_its_data(tiny_dataset, tmp_path):
+    model = dataclasses.replace(ModelConfig.tiny(), image_size=96)  # whatever it says, the 32 px data decides
+    main(args(tiny_dataset, tmp_path / "run", steps=2, model=model))
+    config = checkpoint.read_config(tmp_path / "run" / "best")
+    assert config["model"]["image_size"] == config["render"]["width"] == 32
 
 
 @pytest.mark.slow
 def test_bad_input(tiny_dataset, tmp_path):
-    with pytest.raises(Exception, match="32x32 frames but the model takes 96x96"):
-        main(args(tiny_dataset, tmp_path / "r", model=ModelConfig(text_encoder="hashed", text_dim=16)))
     with pytest.raises(Exception, match="no episodes of the tasks"):
         main(args(tiny_dataset, tmp_path / "r", tasks="assembly-v3"))
     exe = pathlib.Path(sys.executable).with_name("vlc-train")
@@ -102,7 +98,7 @@ def test_torchrun_ddp_on_two_cpu_processes(tiny_dataset, tmp_path):
     argv = [str(torchrun), "--nproc-per-node", "2", "-m", "vlc_trainer.train", "--data", str(tiny_dataset),
             "--out", str(tmp_path / "ddp"), "--tasks", TASKS, "--steps", "2", "--captions-per-batch", "2",
             "--failures-per-batch", "2", "--eval-every", "2", "--val-fraction", "0.3", "--no-progress",
-            "--model.image-size", "32", "--model.cnn-channels", "8", "16", "--model.text-encoder", "hashed",
+            "--model.image-encoder", "cnn", "--model.text-encoder", "hashed",
             "--model.text-dim", "16", "--model.width", "32", "--model.heads", "2"]  # fmt: skip
     done = subprocess.run(argv, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr[-2000:]
@@ -118,9 +114,9 @@ def test_loss_curves_to_rerun(tiny_dataset, tmp_path):
         args(tiny_dataset, tmp_path / "run", rerun="file.rrd")
 
 
-def test_a_negative_beta_is_refused_before_any_work(tiny_dataset, tmp_path):
-    with pytest.raises(ValueError, match="--beta must be >= 0"):
-        args(tiny_dataset, tmp_path / "run", beta=-1.0)
+def test_a_negative_alpha_is_refused_before_any_work(tiny_dataset, tmp_path):
+    with pytest.raises(ValueError, match="--alpha must be >= 0"):
+        args(tiny_dataset, tmp_path / "run", alpha=-1.0)
     assert not (tmp_path / "run").exists()
 
 
@@ -128,13 +124,12 @@ TOWER = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_enco
                     heads=2)  # fmt: skip
 
 
-def test_a_tower_trains_on_cached_features_with_views_noise_and_rewinds(dataset_copy, tmp_path):
-    run = args(dataset_copy, tmp_path / "run", model=TOWER, views=2, feature_noise=0.05, rewinds_per_batch=2)
-    summary = main(run)
+def test_a_tower_trains_on_cached_features(dataset_copy, tmp_path):
+    summary = main(args(dataset_copy, tmp_path / "run", model=TOWER))
     last = summary["history"][-1]
-    assert last["rewind"] >= 0 and "rewind" in last and last["loss"] > 0
+    assert last["loss"] > 0 and last["failure_rise"] >= 0
     caches = list((dataset_copy / "features").iterdir())
-    assert len(caches) == 1 and caches[0].name.startswith("efficientnet-lite0-32px-cut0-v2-")
+    assert len(caches) == 1 and caches[0].name.startswith("efficientnet-lite0-32px-cut0-v1-")
     config = checkpoint.read_config(tmp_path / "run" / "best")
     assert config["tower"]["name"] == "efficientnet-lite0"
     model, _ = checkpoint.load(tmp_path / "run" / "best")  # serves from frames, as the server will
@@ -152,21 +147,37 @@ def test_a_tower_trains_on_cached_features_with_views_noise_and_rewinds(dataset_
 def test_tuned_tower_blocks_train_at_their_own_learning_rate(tiny_dataset, tmp_path):
     model = dataclasses.replace(TOWER, tower_tune_blocks=1)
     critic = Critic(model)
-    groups = param_groups(critic, args(tiny_dataset, tmp_path, model=model, tower_lr_scale=0.05))
-    assert [g["lr_scale"] for g in groups] == [1.0, 0.05]
+    groups = param_groups(critic)
+    assert [g["lr_scale"] for g in groups] == [1.0, 0.1]
     assert sum(len(g["params"]) for g in groups) == len(list(critic.parameters()))
     tuned = {id(p) for p in [*critic.tower.top_blocks.parameters(), *critic.tower.top_head.parameters()]}
     assert {id(p) for p in groups[1]["params"]} == tuned  # the new projection stays at the full rate
-    assert [g["lr_scale"] for g in param_groups(Critic(TOWER), args(tiny_dataset, tmp_path, model=TOWER))] == [1.0]
-    with pytest.raises(ValueError, match="--tower-lr-scale must be > 0"):
-        args(tiny_dataset, tmp_path / "run", tower_lr_scale=0.0)
+    assert [g["lr_scale"] for g in param_groups(Critic(TOWER))] == [1.0]
 
 
-def test_tower_options_are_refused_for_a_cnn(tiny_dataset, tmp_path):
-    with pytest.raises(ValueError, match="cached pretrained-tower features only"):
-        args(tiny_dataset, tmp_path / "run", views=2)
-    with pytest.raises(ValueError, match="--rewinds-per-batch must be >= 0"):
-        args(tiny_dataset, tmp_path / "run", rewinds_per_batch=-1)
+RETIRED = ("--beta", "--gamma", "--rewinds-per-batch", "--paraphrases", "--same-task-failures", "--dense-rank",
+           "--feature-noise", "--views", "--tower-lr-scale", "--text-lr-scale", "--positives",
+           "--model.input-norm", "--model.tower-grid", "--model.image-size")  # fmt: skip
+
+
+def test_help_lists_the_recipe_as_defaults_in_at_most_40_options_and_no_retired_flag():
+    import re
+
+    exe = pathlib.Path(sys.executable).with_name("vlc-train")
+    done = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=120)
+    assert done.returncode == 0, done.stderr
+    # Each option's line starts with its name (a --no-X negation follows it on that line).
+    options = set(re.findall(r"^[│ ]*(?:-h, )?(--[a-z][a-z0-9.-]*)", done.stdout, re.MULTILINE)) - {"--help"}
+    assert len(options) <= 40, sorted(options)
+    assert not options & set(RETIRED), sorted(options & set(RETIRED))
+    recipe = Args(data=(pathlib.Path("d"),), out=pathlib.Path("o"))
+    assert (recipe.model.image_encoder, recipe.negatives, recipe.steps, recipe.warmup, recipe.eval_every) == (
+        "efficientnet-lite0",
+        "noisy",
+        1200,
+        60,
+        200,
+    )  # models/vlc-mw50/README.md's recipe, as defaults
 
 
 def test_publish_hands_each_selected_checkpoint_to_a_following_server(tiny_dataset, tmp_path, endpoint, sessions, kit):
@@ -262,3 +273,20 @@ def test_the_render_spec_travels_typed_from_the_data_to_the_actors_camera(tiny_a
             link.close()
     finally:
         server.close()
+
+
+def test_the_shipped_models_recipe_is_vlc_trains_defaults_and_make_models_command():
+    import re
+    import shlex
+
+    import tyro
+
+    root = pathlib.Path(__file__).resolve().parents[2]
+    for name in ("vlc-mw50", "vlc-mw40"):
+        card = (root / "models" / name / "README.md").read_text()
+        (line,) = [x for x in card.splitlines() if x.startswith("vlc-train ")]
+        quoted = tyro.cli(Args, args=shlex.split(line)[1:])  # the command that trained the shipped checkpoint
+        defaults = Args(data=quoted.data, out=quoted.out, tasks=quoted.tasks, threads=1)
+        assert quoted == defaults
+    make = re.search(r"^TRAIN_ARGS := (.*)$", (root / "Makefile").read_text(), re.MULTILINE).group(1)
+    assert make == "--data $(TRAIN_DATA) --threads 1"  # make model: the data, one thread, nothing else

@@ -1,17 +1,15 @@
 """The critic on tiny random models: shapes, causality, and streaming == offline."""
 
-import dataclasses
-
 import pytest
 import torch
 
 from vlc_service.model import Critic, ModelConfig, window
 
 
-@pytest.fixture(scope="module", params=[False, True], ids=["plain", "input-norm"])
-def model(request):
+@pytest.fixture(scope="module")
+def model():
     torch.manual_seed(0)
-    return Critic(dataclasses.replace(ModelConfig.tiny(), input_norm=request.param)).eval()
+    return Critic(ModelConfig.tiny()).eval()
 
 
 def test_shapes(model):
@@ -93,20 +91,9 @@ def test_bad_inputs(model):
         ModelConfig(text_encoder="bert")
 
 
-def test_input_norm_puts_caption_and_frames_at_one_scale():
-    torch.manual_seed(0)
-    model = Critic(dataclasses.replace(ModelConfig.tiny(), input_norm=True)).eval()
-    text, feats = torch.randn(2, 32) * 0.05, torch.randn(2, 5, 32) * 10  # a small caption, large frames (as lite0)
-    entering = {}
-    model.temporal.register_forward_pre_hook(lambda _, args: entering.update(tokens=args[0]))
-    model.score(text, feats)
-    norms = (entering["tokens"] - model.positions[:6]).norm(dim=-1)  # (2, 6): before positions were added
-    torch.testing.assert_close(norms, torch.full_like(norms, 32**0.5), rtol=1e-2, atol=0)  # 0.28 and 56 without
-
-
-def test_a_config_from_before_input_norm_loads_without_it():
+def test_a_config_with_retired_fields_at_the_shipped_values_loads_and_other_values_are_refused():
     data = ModelConfig.tiny().to_dict()
-    del data["input_norm"]
-    config = ModelConfig.from_dict(data)
-    assert config.input_norm is False
-    assert not any("text_norm" in k or "frame_norm" in k for k in Critic(config).state_dict())
+    assert ModelConfig.from_dict({**data, "input_norm": False, "tower_grid": 1}) == ModelConfig.tiny()
+    for retired in ({"input_norm": True}, {"tower_grid": 3}):
+        with pytest.raises(ValueError, match=f"{next(iter(retired))}=.* was retired after commit b0255f2"):
+            ModelConfig.from_dict({**data, **retired})

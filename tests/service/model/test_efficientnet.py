@@ -67,10 +67,10 @@ def tower_config(**overrides):
     return ModelConfig(**{**base, **overrides})
 
 
-@pytest.mark.parametrize("tune_blocks, grid", [(0, 1), (1, 1), (0, 2), (1, 2)])
-def test_cached_frozen_features_give_the_frame_features(tune_blocks, grid):
+@pytest.mark.parametrize("tune_blocks", [0, 1])
+def test_cached_frozen_features_give_the_frame_features(tune_blocks):
     torch.manual_seed(0)
-    critic = Critic(tower_config(tower_tune_blocks=tune_blocks, tower_grid=grid)).eval()
+    critic = Critic(tower_config(tower_tune_blocks=tune_blocks)).eval()
     videos, _ = critic.fake_batch(2)
     frames = videos.flatten(0, 1)  # (24, 32, 32, 3)
     with torch.no_grad():
@@ -99,25 +99,8 @@ def test_folding_the_batch_norms_keeps_the_function(lite0):
     torch.testing.assert_close(folded.features(frames), lite0.features(frames), atol=1e-4, rtol=1e-4)
 
 
-@torch.no_grad()
-def test_a_grid_keeps_where_things_are_and_one_cell_is_global_pooling():
-    critic = Critic(tower_config(image_size=64, tower_grid=2)).eval()
-    frame = torch.zeros(1, 64, 64, 3, dtype=torch.uint8)
-    frame[0, :32, :32] = 255  # a white square in the top-left corner
-    cells = critic.encode_frozen(frame)  # (1, 1280, 2, 2)
-    assert cells.shape == (1, 1280, 2, 2)
-    assert not torch.allclose(cells[..., 0, 0], cells[..., 1, 1])  # the corner's cell differs from the opposite one
-    pooled = Critic(tower_config(image_size=64)).eval().encode_frozen(frame)  # (1, 1280)
-    torch.testing.assert_close(cells.mean(dim=(2, 3)), pooled, atol=1e-4, rtol=1e-4)  # 2 x 2 even cells of a 2 x 2 map
-    assert critic.tower.proj.in_features == 4 * 1280
-
-
 def test_a_bad_tower_config_names_the_choices():
     with pytest.raises(ValueError, match="efficientnet-lite0"):
         ModelConfig(image_encoder="efficientnet-b7")
     with pytest.raises(ValueError, match="pretrained towers"):
         ModelConfig(tower_tune_blocks=1)
-    with pytest.raises(ValueError, match="pretrained towers"):
-        ModelConfig(tower_grid=2)
-    with pytest.raises(ValueError, match="tower_grid must be in 1-4"):
-        ModelConfig(image_encoder="efficientnet-lite0", tower_grid=0)

@@ -22,7 +22,7 @@ def frames(n, seed=0, size=32) -> torch.Tensor:
     return torch.from_numpy(np.random.default_rng(seed).integers(0, 256, (n, size, size, 3), dtype=np.uint8))
 
 
-@pytest.mark.parametrize("changes", [{}, {"tower_grid": 2}, {"tower_tune_blocks": 2}])
+@pytest.mark.parametrize("changes", [{}, {"tower_tune_blocks": 2}])
 def test_a_traced_tower_gives_the_eager_features_at_any_batch_size(changes):
     model = critic(**changes)
     traced = tower_graph(model, "trace")
@@ -35,7 +35,7 @@ def test_a_traced_tower_gives_the_eager_features_at_any_batch_size(changes):
 def test_graphs_are_made_once_per_tower_and_reused_by_the_next_checkpoint():
     first, second = critic(seed=0), critic(seed=1)  # two checkpoints, one frozen tower
     assert tower_graph(first, "trace") is tower_graph(second, "trace")
-    assert tower_graph(critic(tower_grid=2), "trace") is not tower_graph(first, "trace")
+    assert tower_graph(critic(tower_tune_blocks=1), "trace") is not tower_graph(first, "trace")
 
 
 def test_eager_and_critics_without_a_pretrained_tower_get_no_graph():

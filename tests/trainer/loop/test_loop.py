@@ -157,7 +157,7 @@ def test_a_gate_that_fails_publishes_nothing_and_the_next_round_starts_from_the_
     args = loop_args(data, ckpt, ckpt.parent.parent / "gate", "tcp/127.0.0.1:1", lr=0.05)
     rng = np.random.default_rng(0)
     train_args, sampler, store, val, captions = offline_part(args, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic, train_args), lr=args.lr)
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr)
     trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
     trainer.reference = {**trainer.reference, "val_r1": 2.0}  # unreachable: every round falls short of it
     width = store.clip(val[0], np.arange(1)).shape[1:]  # one frame's frozen feature
@@ -251,7 +251,7 @@ def test_the_ring_on_disk_is_a_bounded_dataset_vlc_train_trains_on_with_the_cach
 
     data, ckpt = trained
     critic, config = checkpoint.load(ckpt)
-    spec = feature_spec(critic, config["render"], views=1)
+    spec = feature_spec(critic, config["render"])
     ring = EpisodeRing(2, spec)
     archive = EpisodeArchive(tmp_path / "episodes", read_info(data)["render"], ring.spec, per_caption=2)
     width = critic.encode_frozen(torch.zeros(1, 32, 32, 3, dtype=torch.uint8)).shape[1:]  # one frame's feature
@@ -270,6 +270,6 @@ def test_the_ring_on_disk_is_a_bounded_dataset_vlc_train_trains_on_with_the_cach
         on_disk.load(on_disk.records[0])
     run = TrainArgs(data=(data, tmp_path / "episodes"), out=tmp_path / "train", tasks=TASKS, steps=2,
                     captions_per_batch=2, failures_per_batch=2, eval_every=2, val_fraction=0.3, model=TOWER,
-                    positives="all", negatives="all", progress=False)  # fmt: skip
+                    negatives="all", progress=False)  # fmt: skip
     result = train(run)  # reads the archive's cached features: it would fail on the frames it lacks
     assert result["steps"] == 2

@@ -5,11 +5,9 @@
 - Batches: C captions with one successful clip each (never two positives with the same
   caption: they would contradict each other's targets) plus F failure clips, any task.
 - Augmentation: torchvision v2 on the whole (T, 3, H, W) clip at once, so every frame of a
-  clip gets the same crop and colour change. On cached tower features (`features`), a clip
-  comes from one cached augmented view of its episode, plus optional feature noise.
-- Rewinding (ReWiND, Zhang et al. 2025): a success played forward to a random point and then
-  backwards is an extra negative whose score must fall over the rewound part, so "later" alone
-  no longer earns a higher score.
+  clip gets the same crop and colour change. Cached tower features (`features`) are not
+  augmented (cached augmented views and feature noise were experiments that lost:
+  models/README.md).
 """
 
 from __future__ import annotations
@@ -83,68 +81,26 @@ class FrameStore:
 
 def frame_rewards(data: Dataset, record: EpisodeRecord) -> np.ndarray:
     """Meta-World's dense reward at each stored frame (F,): rewards[s - 1] led to the state of
-    step s (step 0, before any action, takes the first step's)."""
+    step s (step 0, before any action, takes the first step's). vlc-eval's reward alignment."""
     with np.load(data.root / record.file, allow_pickle=False) as episode:
         rewards, steps = episode["rewards"], episode["frame_steps"]  # (S,), (F,): only these two are read
     return rewards[np.maximum(steps - 1, 0)].astype(np.float32)  # (F,)
 
 
-def rewound_indices(n: int, rng: np.random.Generator, frames: int) -> tuple[np.ndarray, int]:
-    """Forward from frame 0 to a random frame p, then back towards 0: (indices (frames,), turn).
-
-    indices[turn:] run backwards (strictly below indices[turn - 1]); at least 2 frames each way.
-    """
-    if n < 3:
-        raise ValueError(f"rewinding needs an episode of >= 3 frames, got {n}")
-    peak = int(rng.integers(max(2, n // 3), n))  # the frame where time turns
-    back_to = int(round(peak * (1 - rng.uniform(0.25, 0.9))))  # how far it rewinds
-    back_to = min(back_to, peak - 1)
-    path = peak + (peak - back_to)  # frames travelled, forward then back
-    turn = int(np.clip(round(frames * peak / path), 2, frames - 2))  # frames spent going forward
-    forward = np.linspace(0, peak, turn).round().astype(int)  # (turn,), rising to the peak
-    backward = np.linspace(peak, back_to, frames - turn + 1)[1:]  # (frames - turn,), falling
-    backward = np.minimum(np.floor(backward).astype(int), peak - 1)  # strictly below the peak
-    backward = np.minimum.accumulate(backward)  # never rises again
-    return np.concatenate([forward, backward]), turn
-
-
-class FeatureNoise:
-    """Feature-level augmentation for cached features: x + sigma * std(x) * N(0, 1), per clip."""
-
-    def __init__(self, sigma: float, rng: np.random.Generator) -> None:
-        self.sigma, self.rng = sigma, rng
-
-    def __call__(self, clip: np.ndarray) -> np.ndarray:
-        x = clip.astype(np.float32)  # (T, ...)
-        return x + self.sigma * x.std() * self.rng.standard_normal(x.shape, dtype=np.float32)  # (T, ...)
-
-
 @dataclasses.dataclass
 class Batch:
-    videos: np.ndarray  # (C + F + R, T, ...): C matched successes, F failures, R rewound successes
+    videos: np.ndarray  # (C + F, T, ...): C matched successes, then F failures
     captions: list[str]  # (C,): caption i belongs to video i
-    ids: list[str]  # (C + F + R,)
-    rewind_captions: list[int] = dataclasses.field(default_factory=list)  # (R,): caption of rewound clip r
-    rewind_turns: list[int] = dataclasses.field(default_factory=list)  # (R,): its first backward frame
-    own_captions: list[int] = dataclasses.field(default_factory=list)  # (C + F + R,): caption row, -1 = none
-    rewards: np.ndarray | None = None  # (C + F + R, T): dense reward at each clip frame (with `rewards`)
+    ids: list[str]  # (C + F,)
+    own_captions: list[int] = dataclasses.field(default_factory=list)  # (C + F,): caption row, -1 = none
 
 
 class BatchSampler:
-    """Draws batches of one success per distinct caption plus failures (and rewound successes).
+    """Draws batches of one success per distinct caption plus failures of any task at random
+    (the paper's batch).
 
     `store` is a FrameStore (uint8 frames) or a `features.FeatureStore` (cached features);
-    `augment` maps a clip to an augmented clip; with several cached views, each clip comes
-    from one of them at random. `variants(record)` lists the wordings of a success's caption
-    (canonical first); each batch then uses one of them at random for each of its captions.
-
-    Failures are drawn at random from all tasks (the paper's batch); with `same_task_failures`
-    = k, k of them are failures of the batch's own captions instead, one per caption in turn:
-    hard negatives, which only a critic that tells a success from a failure of the same task
-    (not one task from another) can rank below their caption's success.
-
-    `rewards(record)`, when given, is the dense reward at each of the episode's frames (F,);
-    each batch then carries it at its clips' frames, for the dense-rank term.
+    `augment` maps a clip to an augmented clip.
     """
 
     def __init__(
@@ -156,10 +112,6 @@ class BatchSampler:
         failures_per_batch: int,
         rng: np.random.Generator,
         augment: Callable[[np.ndarray], np.ndarray] | None = None,
-        rewinds_per_batch: int = 0,
-        variants: Callable[[EpisodeRecord], tuple[str, ...]] | None = None,
-        same_task_failures: int = 0,
-        rewards: Callable[[EpisodeRecord], np.ndarray] | None = None,
         *,
         frames: int,
     ) -> None:
@@ -170,72 +122,20 @@ class BatchSampler:
             raise ValueError("no successful episodes to train on")
         self.captions = sorted(self.by_caption)
         self.negatives = negatives
-        self.store, self.rng, self.augment, self.variants = store, rng, augment, variants
-        self.rewards = rewards
+        self.store, self.rng, self.augment = store, rng, augment
         self.frames = frames  # clip length: the model's max_frames
-        self.views = getattr(store, "views", 1)
         self.captions_per_batch = min(captions_per_batch, len(self.captions))
         self.failures_per_batch = min(failures_per_batch, len(negatives))
-        self.rewinds_per_batch = min(rewinds_per_batch, self.captions_per_batch)
-        self.same_task_failures = min(same_task_failures, self.failures_per_batch)
-        self.failures_of: dict[str, list[int]] = {}  # caption -> indices into negatives
-        for i, record in enumerate(negatives):
-            self.failures_of.setdefault(record.caption, []).append(i)
-
-    def _clip(self, record: EpisodeRecord, indices: np.ndarray) -> np.ndarray:
-        if self.views > 1:
-            clip = self.store.clip(record, indices, int(self.rng.integers(self.views)))  # (T, ...)
-        else:
-            clip = self.store.clip(record, indices)  # (T, H, W, 3) or (T, ...)
-        return self.augment(clip) if self.augment is not None else clip
 
     def sample(self) -> Batch:
         captions = list(self.rng.choice(self.captions, self.captions_per_batch, replace=False))
         chosen = [self.by_caption[c][self.rng.integers(len(self.by_caption[c]))] for c in captions]
-        chosen += [self.negatives[i] for i in self._failures(captions)]
-        frames, clips = [], []
-        for record in chosen:  # indices, view and augmentation drawn per clip in turn
-            frames.append(random_indices(record.n_frames, self.rng, self.frames))
-            clips.append(self._clip(record, frames[-1]))
-        rewind_captions, turns = [], []
-        rewound = (
-            self.rng.choice(len(captions), self.rewinds_per_batch, replace=False) if self.rewinds_per_batch else []
-        )
-        for i in rewound:
-            record = chosen[i]
-            if record.n_frames < 3:
-                continue
-            indices, turn = rewound_indices(record.n_frames, self.rng, self.frames)
-            clips.append(self._clip(record, indices))
-            frames.append(indices)
-            chosen.append(record)
-            rewind_captions.append(int(i))
-            turns.append(turn)
-        videos = np.stack(clips)  # (C + F + R, T, ...)
+        failures = self.rng.choice(len(self.negatives), self.failures_per_batch, replace=False)
+        chosen += [self.negatives[int(i)] for i in failures]
+        clips = []
+        for record in chosen:  # indices and augmentation drawn per clip in turn
+            clip = self.store.clip(record, random_indices(record.n_frames, self.rng, self.frames))  # (T, ...)
+            clips.append(self.augment(clip) if self.augment is not None else clip)
         row = {c: i for i, c in enumerate(captions)}
-        own = [row.get(r.caption, -1) for r in chosen]  # (C + F + R,): before any rewording
-        rewards = None
-        if self.rewards is not None:
-            taken = [self.rewards(r)[i] for r, i in zip(chosen, frames, strict=True)]  # (T,) each
-            rewards = np.stack(taken).astype(np.float32)  # (C + F + R, T)
-        if self.variants is not None:  # another wording of each caption, one per batch
-            captions = [self._wording(r) for r in chosen[: len(captions)]]
-        return Batch(videos, captions, [r.id for r in chosen], rewind_captions, turns, own, rewards)
-
-    def _failures(self, captions: list[str]) -> list[int]:
-        """Indices of this batch's failures: same-task ones first, the rest at random."""
-        picks: list[int] = []
-        for j in range(self.same_task_failures):
-            taken = set(picks)
-            own = [i for i in self.failures_of.get(captions[j % len(captions)], []) if i not in taken]
-            if own:
-                picks.append(int(own[self.rng.integers(len(own))]))
-        rest = self.failures_per_batch - len(picks)  # tasks without failures leave their share random
-        if rest:
-            others = np.setdiff1d(np.arange(len(self.negatives)), picks)
-            picks += [int(i) for i in self.rng.choice(others, rest, replace=False)]
-        return picks
-
-    def _wording(self, record: EpisodeRecord) -> str:
-        words = self.variants(record)
-        return words[int(self.rng.integers(len(words)))]
+        own = [row.get(r.caption, -1) for r in chosen]  # (C + F,)
+        return Batch(np.stack(clips), captions, [r.id for r in chosen], own)  # videos (C + F, T, ...)

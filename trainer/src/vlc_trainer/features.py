@@ -5,12 +5,13 @@ once over every stored frame and its output is kept beside the dataset:
 
     DATA/features/<key>/
       cache.json          what the features are: tower, its weights' sha256, the cut, frame size,
-                          render spec, views (the key is a hash of exactly this)
+                          render spec (the key is a hash of exactly this)
       index.jsonl         one line per finished episode: id, the episode file's sha256, file
-      <task>/<policy>-<index>.npy   float16 (V, F, ...): V views of the episode's F frames
+      <task>/<policy>-<index>.npy   float16 (1, F, ...): the episode's F frames (one view: the
+                                    leading axis is kept so caches made before stay readable)
 
 Anything that changes the features (another tower or weights, tuned blocks, resolution, render
-spec, views) gives another key and so another directory: a stale cache is never read. An
+spec) gives another key and so another directory: a stale cache is never read. An
 episode whose file changed (its sha256) is recomputed. Building is resumable (finished episodes
 are skipped) and bounded (one episode in memory at a time).
 
@@ -18,10 +19,6 @@ vlc-train and vlc-eval build what is missing on first use; `vlc-features` builds
 process per dataset runs them side by side):
 
     vlc-features --data data/mw50-train --image-encoder efficientnet-lite0   # features_cli.py
-
-Views: view 0 is the frames as rendered; views 1.. are the same frames under one random crop
-and colour change per (episode, view), the same for every frame of the episode, so a clip cut
-from one view stays consistent over time, as the pixel augmentation of `clips` is.
 """
 
 from __future__ import annotations
@@ -31,7 +28,6 @@ import json
 import os
 import pathlib
 import sys
-import zlib
 from typing import Any
 
 import numpy as np
@@ -40,22 +36,20 @@ import tqdm
 
 from vlc_service.model import Critic
 from vlc_service.model.feature_spec import feature_spec
-from vlc_trainer.clips import augment, clip_augmentation
 from vlc_trainer.data import Dataset, EpisodeRecord
 
 CACHE_DIR = "features"
 BATCH = 64  # frames per tower call
 
 
-def cache_spec(critic: Critic, render: dict[str, Any], views: int) -> dict[str, Any]:
+def cache_spec(critic: Critic, render: dict[str, Any]) -> dict[str, Any]:
     """Everything the cached numbers depend on (one definition, shared with the server)."""
-    return feature_spec(critic, render, views)
+    return feature_spec(critic, render)
 
 
 def cache_key(spec: dict[str, Any]) -> str:
     digest = hashlib.sha256(json.dumps(spec, sort_keys=True).encode()).hexdigest()[:12]
-    grid = f"-grid{spec['grid']}" if "grid" in spec else ""
-    return f"{spec['tower']['name']}-{spec['image_size']}px-cut{spec['tune_blocks']}{grid}-v{spec['views']}-{digest}"
+    return f"{spec['tower']['name']}-{spec['image_size']}px-cut{spec['tune_blocks']}-v{spec['views']}-{digest}"
 
 
 class FeatureCache:
@@ -95,14 +89,14 @@ class FeatureCache:
             return 0
         self.root.mkdir(parents=True, exist_ok=True)
         (self.root / "cache.json").write_text(json.dumps(self.spec, indent=2, sort_keys=True) + "\n")
-        frames_total = sum(r.n_frames for r in todo) * self.spec["views"]
+        frames_total = sum(r.n_frames for r in todo)
         bar = tqdm.tqdm(total=frames_total, unit="frame", desc=f"features {self.data.root.name}",
                         disable=not progress, file=sys.stderr)  # fmt: skip
         with open(self.root / "index.jsonl", "a") as index:
             for record in todo:
                 frames = self.data.load(record).frames  # (F, H, W, 3) uint8
-                feats = np.stack([encode(critic, view_of(frames, record, v)) for v in range(self.spec["views"])])
-                path = self.path_of(record)  # feats: (V, F, ...) float16
+                feats = encode(critic, frames)[None]  # (1, F, ...) float16: one view
+                path = self.path_of(record)
                 path.parent.mkdir(parents=True, exist_ok=True)
                 tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
                 with open(tmp, "wb") as f:
@@ -116,16 +110,7 @@ class FeatureCache:
         return len(todo)
 
     def load(self, record: EpisodeRecord) -> np.ndarray:
-        return np.load(self.path_of(record), allow_pickle=False)  # (V, F, ...) float16
-
-
-def view_of(frames: np.ndarray, record: EpisodeRecord, view: int) -> np.ndarray:
-    """View 0: the frames; view v: one random crop + colour change for the whole episode."""
-    if view == 0:
-        return frames
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(zlib.crc32(f"{record.id}/{view}".encode()))
-        return augment(frames, clip_augmentation(frames.shape[1]))  # (F, H, W, 3)
+        return np.load(self.path_of(record), allow_pickle=False)[0]  # (F, ...) float16
 
 
 @torch.no_grad()
@@ -137,7 +122,7 @@ def encode(critic: Critic, frames: np.ndarray) -> np.ndarray:
 
 
 def build_caches(
-    critic: Critic, pairs: list[tuple[Dataset, EpisodeRecord]], views: int = 1, progress: bool = True
+    critic: Critic, pairs: list[tuple[Dataset, EpisodeRecord]], progress: bool = True
 ) -> dict[str, FeatureCache]:
     """One FeatureCache per dataset root, complete for the given records."""
     by_root: dict[str, tuple[Dataset, list[EpisodeRecord]]] = {}
@@ -145,31 +130,26 @@ def build_caches(
         by_root.setdefault(str(data.root), (data, []))[1].append(record)
     caches = {}
     for root, (data, records) in by_root.items():
-        cache = FeatureCache(data, cache_spec(critic, data.info["render"], views))
+        cache = FeatureCache(data, cache_spec(critic, data.info["render"]))
         cache.build(critic, records, progress)
         caches[root] = cache
     return caches
 
 
 class FeatureStore:
-    """Cached features of chosen episodes in memory; `clip` and `steps` as `clips.FrameStore`.
-
-    `clip(record, indices)` gives view 0; `clip(record, indices, view)` another cached view.
-    """
+    """Cached features of chosen episodes in memory; `clip` and `steps` as `clips.FrameStore`."""
 
     def __init__(self, pairs: list[tuple[Dataset, EpisodeRecord]], caches: dict[str, FeatureCache]) -> None:
         loaded = {}
         for data, record in pairs:
             key = (str(data.root), record.id)
             if key not in loaded:
-                loaded[key] = caches[str(data.root)].load(record)  # (V, F, ...)
+                loaded[key] = caches[str(data.root)].load(record)  # (F, ...)
         self._by_record = {id(r): loaded[(str(d.root), r.id)] for d, r in pairs}
         self._steps = {id(r): _frame_steps(d, r) for d, r in pairs}
-        first = next(iter(loaded.values()))
-        self.views = first.shape[0]
 
-    def clip(self, record: EpisodeRecord, indices: np.ndarray, view: int = 0) -> np.ndarray:
-        return self._by_record[id(record)][view][indices]  # (T, ...) float16
+    def clip(self, record: EpisodeRecord, indices: np.ndarray) -> np.ndarray:
+        return self._by_record[id(record)][indices]  # (T, ...) float16
 
     def steps(self, record: EpisodeRecord) -> np.ndarray:
         return self._steps[id(record)]  # (F,)

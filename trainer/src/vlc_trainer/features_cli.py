@@ -27,10 +27,6 @@ class Args:
     """The pretrained tower (as --model.image-encoder of vlc-train)."""
     tower_tune_blocks: int = 0
     """As --model.tower-tune-blocks of vlc-train: cache the input of the top this many blocks."""
-    tower_grid: int = 1
-    """As --model.tower-grid of vlc-train: cache the last feature map pooled to this grid."""
-    views: int = 1
-    """As --views of vlc-train."""
     threads: int = 0
     """Torch CPU threads (0 = torch's default)."""
     progress: bool = True
@@ -39,8 +35,6 @@ class Args:
     def __post_init__(self) -> None:
         if self.image_encoder not in PRETRAINED_TOWERS:
             raise ValueError(f"--image-encoder must be one of {PRETRAINED_TOWERS}, got {self.image_encoder!r}")
-        if self.views < 1:
-            raise ValueError(f"--views must be >= 1, got {self.views}")
 
 
 def main(args: Args) -> dict[str, Any]:
@@ -57,9 +51,9 @@ def main(args: Args) -> dict[str, Any]:
         data = Dataset(root)
         size = data.info["render"]["width"]
         config = ModelConfig(image_encoder=args.image_encoder, tower_tune_blocks=args.tower_tune_blocks,
-                             tower_grid=args.tower_grid, image_size=size, text_encoder="hashed")  # fmt: skip
+                             image_size=size, text_encoder="hashed")  # fmt: skip
         critic = Critic(config).eval()  # only its frozen tower runs
-        cache = FeatureCache(data, cache_spec(critic, data.info["render"], args.views))
+        cache = FeatureCache(data, cache_spec(critic, data.info["render"]))
         computed = cache.build(critic, list(data), args.progress)
         summary[str(root)] = {"cache": str(cache.root), "computed": computed, "episodes": len(data)}
     print(json.dumps(summary))

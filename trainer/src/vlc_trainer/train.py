@@ -22,13 +22,12 @@ from vlc_service.devices import torch_device
 from vlc_service.model import Critic
 from vlc_service.model.scoring import clip_features, final_scores
 from vlc_trainer import entrypoint, train_cli
-from vlc_trainer.clips import BatchSampler, FeatureNoise, FrameStore, even_indices, frame_rewards, pixel_augmentation
+from vlc_trainer.clips import BatchSampler, FrameStore, even_indices, pixel_augmentation
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.features import FeatureStore, build_caches
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.publishing import TrainingPublisher
 from vlc_trainer.run_dir import Saver, resume
-from vlc_trainer.text import paraphrases_of
 from vlc_trainer.train_cli import Args  # the options live torch-free, for --help
 
 
@@ -45,32 +44,21 @@ class PairScorer(nn.Module):
         return self.critic.pairwise_scores(text, feats), self.critic.clamped_logit_scale()  # (C, V, T), ()
 
 
-def param_groups(critic: Critic, args: Args) -> list[dict[str, Any]]:
-    """Everything at --lr, except what starts pretrained: tuned text layers at --text-lr-scale
-    of it, tuned tower blocks at --tower-lr-scale."""
+# What starts pretrained (tuned MiniLM layers, tuned tower blocks) is "lightly tuned" at this
+# share of --lr: at the full rate the tower's top forgot ImageNet within 200 steps (validation
+# R@1 fell to 3%).
+PRETRAINED_LR_SCALE = 0.1
+
+
+def param_groups(critic: Critic) -> list[dict[str, Any]]:
+    """Everything at --lr, except what starts pretrained: at PRETRAINED_LR_SCALE of it."""
     text = list(critic.text_top.parameters()) if critic.text_top is not None else []
     tower = critic.tower.tuned_parameters() if critic.tower is not None else []
     pretrained = {id(p) for p in text + tower}
     groups = [{"params": [p for p in critic.parameters() if id(p) not in pretrained], "lr_scale": 1.0}]
-    for params, scale in ((text, args.text_lr_scale), (tower, args.tower_lr_scale)):
-        if params:
-            groups.append({"params": params, "lr_scale": scale})
+    if pretrained:
+        groups.append({"params": text + tower, "lr_scale": PRETRAINED_LR_SCALE})
     return groups
-
-
-class RewardTable:
-    """record -> its dense reward at each frame as a share of its task's highest (0-1): tasks'
-    reward scales differ (button-press peaks near 1.5, most tasks at 10)."""
-
-    def __init__(self, pairs: list[tuple[Dataset, EpisodeRecord]]) -> None:
-        raw = {id(r): frame_rewards(d, r) for d, r in pairs}  # (F,) each: two small arrays per file
-        top: dict[str, float] = {}
-        for _, r in pairs:
-            top[r.task] = max(top.get(r.task, 0.0), float(raw[id(r)].max()))
-        self._rewards = {id(r): raw[id(r)] / max(top[r.task], 1e-6) for _, r in pairs}
-
-    def __call__(self, record: EpisodeRecord) -> np.ndarray:
-        return self._rewards[id(record)]  # (F,)
 
 
 def is_val(record: EpisodeRecord, fraction: float) -> bool:
@@ -78,6 +66,7 @@ def is_val(record: EpisodeRecord, fraction: float) -> bool:
 
 
 def load_records(args: Args) -> tuple[dict[str, Any], list[tuple[Dataset, EpisodeRecord]]]:
+    """The datasets' shared info and their episodes of --tasks (the datasets must share a render spec)."""
     tasks = set(resolve_tasks(args.tasks))
     infos, records = [], []
     for root in args.data:
@@ -91,11 +80,8 @@ def load_records(args: Args) -> tuple[dict[str, Any], list[tuple[Dataset, Episod
     if len(renders) > 1:
         raise DatasetError(f"the datasets were rendered differently: {sorted(renders)}")
     render = infos[0]["render"]
-    if (render["width"], render["height"]) != (args.model.image_size,) * 2:
-        raise DatasetError(
-            f"the data has {render['width']}x{render['height']} frames but the model takes "
-            f"{args.model.image_size}x{args.model.image_size} (--model.image-size)"
-        )
+    if render["width"] != render["height"]:
+        raise DatasetError(f"the critic takes square frames; the data has {render['width']}x{render['height']}")
     if not records:
         raise DatasetError(f"no episodes of the tasks {args.tasks!r} in {[str(p) for p in args.data]}")
     return infos[0], records
@@ -126,16 +112,16 @@ def validate(
     }
 
 
-def stores(critic: Critic, pairs, args: Args, rng: np.random.Generator, rank: int, world: int):
-    """Frames (and pixel augmentation), or cached tower features (and feature augmentation)."""
+def stores(critic: Critic, pairs, args: Args, rank: int, world: int):
+    """Frames (and pixel augmentation), or cached tower features (not augmented)."""
     if not args.model.pretrained_tower:
         return FrameStore(pairs), pixel_augmentation(args.model.image_size) if args.augment else None
     if rank == 0:  # one process computes what is missing; the others wait and read
-        build_caches(critic, pairs, args.views, args.progress)
+        build_caches(critic, pairs, args.progress)
     if world > 1:
         dist.barrier()
-    caches = build_caches(critic, pairs, args.views, progress=False)  # complete now: only opens them
-    return FeatureStore(pairs, caches), FeatureNoise(args.feature_noise, rng) if args.feature_noise else None
+    caches = build_caches(critic, pairs, progress=False)  # complete now: only opens them
+    return FeatureStore(pairs, caches), None
 
 
 def lr_at(step: int, args: Args) -> float:
@@ -149,13 +135,14 @@ def main(args: Args) -> dict[str, Any]:
     rank, world, device = start(args)
     rng = np.random.default_rng([args.seed, rank])
     info, pairs = load_records(args)
+    args = dataclasses.replace(args, model=dataclasses.replace(args.model, image_size=info["render"]["width"]))
     records = [r for _, r in pairs]
     captions = sorted({r.caption for r in records})
     critic = Critic(args.model).to(device).train()
-    store, augment = stores(critic, pairs, args, rng, rank, world)
+    store, augment = stores(critic, pairs, args, rank, world)
     scorer = PairScorer(critic)
     step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
-    optimizer = torch.optim.AdamW(param_groups(critic, args), lr=args.lr, weight_decay=args.weight_decay)
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
     start_step, best = resume(args.out / "last", critic, optimizer, rng, device) if args.resume else (0, math.inf)
     sampler = batch_sampler(args, pairs, store, augment, rng)
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
@@ -207,17 +194,14 @@ def start(args: Args) -> tuple[int, int, torch.device]:
 
 
 def batch_sampler(args: Args, pairs, store, augment, rng: np.random.Generator) -> BatchSampler:
-    """Batches of the training split: positives and extra negatives as --positives / --negatives choose."""
+    """Batches of the training split: every success a positive, extra negatives as --negatives chooses."""
     train = [r for _, r in pairs if not is_val(r, args.val_fraction)]
-    positives = [r for r in train if r.success and (args.positives == "all" or r.policy == "expert")]
+    positives = [r for r in train if r.success]
     negatives = [] if args.negatives == "none" else [
         r for r in train if not r.success and (args.negatives == "all" or r.policy.startswith("noisy"))
     ]  # fmt: skip
-    return BatchSampler(
-        positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
-        args.rewinds_per_batch, (lambda r: (r.caption, *paraphrases_of(r.task))) if args.paraphrases else None,
-        args.same_task_failures, RewardTable(pairs) if args.dense_rank else None, frames=args.model.max_frames,
-    )  # fmt: skip
+    return BatchSampler(positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
+                        frames=args.model.max_frames)  # fmt: skip
 
 
 def train_step(step_model, optimizer, batch, step: int, args: Args, device) -> dict[str, torch.Tensor]:
@@ -225,10 +209,7 @@ def train_step(step_model, optimizer, batch, step: int, args: Args, device) -> d
     for group in optimizer.param_groups:
         group["lr"] = args.lr * group["lr_scale"] * lr_at(step, args)
     pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)  # (C, V, T), ()
-    rewards = torch.from_numpy(batch.rewards) if batch.rewards is not None else None
-    losses = vlc_loss(pair_scores, scale, args.alpha, args.beta, args.gamma, batch.rewind_captions,
-                      batch.rewind_turns, args.dense_rank, rewards, batch.own_captions,
-                      args.dense_rank_delta)  # fmt: skip
+    losses = vlc_loss(pair_scores, scale, args.alpha)
     optimizer.zero_grad(set_to_none=True)
     losses["loss"].backward()
     optimizer.step()

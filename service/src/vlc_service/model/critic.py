@@ -33,9 +33,6 @@ class Critic(nn.Module):
         self.text_top = TunedMiniLMTop(config.text_tune_layers) if tuned else None
         text_dim = self.clip.text_dim if config.text_encoder == "clip" else config.text_dim
         self.text_proj = nn.Linear(text_dim, config.width)
-        # Optional: both modalities at one scale as they enter the transformer (ModelConfig.input_norm).
-        self.text_norm = nn.LayerNorm(config.width) if config.input_norm else nn.Identity()
-        self.frame_norm = nn.LayerNorm(config.width) if config.input_norm else nn.Identity()
         self.positions = nn.Parameter(torch.zeros(config.max_frames + 1, config.width))
         layer = nn.TransformerEncoderLayer(
             config.width,
@@ -95,9 +92,7 @@ class Critic(nn.Module):
         B, T, W = feats.shape  # batch, frames, width
         if T > self.config.max_frames:
             raise ValueError(f"{T} frames, but the model has positions for {self.config.max_frames}")
-        tokens = torch.cat(
-            [self.text_norm(text).unsqueeze(1), self.frame_norm(feats)], dim=1
-        )  # (B, 1 + T, W): [caption, f_1..f_T]
+        tokens = torch.cat([text.unsqueeze(1), feats], dim=1)  # (B, 1 + T, W): [caption, f_1..f_T]
         tokens = tokens + self.positions[: T + 1]  # (B, 1 + T, W)
         causal = nn.Transformer.generate_square_subsequent_mask(T + 1, device=feats.device)  # (1 + T, 1 + T)
         hidden = self.temporal(tokens, mask=causal, is_causal=True)  # (B, 1 + T, W)

@@ -136,11 +136,9 @@ class EfficientNetLite(nn.Module):
             x = block(x)  # (N, C_i, H_i, W_i)
         return x
 
-    def head(self, x: torch.Tensor, grid: int = 1) -> torch.Tensor:
-        """The last block's output -> pooled features (N, 1280), or (N, 1280, grid, grid) pooled per cell."""
+    def head(self, x: torch.Tensor) -> torch.Tensor:
+        """The last block's output -> pooled features (N, 1280)."""
         x = F.relu6(self._bn1(self._conv_head(x)))  # (N, 1280, h, w)
-        if grid > 1:
-            return F.adaptive_avg_pool2d(x, grid)  # (N, 1280, grid, grid)
         return x.mean(dim=(2, 3))  # (N, 1280): global average pooling
 
     def features(self, images: torch.Tensor) -> torch.Tensor:

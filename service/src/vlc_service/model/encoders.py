@@ -63,11 +63,11 @@ def frozen_tower(name: str) -> EfficientNetLite:
     return _towers[name]
 
 
-def run_frozen(base: EfficientNetLite, images: torch.Tensor, cut: int, grid: int, pooled: bool) -> torch.Tensor:
-    """The frozen bottom of a tower: uint8 (N, H, W, 3) through blocks [0, cut), then pooled per
-    grid cell when nothing above is tuned -> (N, 1280[, g, g]), else the map at the cut (N, C, h, w)."""
+def run_frozen(base: EfficientNetLite, images: torch.Tensor, cut: int, pooled: bool) -> torch.Tensor:
+    """The frozen bottom of a tower: uint8 (N, H, W, 3) through blocks [0, cut), then pooled
+    when nothing above is tuned -> (N, 1280), else the map at the cut (N, C, h, w)."""
     x = base.run_blocks(base.stem(base.normalise(images)), stop=cut)  # (N, C, h, w)
-    return base.head(x, grid) if pooled else x  # (N, 1280[, g, g]) or (N, C, h, w)
+    return base.head(x) if pooled else x  # (N, 1280) or (N, C, h, w)
 
 
 class FrozenPart(nn.Module):
@@ -77,18 +77,17 @@ class FrozenPart(nn.Module):
     def __init__(self, tower: PretrainedTower) -> None:
         super().__init__()
         self.base = frozen_tower(tower.name)
-        self.cut, self.grid, self.pooled = tower.cut, tower.grid, not tower.tune_blocks
+        self.cut, self.pooled = tower.cut, not tower.tune_blocks
 
     def forward(self, images: torch.Tensor) -> torch.Tensor:
-        return run_frozen(self.base, images, self.cut, self.grid, self.pooled)  # (N, 1280[, g, g]) or (N, C, h, w)
+        return run_frozen(self.base, images, self.cut, self.pooled)  # (N, 1280) or (N, C, h, w)
 
 
 class PretrainedTower(nn.Module):
     """An ImageNet EfficientNet-Lite: a frozen bottom and, optionally, a tuned top.
 
     `frozen(images)` is the part that never trains (so trainers compute it once per dataset
-    and cache it): the pooled 1280-d features (with `grid` > 1, pooled per cell of a grid ×
-    grid: (1280, grid, grid)), or with `tune_blocks` = k the feature map that enters the top k
+    and cache it): the pooled 1280-d features, or with `tune_blocks` = k the feature map that enters the top k
     blocks. `forward(frozen)` runs the tuned top, if any, and the projection
     onto the critic's width. Like MiniLM, the frozen weights come from their wheel, never
     from a checkpoint; the checkpoint records their sha256 instead (`identity`). The tuned top
@@ -98,13 +97,13 @@ class PretrainedTower(nn.Module):
 
     def __init__(self, config: ModelConfig) -> None:
         super().__init__()
-        self.name, self.tune_blocks, self.grid = config.image_encoder, config.tower_tune_blocks, config.tower_grid
+        self.name, self.tune_blocks = config.image_encoder, config.tower_tune_blocks
         base = frozen_tower(self.name)
         self.cut = len(base._blocks) - self.tune_blocks  # blocks [0, cut) are frozen
         if self.tune_blocks:  # trainable copies of the top blocks and the head
             self.top_blocks = nn.ModuleList(copy.deepcopy(b).requires_grad_(True) for b in base._blocks[self.cut :])
             self.top_head = copy.deepcopy(base._conv_head).requires_grad_(True)
-        self.proj = nn.Linear(HEAD * self.grid**2, config.width)
+        self.proj = nn.Linear(HEAD, config.width)
 
     def tuned_parameters(self) -> list[nn.Parameter]:
         """The parameters that start pretrained (the tuned top), not the new projection."""
@@ -117,10 +116,9 @@ class PretrainedTower(nn.Module):
 
     @torch.no_grad()
     def frozen(self, images: torch.Tensor) -> torch.Tensor:
-        """uint8 (N, H, W, 3) -> (N, 1280) (or (N, 1280, g, g) with a grid), or (N, C, h, w) at
-        the cut when the top is tuned."""
+        """uint8 (N, H, W, 3) -> (N, 1280), or (N, C, h, w) at the cut when the top is tuned."""
         base = frozen_tower(self.name).to(images.device)
-        return run_frozen(base, images, self.cut, self.grid, not self.tune_blocks)  # (N, 1280[, g, g]) or (N, C, h, w)
+        return run_frozen(base, images, self.cut, not self.tune_blocks)  # (N, 1280) or (N, C, h, w)
 
     def forward(self, frozen: torch.Tensor) -> torch.Tensor:
         x = frozen.to(self.proj.weight.device).float()  # (N, 1280) or (N, C, h, w)
@@ -128,8 +126,8 @@ class PretrainedTower(nn.Module):
             for block in self.top_blocks:
                 x = block(x)  # (N, C_i, h_i, w_i)
             x = F.relu6(self.top_head(x))  # (N, 1280, h, w): head conv (BN folded)
-            x = F.adaptive_avg_pool2d(x, self.grid)  # (N, 1280, g, g)
-        return self.proj(x.flatten(1))  # (N, width): from (N, 1280 * g * g)
+            x = x.mean(dim=(2, 3))  # (N, 1280): global average pooling
+        return self.proj(x)  # (N, width)
 
 
 class HashedText(nn.Module):

@@ -12,13 +12,12 @@ from typing import Any
 from vlc_service.model.critic import Critic
 
 
-def feature_spec(critic: Critic, render: dict[str, Any], views: int = 1) -> dict[str, Any]:
-    """Everything the cached numbers depend on (format 1)."""
+def feature_spec(critic: Critic, render: dict[str, Any]) -> dict[str, Any]:
+    """Everything the cached numbers depend on (format 1). `views` stays at 1, the frames as
+    rendered (cached augmented views were an experiment that lost), so caches made when it
+    could be more keep their key."""
     config = critic.config
     if critic.tower is None:
         raise ValueError(f"the {config.image_encoder!r} image encoder has no frozen part to cache")
-    spec = {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
-            "image_size": config.image_size, "render": render, "views": views, "format": 1}  # fmt: skip
-    if config.tower_grid > 1 and not config.tower_tune_blocks:  # a tuned top pools after the cache
-        spec["grid"] = config.tower_grid  # absent at 1, so caches made before the grid keep their key
-    return spec
+    return {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
+            "image_size": config.image_size, "render": render, "views": 1, "format": 1}  # fmt: skip

@@ -42,7 +42,7 @@ def tower_graph(critic: Critic, mode: str) -> Graph | None:
     if mode == "eager" or critic.tower is None:
         return None
     tower, size, device = critic.tower, critic.config.image_size, critic.device
-    key = (tower.name, tower.cut, tower.grid, size, str(device), mode)  # the cut says whether the top is tuned
+    key = (tower.name, tower.cut, size, str(device), mode)  # the cut says whether the top is tuned
     if key not in _graphs:
         part = FrozenPart(tower).to(device).eval()
         example = torch.zeros(2, size, size, 3, dtype=torch.uint8, device=device)  # (2, S, S, 3)

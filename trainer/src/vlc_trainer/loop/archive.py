@@ -7,10 +7,10 @@
       features/<key>/            the frozen tower features, as vlc-features caches them:
         cache.json, index.jsonl, <task>/on-policy-<n>.npy   float16 (1, F, ...)
 
-So `vlc-train --data OFFLINE OUT/episodes --positives all --negatives all` trains on the
+So `vlc-train --data OFFLINE OUT/episodes --negatives all` trains on the
 policy's episodes with the same tower (its cache key matches; nothing is recomputed). The
 frames never crossed the bus, so the dataset says `"frames": false` and anything that would
-need them (another tower, more views, vlc-eval on pixels) stops with an error naming that.
+need them (another tower, vlc-eval on pixels) stops with an error naming that.
 Bounded as the ring is: the last `per_caption` episodes of each caption; an episode that
 leaves the ring leaves the disk (manifest and index rewritten atomically, files removed).
 """

@@ -44,7 +44,7 @@ def offline_part(args: Args, critic, config: dict[str, Any], rng: np.random.Gene
             f"{args.data[0]} was rendered as {info['render']}, but {args.checkpoint} serves frames rendered as "
             f"{config.get('render')}: their features would not match the episodes' (use the checkpoint's own data)"
         )
-    store, augment = stores(critic, pairs, train_args, rng, 0, 1)
+    store, augment = stores(critic, pairs, train_args, 0, 1)
     sampler = batch_sampler(train_args, pairs, store, augment, rng)
     records = [r for _, r in pairs]
     val = [r for r in records if is_val(r, args.val_fraction)]
@@ -105,11 +105,11 @@ def main(args: Args) -> dict[str, Any]:
     if critic.tower is None:
         raise DatasetError(f"{args.checkpoint} has no frozen image tower: the loop trains on its cached features")
     train_args, sampler, store, val, captions = offline_part(args, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic, train_args), lr=args.lr, weight_decay=args.weight_decay)
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
     for group in optimizer.param_groups:
         group["lr"] = args.lr * group["lr_scale"]
     session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
-    ring = EpisodeRing(args.ring, feature_spec(critic, config.get("render") or {}, views=1))
+    ring = EpisodeRing(args.ring, feature_spec(critic, config.get("render") or {}))
     collector = EpisodeCollector(session, args.namespace, ring)
     archive = None
     if args.save_episodes:  # the ring on disk, as a dataset vlc-train reads

@@ -95,8 +95,8 @@ class RingStore:
     def __contains__(self, record: EpisodeRecord) -> bool:
         return id(record) in self._by_record
 
-    def clip(self, record: EpisodeRecord, indices: np.ndarray, view: int = 0) -> np.ndarray:
-        return self._by_record[id(record)][indices]  # (T, ...) float16: view 0 only (the frames as served)
+    def clip(self, record: EpisodeRecord, indices: np.ndarray) -> np.ndarray:
+        return self._by_record[id(record)][indices]  # (T, ...) float16: the frames as served
 
     def steps(self, record: EpisodeRecord) -> np.ndarray:
         return np.arange(record.n_frames)  # (F,): a frame every step
