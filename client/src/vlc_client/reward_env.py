@@ -4,6 +4,7 @@
     obs, info = env.reset()
     obs, reward, terminated, truncated, info = env.step(action)
     # reward = w_vlc * scaled(r_vlc) + w_sparse * success;   info["vlc_raw_reward"] = r_vlc
+    # normalize=False: w_vlc * r_vlc + w_sparse * success, and NormalizeVLCReward(env) scales it
 
 r_vlc comes from the critic over the bus: score_t - score_0, with step 0 the frame right
 after reset, so every episode starts from 0 whatever its initial state scores (the paper's
@@ -252,3 +253,29 @@ class VLCRewardEnv(gym.Wrapper):
             "env_reward": float(env_reward),
         }
         return float(reward), info
+
+
+class NormalizeVLCReward(gym.Wrapper):
+    """The paper's scaling, added over an unscaled VLC-rewarded env (`gymnasium.make("vlc/<task>")`
+    is one) as Gymnasium's `NormalizeReward` is added over any env, but of the critic's term only:
+    reward = w_vlc * r_vlc / std(discounted r_vlc return) + w_sparse * success, the statistics
+    running over every step it sees. The same ReturnScaler as `VLCRewardEnv(normalize=True)`,
+    which vlc-actor uses because its pipelined rewards arrive after the step.
+
+    The env underneath stays a plain function of its seed and actions, so it passes Gymnasium's
+    `check_env`; this wrapper, like `NormalizeReward`, does not (a reward depends on the steps
+    before it).
+    """
+
+    def __init__(self, env: gym.Env, gamma: float = 0.99, epsilon: float = 1e-8) -> None:
+        super().__init__(env)
+        if env.get_wrapper_attr("scaler") is not None:
+            raise ValueError("the env already scales its VLC reward (made with normalize=True): scaling twice")
+        self.scaler = ReturnScaler(gamma, epsilon)
+        self.w_vlc, self.w_sparse = env.get_wrapper_attr("w_vlc"), env.get_wrapper_attr("w_sparse")
+
+    def step(self, action) -> tuple[Any, float, bool, bool, dict[str, Any]]:
+        obs, _, terminated, truncated, info = self.env.step(action)
+        scaled = self.scaler(info["vlc_raw_reward"], terminated)
+        reward = self.w_vlc * scaled + self.w_sparse * info["sparse_reward"]
+        return obs, float(reward), terminated, truncated, {**info, "vlc_reward": scaled}

@@ -43,12 +43,35 @@ def test_check_env_passes_on_the_vlc_rewarded_env(serve, kit, sessions):
 
     serve(tiny_with_render(kit))
     with RewardClient(sessions[1], "arm-check", kit.NS) as client:
-        # Unscaled: the running return scaling makes a reward depend on the episodes before it
-        # (as Gymnasium's own NormalizeReward does), which check_env's replay test rejects.
-        env = make_vlc_env("reach-v3", client=client, normalize=False)
+        # As a user makes it: unscaled by default, since the running return scaling makes a reward
+        # depend on the episodes before it (as Gymnasium's NormalizeReward), which check_env rejects.
+        env = make_vlc_env("reach-v3", client=client)
         check_env(env, skip_render_check=True)
         env.close()
         assert not sessions[1].is_closed()  # a client it was given stays open
+
+
+def test_the_scaling_wrapper_gives_the_paper_reward_the_actor_computes_inside(serve, kit, sessions):
+    from vlc_client.reward_client import RewardClient
+    from vlc_client.reward_env import NormalizeVLCReward
+    from vlc_client.sim.registration import make_vlc_env
+
+    serve(tiny_with_render(kit))
+    actions = np.random.default_rng(0).uniform(-1, 1, (6, 4)).astype(np.float32)
+    rewards = {}
+    with RewardClient(sessions[1], "arm-scale", kit.NS) as client:
+        for how in ("wrapper", "inside"):
+            env = make_vlc_env("reach-v3", client=client, normalize=how == "inside", w_sparse=10.0)
+            env = NormalizeVLCReward(env) if how == "wrapper" else env
+            env.reset(seed=0)
+            rewards[how] = [env.step(a)[1] for a in actions]
+            env.close()
+        scaled = make_vlc_env("reach-v3", client=client, normalize=True)
+        with pytest.raises(ValueError, match="scaling twice"):
+            NormalizeVLCReward(scaled)
+        scaled.close()
+    np.testing.assert_allclose(rewards["wrapper"], rewards["inside"], rtol=1e-6)  # the same frames, the same sum
+    assert len(set(rewards["wrapper"])) > 1
 
 
 def test_a_server_that_is_not_there_is_named(endpoint):

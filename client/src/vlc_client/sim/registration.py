@@ -3,7 +3,8 @@
 Importing `vlc_client.sim` registers one id per MW50 task. The env it makes is `make_env(task)`
 (a scene sequence, an observation space Gymnasium accepts) inside `VLCRewardEnv`, rendered the
 way the running critic was trained (the render spec in its status), captioned with the task's
-own caption unless given one. With no `client`, it opens its own session and RewardClient to
+own caption unless given one, its reward unscaled (`NormalizeVLCReward` adds the paper's
+scaling). With no `client`, it opens its own session and RewardClient to
 `connect` and closes them with the env.
 """
 
@@ -37,9 +38,14 @@ def make_vlc_env(
     seed: int = 0,
     actor_id: str | None = None,
     render_spec=None,
+    normalize: bool = False,
     **reward_options,
 ):
-    """`VLCRewardEnv(make_env(task, seed), ...)`; `reward_options` go to VLCRewardEnv (w_vlc, w_sparse, ...)."""
+    """`VLCRewardEnv(make_env(task, seed), ...)`; `reward_options` go to VLCRewardEnv (w_vlc, w_sparse, ...).
+
+    Unscaled by default (reward = w_vlc * (score_t - score_0) + w_sparse * success), so the env is
+    a function of its seed and actions and passes Gymnasium's `check_env`; wrap it in
+    `vlc_client.reward_env.NormalizeVLCReward` for the paper's scaling (or pass normalize=True)."""
     from vlc_client.render_spec import RenderSpec
     from vlc_client.reward_env import VLCRewardEnv, metaworld_camera
     from vlc_client.sim.env import make_env
@@ -61,4 +67,5 @@ def make_vlc_env(
     spec = render_spec or RenderSpec.served_in(client.status()) or RenderSpec()
     env = make_env(task, seed)
     camera = metaworld_camera(env, spec)
-    return VLCRewardEnv(env, client, caption, render=camera, closing=(camera, *owned), **reward_options)
+    return VLCRewardEnv(env, client, caption, render=camera, normalize=normalize, closing=(camera, *owned),
+                        **reward_options)  # fmt: skip
