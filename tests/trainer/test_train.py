@@ -241,7 +241,7 @@ def test_the_render_spec_travels_typed_from_the_data_to_the_actors_camera(tiny_a
     import mujoco
 
     from vlc_client.actor.cli import Args as ActorArgs
-    from vlc_client.actor.cli import TaskEnv
+    from vlc_client.actor.task_env import TaskEnv
     from vlc_client.actor.training import CriticLink
     from vlc_client.bus import BusConfig
     from vlc_client.render_spec import RenderSpec

@@ -23,8 +23,10 @@ from vlc_client.phase_clock import PhaseClock
 from vlc_client.proto import ErrorCode
 from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
 
-if TYPE_CHECKING:  # the cli builds these and imports this module
-    from vlc_client.actor.cli import Args, MetricsLog, TaskEnv
+if TYPE_CHECKING:  # the cli builds these
+    from vlc_client.actor.metrics_log import MetricsLog
+    from vlc_client.actor.options import Args
+    from vlc_client.actor.task_env import TaskEnv
 
 # What losing the critic looks like from here: nobody alive, or nobody answering in time.
 LOST = (NoServerError, RewardTimeout, concurrent.futures.TimeoutError)

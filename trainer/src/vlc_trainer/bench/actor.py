@@ -25,7 +25,7 @@ from vlc_trainer.bench.options import ActorBench
 from vlc_trainer.bench.results import write_json
 
 if TYPE_CHECKING:  # Meta-World comes with it: imported when a run needs it
-    from vlc_client.actor.cli import TaskEnv
+    from vlc_client.actor.task_env import TaskEnv
 
 NS = "bench"
 
@@ -39,7 +39,7 @@ def steps_per_s(args) -> float:
 
 
 def run(bench: ActorBench) -> dict[str, Any]:
-    from vlc_client.actor.cli import TaskEnv
+    from vlc_client.actor.task_env import TaskEnv
 
     endpoint = free_loopback_endpoint()
     server = start_server(
@@ -63,7 +63,7 @@ def run(bench: ActorBench) -> dict[str, Any]:
 
 def rows_by_reward(bench: ActorBench, endpoint: str) -> list[dict[str, Any]]:
     """The actor's median steps/s per reward mode, the server and its caches warmed first."""
-    from vlc_client.actor.cli import Args
+    from vlc_client.actor.options import Args
 
     rows = []
     with tempfile.TemporaryDirectory() as tmp:

@@ -68,7 +68,7 @@ def rollout(env, act, camera, steps: int) -> dict[str, Any]:
 def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
     import torch
 
-    from vlc_client.actor.cli import TaskEnv
+    from vlc_client.actor.task_env import TaskEnv
     from vlc_client.reward_env import metaworld_camera
     from vlc_client.sim.render import RenderSpec
     from vlc_service.checkpoint import load

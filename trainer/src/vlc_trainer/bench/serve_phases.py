@@ -24,8 +24,8 @@ from vlc_service.streaming import LoadedModel
 from vlc_trainer.bench.serve_actors import NS, SimActor, run_actors
 from vlc_trainer.bench.serve_baselines import in_process_floor, re_encode
 
-if TYPE_CHECKING:  # serve.py holds the config and imports this module
-    from vlc_trainer.bench.serve import ServeBench
+if TYPE_CHECKING:
+    from vlc_trainer.bench.options import ServeBench
 
 SERVER_ID = "bench"
 
