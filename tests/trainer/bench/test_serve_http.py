@@ -54,7 +54,7 @@ def test_concurrent_and_pipelined_actors_are_all_answered_and_a_bad_body_is_refu
 
 @pytest.mark.slow  # Ray starts its own cluster (about 30 s)
 def test_the_ray_serve_peer_batches_and_gives_the_same_scores(tmp_path):
-    pytest.importorskip("ray", reason='Ray Serve is not in the lock; pip install "ray[serve]" to run this peer')
+    pytest.importorskip("ray", reason="Ray Serve is not in the dev lock; the trainer's peers extra brings it")
     torch.manual_seed(0)
     checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
     port = int(free_loopback_endpoint().rsplit(":", 1)[1])
@@ -66,3 +66,15 @@ def test_the_ray_serve_peer_batches_and_gives_the_same_scores(tmp_path):
         assert len(latencies) == 40 and rate > 0
     finally:
         server.close()
+
+
+def test_a_peer_whose_packages_are_missing_names_the_extra_that_brings_them():
+    import importlib.util
+
+    from vlc_trainer.bench.options import ServeBench
+
+    if importlib.util.find_spec("ray") is not None:
+        pytest.skip("Ray is installed here")
+    with pytest.raises(ValueError, match=r"--peers ray needs ray, the trainer's peers extra: .*trainer\[peers\]"):
+        ServeBench(peers=("ray",))
+    assert ServeBench(peers=("http",)).peers == ("http",)  # in the dev lock

@@ -114,7 +114,7 @@ class ServeBench:
     bf16: bool = False
     """bf16 autocast in our server and the in-process baselines (vlc-server --bf16; for a GPU)."""
     peers: tuple[Literal["http", "ray"], ...] = ("http",)
-    """Other reward servers measured beside ours with the same model and actors: http (FastAPI + uvicorn, OpenRLHF's serve_rm style: each step POSTs its window), ray (Ray Serve with @serve.batch; needs `pip install "ray[serve]"`); empty: none."""
+    """Other reward servers measured beside ours with the same model and actors: http (FastAPI + uvicorn, OpenRLHF's serve_rm style: each step POSTs its window), ray (Ray Serve with @serve.batch); both from the trainer's `peers` extra (the dev lock has http's, not Ray); empty: none."""
 
     def __post_init__(self) -> None:
         if self.memory_episodes < 2 or self.memory_steps < 1:
@@ -122,11 +122,13 @@ class ServeBench:
                              f"{self.memory_steps}")  # fmt: skip
         if self.long_steps < 30:
             raise ValueError(f"--long-steps must be >= 30 (steps 5-15 against the last ones), got {self.long_steps}")
-        if "ray" in self.peers:
-            import importlib.util
+        import importlib.util
 
-            if importlib.util.find_spec("ray") is None:
-                raise ValueError('--peers ray needs Ray Serve, which is not in the lock: pip install "ray[serve]"')
+        for peer, modules in (("http", ("fastapi", "uvicorn")), ("ray", ("ray",))):
+            missing = [m for m in modules if peer in self.peers and importlib.util.find_spec(m) is None]
+            if missing:
+                raise ValueError(f"--peers {peer} needs {', '.join(missing)}, the trainer's peers extra: "
+                                 f'pip install -e "./trainer[peers]" (or --peers without {peer})')  # fmt: skip
 
     json_out: pathlib.Path | None = None
     """Also write the results as JSON here."""

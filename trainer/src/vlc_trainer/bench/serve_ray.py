@@ -4,7 +4,7 @@ The same request as the HTTP peer (serve_http.py: POST /score?caption=..., the r
 window), served by a Ray Serve deployment whose `@serve.batch` gathers up to --max-batch
 requests of different actors, waiting at most --batch-wait-ms, into one critic call: what a
 user gets from Ray Serve's documented batching. Ray is not in the project's lock (about 40
-packages); `pip install "ray[serve]"` to include this peer (`--peers ray`).
+packages); the trainer's `peers` extra (`pip install -e "./trainer[peers]"`) brings it for `--peers ray`.
 
     python -m vlc_trainer.bench.serve_ray --checkpoint models/vlc-mw50 --port 8778
 """
