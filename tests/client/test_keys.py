@@ -59,3 +59,12 @@ def test_relabels_reach_only_their_actor_and_never_its_answers_or_the_loops_epis
     assert not zenoh.KeyExpr(keys.answers("default", "arm-1")).intersects(relabel)
     assert not zenoh.KeyExpr(keys.loop_episodes("default")).intersects(relabel)
     assert not zenoh.KeyExpr(keys.loop_relabel("default", "arm-2")).intersects(relabel)
+
+
+def test_an_actors_pattern_stays_one_chunk_under_obs():
+    assert keys.obs_matching("lab", "*") == keys.obs_all("lab")
+    assert keys.obs_matching("lab", "reach-v3-$*") == "vlc/lab/obs/reach-v3-$*"
+    assert keys.obs_matching("lab", "a0") == keys.obs("lab", "a0")
+    for bad in ("", "**", "a/b", "*/reward", "a b", "a?"):
+        with pytest.raises(ValueError, match="invalid actors pattern"):
+            keys.obs_matching("lab", bad)

@@ -40,6 +40,16 @@ def obs_all(namespace: str) -> str:
     return f"{_ns(namespace)}/obs/*"
 
 
+def obs_matching(namespace: str, actors: str) -> str:
+    """The observations of the actors whose ids match one key chunk: `*` (all) or a pattern
+    with Zenoh's in-chunk wildcard, e.g. `reach-v3-$*` (what vlc-record subscribes to)."""
+    if not re.fullmatch(r"(\*|([A-Za-z0-9_.\-]|\$\*){1,128})", actors or ""):
+        raise ValueError(
+            f"invalid actors pattern {actors!r}: one key chunk, * or letters, digits, '_', '-', '.' and $*"
+        )
+    return f"{_ns(namespace)}/obs/{actors}"
+
+
 def reward(namespace: str, actor_id: str) -> str:
     """Rewards for one actor, server -> actor."""
     return f"{_ns(namespace)}/reward/{check_name(actor_id, 'actor id')}"

@@ -89,7 +89,7 @@ class Args:
             raise ValueError("--max-episode-steps must be >= 2: an episode needs a first and a last frame")
         if self.episode_timeout_s <= 0 or self.duration_s < 0:
             raise ValueError("--episode-timeout-s must be > 0 and --duration-s >= 0")
-        keys.check_name(self.namespace, "namespace")
+        keys.obs_matching(self.namespace, self.actors)  # the namespace and the actors pattern, or ValueError
 
 
 @dataclasses.dataclass
@@ -278,7 +278,7 @@ class Recorder:
         self._dropped = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="vlc-record", daemon=True)
-        self._sub = session.declare_subscriber(f"vlc/{args.namespace}/obs/{args.actors}", self._on_sample)
+        self._sub = session.declare_subscriber(keys.obs_matching(args.namespace, args.actors), self._on_sample)
 
     @property
     def counts(self) -> Counts:
@@ -360,7 +360,7 @@ def main(args: Args) -> dict[str, Any]:
     try:
         render = render_of(session, args)
         recorder = Recorder(session, args, render).start()
-        print(f"vlc-record: recording vlc/{args.namespace}/obs/{args.actors} into {args.out}; Ctrl-C stops",
+        print(f"vlc-record: recording {keys.obs_matching(args.namespace, args.actors)} into {args.out}; Ctrl-C stops",
               flush=True)  # fmt: skip
         stop.wait(args.duration_s or None)
         counts = recorder.close()
