@@ -48,7 +48,7 @@ def tiny_model(seed=0, version="vlc-tiny000000", cls=None):
     from vlc_service.streaming import LoadedModel
 
     torch.manual_seed(seed)
-    return LoadedModel((cls or Critic)(ModelConfig.tiny()), version, {"model": ModelConfig.tiny().to_dict()})
+    return LoadedModel((cls or Critic)(ModelConfig.tiny()), version)
 
 
 def frames(n, seed=0, size=32):

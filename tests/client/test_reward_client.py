@@ -93,7 +93,7 @@ def test_status_tells_the_actor_what_to_render(sessions, serve, kit):
     from vlc_client.render_spec import RenderSpec
 
     model = kit.tiny_model()
-    model.config["render"] = {"camera": "corner", "width": 32, "height": 32}
+    model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32}))
     serve(model, server_id="s-render")
     with RewardClient(sessions[1], "arm-0", kit.NS) as client:
         status = client.status()

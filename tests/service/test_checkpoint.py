@@ -26,8 +26,8 @@ def test_round_trip_gives_the_same_scores(saved):
     videos, captions = model.fake_batch(2)
     with torch.no_grad():
         torch.testing.assert_close(loaded(videos, captions), model(videos, captions))
-    assert config["version"] == version and checkpoint.render_of(config) == RenderSpec(camera="corner")
-    assert config["render"] == RenderSpec().to_dict()  # written whole: every field, checked
+    assert config.version == version and config.render == RenderSpec(camera="corner")
+    assert json.loads((path / "config.json").read_text())["render"] == RenderSpec().to_dict()  # written whole
     assert sorted(p.name for p in path.iterdir()) == ["config.json", "model.safetensors"]
 
 
@@ -77,7 +77,7 @@ def test_a_tower_checkpoint_records_its_tower_and_keeps_its_weights_out(tmp_path
     model = Critic(ModelConfig(**TOWER)).eval()
     checkpoint.save(tmp_path / "ckpt", model)
     config = checkpoint.read_config(tmp_path / "ckpt")
-    assert config["tower"] == {"name": "efficientnet-lite0", "sha256": model.tower.identity()["sha256"]}
+    assert config.tower == {"name": "efficientnet-lite0", "sha256": model.tower.identity()["sha256"]}
     assert (tmp_path / "ckpt" / checkpoint.WEIGHTS_FILE).stat().st_size < 1_000_000  # not the 18.8 MB tower
     loaded, _ = checkpoint.load(tmp_path / "ckpt")
     videos, captions = model.fake_batch(1)
@@ -167,3 +167,22 @@ def test_a_bad_render_spec_is_refused_when_saved_and_when_read(tmp_path):
     (tmp_path / "ckpt" / "config.json").write_text(json.dumps(config))
     with pytest.raises(checkpoint.CheckpointError, match="bad render spec: bad resolution"):
         checkpoint.load(tmp_path / "ckpt")
+
+
+def test_the_typed_config_reads_and_writes_the_shipped_files_and_names_what_is_wrong(tmp_path):
+    import pathlib
+
+    models = pathlib.Path(__file__).resolve().parents[2] / "models"
+    for name in ("vlc-mw50", "vlc-mw40"):
+        raw = json.loads((models / name / "config.json").read_text())
+        config = checkpoint.read_config(models / name)
+        config.write(tmp_path)
+        written = json.loads((tmp_path / "config.json").read_text())
+        assert raw["model"].pop("input_norm") is False  # the one difference: a retired field, at its only value
+        assert written == raw  # every other field, as it was written
+    with pytest.raises(checkpoint.CheckpointError, match=r"x.json: unknown field\(s\) \['trainer'\]"):
+        checkpoint.CheckpointConfig.from_dict({**raw, "trainer": {}}, where="x.json")
+    with pytest.raises(checkpoint.CheckpointError, match="has no 'model' section"):
+        checkpoint.CheckpointConfig.from_json('{"version": "vlc-0"}')
+    with pytest.raises(checkpoint.CheckpointError, match="is not JSON"):
+        checkpoint.CheckpointConfig.from_json("{")

@@ -9,6 +9,8 @@ import torch
 
 from vlc_client import keys, reward_client
 from vlc_client.proto import Reward
+from vlc_client.render_spec import RenderSpec
+from vlc_service.checkpoint_files import CheckpointConfig
 from vlc_service.episodes import EpisodeDecodeError, decode_episode, encode_episode
 from vlc_service.model import Critic, ModelConfig
 from vlc_service.streaming import LoadedModel, Scored, StepInput, StreamingScorer
@@ -20,7 +22,7 @@ RENDER = {"camera": "corner", "width": 32, "height": 32}
 
 def tower_model(version="vlc-tower0000000"):
     torch.manual_seed(0)
-    return LoadedModel(Critic(TOWER), version, {"model": TOWER.to_dict(), "render": RENDER})
+    return LoadedModel(Critic(TOWER), version, CheckpointConfig(model=TOWER, render=RenderSpec.from_dict(RENDER)))
 
 
 def steps(video, episode="ep-0", succeed_from=None, actor="a0", caption="open the drawer"):
@@ -44,7 +46,10 @@ def test_a_finished_episode_keeps_its_frozen_features_scores_and_first_success(k
     np.testing.assert_allclose(episode.frozen.astype(np.float32), expected.astype(np.float32), atol=2e-2)
     np.testing.assert_allclose(episode.scores, [o.score for o in outcomes], atol=1e-6)
     assert (episode.first_success_step, episode.success, episode.model_version) == (6, True, model.version)
-    assert episode.feature_spec["tower"]["name"] == "efficientnet-lite0" and episode.feature_spec["render"] == RENDER
+    assert (
+        episode.feature_spec["tower"]["name"] == "efficientnet-lite0"
+        and episode.feature_spec["render"] == RenderSpec.from_dict(RENDER).to_dict()
+    )
     back = decode_episode(encode_episode(episode, "s0"))
     np.testing.assert_array_equal(back.frozen, episode.frozen)
     np.testing.assert_array_equal(back.scores, episode.scores)

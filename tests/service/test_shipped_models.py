@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 import torch
 
-from vlc_client.sim.render import RenderSpec
 from vlc_service import checkpoint
 
 MODELS = pathlib.Path(__file__).resolve().parents[2] / "models"
@@ -16,9 +15,9 @@ MODELS = pathlib.Path(__file__).resolve().parents[2] / "models"
 @pytest.mark.parametrize("name, tasks", [("vlc-mw50", 50), ("vlc-mw40", 40)])
 def test_shipped_checkpoint(name, tasks):
     critic, config = checkpoint.load(MODELS / name)
-    assert config["version"] == checkpoint.version_of(MODELS / name / "model.safetensors")
-    assert len(config["tasks"]) == tasks and (MODELS / name / "README.md").exists()
-    spec = RenderSpec.from_dict(config["render"])
+    assert config.version == checkpoint.version_of(MODELS / name / "model.safetensors")
+    assert len(config.tasks) == tasks and (MODELS / name / "README.md").exists()
+    spec = config.render
     assert (spec.width, spec.height) == (critic.config.image_size,) * 2
     frames = torch.from_numpy(
         np.random.default_rng(0).integers(0, 256, (1, 12, spec.height, spec.width, 3), dtype=np.uint8)
@@ -34,7 +33,7 @@ def test_shipped_checkpoint_scores_as_recorded(name):
     recorded before the config owner and the retired flags): a refactor must not move them."""
     recorded = json.loads((pathlib.Path(__file__).parent / "data" / "shipped-scores.json").read_text())[name]
     critic, config = checkpoint.load(MODELS / name)
-    spec = RenderSpec.from_dict(config["render"])
+    spec = config.render
     frames = torch.from_numpy(
         np.random.default_rng(0).integers(0, 256, (2, 12, spec.height, spec.width, 3), dtype=np.uint8)
     )  # (2, 12, H, W, 3)

@@ -41,7 +41,7 @@ def test_router_server_actor_and_trainer_hand_over_a_model(tiny_dataset, tmp_pat
     first = main(Args(data=(tiny_dataset,), out=tmp_path / "first", tasks=TASKS, steps=2, captions_per_batch=2,
                       failures_per_batch=2, eval_every=2, val_fraction=0.3, model=ModelConfig.tiny(),
                       progress=False))  # fmt: skip
-    old = checkpoint.read_config(first["best"])["version"]
+    old = checkpoint.read_config(first["best"]).version
     logs = tmp_path / "server.log"
     processes, session, actor = [], None, None
     try:  # from the first process on: whatever fails, nothing is left running
@@ -68,7 +68,7 @@ def test_router_server_actor_and_trainer_hand_over_a_model(tiny_dataset, tmp_pat
              "--publish-hold-s", "5"], capture_output=True, text=True, timeout=300,
         )  # fmt: skip
         assert trainer.returncode == 0, trainer.stderr
-        new = checkpoint.read_config(tmp_path / "new" / "best")["version"]
+        new = checkpoint.read_config(tmp_path / "new" / "best").version
         assert new != old and f"published {new}" in trainer.stdout + trainer.stderr
         wait_until(
             lambda: server_process.query_status(session, kit.NS).model_version == new, f"the server to switch to {new}"

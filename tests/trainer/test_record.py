@@ -139,7 +139,7 @@ def test_the_render_spec_comes_from_the_servers_status_unless_given(sessions, se
     with pytest.raises(ValueError, match="no vlc-server answered on namespace 'test'"):
         record.render_of(sessions[1], args)
     model = kit.tiny_model()
-    model.config["render"] = RENDER
+    model.config = model.config.replace(render=RenderSpec.from_dict(RENDER))
     serve(model)
     assert record.render_of(sessions[1], args) == RenderSpec.from_dict(RENDER).to_dict()  # typed, whole
     given = {"camera": "corner", "width": 24, "height": 24}

@@ -27,10 +27,10 @@ def test_best_moves_only_when_validation_improves_and_last_always(tmp_path):
     keep = saver(tmp_path)
     for step, score in ((2, 0.9), (4, 1.2), (6, 0.5)):
         keep.save(step, losses(float(step)), {"val_video_to_text": score})
-    assert checkpoint.read_config(tmp_path / "best")["selected"]["step"] == 6
-    assert checkpoint.read_config(tmp_path / "last")["last"]["step"] == 6
+    assert checkpoint.read_config(tmp_path / "best").selected["step"] == 6
+    assert checkpoint.read_config(tmp_path / "last").last["step"] == 6
     keep.save(8, losses(8.0), {"val_video_to_text": 0.7})
-    assert checkpoint.read_config(tmp_path / "best")["selected"]["step"] == 6  # 0.7 is no better than 0.5
+    assert checkpoint.read_config(tmp_path / "best").selected["step"] == 6  # 0.7 is no better than 0.5
     assert keep.best == 0.5
     lines = [json.loads(line) for line in (tmp_path / "history.jsonl").read_text().splitlines()]
     assert [e["step"] for e in lines] == [e["step"] for e in keep.history] == [2, 4, 6, 8]
@@ -39,7 +39,7 @@ def test_best_moves_only_when_validation_improves_and_last_always(tmp_path):
 def test_without_held_out_successes_the_latest_is_kept(tmp_path):
     keep = saver(tmp_path, best=0.1)
     keep.save(2, losses(1.0), {"val_video_to_text": float("nan")})
-    assert checkpoint.read_config(tmp_path / "best")["selected"]["step"] == 2
+    assert checkpoint.read_config(tmp_path / "best").selected["step"] == 2
     assert keep.best == 0.1
 
 

@@ -44,9 +44,9 @@ def test_checkpoints_record_what_serving_needs(tiny_dataset, tmp_path):
     summary = main(args(tiny_dataset, tmp_path / "run", steps=2))
     assert summary["history"][-1]["loss"] > 0
     config = checkpoint.read_config(tmp_path / "run" / "best")
-    assert config["render"]["width"] == 32 and config["render"]["camera"] == "corner"
-    assert config["tasks"] == sorted(TASKS.split(",")) and "Open a drawer" in config["captions"]
-    assert "val_video_to_text" in config["selected"]
+    assert config.render.width == 32 and config.render.camera == "corner"
+    assert list(config.tasks) == sorted(TASKS.split(",")) and "Open a drawer" in config.captions
+    assert "val_video_to_text" in config.selected
     lines = (tmp_path / "run" / "history.jsonl").read_text().splitlines()
     assert json.loads(lines[-1])["step"] == 2
 
@@ -78,7 +78,7 @@ def test_the_model_takes_the_frame_size_of_its_data(tiny_dataset, tmp_path):
     model = dataclasses.replace(ModelConfig.tiny(), image_size=96)  # whatever it says, the 32 px data decides
     main(args(tiny_dataset, tmp_path / "run", steps=2, model=model))
     config = checkpoint.read_config(tmp_path / "run" / "best")
-    assert config["model"]["image_size"] == config["render"]["width"] == 32
+    assert config.model.image_size == config.render.width == 32
 
 
 @pytest.mark.slow
@@ -131,7 +131,7 @@ def test_a_tower_trains_on_cached_features(dataset_copy, tmp_path):
     caches = list((dataset_copy / "features").iterdir())
     assert len(caches) == 1 and caches[0].name.startswith("efficientnet-lite0-32px-cut0-v1-")
     config = checkpoint.read_config(tmp_path / "run" / "best")
-    assert config["tower"]["name"] == "efficientnet-lite0"
+    assert config.tower["name"] == "efficientnet-lite0"
     model, _ = checkpoint.load(tmp_path / "run" / "best")  # serves from frames, as the server will
     videos, captions = model.fake_batch(1)
     assert model(videos, captions).shape == (1, 12)
@@ -191,14 +191,14 @@ def test_publish_hands_each_selected_checkpoint_to_a_following_server(tiny_datas
     # The server starts on a model of the same shape and render as the data, then follows the bus.
     first = main(args(tiny_dataset, tmp_path / "first", steps=2))
     model, config = checkpoint.load(first["best"])
-    server = CriticServer(sessions[0], LoadedModel(model, config["version"], config), namespace=kit.NS,
+    server = CriticServer(sessions[0], LoadedModel(model, config.version, config), namespace=kit.NS,
                           server_id="follower", follow_models=True).start()  # fmt: skip
     try:
         kit.wait_for_server(sessions[1], "follower")
         publishing = Publishing(publish=True, namespace=kit.NS, publish_hold_s=3.0,
                                 bus=BusConfig(connect=(endpoint,)))  # fmt: skip
         summary = main(args(tiny_dataset, tmp_path / "second", seed=1, publishing=publishing))
-        best = checkpoint.read_config(tmp_path / "second" / "best")["version"]
+        best = checkpoint.read_config(tmp_path / "second" / "best").version
         assert summary["published"] and summary["published"][-1] == best
         (reply,) = [r.ok for r in sessions[1].get(keys.status(kit.NS), timeout=5)]  # swapped while it held
         assert Status.FromString(reply.payload.to_bytes()).model_version == best
@@ -231,7 +231,7 @@ def test_a_16_frame_window_is_trained_evaluated_and_served_as_16(tiny_dataset, t
     record = next(r for r in data.records if r.success)
     scorer = Scorer(critic, FrameStore([(data, record)]))
     assert len(scorer.indices(record)) == 16
-    served = LoadedModel(critic, saved["version"], saved).score_video(data.load(record).frames, record.caption)
+    served = LoadedModel(critic, saved.version, saved).score_video(data.load(record).frames, record.caption)
     np.testing.assert_allclose(served, scorer.per_step(record), rtol=1e-5, atol=1e-5)  # server == evaluator
 
 
@@ -254,8 +254,8 @@ def test_the_render_spec_travels_typed_from_the_data_to_the_actors_camera(tiny_a
     spec = RenderSpec(camera="topview", width=32, height=32, multisample=0)
     datagen(tiny_args(tmp_path / "data", camera=spec.camera, multisample=spec.multisample))
     model, config = checkpoint.load(main(args(tmp_path / "data", tmp_path / "run", steps=2))["best"])
-    assert checkpoint.render_of(config) == spec
-    server = CriticServer(sessions[0], LoadedModel(model, config["version"], config), namespace=kit.NS,
+    assert config.render == spec
+    server = CriticServer(sessions[0], LoadedModel(model, config.version, config), namespace=kit.NS,
                           server_id="typed", follow_models=False).start()  # fmt: skip
     train = TaskEnv("reach-v3", seed=0, max_steps=50)
     try:

@@ -1,9 +1,7 @@
 """Checkpoints: a directory with `config.json` + `model.safetensors`, never pickle.
 
-    DIR/config.json          {"model": ModelConfig, "render": RenderSpec, "version": ..., ...}
-
-The render spec is written and read as a `vlc_client.render_spec.RenderSpec` (checked, every
-field present), so a server compares and serves specs, never raw dicts.
+    DIR/config.json          a `CheckpointConfig` (checkpoint_files.py, its one reader and writer):
+                             the ModelConfig, the RenderSpec, the version, tasks, captions, ...
     DIR/model.safetensors    the trained weights (the frozen MiniLM and frozen tower are not among them)
     DIR/captions.safetensors the frozen MiniLM's embeddings of the training and MW50 captions (optional)
 
@@ -39,10 +37,10 @@ from vlc_service.checkpoint_files import (  # noqa: F401  (the torch-free part, 
     CAPTIONS_FILE,
     CONFIG_FILE,
     WEIGHTS_FILE,
+    CheckpointConfig,
     CheckpointError,
     default_checkpoint,
     read_config,
-    render_of,
 )
 from vlc_service.devices import torch_device
 from vlc_service.model import Critic, ModelConfig
@@ -58,25 +56,22 @@ def version_of(weights: bytes | pathlib.Path) -> str:
 
 
 def save(directory: str | os.PathLike[str], model: Critic, extra: dict[str, Any] | None = None) -> str:
-    """Write the checkpoint (atomically per file); returns its version."""
+    """Write the checkpoint (atomically per file); returns its version. `extra`: the other fields
+    of its `CheckpointConfig` as config.json spells them (render, tasks, captions, selected, ...)."""
     directory = pathlib.Path(directory)
+    render = (extra or {}).get("render")
+    extra = {**(extra or {}), "render": render.to_dict() if isinstance(render, RenderSpec) else render}
+    config = CheckpointConfig.from_dict({**extra, "model": model.config.to_dict()}, where=f"{directory} (saving)")
     directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
     tmp = directory / f".{WEIGHTS_FILE}.tmp"
     save_file(tensors, str(tmp))
     version = version_of(tmp)
     os.replace(tmp, directory / WEIGHTS_FILE)
-    config = {**(extra or {}), "model": model.config.to_dict(), "version": version}
-    if config.get("render") is not None:
-        render = config["render"]
-        config["render"] = (render if isinstance(render, RenderSpec) else RenderSpec.from_dict(render)).to_dict()
-    if model.tower is not None:
-        config["tower"] = model.tower.identity()
-    tmp = directory / f".{CONFIG_FILE}.tmp"
-    tmp.write_text(json.dumps(config, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, directory / CONFIG_FILE)
+    tower = model.tower.identity() if model.tower is not None else None
+    config.replace(version=version, tower=tower).write(directory)
     if uses_frozen_minilm(model.config):
-        write_caption_table(directory, config.get("captions", []))
+        write_caption_table(directory, list(config.captions))
     return version
 
 
@@ -131,22 +126,19 @@ def read_caption_table(directory: pathlib.Path) -> dict[str, torch.Tensor]:
     return dict(zip(captions, embeddings, strict=True))
 
 
-def load(directory: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[Critic, dict[str, Any]]:
+def load(directory: str | os.PathLike[str], device: str | torch.device = "cpu") -> tuple[Critic, CheckpointConfig]:
     """The model (in eval mode) and its config.json; CheckpointError naming what is wrong."""
     directory = pathlib.Path(directory)
     device = torch_device(device)  # before the work: a machine without it is told so at once
     config = read_config(directory)
-    try:
-        model_config = ModelConfig.from_dict(config["model"])
-    except (TypeError, ValueError) as err:
-        raise CheckpointError(f"{directory / CONFIG_FILE}: bad model config: {err}") from err
+    model_config = config.model
     weights = directory / WEIGHTS_FILE
     if not weights.is_file():
         raise CheckpointError(f"{directory} has no {WEIGHTS_FILE}")
     version = version_of(weights)
-    if config.get("version") not in (None, version):
+    if config.version not in (None, version):
         raise CheckpointError(
-            f"{weights} does not match its config: version {config['version']} recorded, weights give {version}"
+            f"{weights} does not match its config: version {config.version} recorded, weights give {version}"
         )
     try:
         tensors = load_file(str(weights))
@@ -157,7 +149,7 @@ def load(directory: str | os.PathLike[str], device: str | torch.device = "cpu") 
     except FileNotFoundError as err:  # a pretrained tower's wheel is not installed
         raise CheckpointError(f"{directory}: {err}") from err
     if model.tower is not None:
-        check_tower(directory, config.get("tower"), model.tower.identity())
+        check_tower(directory, config.tower, model.tower.identity())
     expected = {k: tuple(v.shape) for k, v in model.state_dict().items()}
     found = {k: tuple(v.shape) for k, v in tensors.items()}
     if expected != found:
@@ -173,8 +165,7 @@ def load(directory: str | os.PathLike[str], device: str | torch.device = "cpu") 
         from vlc_service.model.encoders import minilm
 
         minilm().preload(read_caption_table(directory))
-    config["version"] = version
-    return model.to(device).eval(), config
+    return model.to(device).eval(), config.replace(version=version)
 
 
 def check_tower(directory: pathlib.Path, recorded: Any, installed: dict[str, str]) -> None:

@@ -44,8 +44,8 @@ def describe(directory: str | os.PathLike[str], chunk_size: int = CHUNK_SIZE, so
     directory = pathlib.Path(directory)
     config = checkpoint.read_config(directory)
     version = checkpoint.version_of(directory / checkpoint.WEIGHTS_FILE)
-    if config.get("version") not in (None, version):
-        raise checkpoint.CheckpointError(f"{directory}: config.json says {config['version']}, weights give {version}")
+    if config.version not in (None, version):
+        raise checkpoint.CheckpointError(f"{directory}: config.json says {config.version}, weights give {version}")
     files = []
     for name in FILES:
         data = (directory / name).read_bytes()

@@ -10,6 +10,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from vlc_service.checkpoint_files import CheckpointConfig
 from vlc_service.model import Critic
 from vlc_service.model.feature_spec import feature_spec
 from vlc_service.model.graph import tower_graph
@@ -28,13 +29,13 @@ class LoadedModel:
         self,
         model: Critic,
         version: str,
-        config: dict[str, Any] | None = None,
+        config: CheckpointConfig | None = None,
         captions: int = 1024,
         inference: Inference = EAGER,
     ) -> None:
         self.model = model.eval()
         self.version = version
-        self.config = config or {}
+        self.config = config or CheckpointConfig(model=model.config)  # a model made in memory records no more
         self.inference = inference
         self._captions = CaptionTokens(self.model, captions)  # the score queryable and the batch worker share it
         self._tower_graph = tower_graph(self.model, inference.graph)  # None: the tower runs eagerly
@@ -77,7 +78,7 @@ class LoadedModel:
         """What the frozen features are (model.feature_spec); None for a model without a frozen tower."""
         if self.model.tower is None:
             return None
-        return feature_spec(self.model, self.config.get("render") or {})
+        return feature_spec(self.model, self.config.render.to_dict() if self.config.render else {})
 
     @torch.inference_mode()
     def score_windows(self, tokens: torch.Tensor, windows: torch.Tensor) -> torch.Tensor:
@@ -95,7 +96,7 @@ class LoadedModel:
         size = self.image_size
         for n in (1, 2):
             feats = self.encode_frames(torch.zeros(n, size, size, 3, dtype=torch.uint8))  # (n, width)
-        text = self.caption_tokens((self.config.get("captions") or ["warm up"])[:1])  # (1, width)
+        text = self.caption_tokens((list(self.config.captions) or ["warm up"])[:1])  # (1, width)
         self.score_windows(text, feats[:1].unsqueeze(1).expand(1, self.frames, -1))  # (1,)
 
     @torch.inference_mode()

@@ -5,12 +5,15 @@ import numpy as np
 import pytest
 
 import vlc_client.sim  # noqa: F401  (registers the vlc/<task> ids)
+from vlc_client.render_spec import RenderSpec
 from vlc_client.sim import MW50, caption_of
 
 
 def tiny_with_render(kit):
     model = kit.tiny_model()
-    model.config["render"] = {"camera": "corner", "width": 32, "height": 32}  # the tiny model's frames
+    model.config = model.config.replace(
+        render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32})
+    )  # the tiny model's frames
     return model
 
 

@@ -6,6 +6,7 @@ import threading
 import pytest
 
 from vlc_client.proto import CheckpointAnnounce
+from vlc_client.render_spec import RenderSpec
 from vlc_service.server.follower import ModelFollower
 from vlc_service.streaming import LoadedModel
 
@@ -20,7 +21,7 @@ def announce(version, image_size=32, max_frames=12, render=None) -> CheckpointAn
 @pytest.fixture
 def serving(kit):
     model = kit.tiny_model()
-    model.config["render"] = {"camera": "corner", "width": 32}
+    model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32}))
     return model
 
 

@@ -25,7 +25,7 @@ def saved(tmp_path, seed, name, config=None):
 
 def loaded(path):
     model, config = checkpoint.load(path)
-    return LoadedModel(model, config["version"], config)
+    return LoadedModel(model, config.version, config)
 
 
 def status(session, ns):
@@ -58,7 +58,7 @@ def assert_still_serving(actor, kit, old):
         actor.send("e", t, frame)
     answers = actor.answers(3)
     assert all(isinstance(m, Reward) for m in answers)
-    assert {m.model_version for m in answers} == {checkpoint.read_config(old)["version"]}
+    assert {m.model_version for m in answers} == {checkpoint.read_config(old).version}
 
 
 @pytest.fixture
@@ -84,7 +84,7 @@ def test_a_new_checkpoint_serves_new_episodes_and_running_ones_keep_their_versio
     for t in range(3):
         actor.send("fresh", t, video[t])
     after = actor.answers(9)
-    old_version = checkpoint.read_config(old)["version"]
+    old_version = checkpoint.read_config(old).version
     assert {m.model_version for m in before + after[:6]} == {old_version}  # mid-episode: unchanged
     assert {m.model_version for m in after[6:]} == {announce.version} != {old_version}
     assert [m.episode_id for m in after[6:]] == ["fresh"] * 3

@@ -48,7 +48,7 @@ def test_a_bad_score_request_gets_an_error_that_names_the_problem(kit, payload, 
 
 def test_the_status_reports_the_model_its_render_spec_and_the_counters(kit):
     model = kit.tiny_model()
-    model.config["render"] = {"width": 32, "camera": "corner"}
+    model.config = model.config.replace(render=RenderSpec.from_dict({"width": 32, "camera": "corner"}))
     stats = ServerStats()
     stats.received(3)
     stats.answered(1500, ok=True)

@@ -32,7 +32,7 @@ def assert_the_bus_scores(port, directory):
     actor = HTTPActor(port, model.config.max_frames)
     latencies = actor.episode(frames, 20)
     actor.close()
-    streamed = LoadedModel(model, config["version"], config).score_video(frames, CAPTION)  # (20,): the bus's scores
+    streamed = LoadedModel(model, config.version, config).score_video(frames, CAPTION)  # (20,): the bus's scores
     np.testing.assert_allclose(actor.scores, streamed, rtol=1e-4, atol=1e-4)
     assert len(latencies) == 20 and min(latencies) > 0
 

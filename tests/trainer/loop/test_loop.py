@@ -81,7 +81,7 @@ def loop_args(data, ckpt, out, endpoint, **overrides):
 def serve_for_the_loop(serve, ckpt):
     """(a server of `ckpt` that publishes its episodes and follows announced models, its config)."""
     model, config = checkpoint.load(ckpt)
-    return serve(LoadedModel(model, config["version"], config), publish_episodes=True, follow_models=True), config
+    return serve(LoadedModel(model, config.version, config), publish_episodes=True, follow_models=True), config
 
 
 def wait_until(done, timeout: float) -> None:
@@ -117,14 +117,14 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     time.sleep(0.5)
     frames = kit.frames(10, size=32)
     first = send_episode(actor, "ep-0", frames, succeed_from=6) + send_episode(actor, "ep-1", frames[::-1])
-    assert all(isinstance(a, Reward) and a.model_version == config["version"] for a in first)
+    assert all(isinstance(a, Reward) and a.model_version == config.version for a in first)
     wait_until(lambda: len((out / "rounds.jsonl").read_text().splitlines()) >= 2, 120)
     rounds = [json.loads(line) for line in (out / "rounds.jsonl").read_text().splitlines()]
     assert [r["round"] for r in rounds] == [0, 1]
     one = rounds[1]
     assert one["new_episodes"] == 2 and one["new_successes"] == 1 and one["gate_passed"]
-    assert one["served_by"] == {config["version"]: 2} and one["bus_bytes_per_episode"] > 10 * 1280 * 2
-    assert one["version"] and one["version"] != config["version"]
+    assert one["served_by"] == {config.version: 2} and one["bus_bytes_per_episode"] > 10 * 1280 * 2
+    assert one["version"] and one["version"] != config.version
     wait_until(lambda: server.model_version == one["version"], 30)
     assert server.model_version == one["version"]  # hot-swapped: new episodes get the loop's model
     later = send_episode(actor, "ep-2", frames)
@@ -133,7 +133,7 @@ def test_a_round_is_trained_gated_published_and_swapped_in_for_new_episodes(trai
     relabels = inbox.drain()
     assert [r.model_version for r in relabels] == [one["version"]] and one["relabelled_episodes"] == 2
     by_episode = {e.episode_id: e for e in relabels[0].episodes}
-    assert sorted(by_episode) == ["ep-0", "ep-1"] and by_episode["ep-0"].served_by == config["version"]
+    assert sorted(by_episode) == ["ep-0", "ep-1"] and by_episode["ep-0"].served_by == config.version
     np.testing.assert_allclose(by_episode["ep-0"].scores, [a.score for a in later], atol=2e-3)  # float16 features
     inbox.close()
     thread.join(timeout=60)  # the loop stops after its --publish-hold-s
@@ -197,9 +197,9 @@ def test_the_server_keeps_serving_the_last_published_model_when_vlc_loop_is_kill
         frames = kit.frames(10, size=32)
         send_episode(actor, "ep-0", frames, succeed_from=5)
         send_episode(actor, "ep-1", frames[::-1])
-        wait_until(lambda: server.model_version != config["version"], 120)
+        wait_until(lambda: server.model_version != config.version, 120)
         published = server.model_version
-        assert published != config["version"], "vlc-loop published nothing"
+        assert published != config.version, "vlc-loop published nothing"
         loop.send_signal(signal.SIGKILL)  # the trainer dies mid-run, no goodbye
         loop.wait(timeout=30)
         answers = send_episode(actor, "ep-2", frames)  # the server goes on with the last model it took
@@ -251,7 +251,7 @@ def test_the_ring_on_disk_is_a_bounded_dataset_vlc_train_trains_on_with_the_cach
 
     data, ckpt = trained
     critic, config = checkpoint.load(ckpt)
-    spec = feature_spec(critic, config["render"])
+    spec = feature_spec(critic, config.render.to_dict())
     ring = EpisodeRing(2, spec)
     archive = EpisodeArchive(tmp_path / "episodes", read_info(data)["render"], ring.spec, per_caption=2)
     width = critic.encode_frozen(torch.zeros(1, 32, 32, 3, dtype=torch.uint8)).shape[1:]  # one frame's feature

@@ -65,7 +65,7 @@ def test_the_same_scores_in_process_as_a_subprocess_and_through_a_real_server(
     local = json.loads((tmp_path / "local.json").read_text())["captions"][CAPTION]
 
     model, config = checkpoint.load(tiny)
-    serve(LoadedModel(model, config["version"], config), namespace=kit.NS)
+    serve(LoadedModel(model, config.version, config), namespace=kit.NS)
     served = main(Args(video=clip, caption=(CAPTION,), connect=endpoint, namespace=kit.NS))["captions"][CAPTION]
     assert len(served["scores"]) == 24 and np.ptp(served["scores"]) > 0  # the critic saw the drawer move
     np.testing.assert_allclose(served["scores"], local["scores"], atol=1e-5)

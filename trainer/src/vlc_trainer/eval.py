@@ -111,7 +111,7 @@ def main(args: Args) -> dict[str, Any]:
     records = [r for r in data if r.task in set(tasks)]
     captions = [caption_of(t) for t in tasks]
     measured = measure(scorer_for(critic, data, records, args.progress), data, records, captions, args)
-    summary = summarize(args, config["version"], tasks, records, captions, measured)
+    summary = summarize(args, config.version, tasks, records, captions, measured)
     table = markdown(summary)
     print(table)
     if args.out:

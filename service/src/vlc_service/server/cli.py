@@ -107,7 +107,7 @@ def build(args: Args, session) -> CriticServer:
                   "can see it", flush=True)  # fmt: skip
     return CriticServer(
         session,
-        LoadedModel(model, config["version"], config, inference=args.inference),
+        LoadedModel(model, config.version, config, inference=args.inference),
         namespace=args.namespace,
         server_id=server_id,
         limits=args.limits,

@@ -9,7 +9,6 @@ began on and no batch ever waits for a download.
 
 from __future__ import annotations
 
-import json
 import logging
 import queue
 import tempfile
@@ -88,9 +87,9 @@ class ModelFollower:
             return
         try:
             try:
-                config = json.loads(announce.config_json)
-            except ValueError:
-                raise checkpoint_bus.FetchError("the announced config.json is not JSON") from None
+                config = checkpoint.CheckpointConfig.from_json(announce.config_json, "the announced config.json")
+            except checkpoint.CheckpointError as err:
+                raise checkpoint_bus.FetchError(str(err)) from None
             check_compatible(config, self._current())
             model = self._load(announce)
         except (checkpoint_bus.FetchError, checkpoint.CheckpointError, ValueError) as err:
@@ -111,24 +110,21 @@ def bus_loader(session: zenoh.Session, namespace: str, device: str, inference: I
         with tempfile.TemporaryDirectory(prefix="vlc-server-model-") as tmp:
             checkpoint_bus.fetch(session, namespace, announce, tmp)
             model, config = checkpoint.load(tmp, device=device)
-        loaded = LoadedModel(model, config["version"], config, inference=inference)
+        loaded = LoadedModel(model, config.version, config, inference=inference)
         loaded.warm_up()
         return loaded
 
     return load
 
 
-def check_compatible(config: dict, current: LoadedModel) -> None:
+def check_compatible(config: checkpoint.CheckpointConfig, current: LoadedModel) -> None:
     """A new checkpoint must take the frames the actors already send."""
-    model = config.get("model") if isinstance(config, dict) else None
-    if not isinstance(model, dict):
-        raise checkpoint_bus.FetchError("the announced config.json has no 'model' section")
-    size = model.get("image_size")
+    size = config.model.image_size
     if size != current.image_size:
         raise checkpoint_bus.FetchError(f"it takes {size}px frames; the actors send {current.image_size}px")
-    frames = model.get("max_frames")
+    frames = config.model.max_frames
     if frames != current.frames:
         raise checkpoint_bus.FetchError(f"it sees {frames} frames per window; serving {current.frames}")
-    render, serving = checkpoint.render_of(config, "the announced config.json"), checkpoint.render_of(current.config)
+    render, serving = config.render, current.config.render
     if render is not None and serving is not None and render != serving:
         raise checkpoint_bus.FetchError(f"it was trained on renders {render}; the actors render {serving}")

@@ -14,7 +14,6 @@ import numpy as np
 
 from vlc_client import codec
 from vlc_client.proto import Error, ErrorCode, ScoreReply, ScoreRequest, Status
-from vlc_service import checkpoint
 from vlc_service.server.stats import ServerStats
 from vlc_service.streaming import LoadedModel, StreamingScorer
 
@@ -31,7 +30,7 @@ class Serving:
 def status(serving: Serving, scorer: StreamingScorer, stats: ServerStats, queue_depth: int) -> Status:
     """The server's status: its model, live state and the counters of `stats`."""
     model = scorer.model
-    render = checkpoint.render_of(model.config)
+    render = model.config.render
     return Status(
         server_id=serving.server_id,
         model_version=model.version,

@@ -93,7 +93,7 @@ def render_ms(bench: ActorBench, env: TaskEnv) -> float:
 
     env.set_scene(0)
     env.env.reset()
-    camera = metaworld_camera(env.env, RenderSpec.from_dict(checkpoint.read_config(bench.checkpoint)["render"]))
+    camera = metaworld_camera(env.env, checkpoint.read_config(bench.checkpoint).render or RenderSpec())
     camera()
     times = []
     for _ in range(bench.repeats):

@@ -22,8 +22,8 @@ Policy = Literal["random", "sparse", "dense", "vlc", "vlc-loop"]  # vlc-bench pr
 def checkpoint_captions(path: pathlib.Path) -> list[str]:
     """The training captions a checkpoint's config.json records."""
     try:
-        return json.loads((path / "config.json").read_text()).get("captions", [])
-    except (OSError, json.JSONDecodeError) as err:
+        return list(checkpoint.read_config(path).captions)
+    except checkpoint.CheckpointError as err:
         raise ValueError(f"cannot read the checkpoint {path}: {err}") from None
 
 

@@ -77,14 +77,14 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
 
     path = bench.critic_of(task)
     model, config = load(path)
-    critic = LoadedModel(model, config["version"], config)
+    critic = LoadedModel(model, config.version, config)
     steps = bench.rl_config()["episode_steps"]
     env = TaskEnv(task, bench.seed + 10_000, steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
     space.seed(bench.seed)
     # Every policy before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's EGL is loaded.
     agents = {p: load_policy(bench.run_dir(task, p), env.env) for p in bench.policies if p != "random"}
-    camera = metaworld_camera(env.env, RenderSpec.from_dict(config.get("render") or {}))
+    camera = metaworld_camera(env.env, config.render or RenderSpec())
     caption = caption_of(task)
     rows, pooled, filmstrip = {}, {"success": [], "vlc_return": []}, {}
     try:

@@ -13,6 +13,7 @@ import sys
 from vlc_client.bus import free_loopback_endpoint
 from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
+from vlc_service.checkpoint_files import read_config
 from vlc_trainer.bench.options import RLBench
 
 
@@ -22,7 +23,7 @@ def namespace_of(task: str, seed: int) -> str:
 
 def loop_command(bench: RLBench, task: str, seed: int, endpoint: str) -> list[str]:
     checkpoint = bench.critic_of(task)[0]
-    tasks = json.loads((checkpoint / "config.json").read_text()).get("tasks") or ["mw50"]
+    tasks = list(read_config(checkpoint).tasks) or ["mw50"]
     loop = bench.loop
     return [sys.executable, "-m", "vlc_trainer.loop_cli", "--checkpoint", str(checkpoint),
             "--data", *map(str, loop.data), "--tasks", ",".join(tasks),

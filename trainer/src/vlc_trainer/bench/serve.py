@@ -57,7 +57,7 @@ from vlc_trainer.bench.serve_report import print_rerun, print_table
 def run(bench: ServeBench) -> dict[str, Any]:
     torch.set_num_threads(bench.threads)
     critic, config = checkpoint.load(bench.checkpoint, device=bench.device)
-    model = LoadedModel(critic, config["version"], config, inference=Inference(graph=bench.graph, bf16=bench.bf16))
+    model = LoadedModel(critic, config.version, config, inference=Inference(graph=bench.graph, bf16=bench.bf16))
     model.warm_up()
     frames = random_frames(model.image_size)
     results: dict[str, Any] = {

@@ -43,7 +43,7 @@ def build_app(checkpoint_dir: str, graph: str = "eager"):
     from vlc_trainer.bench.serve_baselines import window_scores
 
     critic, config = checkpoint.load(checkpoint_dir)
-    model = LoadedModel(critic, config["version"], config, inference=Inference(graph=graph))
+    model = LoadedModel(critic, config.version, config, inference=Inference(graph=graph))
     model.warm_up()
     size, frames = critic.config.image_size, critic.config.max_frames
     shape = (1, frames, size, size, 3)

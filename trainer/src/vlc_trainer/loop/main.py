@@ -31,7 +31,7 @@ from vlc_trainer.loop_cli import Args
 from vlc_trainer.train import batch_sampler, is_val, load_records, param_groups, stores
 
 
-def offline_part(args: Args, critic, config: dict[str, Any], rng: np.random.Generator):
+def offline_part(args: Args, critic, config: checkpoint.CheckpointConfig, rng: np.random.Generator):
     """The offline data as vlc-train reads it: sampler (training split), store, validation records, captions."""
     train_args = train_cli.Args(
         data=args.data, out=args.out, tasks=args.tasks, model=critic.config, negatives=args.negatives,
@@ -39,10 +39,10 @@ def offline_part(args: Args, critic, config: dict[str, Any], rng: np.random.Gene
         val_fraction=args.val_fraction, seed=args.seed, progress=args.progress,
     )  # fmt: skip
     info, pairs = load_records(train_args)
-    if RenderSpec.from_dict(info["render"]) != RenderSpec.from_dict(config.get("render") or {}):
+    if RenderSpec.from_dict(info["render"]) != (config.render or RenderSpec()):
         raise DatasetError(
             f"{args.data[0]} was rendered as {info['render']}, but {args.checkpoint} serves frames rendered as "
-            f"{config.get('render')}: their features would not match the episodes' (use the checkpoint's own data)"
+            f"{config.render}: their features would not match the episodes' (use the checkpoint's own data)"
         )
     store, augment = stores(critic, pairs, train_args, 0, 1)
     sampler = batch_sampler(train_args, pairs, store, augment, rng)
@@ -81,14 +81,14 @@ class RoundLog:
             self.rr.disconnect()
 
 
-def publish_round(trainer: RoundTrainer, config: dict[str, Any], args: Args, ring: EpisodeRing, round_: int,
+def publish_round(trainer: RoundTrainer, config: checkpoint.CheckpointConfig, args: Args, ring: EpisodeRing, round_: int,
                   publisher) -> str:  # fmt: skip
     """Save the round's weights as a checkpoint (the last --keep-published kept) and announce them."""
     root = args.out / "published"
     directory = root / f"round-{round_:04d}"
-    captions = sorted(set(config.get("captions") or []) | set(ring.by_caption))
-    extra = {k: config[k] for k in ("render", "tasks") if k in config} | {
-        "captions": captions, "loop": {"round": round_, "from": config["version"]}}  # fmt: skip
+    captions = sorted(set(config.captions) | set(ring.by_caption))
+    extra = {"render": config.render, "tasks": list(config.tasks), "captions": captions,
+             "loop": {"round": round_, "from": config.version}}  # fmt: skip
     version = checkpoint.save(directory, trainer.critic, extra=extra)
     if publisher is not None:
         publisher.publish(directory)
@@ -109,7 +109,7 @@ def main(args: Args) -> dict[str, Any]:
     for group in optimizer.param_groups:
         group["lr"] = args.lr * group["lr_scale"]
     session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
-    ring = EpisodeRing(args.ring, feature_spec(critic, config.get("render") or {}))
+    ring = EpisodeRing(args.ring, feature_spec(critic, config.render.to_dict() if config.render else {}))
     collector = EpisodeCollector(session, args.namespace, ring)
     archive = None
     if args.save_episodes:  # the ring on disk, as a dataset vlc-train reads
@@ -123,7 +123,7 @@ def main(args: Args) -> dict[str, Any]:
         )
     trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
     log = RoundLog(args.out, args.rerun)
-    log.write({"round": 0, "version": config["version"], "val_r1": trainer.reference["val_r1"],
+    log.write({"round": 0, "version": config.version, "val_r1": trainer.reference["val_r1"],
                "val_video_to_text": trainer.reference["val_video_to_text"], "time": time.time()})  # fmt: skip
     stop = threading.Event()
     if threading.current_thread() is threading.main_thread():  # Ctrl-C and SIGTERM end the loop between rounds

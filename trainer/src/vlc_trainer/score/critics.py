@@ -21,10 +21,10 @@ class LocalCritic:
         from vlc_service.streaming import LoadedModel
 
         model, config = checkpoint.load(directory, device=device)
-        self.model = LoadedModel(model, config["version"], config)
+        self.model = LoadedModel(model, config.version, config)
         self.version = self.model.version
         size = self.model.image_size
-        self.spec = checkpoint.render_of(config) or RenderSpec(width=size, height=size)
+        self.spec = config.render or RenderSpec(width=size, height=size)
         self.where = str(directory)
 
     def score(self, frames: np.ndarray, caption: str) -> np.ndarray:
