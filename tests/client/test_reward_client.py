@@ -6,6 +6,7 @@ import pytest
 
 from vlc_client.proto import ErrorCode
 from vlc_client.reward_client import CriticError, NoServerError, PayloadTooLarge, RewardClient, RewardTimeout
+from vlc_service.settings import WireLimits
 
 
 def test_no_server_is_a_clear_error_within_the_wait_not_a_hang(sessions):
@@ -103,7 +104,7 @@ def test_status_tells_the_actor_what_to_render(sessions, serve, kit):
 
 @pytest.mark.parametrize("mib", [32, 64])
 def test_an_observation_over_the_servers_limit_is_refused_before_it_is_sent(sessions, serve, kit, mib):
-    server = serve(max_payload_bytes=1 << 20)
+    server = serve(wire=WireLimits(max_payload_bytes=1 << 20))
     frame = kit.frames(1)[0]
     with RewardClient(sessions[1], "arm-0", kit.NS) as client:
         with pytest.raises(PayloadTooLarge, match=r"the server accepts at most 1048576 \(its --max-payload-bytes\)"):

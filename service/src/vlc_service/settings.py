@@ -1,5 +1,5 @@
-"""The service's torch-free settings: the streaming scorer's `Limits`, the server's `Batching`
-and how the critic runs (`Inference`).
+"""The service's torch-free settings: the streaming scorer's `Limits`, what one message may
+hold (`WireLimits`), the server's `Batching` and how the critic runs (`Inference`).
 
 They are `vlc-server`'s options, so they live apart from the code that needs torch: the
 command parses its arguments (and answers `--help`) before loading any of it.
@@ -27,6 +27,20 @@ class Limits:
     def __post_init__(self) -> None:
         if self.max_episodes < 1 or self.max_episode_steps < 1 or self.episode_ttl_s <= 0:
             raise ValueError(f"limits must be positive, got {self}")
+
+
+@dataclasses.dataclass(frozen=True)
+class WireLimits:
+    """What one message to the server may hold (defined once: vlc-server's options and the server's defaults)."""
+
+    max_payload_bytes: int = 1 << 20
+    """Largest Observation accepted (bytes); larger ones get PAYLOAD_TOO_LARGE."""
+    max_score_frames: int = 2000
+    """Most frames in one score query."""
+
+    def __post_init__(self) -> None:
+        if self.max_payload_bytes < 1024 or self.max_score_frames < 1:
+            raise ValueError(f"--max-payload-bytes must be >= 1024 and --max-score-frames >= 1, got {self}")
 
 
 @dataclasses.dataclass(frozen=True)

@@ -12,6 +12,7 @@ from vlc_client.proto import Error, ErrorCode, Reward, ScoreReply, ScoreRequest,
 from vlc_service.model import Critic
 from vlc_service.model.critic import window
 from vlc_service.server import Batching
+from vlc_service.settings import WireLimits
 
 
 def offline_scores(model, video, caption):
@@ -98,7 +99,7 @@ class PoisonedCritic(Critic):
 
 def test_every_bad_input_gets_its_error_while_a_good_stream_keeps_getting_rewards(sessions, serve, kit):
     model = kit.tiny_model(cls=PoisonedCritic)
-    serve(model, max_payload_bytes=64 * 1024)
+    serve(model, wire=WireLimits(max_payload_bytes=64 * 1024))
     good, bad = kit.Actor(sessions[1], "good"), kit.Actor(sessions[1], "bad")
     video = kit.frames(len(bad_inputs(bad, kit.frames(1)[0], kit)) + 5, seed=3)
     cases = bad_inputs(bad, video[0], kit)
@@ -144,7 +145,7 @@ def test_a_full_queue_answers_overloaded_and_keeps_one_answer_per_observation_in
 
 def test_score_and_status_queryables_and_the_liveliness_token(sessions, serve, kit):
     model = kit.tiny_model()
-    serve(model, server_id="scorer-1", max_score_frames=20)
+    serve(model, server_id="scorer-1", wire=WireLimits(max_score_frames=20))
     actor_side = sessions[1]
     video = kit.frames(17, seed=5)
     request = ScoreRequest(caption=kit.CAPTION, frames=[codec.encode_rgb8(f) for f in video])
@@ -202,7 +203,7 @@ def test_a_payload_far_over_the_limit_still_gets_its_error(sessions, serve, kit,
     """Published with BLOCK (as RewardClient does), tens of MiB reach the server, which names its limit."""
     from vlc_client.proto import Error, ErrorCode
 
-    serve(max_payload_bytes=1 << 20)
+    serve(wire=WireLimits(max_payload_bytes=1 << 20))
     actor = kit.Actor(sessions[1])
     obs = actor.observation("big", 0, kit.frames(1)[0])
     obs.caption = "x" * (mib << 20)

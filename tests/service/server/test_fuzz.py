@@ -18,6 +18,7 @@ from vlc_client import codec
 from vlc_client.proto import Error, ErrorCode, Image, Observation, Reward, ScoreRequest
 from vlc_service.server import queries
 from vlc_service.server.wire import decode_observation, peek_identity
+from vlc_service.settings import WireLimits
 from vlc_service.streaming import Limits, Rejected, Scored, StepInput, StreamingScorer
 
 SIZE = 32  # the tiny model's frames
@@ -182,7 +183,7 @@ def test_many_score_requests(pipeline, payload):
 def fuzz_the_server(sessions, serve, kit, cases: list[bytes]) -> None:
     """Publish `cases` raw as one actor while a neighbour streams; one answer each, and the neighbour's rewards."""
     model = kit.tiny_model()
-    server = serve(model, max_payload_bytes=1 << 16, limits=Limits(max_episodes=100_000))
+    server = serve(model, wire=WireLimits(max_payload_bytes=1 << 16), limits=Limits(max_episodes=100_000))
     fuzz, neighbour = kit.Actor(sessions[1], "fuzz"), kit.Actor(sessions[1], "neighbour")
     video = kit.frames(4, seed=5)
     seen: set = set()

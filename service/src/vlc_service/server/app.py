@@ -45,7 +45,7 @@ from vlc_service.server.follower import ModelFollower, bus_loader
 from vlc_service.server.shard import LiveShare, Shard
 from vlc_service.server.stats import ServerStats
 from vlc_service.server.wire import Identity, decode_observation, encode_answer, peek_identity
-from vlc_service.settings import Batching  # noqa: F401  (re-exported)
+from vlc_service.settings import Batching, WireLimits  # noqa: F401  (Batching re-exported)
 from vlc_service.streaming import Limits, LoadedModel, Rejected, Scored, StepInput, StreamingScorer
 
 log = logging.getLogger("vlc.server")
@@ -77,8 +77,7 @@ class CriticServer:
         server_id: str | None = None,
         limits: Limits | None = None,
         batching: Batching | None = None,
-        max_payload_bytes: int = 1 << 20,
-        max_score_frames: int = 2000,
+        wire: WireLimits | None = None,
         follow_models: bool = True,
         rerun: RewardLog | None = None,
         device: str = "cpu",
@@ -98,8 +97,8 @@ class CriticServer:
         self.episodes_published = 0
         self.episode_bytes = 0
         self.batching = batching = batching or Batching()
-        self.max_payload_bytes = max_payload_bytes
-        self.max_score_frames = max_score_frames
+        wire = wire or WireLimits()
+        self.max_payload_bytes, self.max_score_frames = wire.max_payload_bytes, wire.max_score_frames
         self.follow_models = follow_models
         self.rerun = rerun
         self.device = device

@@ -29,7 +29,7 @@ from vlc_service import checkpoint_files as checkpoint
 from vlc_service import entrypoint
 from vlc_service.live_view import RerunLimits
 from vlc_service.server.shard import Shard
-from vlc_service.settings import Batching, Inference, Limits
+from vlc_service.settings import Batching, Inference, Limits, WireLimits
 
 if TYPE_CHECKING:
     from vlc_service.server.app import CriticServer
@@ -58,10 +58,8 @@ class Args:
     """Dynamic batching across streams."""
     limits: Annotated[Limits, tyro.conf.OmitArgPrefixes] = Limits()
     """Bounds on live state."""
-    max_payload_bytes: int = 1 << 20
-    """Largest Observation accepted (bytes); larger ones get PAYLOAD_TOO_LARGE."""
-    max_score_frames: int = 2000
-    """Most frames in one score query."""
+    wire: Annotated[WireLimits, tyro.conf.OmitArgPrefixes] = WireLimits()
+    """What one message may hold."""
     follow_models: bool = True
     """Hot-swap to checkpoints announced on vlc/<ns>/model/announce (and the latest one at start)."""
     publish_episodes: bool = False
@@ -82,8 +80,6 @@ class Args:
     def __post_init__(self) -> None:
         RerunTarget.parse(self.rerun)
         Shard.parse(self.shard)
-        if self.max_payload_bytes < 1024:
-            raise ValueError(f"--max-payload-bytes must be >= 1024, got {self.max_payload_bytes}")
         if self.duration_s < 0:
             raise ValueError(f"--duration-s must be >= 0, got {self.duration_s}")
 
@@ -112,8 +108,7 @@ def build(args: Args, session) -> CriticServer:
         server_id=server_id,
         limits=args.limits,
         batching=args.batching,
-        max_payload_bytes=args.max_payload_bytes,
-        max_score_frames=args.max_score_frames,
+        wire=args.wire,
         follow_models=args.follow_models,
         rerun=rerun,
         device=args.device,
