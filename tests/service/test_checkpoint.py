@@ -16,7 +16,9 @@ from vlc_service.model import Critic, ModelConfig
 def saved(tmp_path):
     torch.manual_seed(0)
     model = Critic(ModelConfig.tiny()).eval()
-    version = checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"camera": "corner"}})
+    version = checkpoint.save(
+        tmp_path / "ckpt", model, extra={"render": {"camera": "corner", "width": 32, "height": 32}}
+    )
     return model, version, tmp_path / "ckpt"
 
 
@@ -26,8 +28,10 @@ def test_round_trip_gives_the_same_scores(saved):
     videos, captions = model.fake_batch(2)
     with torch.no_grad():
         torch.testing.assert_close(loaded(videos, captions), model(videos, captions))
-    assert config.version == version and config.render == RenderSpec(camera="corner")
-    assert json.loads((path / "config.json").read_text())["render"] == RenderSpec().to_dict()  # written whole
+    assert config.version == version and config.render == RenderSpec(camera="corner", width=32, height=32)
+    assert (
+        json.loads((path / "config.json").read_text())["render"] == RenderSpec(width=32, height=32).to_dict()
+    )  # written whole
     assert sorted(p.name for p in path.iterdir()) == ["config.json", "model.safetensors"]
 
 
@@ -161,7 +165,7 @@ def test_a_bad_render_spec_is_refused_when_saved_and_when_read(tmp_path):
     model = Critic(ModelConfig.tiny())
     with pytest.raises(ValueError, match="unknown camera"):
         checkpoint.save(tmp_path / "bad", model, extra={"render": {"camera": "sideways"}})
-    checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"camera": "corner"}})
+    checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"camera": "corner", "width": 32, "height": 32}})
     config = json.loads((tmp_path / "ckpt" / "config.json").read_text())
     config["render"]["width"] = 4
     (tmp_path / "ckpt" / "config.json").write_text(json.dumps(config))

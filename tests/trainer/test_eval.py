@@ -81,7 +81,7 @@ def test_bootstrap_interval_by_hand():
 
 def test_eval_refuses_data_of_another_size(eval_data, tmp_path):
     checkpoint.save(tmp_path / "ckpt", Critic(ModelConfig(text_encoder="hashed", text_dim=16, width=32, heads=2)))
-    with pytest.raises(Exception, match="32 px frames; the model takes 96"):
+    with pytest.raises(Exception, match="32x32 frames; the model takes 96x96"):
         main(Args(checkpoint=tmp_path / "ckpt", data=eval_data, progress=False))
 
 

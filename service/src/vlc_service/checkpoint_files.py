@@ -68,6 +68,10 @@ class CheckpointConfig:
             render = RenderSpec.from_dict(data["render"]) if data.get("render") is not None else None
         except (TypeError, ValueError) as err:
             raise CheckpointError(f"{where}: bad render spec: {err}") from err
+        if render is not None and (render.width, render.height) != (model.image_size,) * 2:
+            # The one check of the frame size at this boundary: a server serves the spec, the model reads the size.
+            raise CheckpointError(f"{where}: the model takes {model.image_size}x{model.image_size} frames, "
+                                  f"its render spec makes {render.width}x{render.height}")  # fmt: skip
         return cls(model=model, render=render, version=data.get("version"), tasks=tuple(data.get("tasks") or ()),
                    captions=tuple(data.get("captions") or ()), tower=data.get("tower"), selected=data.get("selected"),
                    last=data.get("last"), loop=data.get("loop"))  # fmt: skip

@@ -21,7 +21,7 @@ def announce(version, image_size=32, max_frames=12, render=None) -> CheckpointAn
 @pytest.fixture
 def serving(kit):
     model = kit.tiny_model()
-    model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32}))
+    model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32}))
     return model
 
 
@@ -59,8 +59,9 @@ def test_the_serving_version_is_never_loaded_again(serving, kit):
     [
         ({"image_size": 64}, "64px frames"),
         ({"max_frames": 16}, "16 frames per window"),
-        ({"render": {"camera": "topview", "width": 32}}, "trained on renders"),
-        ({"render": {"camera": "behind", "width": 32}}, "bad render spec: unknown camera 'behind'"),
+        ({"render": {"camera": "topview", "width": 32, "height": 32}}, "trained on renders"),
+        ({"render": {"camera": "behind", "width": 32, "height": 32}}, "bad render spec: unknown camera 'behind'"),
+        ({"render": {"camera": "corner", "width": 32, "height": 48}}, "the model takes 32x32 frames"),
     ],
 )
 def test_a_checkpoint_that_does_not_fit_the_actors_is_refused_unloaded(serving, kit, changes, says):

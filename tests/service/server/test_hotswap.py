@@ -19,7 +19,7 @@ from vlc_service.streaming import LoadedModel
 def saved(tmp_path, seed, name, config=None):
     torch.manual_seed(seed)
     model = Critic(config or ModelConfig.tiny())
-    checkpoint.save(tmp_path / name, model, extra={"render": {"camera": "corner", "width": 32}})
+    checkpoint.save(tmp_path / name, model, extra={"render": {"camera": "corner", "width": 32, "height": 32}})
     return tmp_path / name
 
 
@@ -122,7 +122,7 @@ def other_image_size(announce, data):
 
 @pytest.mark.parametrize(
     "damage, reason",
-    [(corrupted, "sha256"), (garbage_weights, "not a valid safetensors"), (other_image_size, "64px")],
+    [(corrupted, "sha256"), (garbage_weights, "not a valid safetensors"), (other_image_size, "takes 64x64 frames")],
 )
 def test_a_bad_publication_is_rejected_with_a_reason_and_serving_goes_on(
     sessions, serve, kit, two_checkpoints, caplog, damage, reason

@@ -48,7 +48,7 @@ def test_a_bad_score_request_gets_an_error_that_names_the_problem(kit, payload, 
 
 def test_the_status_reports_the_model_its_render_spec_and_the_counters(kit):
     model = kit.tiny_model()
-    model.config = model.config.replace(render=RenderSpec.from_dict({"width": 32, "camera": "corner"}))
+    model.config = model.config.replace(render=RenderSpec.from_dict({"width": 32, "height": 32, "camera": "corner"}))
     stats = ServerStats()
     stats.received(3)
     stats.answered(1500, ok=True)
@@ -57,8 +57,10 @@ def test_the_status_reports_the_model_its_render_spec_and_the_counters(kit):
     assert (status.server_id, status.model_version, status.device) == ("s-1", model.version, "cpu")
     assert (status.observations, status.rewards, status.errors, status.queue_depth) == (3, 1, 1, 2)
     assert status.max_payload_bytes == 1 << 20
-    assert RenderSpec.served_in(status) == RenderSpec(camera="corner", width=32)
-    assert json.loads(status.render_json) == RenderSpec(camera="corner", width=32).to_dict()  # the deprecated copy
+    assert RenderSpec.served_in(status) == RenderSpec(camera="corner", width=32, height=32)
+    assert (
+        json.loads(status.render_json) == RenderSpec(camera="corner", width=32, height=32).to_dict()
+    )  # the deprecated copy
 
 
 def test_a_checkpoint_without_a_render_spec_serves_none(kit):

@@ -12,6 +12,7 @@ import numpy as np
 import torch
 import tqdm
 
+from vlc_client.render_spec import RenderSpec
 from vlc_client.tasks import caption_of, resolve_tasks
 from vlc_service import checkpoint
 from vlc_service.model import Critic
@@ -126,8 +127,12 @@ def evaluated_tasks(args: Args, data: Dataset, image_size: int) -> list[str]:
     tasks = [t for t in resolve_tasks(args.tasks) if t in set(data.tasks)]
     if not tasks:
         raise DatasetError(f"{args.data} has no episodes of {args.tasks!r}")
-    if data.info["render"]["width"] != image_size:
-        raise DatasetError(f"{args.data} has {data.info['render']['width']} px frames; the model takes {image_size}")
+    render = RenderSpec.from_dict(data.info["render"])
+    if (render.width, render.height) != (image_size, image_size):
+        raise DatasetError(
+            f"{args.data} has {render.width}x{render.height} frames; the model takes {image_size}x{image_size}"
+        )
+    # The rest of the spec may differ on purpose (the MSAA-off study evaluates a model on frames it was not trained on).
     return tasks
 
 
