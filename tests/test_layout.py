@@ -34,3 +34,16 @@ def test_dependencies_point_one_way():
     # Torch only behind the `actor` extra (SAC's networks), never in the client's core.
     assert "torch" not in imported_packages(client, skip="actor")
     assert "vlc_trainer" not in imported_packages(ROOT / "service" / "src")
+
+
+def test_a_checkpoints_config_json_is_parsed_only_by_its_owner():
+    """CheckpointConfig (service/.../checkpoint_files.py) reads and writes config.json; everything
+    else takes its typed fields, so no other source indexes a config by key."""
+    owner = ROOT / "service" / "src" / "vlc_service" / "checkpoint_files.py"
+    offenders = []
+    for root in ("client/src", "service/src", "trainer/src", "scripts"):
+        for path in (ROOT / root).rglob("*.py"):
+            text = path.read_text()
+            if path != owner and ('config["' in text or "config.get(" in text):
+                offenders.append(str(path.relative_to(ROOT)))
+    assert offenders == []

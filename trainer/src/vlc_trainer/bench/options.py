@@ -311,8 +311,8 @@ class ProbeBench:
     def critic_of(self, task: str) -> pathlib.Path:
         if self.critic is not None:
             return self.critic
-        config = self.rl_config()
-        return pathlib.Path(config["held_out_checkpoint" if self.held_out(task) else "checkpoint"])
+        settings = self.rl_config()  # vlc-bench rl's results.json, not a checkpoint's config.json
+        return pathlib.Path(settings["held_out_checkpoint" if self.held_out(task) else "checkpoint"])
 
     def held_out(self, task: str) -> bool:
         return task in self.rl_config()["held_out_tasks"]
