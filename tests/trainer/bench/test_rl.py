@@ -65,6 +65,22 @@ def test_the_report_gives_intervals_steps_to_sparse_final_and_the_offline_alignm
     assert "| reach-v3 (critic, 0.55) |" in capsys.readouterr().out
 
 
+def test_first_seed_adds_seeds_to_an_earlier_comparison(tmp_path):
+    """--first-seed 1 --seeds 2 reports seeds 1 and 2 only (the runs of seed 0 are another report's)."""
+    from vlc_trainer.bench.rl import report
+
+    out = tmp_path / "rl"
+    for seed, curve in enumerate([[0.0, 0.0, 0.0], [0.2, 0.4, 0.6], [0.2, 0.6, 1.0]]):
+        write_curve(out, f"reach-v3-sparse-{seed}", curve)
+    bench = RLBench(tasks=("reach-v3",), rewards=("sparse",), seeds=2, first_seed=1, steps=3000, out=out,
+                    report_only=True)  # fmt: skip
+    assert bench.seed_range == range(1, 3)
+    row = report(bench, failed=[], wall_s=None)["summary"]["tasks"]["reach-v3"]["rewards"]["sparse"]
+    assert row["seeds"] == 2 and row["final"] == pytest.approx(0.8)
+    with pytest.raises(ValueError, match="--first-seed >= 0"):
+        RLBench(first_seed=-1)
+
+
 def test_the_camera_thread_reaches_the_vlc_actors_and_before_turns_it_off():
     from vlc_trainer.bench.options import RLSpeedBench
     from vlc_trainer.bench.rl_speed import rl_bench

@@ -188,6 +188,8 @@ class RLBench:
     """Reward modes of vlc-actor; vlc-loop: VLC + sparse from a critic that learns from that run's own episodes (--loop.*)."""
     seeds: int = 3
     """Seeds per task and reward."""
+    first_seed: int = 0
+    """The first seed: runs seeds FIRST-SEED .. FIRST-SEED + SEEDS - 1 (adds seeds to an earlier comparison)."""
     steps: int = 20_000
     """Environment steps per run."""
     episode_steps: int = 200
@@ -227,6 +229,10 @@ class RLBench:
     loop: LoopBench = LoopBench()
     """The closed loop of the vlc-loop runs."""
 
+    @property
+    def seed_range(self) -> range:
+        return range(self.first_seed, self.first_seed + self.seeds)
+
     def __post_init__(self) -> None:
         if "vlc-loop" in self.rewards and not self.loop.data and not self.report_only:
             raise ValueError("--rewards vlc-loop needs --loop.data: offline data rendered as the critic's frames")
@@ -236,10 +242,11 @@ class RLBench:
             raise ValueError("--tasks and --rewards need at least one name each")
         if (
             min(self.seeds, self.steps, self.episode_steps, self.parallel, self.eval_episodes) < 1
-            or self.eval_every < 0
+            or min(self.eval_every, self.first_seed) < 0
         ):
             raise ValueError(
-                "--seeds, --steps, --episode-steps, --parallel, --eval-episodes must be >= 1, --eval-every >= 0"
+                "--seeds, --steps, --episode-steps, --parallel, --eval-episodes must be >= 1, "
+                "--eval-every and --first-seed >= 0"
             )
         stray = sorted(set(self.held_out_tasks) - set(self.tasks))
         if stray:

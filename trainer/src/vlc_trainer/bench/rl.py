@@ -117,7 +117,7 @@ def run(bench: RLBench) -> dict[str, Any]:
     bench.out.mkdir(parents=True, exist_ok=True)
     if bench.report_only:
         return report(bench, failed=[], wall_s=None)
-    jobs = [(t, r, s) for s in range(bench.seeds) for t in bench.tasks for r in bench.rewards]
+    jobs = [(t, r, s) for s in bench.seed_range for t in bench.tasks for r in bench.rewards]
     if bench.resume:
         done = [j for j in jobs if finished(bench, *j)]
         if done:
@@ -192,7 +192,7 @@ def report(bench: RLBench, failed: list, wall_s: int | None, servers_cpu_s: list
     for t in bench.tasks:
         for r in bench.rewards:
             runs = []
-            for s in range(bench.seeds):
+            for s in bench.seed_range:
                 curve = curves(bench.out / f"{t}-{r}-{s}")
                 if curve and curve[-1][0] == bench.steps:
                     runs.append(curve)
@@ -205,7 +205,7 @@ def report(bench: RLBench, failed: list, wall_s: int | None, servers_cpu_s: list
     results["wall_s"] = wall_s
     results["summary"] = summarise(bench, results["runs"])
     results["loop_rounds"] = {f"{t}/vlc-loop/{s}": round_summary(bench.out / f"{t}-vlc-loop-{s}")
-                              for t in bench.tasks for s in range(bench.seeds) if "vlc-loop" in bench.rewards}  # fmt: skip
+                              for t in bench.tasks for s in bench.seed_range if "vlc-loop" in bench.rewards}  # fmt: skip
     write_json(bench.out / "results.json", results)
     write_json(bench.summary_out, results["summary"])
     plot(bench, results)
