@@ -75,7 +75,7 @@ def main() -> None:
     torch.set_num_threads(1)
     critic, config = checkpoint.load(args.checkpoint)
     model = LoadedModel(critic, config.version, config)
-    size = model.image_size
+    size = model.frame_size
     frames = np.random.default_rng(0).integers(0, 256, (args.steps, size, size, 3), dtype=np.uint8)
     model.warm_up()
     stream(model, frames[:20], True, "warm")

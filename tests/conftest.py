@@ -40,6 +40,18 @@ def sessions(endpoint):
     server_side.close()
 
 
+TINY_RENDER = {"width": 32, "height": 32}  # the frames of the tests' tiny models
+
+
+def tiny_config(model=None, **fields):
+    """The CheckpointConfig of an in-memory test model (`model`: its ModelConfig, tiny by default)."""
+    from vlc_client.render_spec import RenderSpec
+    from vlc_service.checkpoint_files import CheckpointConfig
+    from vlc_service.model import ModelConfig
+
+    return CheckpointConfig(model=model or ModelConfig.tiny(), render=RenderSpec.from_dict(TINY_RENDER), **fields)
+
+
 def tiny_model(seed=0, version="vlc-tiny000000", cls=None):
     """A LoadedModel around a tiny random critic (`cls`: a Critic subclass, for injected faults)."""
     import torch
@@ -48,7 +60,7 @@ def tiny_model(seed=0, version="vlc-tiny000000", cls=None):
     from vlc_service.streaming import LoadedModel
 
     torch.manual_seed(seed)
-    return LoadedModel((cls or Critic)(ModelConfig.tiny()), version)
+    return LoadedModel((cls or Critic)(ModelConfig.tiny()), version, tiny_config())
 
 
 def frames(n, seed=0, size=32):
@@ -142,5 +154,12 @@ def _parse(cls, sample):
 def kit():
     """The helpers above, for test modules (conftest is not importable under --import-mode=importlib)."""
     return types.SimpleNamespace(
-        Actor=Actor, CAPTION=CAPTION, NS=NS, frames=frames, tiny_model=tiny_model, wait_for_server=wait_for_server
+        Actor=Actor,
+        CAPTION=CAPTION,
+        NS=NS,
+        TINY_RENDER=TINY_RENDER,
+        frames=frames,
+        tiny_config=tiny_config,
+        tiny_model=tiny_model,
+        wait_for_server=wait_for_server,
     )

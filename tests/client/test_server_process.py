@@ -91,7 +91,7 @@ def test_a_real_vlc_server_comes_up_and_reports_its_status(tmp_path, endpoint):
     from vlc_service.model import Critic, ModelConfig
 
     torch.manual_seed(0)
-    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
+    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
     server = start_server(
         ["--checkpoint", str(tmp_path / "tiny"), "--listen", endpoint, "--namespace", "test", "--server-id", "real",
          "--no-follow-models", "--log-level", "warning"],

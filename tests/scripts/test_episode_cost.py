@@ -17,7 +17,7 @@ ROOT = pathlib.Path(__file__).resolve().parents[2]
 @pytest.mark.slow  # a subprocess that loads torch and the tower: about 20 s
 def test_it_measures_both_ways_and_the_episode_message(tmp_path):
     torch.manual_seed(0)
-    tower = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16,
+    tower = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16,
                         width=32, heads=2)  # fmt: skip
     checkpoint.save(tmp_path / "ckpt", Critic(tower), extra={"render": {"camera": "corner", "width": 32, "height": 32}})
     done = subprocess.run([sys.executable, str(ROOT / "scripts" / "episode_cost.py"), str(tmp_path / "ckpt"),

@@ -39,10 +39,12 @@ def test_version_is_derived_from_the_weights(saved):
     model, version, path = saved
     digest = hashlib.sha256((path / "model.safetensors").read_bytes()).hexdigest()
     assert version == "vlc-" + digest[:12]
-    assert checkpoint.save(path.parent / "again", model) == version  # same weights, same version
+    assert (
+        checkpoint.save(path.parent / "again", model, extra={"render": {"width": 32, "height": 32}}) == version
+    )  # same weights, same version
     with torch.no_grad():
         model.head.bias += 1
-    assert checkpoint.save(path.parent / "changed", model) != version
+    assert checkpoint.save(path.parent / "changed", model, extra={"render": {"width": 32, "height": 32}}) != version
 
 
 def test_tampered_weights_are_rejected(saved):
@@ -74,12 +76,12 @@ def test_config_that_does_not_fit_the_weights(saved):
         checkpoint.load(path.parent / "nothing-here")
 
 
-TOWER = dict(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32, heads=2)
+TOWER = dict(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32, heads=2)
 
 
 def test_a_tower_checkpoint_records_its_tower_and_keeps_its_weights_out(tmp_path):
     model = Critic(ModelConfig(**TOWER)).eval()
-    checkpoint.save(tmp_path / "ckpt", model)
+    checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"width": 32, "height": 32}})
     config = checkpoint.read_config(tmp_path / "ckpt")
     assert config.tower == {"name": "efficientnet-lite0", "sha256": model.tower.identity()["sha256"]}
     assert (tmp_path / "ckpt" / checkpoint.WEIGHTS_FILE).stat().st_size < 1_000_000  # not the 18.8 MB tower
@@ -95,7 +97,7 @@ def test_a_tower_checkpoint_records_its_tower_and_keeps_its_weights_out(tmp_path
      (None, "does not record the tower")],
 )  # fmt: skip
 def test_a_head_trained_on_another_tower_is_refused(tmp_path, tower, reason):
-    checkpoint.save(tmp_path / "ckpt", Critic(ModelConfig(**TOWER)))
+    checkpoint.save(tmp_path / "ckpt", Critic(ModelConfig(**TOWER)), extra={"render": {"width": 32, "height": 32}})
     path = tmp_path / "ckpt" / checkpoint.CONFIG_FILE
     config = json.loads(path.read_text())
     config["tower"] = tower
@@ -106,14 +108,18 @@ def test_a_head_trained_on_another_tower_is_refused(tmp_path, tower, reason):
 
 def minilm_critic():
     torch.manual_seed(0)
-    return Critic(ModelConfig(image_size=32, cnn_channels=(8,), width=32, heads=2)).eval()  # frozen MiniLM text
+    return Critic(ModelConfig(cnn_channels=(8,), width=32, heads=2)).eval()  # frozen MiniLM text
 
 
 def test_a_frozen_minilm_checkpoint_carries_minilm_embeddings_of_its_captions(tmp_path):
     from vlc_client.tasks import CAPTIONS
     from vlc_service.model.encoders import FrozenMiniLM
 
-    checkpoint.save(tmp_path / "ck", minilm_critic(), extra={"captions": ["Open the blue drawer"]})
+    checkpoint.save(
+        tmp_path / "ck",
+        minilm_critic(),
+        extra={"captions": ["Open the blue drawer"], "render": {"width": 32, "height": 32}},
+    )
     table = checkpoint.read_caption_table(tmp_path / "ck")
     assert set(table) == {"Open the blue drawer", *CAPTIONS.values()}
     fresh = FrozenMiniLM()  # its own cache: these are computed now, not read back
@@ -122,7 +128,7 @@ def test_a_frozen_minilm_checkpoint_carries_minilm_embeddings_of_its_captions(tm
 
 
 def test_a_table_from_another_minilm_version_is_ignored(tmp_path, monkeypatch):
-    checkpoint.save(tmp_path / "ck", minilm_critic())
+    checkpoint.save(tmp_path / "ck", minilm_critic(), extra={"render": {"width": 32, "height": 32}})
     assert checkpoint.read_caption_table(tmp_path / "ck")
     monkeypatch.setattr(checkpoint, "minilm_version", lambda: "99.0")
     assert checkpoint.read_caption_table(tmp_path / "ck") == {}
@@ -141,7 +147,7 @@ def test_known_captions_are_served_without_loading_minilm(tmp_path):
     from vlc_client.tasks import CAPTIONS
 
     model = minilm_critic()
-    checkpoint.save(tmp_path / "ck", model)
+    checkpoint.save(tmp_path / "ck", model, extra={"render": {"width": 32, "height": 32}})
     caption = CAPTIONS["drawer-open-v3"]
     with torch.no_grad():
         live = model.encode_text([caption])[0].tolist()  # (32,), through MiniLM itself
@@ -182,7 +188,8 @@ def test_the_typed_config_reads_and_writes_the_shipped_files_and_names_what_is_w
         config = checkpoint.read_config(models / name)
         config.write(tmp_path)
         written = json.loads((tmp_path / "config.json").read_text())
-        assert raw["model"].pop("input_norm") is False  # the one difference: a retired field, at its only value
+        assert raw["model"].pop("input_norm") is False  # a retired field, at its only value
+        assert raw["model"].pop("image_size") == raw["render"]["width"]  # the size, now the render spec's alone
         assert written == raw  # every other field, as it was written
     with pytest.raises(checkpoint.CheckpointError, match=r"x.json: unknown field\(s\) \['trainer'\]"):
         checkpoint.CheckpointConfig.from_dict({**raw, "trainer": {}}, where="x.json")
@@ -190,3 +197,27 @@ def test_the_typed_config_reads_and_writes_the_shipped_files_and_names_what_is_w
         checkpoint.CheckpointConfig.from_json('{"version": "vlc-0"}')
     with pytest.raises(checkpoint.CheckpointError, match="is not JSON"):
         checkpoint.CheckpointConfig.from_json("{")
+
+
+def test_the_render_spec_is_the_one_owner_of_the_frame_size(tmp_path):
+    """A checkpoint without its render spec is refused (the model itself takes any size); an older
+    file's own model.image_size must agree with its spec, and is dropped when written again."""
+    model = Critic(ModelConfig.tiny())
+    with pytest.raises(checkpoint.CheckpointError, match="no 'render' section"):
+        checkpoint.save(tmp_path / "bare", model)
+    checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"width": 32, "height": 32}})
+    path = tmp_path / "ckpt" / "config.json"
+    older = json.loads(path.read_text())
+    older["model"]["image_size"] = 32
+    path.write_text(json.dumps(older))
+    config = checkpoint.read_config(tmp_path / "ckpt")
+    assert config.render.width == 32 and "image_size" not in config.to_dict()["model"]
+    older["model"]["image_size"] = 96
+    path.write_text(json.dumps(older))
+    with pytest.raises(checkpoint.CheckpointError, match="trained on 96x96 frames, its render spec makes 32x32"):
+        checkpoint.read_config(tmp_path / "ckpt")
+    older["model"].pop("image_size")
+    older["render"].update(width=32, height=48)
+    path.write_text(json.dumps(older))
+    with pytest.raises(checkpoint.CheckpointError, match="takes square frames"):
+        checkpoint.read_config(tmp_path / "ckpt")

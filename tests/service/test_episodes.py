@@ -15,7 +15,7 @@ from vlc_service.episodes import EpisodeDecodeError, decode_episode, encode_epis
 from vlc_service.model import Critic, ModelConfig
 from vlc_service.streaming import LoadedModel, Scored, StepInput, StreamingScorer
 
-TOWER = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32,
+TOWER = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32,
                     heads=2)  # fmt: skip
 RENDER = {"camera": "corner", "width": 32, "height": 32}
 

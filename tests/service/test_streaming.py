@@ -5,16 +5,19 @@ import pytest
 import torch
 
 from vlc_client.proto import ErrorCode
+from vlc_client.render_spec import RenderSpec
+from vlc_service.checkpoint_files import CheckpointConfig
 from vlc_service.model import Critic, ModelConfig
 from vlc_service.model.critic import window
 from vlc_service.streaming import Limits, LoadedModel, Rejected, Scored, StepInput, StreamingScorer
 
 CAPTION = "open the drawer"
+TINY = CheckpointConfig(model=ModelConfig.tiny(), render=RenderSpec(width=32, height=32))
 
 
 def tiny(seed=0, version="vlc-tiny0"):
     torch.manual_seed(seed)
-    return LoadedModel(Critic(ModelConfig.tiny()), version)
+    return LoadedModel(Critic(ModelConfig.tiny()), version, TINY)
 
 
 def video(n, seed=0, size=32):
@@ -132,7 +135,7 @@ class PoisonedCritic(Critic):
 
 def test_a_nan_producing_frame_is_rejected_and_the_episode_can_resend_that_step():
     torch.manual_seed(0)
-    model = LoadedModel(PoisonedCritic(ModelConfig.tiny()), "vlc-poison")
+    model = LoadedModel(PoisonedCritic(ModelConfig.tiny()), "vlc-poison", TINY)
     frames = video(4)
     poisoned = frames[2].copy()
     poisoned[0, 0] = (1, 2, 3)

@@ -25,7 +25,7 @@ def eval_data(tmp_path_factory, tiny_args):
 
 def test_eval_writes_its_table(eval_data, tmp_path):
     torch.manual_seed(0)
-    checkpoint.save(tmp_path / "ckpt", Critic(ModelConfig.tiny()))
+    checkpoint.save(tmp_path / "ckpt", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
     summary = main(Args(checkpoint=tmp_path / "ckpt", data=eval_data, out=tmp_path / "ev", progress=False))
     assert summary["tasks"] == 2 and summary["episodes"] == 16
     assert set(summary["per_task"]) == {"reach-v3", "push-v3"}
@@ -47,9 +47,9 @@ def test_a_tower_checkpoint_is_scored_from_cached_features_as_from_frames(eval_d
     import shutil
 
     torch.manual_seed(0)
-    config = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16,
+    config = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16,
                          width=32, heads=2)  # fmt: skip
-    checkpoint.save(tmp_path / "ckpt", Critic(config))
+    checkpoint.save(tmp_path / "ckpt", Critic(config), extra={"render": {"width": 32, "height": 32}})
     data = tmp_path / "data"
     shutil.copytree(eval_data, data)
     summary = main(Args(checkpoint=tmp_path / "ckpt", data=data, progress=False))
@@ -80,7 +80,11 @@ def test_bootstrap_interval_by_hand():
 
 
 def test_eval_refuses_data_of_another_size(eval_data, tmp_path):
-    checkpoint.save(tmp_path / "ckpt", Critic(ModelConfig(text_encoder="hashed", text_dim=16, width=32, heads=2)))
+    checkpoint.save(
+        tmp_path / "ckpt",
+        Critic(ModelConfig(text_encoder="hashed", text_dim=16, width=32, heads=2)),
+        extra={"render": {"width": 96, "height": 96}},
+    )
     with pytest.raises(Exception, match="32x32 frames; the model takes 96x96"):
         main(Args(checkpoint=tmp_path / "ckpt", data=eval_data, progress=False))
 

@@ -15,7 +15,7 @@ from vlc_trainer.features import FeatureCache, FeatureStore, build_caches, cache
 
 def tower_critic(**overrides):
     torch.manual_seed(0)
-    config = dict(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32,
+    config = dict(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32,
                   heads=2)  # fmt: skip
     return Critic(ModelConfig(**{**config, **overrides})).eval()
 
@@ -44,7 +44,7 @@ def test_the_cache_is_rebuilt_when_the_tower_or_the_render_changes(data):
     render = data.info["render"]
     base = FeatureCache(data, cache_spec(critic, render))
     tuned = FeatureCache(data, cache_spec(tower_critic(tower_tune_blocks=1), render))
-    other_render = FeatureCache(data, cache_spec(critic, {**render, "camera": "topview"}))
+    other_render = FeatureCache(data, cache_spec(critic, {**render, "camera": "topview", "rotate_180": False}))
     other_weights = dict(cache_spec(critic, render), tower={"name": "efficientnet-lite0", "sha256": "0" * 64})
     roots = {base.root, tuned.root, other_render.root, FeatureCache(data, other_weights).root}
     assert len(roots) == 4  # each change is another directory: a stale cache is never read

@@ -16,7 +16,16 @@ from vlc_trainer.run_dir import Saver, resume
 def saver(out, critic=None, best=math.inf):
     critic = critic or Critic(ModelConfig.tiny())
     optimizer = torch.optim.AdamW(critic.parameters())
-    return Saver(out, critic, optimizer, np.random.default_rng(0), best, {"captions": ["c"]}, {"seed": 0}, None)
+    return Saver(
+        out,
+        critic,
+        optimizer,
+        np.random.default_rng(0),
+        best,
+        {"captions": ["c"], "render": {"width": 32, "height": 32}},
+        {"seed": 0},
+        None,
+    )
 
 
 def losses(value):

@@ -10,8 +10,10 @@ import numpy as np
 import pytest
 import torch
 
+from vlc_client.render_spec import RenderSpec
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
+from vlc_trainer.data import Dataset
 from vlc_trainer.train import Args, main, param_groups
 
 TASKS = "reach-v3,drawer-open-v3"
@@ -52,7 +54,7 @@ def test_checkpoints_record_what_serving_needs(tiny_dataset, tmp_path):
 
 
 def test_lightly_tuned_text_layers_train_at_their_own_learning_rate(tiny_dataset, tmp_path):
-    model = ModelConfig(image_size=32, cnn_channels=(8,), width=32, heads=2, text_tune_layers=1)
+    model = ModelConfig(cnn_channels=(8,), width=32, heads=2, text_tune_layers=1)
     main(args(tiny_dataset, tmp_path / "run", steps=2, model=model, lr=1e-3))
     trained = weights(tmp_path / "run" / "last")
     from vlc_service.model.encoders import minilm
@@ -74,11 +76,11 @@ def test_training_lowers_the_loss(tiny_dataset, tmp_path):
     assert last["contrastive"] < first["contrastive"] or last["val_video_to_text"] < first["val_video_to_text"]
 
 
-def test_the_model_takes_the_frame_size_of_its_data(tiny_dataset, tmp_path):
-    model = dataclasses.replace(ModelConfig.tiny(), image_size=96)  # whatever it says, the 32 px data decides
-    main(args(tiny_dataset, tmp_path / "run", steps=2, model=model))
+def test_the_checkpoint_records_the_render_spec_of_its_data(tiny_dataset, tmp_path):
+    main(args(tiny_dataset, tmp_path / "run", steps=2))
     config = checkpoint.read_config(tmp_path / "run" / "best")
-    assert config.model.image_size == config.render.width == 32
+    assert config.render == RenderSpec.from_dict(Dataset(tiny_dataset).info["render"])
+    assert "image_size" not in config.to_dict()["model"]  # the render spec is the one owner of the size
 
 
 @pytest.mark.slow
@@ -120,7 +122,7 @@ def test_a_negative_alpha_is_refused_before_any_work(tiny_dataset, tmp_path):
     assert not (tmp_path / "run").exists()
 
 
-TOWER = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32,
+TOWER = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32,
                     heads=2)  # fmt: skip
 
 

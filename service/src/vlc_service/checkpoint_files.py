@@ -36,14 +36,14 @@ class CheckpointConfig:
     (and in `ModelConfig.from_dict` for the model's own fields).
 
     A file records: the critic's architecture (`model`), how its frames were rendered
-    (`render`; absent in tests' in-memory models), the version derived from its weights,
+    (`render`: the one owner of the frame size, which the model itself does not fix), the version derived from its weights,
     the tasks and captions it was trained on, the pretrained tower its head was trained on
     (`tower`: name and sha256), and what made it: vlc-train's validation entry that selected
     it (`selected`) or its latest (`last`, in OUT/last), or vlc-loop's round (`loop`).
     """
 
     model: ModelConfig
-    render: RenderSpec | None = None
+    render: RenderSpec
     version: str | None = None
     tasks: tuple[str, ...] = ()
     captions: tuple[str, ...] = ()
@@ -60,18 +60,24 @@ class CheckpointConfig:
         unknown = sorted(set(data) - {f.name for f in dataclasses.fields(cls)})
         if unknown:
             raise CheckpointError(f"{where}: unknown field(s) {unknown}")
+        if not isinstance(data.get("render"), dict):
+            raise CheckpointError(f"{where} has no 'render' section: how its frames are rendered, and their size")
         try:
-            model = ModelConfig.from_dict(data["model"])
-        except (TypeError, ValueError) as err:
-            raise CheckpointError(f"{where}: bad model config: {err}") from err
-        try:
-            render = RenderSpec.from_dict(data["render"]) if data.get("render") is not None else None
+            render = RenderSpec.from_dict(data["render"])
         except (TypeError, ValueError) as err:
             raise CheckpointError(f"{where}: bad render spec: {err}") from err
-        if render is not None and (render.width, render.height) != (model.image_size,) * 2:
-            # The one check of the frame size at this boundary: a server serves the spec, the model reads the size.
-            raise CheckpointError(f"{where}: the model takes {model.image_size}x{model.image_size} frames, "
+        if render.width != render.height:
+            raise CheckpointError(f"{where}: the critic takes square frames; its render spec makes "
+                                  f"{render.width}x{render.height}")  # fmt: skip
+        model_fields = dict(data["model"])
+        legacy_size = model_fields.pop("image_size", None)  # files before the render spec owned the size
+        if legacy_size is not None and (render.width, render.height) != (legacy_size, legacy_size):
+            raise CheckpointError(f"{where}: the model was trained on {legacy_size}x{legacy_size} frames, "
                                   f"its render spec makes {render.width}x{render.height}")  # fmt: skip
+        try:
+            model = ModelConfig.from_dict(model_fields)
+        except (TypeError, ValueError) as err:
+            raise CheckpointError(f"{where}: bad model config: {err}") from err
         return cls(model=model, render=render, version=data.get("version"), tasks=tuple(data.get("tasks") or ()),
                    captions=tuple(data.get("captions") or ()), tower=data.get("tower"), selected=data.get("selected"),
                    last=data.get("last"), loop=data.get("loop"))  # fmt: skip
@@ -86,7 +92,7 @@ class CheckpointConfig:
 
     def to_dict(self) -> dict[str, Any]:
         """The file's JSON object (fields that are not set are left out)."""
-        data = {"model": self.model.to_dict(), "render": self.render.to_dict() if self.render else None,
+        data = {"model": self.model.to_dict(), "render": self.render.to_dict(),
                 "version": self.version, "tasks": list(self.tasks), "captions": list(self.captions),
                 "tower": self.tower, "selected": self.selected, "last": self.last, "loop": self.loop}  # fmt: skip
         return {k: v for k, v in data.items() if v not in (None, [])}

@@ -29,20 +29,21 @@ class LoadedModel:
         self,
         model: Critic,
         version: str,
-        config: CheckpointConfig | None = None,
+        config: CheckpointConfig,
         captions: int = 1024,
         inference: Inference = EAGER,
     ) -> None:
         self.model = model.eval()
         self.version = version
-        self.config = config or CheckpointConfig(model=model.config)  # a model made in memory records no more
+        self.config = config  # its render spec says the frames it takes
         self.inference = inference
         self._captions = CaptionTokens(self.model, captions)  # the score queryable and the batch worker share it
-        self._tower_graph = tower_graph(self.model, inference.graph)  # None: the tower runs eagerly
+        self._tower_graph = tower_graph(self.model, inference.graph, self.frame_size)  # None: runs eagerly
 
     @property
-    def image_size(self) -> int:
-        return self.model.config.image_size
+    def frame_size(self) -> int:
+        """Frames are square, this many pixels: what the checkpoint's render spec makes."""
+        return self.config.render.width
 
     @property
     def frames(self) -> int:
@@ -78,7 +79,7 @@ class LoadedModel:
         """What the frozen features are (model.feature_spec); None for a model without a frozen tower."""
         if self.model.tower is None:
             return None
-        return feature_spec(self.model, self.config.render.to_dict() if self.config.render else {})
+        return feature_spec(self.model, self.config.render.to_dict())
 
     @torch.inference_mode()
     def score_windows(self, tokens: torch.Tensor, windows: torch.Tensor) -> torch.Tensor:
@@ -93,7 +94,7 @@ class LoadedModel:
 
         It warms up on a training caption, which a checkpoint's caption table already holds
         (then MiniLM itself stays unloaded until a caption outside the table arrives)."""
-        size = self.image_size
+        size = self.frame_size
         for n in (1, 2):
             feats = self.encode_frames(torch.zeros(n, size, size, 3, dtype=torch.uint8))  # (n, width)
         text = self.caption_tokens((list(self.config.captions) or ["warm up"])[:1])  # (1, width)

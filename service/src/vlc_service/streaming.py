@@ -180,7 +180,7 @@ class StreamingScorer:
                     "end episodes (last=true) or retry later",
                 )
             model = self.model
-            size = model.image_size
+            size = model.frame_size
             if item.frame.shape != (size, size, 3):
                 return self._bad_size(item, size)
             episode = LiveEpisode(
@@ -212,7 +212,7 @@ class StreamingScorer:
                     f"caption changed mid-episode from {episode.caption!r} to {item.caption!r}; "
                     "start a new episode for a new task",
                 )
-            size = episode.model.image_size
+            size = episode.model.frame_size
             if item.frame.shape != (size, size, 3):
                 return self._bad_size(item, size)
             if item.step >= self.limits.max_episode_steps:

@@ -32,14 +32,12 @@ def clip_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def config(clip_dir):
-    return ModelConfig(
-        image_encoder="clip", text_encoder="clip", clip_path=str(clip_dir), image_size=48, width=32, heads=2
-    )
+    return ModelConfig(image_encoder="clip", text_encoder="clip", clip_path=str(clip_dir), width=32, heads=2)
 
 
 def test_clip_critic_shapes_causality_and_streaming(config):
     model = Critic(config).eval()
-    videos, captions = model.fake_batch(2, frames=12)
+    videos, captions = model.fake_batch(2, frames=12, size=48)  # CLIP resizes to its own 32 px
     with torch.no_grad():
         scores = model(videos, captions)
         assert scores.shape == (2, 12)
@@ -58,9 +56,9 @@ def test_clip_checkpoint_round_trip(config, tmp_path):
     model = Critic(config).eval()
     with torch.no_grad():
         model.clip.image_proj.bias += 0.5  # differ from the CLIP directory's own weights
-    checkpoint.save(tmp_path / "ckpt", model)
+    checkpoint.save(tmp_path / "ckpt", model, extra={"render": {"width": 48, "height": 48}})
     loaded, _ = checkpoint.load(tmp_path / "ckpt")
-    videos, captions = model.fake_batch(1)
+    videos, captions = model.fake_batch(1, size=48)
     with torch.no_grad():
         torch.testing.assert_close(loaded(videos, captions), model(videos, captions))
 

@@ -62,7 +62,7 @@ def test_same_padding_is_tensorflows():
 
 
 def tower_config(**overrides):
-    base = dict(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32,
+    base = dict(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32,
                 heads=2)  # fmt: skip
     return ModelConfig(**{**base, **overrides})
 

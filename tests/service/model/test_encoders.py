@@ -16,13 +16,13 @@ def test_pretrained_minilm_loads_offline_from_its_package():
 
 
 def test_default_critic_keeps_minilm_out_of_its_weights():
-    model = Critic(ModelConfig(image_size=32, cnn_channels=(8,), width=32, heads=2))
+    model = Critic(ModelConfig(cnn_channels=(8,), width=32, heads=2))
     assert not any(k.startswith(("hashed_text", "model.")) for k in model.state_dict())
     assert model.encode_text(["Reach a goal position"]).shape == (1, 32)
 
 
 def small_config(**kw):
-    return ModelConfig(image_size=32, cnn_channels=(8,), width=32, heads=2, **kw)
+    return ModelConfig(cnn_channels=(8,), width=32, heads=2, **kw)
 
 
 def test_lightly_tuned_minilm_starts_at_the_frozen_embedding_and_learns_only_its_top_layers():
@@ -44,7 +44,7 @@ def test_tuned_layers_round_trip_through_a_checkpoint(tmp_path):
     with torch.no_grad():
         weight = model.text_top.layers[0].output.dense.weight
         weight.add_(0.05 * torch.randn_like(weight))  # as if trained
-    checkpoint.save(tmp_path / "ck", model)
+    checkpoint.save(tmp_path / "ck", model, extra={"render": {"width": 32, "height": 32}})
     loaded, _ = checkpoint.load(tmp_path / "ck")
     captions = ["Reach a goal position"]
     torch.testing.assert_close(loaded.encode_text(captions), model.encode_text(captions))

@@ -59,7 +59,7 @@ def test_clip_features_of_frames_are_each_frames_feature(critic):
 @torch.no_grad()
 def test_clip_features_of_cached_frozen_features_go_through_the_tower():
     torch.manual_seed(0)
-    config = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16,
+    config = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16,
                          width=32, heads=2)  # fmt: skip
     critic = Critic(config).eval()
     videos, _ = critic.fake_batch(2, frames=3)  # (2, 3, 32, 32, 3)

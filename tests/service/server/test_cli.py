@@ -25,7 +25,7 @@ SERVER = [sys.executable, "-m", "vlc_service.server.cli"]
 def tiny_checkpoint(tmp_path) -> pathlib.Path:
     torch.manual_seed(0)
     path = tmp_path / "tiny"
-    checkpoint.save(path, Critic(ModelConfig.tiny()))
+    checkpoint.save(path, Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
     return path
 
 

@@ -10,18 +10,18 @@ from vlc_client.render_spec import RenderSpec
 from vlc_service.server.follower import ModelFollower
 from vlc_service.streaming import LoadedModel
 
+CORNER_32 = {"camera": "corner", "width": 32, "height": 32}  # what the serving tiny model takes
 
-def announce(version, image_size=32, max_frames=12, render=None) -> CheckpointAnnounce:
-    config = {"model": {"image_size": image_size, "max_frames": max_frames}, "version": version}
-    if render is not None:
-        config["render"] = render
+
+def announce(version, max_frames=12, render=None, **model) -> CheckpointAnnounce:
+    config = {"model": {"max_frames": max_frames, **model}, "render": render or CORNER_32, "version": version}
     return CheckpointAnnounce(version=version, config_json=json.dumps(config), source="test")
 
 
 @pytest.fixture
 def serving(kit):
     model = kit.tiny_model()
-    model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32}))
+    assert model.config.render == RenderSpec.from_dict(CORNER_32)
     return model
 
 
@@ -57,11 +57,12 @@ def test_the_serving_version_is_never_loaded_again(serving, kit):
 @pytest.mark.parametrize(
     "changes, says",
     [
-        ({"image_size": 64}, "64px frames"),
+        ({"render": {"camera": "corner", "width": 64, "height": 64}}, "64px frames"),
         ({"max_frames": 16}, "16 frames per window"),
         ({"render": {"camera": "topview", "width": 32, "height": 32}}, "trained on renders"),
         ({"render": {"camera": "behind", "width": 32, "height": 32}}, "bad render spec: unknown camera 'behind'"),
-        ({"render": {"camera": "corner", "width": 32, "height": 48}}, "the model takes 32x32 frames"),
+        ({"render": {"camera": "corner", "width": 32, "height": 48}}, "takes square frames"),
+        ({"image_size": 48}, "trained on 48x48 frames, its render spec makes 32x32"),  # an older file's own size
     ],
 )
 def test_a_checkpoint_that_does_not_fit_the_actors_is_refused_unloaded(serving, kit, changes, says):

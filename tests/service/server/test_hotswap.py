@@ -113,16 +113,16 @@ def garbage_weights(announce, data):
     return files
 
 
-def other_image_size(announce, data):
+def other_frame_size(announce, data):
     config = json.loads(announce.config_json)
-    config["model"]["image_size"] = 64
+    config["render"].update(width=64, height=64)
     announce.config_json = json.dumps(config)
     return data
 
 
 @pytest.mark.parametrize(
     "damage, reason",
-    [(corrupted, "sha256"), (garbage_weights, "not a valid safetensors"), (other_image_size, "takes 64x64 frames")],
+    [(corrupted, "sha256"), (garbage_weights, "not a valid safetensors"), (other_frame_size, "takes 64px frames")],
 )
 def test_a_bad_publication_is_rejected_with_a_reason_and_serving_goes_on(
     sessions, serve, kit, two_checkpoints, caplog, damage, reason
@@ -144,7 +144,7 @@ def test_a_bad_publication_is_rejected_with_a_reason_and_serving_goes_on(
 
 def test_a_checkpoint_trained_on_another_tower_is_refused_and_serving_goes_on(sessions, serve, kit, tmp_path, caplog):
     caplog.set_level(logging.INFO, logger="vlc.server")
-    tower = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16,
+    tower = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16,
                         width=32, heads=2)  # fmt: skip
     old, new = saved(tmp_path, 0, "old", tower), saved(tmp_path, 1, "new", tower)
     serve(loaded(old), follow_models=True)

@@ -63,6 +63,7 @@ def test_the_status_reports_the_model_its_render_spec_and_the_counters(kit):
     )  # the deprecated copy
 
 
-def test_a_checkpoint_without_a_render_spec_serves_none(kit):
+def test_the_status_serves_the_render_spec_that_owns_the_frame_size(kit):
     status = queries.status(queries.Serving("s-1", "cpu", 1 << 20), StreamingScorer(kit.tiny_model()), ServerStats(), 0)
-    assert RenderSpec.served_in(status) is None and status.render_json == "{}"
+    assert RenderSpec.served_in(status) == RenderSpec.from_dict(kit.TINY_RENDER)
+    assert json.loads(status.render_json) == RenderSpec.from_dict(kit.TINY_RENDER).to_dict()

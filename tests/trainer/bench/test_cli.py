@@ -55,7 +55,7 @@ def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     from vlc_service.model import Critic, ModelConfig
 
     torch.manual_seed(0)
-    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
+    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     argv = ["serve", "--checkpoint", str(tmp_path / "tiny"), "--actors", "1", "2", "--steps", "5", "--repeats", "1",
             "--long-steps", "30", "--memory-episodes", "3", "--memory-steps", "4", "--rerun-actors", "2",

@@ -34,7 +34,7 @@ def test_this_process_has_resident_memory_and_cpu_time():
 
 def test_the_in_process_baselines_score_a_tiny_model(kit):
     model = kit.tiny_model()
-    frames = random_frames(model.image_size)
+    frames = random_frames(model.frame_size)
     latencies, rate = in_process_floor(model, frames, actors=2, steps=3)
     assert len(latencies) == 3 and rate > 0
     assert re_encode(model, frames, actors=2, steps=2, batched=True) > 0

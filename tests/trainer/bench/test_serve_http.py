@@ -18,7 +18,7 @@ from vlc_trainer.bench.serve_http import HTTPActor, HTTPPeer, run_http_actors
 def peer(tmp_path_factory):
     tmp_path = tmp_path_factory.mktemp("peer")
     torch.manual_seed(0)
-    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
+    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
     port = int(free_loopback_endpoint().rsplit(":", 1)[1])
     server = HTTPPeer(str(tmp_path / "tiny"), port, threads=1)
     yield server, tmp_path / "tiny"
@@ -56,7 +56,7 @@ def test_concurrent_and_pipelined_actors_are_all_answered_and_a_bad_body_is_refu
 def test_the_ray_serve_peer_batches_and_gives_the_same_scores(tmp_path):
     pytest.importorskip("ray", reason="Ray Serve is not in the dev lock; the trainer's peers extra brings it")
     torch.manual_seed(0)
-    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()))
+    checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
     port = int(free_loopback_endpoint().rsplit(":", 1)[1])
     server = HTTPPeer(str(tmp_path / "tiny"), port, threads=1, module="vlc_trainer.bench.serve_ray")
     try:

@@ -26,9 +26,10 @@ from vlc_trainer.train import Args as TrainArgs
 from vlc_trainer.train import main as train
 
 TASKS = "reach-v3,drawer-open-v3"
-TOWER = ModelConfig(image_encoder="efficientnet-lite0", image_size=32, text_encoder="hashed", text_dim=16, width=32,
+TOWER = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32,
                     heads=2)  # fmt: skip
 CAPTION = caption_of("reach-v3")
+SPEC = {"tower": "t", "render": {"width": 32, "height": 32}}  # what an episode's features are (stands in for one)
 
 
 @pytest.fixture(scope="module")
@@ -48,15 +49,15 @@ def trained(tiny_dataset, tmp_path_factory):
 def episode(caption, steps, success_at=-1, spec=None, actor="a0", name="e0"):
     frozen = np.zeros((steps, 4), np.float16)
     return FinishedEpisode(actor, name, caption, "vlc-x", frozen, np.arange(steps, dtype=np.float32), success_at,
-                           spec or {"tower": "t"})  # fmt: skip
+                           spec or SPEC)  # fmt: skip
 
 
 def test_the_ring_keeps_the_last_n_of_each_caption_and_refuses_other_features():
-    ring = EpisodeRing(2, {"tower": "t"})
+    ring = EpisodeRing(2, SPEC)
     for i in range(3):
         ring.add(episode("a", 5, name=f"a{i}"))
     ring.add(episode("b", 5, success_at=2))
-    assert ring.add(episode("b", 5, spec={"tower": "other"})) is None
+    assert ring.add(episode("b", 5, spec={**SPEC, "tower": "other"})) is None
     assert [e.episode.episode_id for e in ring.by_caption["a"]] == ["a1", "a2"]
     assert ring.received == 4 and ring.refused["other features"] == 1
     record = ring.by_caption["b"][0].record

@@ -108,7 +108,7 @@ def selection(scorer: Scorer, groups, hard: bool, cut: bool, rng=None) -> dict[s
 def main(args: Args) -> dict[str, Any]:
     critic, config = checkpoint.load(args.checkpoint, args.device)
     data = Dataset(args.data)
-    tasks = evaluated_tasks(args, data, critic.config.image_size)
+    tasks = evaluated_tasks(args, data, config.render.width)
     records = [r for r in data if r.task in set(tasks)]
     captions = [caption_of(t) for t in tasks]
     measured = measure(scorer_for(critic, data, records, args.progress), data, records, captions, args)
@@ -122,16 +122,15 @@ def main(args: Args) -> dict[str, Any]:
     return summary
 
 
-def evaluated_tasks(args: Args, data: Dataset, image_size: int) -> list[str]:
-    """The tasks of --tasks that the data holds; its frames must be the size the model takes."""
+def evaluated_tasks(args: Args, data: Dataset, size: int) -> list[str]:
+    """The tasks of --tasks that the data holds; its frames must be the size the model was trained
+    on (`size` px square, its render spec's)."""
     tasks = [t for t in resolve_tasks(args.tasks) if t in set(data.tasks)]
     if not tasks:
         raise DatasetError(f"{args.data} has no episodes of {args.tasks!r}")
     render = RenderSpec.from_dict(data.info["render"])
-    if (render.width, render.height) != (image_size, image_size):
-        raise DatasetError(
-            f"{args.data} has {render.width}x{render.height} frames; the model takes {image_size}x{image_size}"
-        )
+    if (render.width, render.height) != (size, size):
+        raise DatasetError(f"{args.data} has {render.width}x{render.height} frames; the model takes {size}x{size}")
     # The rest of the spec may differ on purpose (the MSAA-off study evaluates a model on frames it was not trained on).
     return tasks
 

@@ -49,9 +49,8 @@ def main(args: Args) -> dict[str, Any]:
     summary = {}
     for root in args.data:
         data = Dataset(root)
-        size = data.info["render"]["width"]
         config = ModelConfig(image_encoder=args.image_encoder, tower_tune_blocks=args.tower_tune_blocks,
-                             image_size=size, text_encoder="hashed")  # fmt: skip
+                             text_encoder="hashed")  # fmt: skip
         critic = Critic(config).eval()  # only its frozen tower runs
         cache = FeatureCache(data, cache_spec(critic, data.info["render"]))
         computed = cache.build(critic, list(data), args.progress)

@@ -17,7 +17,6 @@ from typing import Annotated
 import tyro
 from safetensors.torch import load_file
 
-from vlc_client.render_spec import RenderSpec
 from vlc_service import checkpoint
 from vlc_service.model.config import ModelConfig
 from vlc_trainer import entrypoint
@@ -48,13 +47,13 @@ def card(model_dir: pathlib.Path, run_dir: pathlib.Path, recipe: str, notes: str
     train = json.loads((run_dir / "train.json").read_text()) if (run_dir / "train.json").exists() else {}
     params = sum(v.numel() for v in load_file(str(model_dir / checkpoint.WEIGHTS_FILE)).values())
     size_mb = (model_dir / checkpoint.WEIGHTS_FILE).stat().st_size / 1e6
-    m, r = config.model, config.render or RenderSpec()
+    m, r = config.model, config.render
     lines = [
         f"# {model_dir.name} ({config.version})",
         "",
         f"A Video-Language Critic trained on the CPU for {len(config.tasks)} Meta-World v3 tasks. "
         f"{params:,} trained parameters ({size_mb:.1f} MB of safetensors): {image_encoder_phrase(m, config)} "
-        f"on {m.image_size} px frames, {text_encoder_phrase(m)}, "
+        f"on {r.width} px frames, {text_encoder_phrase(m)}, "
         f"a {m.layers}-layer causal transformer of width {m.width}.",
         "",
         f"Frames: camera `{r.camera}`, {r.width}x{r.height}, shadows {'on' if r.shadows else 'off'} "

@@ -112,10 +112,10 @@ def validate(
     }
 
 
-def stores(critic: Critic, pairs, args: Args, rank: int, world: int):
-    """Frames (and pixel augmentation), or cached tower features (not augmented)."""
+def stores(critic: Critic, pairs, args: Args, rank: int, world: int, size: int):
+    """Frames (`size` px square, and pixel augmentation), or cached tower features (not augmented)."""
     if not args.model.pretrained_tower:
-        return FrameStore(pairs), pixel_augmentation(args.model.image_size) if args.augment else None
+        return FrameStore(pairs), pixel_augmentation(size) if args.augment else None
     if rank == 0:  # one process computes what is missing; the others wait and read
         build_caches(critic, pairs, args.progress)
     if world > 1:
@@ -135,11 +135,10 @@ def main(args: Args) -> dict[str, Any]:
     rank, world, device = start(args)
     rng = np.random.default_rng([args.seed, rank])
     info, pairs = load_records(args)
-    args = dataclasses.replace(args, model=dataclasses.replace(args.model, image_size=info["render"]["width"]))
     records = [r for _, r in pairs]
     captions = sorted({r.caption for r in records})
     critic = Critic(args.model).to(device).train()
-    store, augment = stores(critic, pairs, args, rank, world)
+    store, augment = stores(critic, pairs, args, rank, world, size=info["render"]["width"])
     scorer = PairScorer(critic)
     step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
     optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)

@@ -21,15 +21,14 @@ TEXT_ENCODERS = ("minilm", "hashed", "clip")
 @dataclasses.dataclass(frozen=True)
 class ModelConfig:
     """Architecture of `S_θ(v_1:t, c)`. The fields suppressed from the command line are set by
-    code: the frame size from the data's render spec, the CNN's channels (the tests' tiny
-    tower) and CLIP's temperature constants."""
+    code: the CNN's channels (the tests' tiny tower) and CLIP's temperature constants. The frame
+    size is not the model's: the critic scores frames of any size, and the checkpoint's render
+    spec (`CheckpointConfig.render`) is the one owner of the size it was trained on."""
 
     image_encoder: str = "cnn"
     """Per-frame encoder: "efficientnet-lite0" / "efficientnet-lite2" (ImageNet-pretrained, frozen below --model.tower-tune-blocks; its features are cached for training), "cnn" (small, trained from scratch) or "clip" (the ViT tower of --model.clip-path)."""
     tower_tune_blocks: int = 0
     """EfficientNet-Lite only: train its top this many blocks and its head conv on cached lower-block features; 0 = the whole tower frozen (cached pooled features)."""
-    image_size: Annotated[int, tyro.conf.Suppress] = 96
-    """Frames are square, this many pixels (what the renderer must produce)."""
     cnn_channels: Annotated[tuple[int, ...], tyro.conf.Suppress] = (16, 32, 64, 128)
     """Channels of the CNN's stride-2 conv blocks."""
     text_encoder: str = "minilm"
@@ -72,15 +71,13 @@ class ModelConfig:
             raise ValueError(f"tower_tune_blocks must be in 0-4, got {self.tower_tune_blocks}")
         if self.width % self.heads:
             raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
-        if not 16 <= self.image_size <= 512:
-            raise ValueError(f"image_size must be in 16-512, got {self.image_size}")
         if self.max_frames < 1:
             raise ValueError(f"max_frames must be >= 1, got {self.max_frames}")
 
     @classmethod
     def tiny(cls) -> ModelConfig:
         """A model small enough for unit tests: random, in memory, milliseconds per call."""
-        return cls(image_size=32, cnn_channels=(8, 16), text_encoder="hashed", text_dim=16, width=32, heads=2)
+        return cls(cnn_channels=(8, 16), text_encoder="hashed", text_dim=16, width=32, heads=2)
 
     @property
     def pretrained_tower(self) -> bool:
@@ -92,6 +89,8 @@ class ModelConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
+        """A config.json's "model" section. Older files also hold the frame size here
+        (`image_size`): `CheckpointConfig.from_dict` checks it against the render spec and drops it."""
         for name, value in RETIRED_FIELDS.items():
             if name in data and data[name] != value:
                 raise ValueError(f"model config field {name}={data[name]!r} was retired after commit b0255f2 "

@@ -114,9 +114,11 @@ class Critic(nn.Module):
     def clamped_logit_scale(self) -> torch.Tensor:
         return self.logit_scale.clamp(0.0, self.config.logit_scale_max).exp()  # ()
 
-    def fake_batch(self, n: int, frames: int | None = None, seed: int = 0) -> tuple[torch.Tensor, list[str]]:
-        """Random uint8 videos (n, T, H, W, 3) and captions, for tests."""
-        T, S = frames or self.config.max_frames, self.config.image_size
+    def fake_batch(
+        self, n: int, frames: int | None = None, seed: int = 0, size: int = 32
+    ) -> tuple[torch.Tensor, list[str]]:
+        """Random uint8 videos (n, T, size, size, 3) and captions, for tests."""
+        T, S = frames or self.config.max_frames, size
         g = torch.Generator().manual_seed(seed)
         videos = torch.randint(0, 256, (n, T, S, S, 3), dtype=torch.uint8, generator=g)  # (n, T, S, S, 3)
         return videos, [f"task number {i}" for i in range(n)]

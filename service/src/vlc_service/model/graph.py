@@ -34,14 +34,15 @@ MODES = ("eager", "trace", "compile")
 _graphs: dict[tuple, Graph] = {}
 
 
-def tower_graph(critic: Critic, mode: str) -> Graph | None:
-    """The frozen part of `critic`'s tower run as `mode`: uint8 (N, H, W, 3) on its device -> frozen
-    features; None for "eager" or a critic without a pretrained tower (its encoder is all trained)."""
+def tower_graph(critic: Critic, mode: str, size: int) -> Graph | None:
+    """The frozen part of `critic`'s tower run as `mode` on frames `size` px square (what its
+    render spec makes): uint8 (N, S, S, 3) on its device -> frozen features; None for "eager" or
+    a critic without a pretrained tower (its encoder is all trained)."""
     if mode not in MODES:
         raise ValueError(f"unknown graph mode {mode!r}; choose one of {MODES}")
     if mode == "eager" or critic.tower is None:
         return None
-    tower, size, device = critic.tower, critic.config.image_size, critic.device
+    tower, device = critic.tower, critic.device
     key = (tower.name, tower.cut, size, str(device), mode)  # the cut says whether the top is tuned
     if key not in _graphs:
         part = FrozenPart(tower).to(device).eval()

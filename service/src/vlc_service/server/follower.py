@@ -119,12 +119,11 @@ def bus_loader(session: zenoh.Session, namespace: str, device: str, inference: I
 
 def check_compatible(config: checkpoint.CheckpointConfig, current: LoadedModel) -> None:
     """A new checkpoint must take the frames the actors already send."""
-    size = config.model.image_size
-    if size != current.image_size:
-        raise checkpoint_bus.FetchError(f"it takes {size}px frames; the actors send {current.image_size}px")
+    render, serving = config.render, current.config.render
+    if render.width != current.frame_size:
+        raise checkpoint_bus.FetchError(f"it takes {render.width}px frames; the actors send {current.frame_size}px")
     frames = config.model.max_frames
     if frames != current.frames:
         raise checkpoint_bus.FetchError(f"it sees {frames} frames per window; serving {current.frames}")
-    render, serving = config.render, current.config.render
-    if render is not None and serving is not None and render != serving:
+    if render != serving:
         raise checkpoint_bus.FetchError(f"it was trained on renders {render}; the actors render {serving}")

@@ -47,8 +47,8 @@ def status(serving: Serving, scorer: StreamingScorer, stats: ServerStats, queue_
         state_bytes=scorer.feature_bytes(),
         dropped=stats.dropped,
         max_payload_bytes=serving.max_payload_bytes,
-        render=render.to_proto() if render is not None else None,
-        render_json=json.dumps(render.to_dict() if render is not None else {}, sort_keys=True),  # deprecated copy
+        render=render.to_proto(),
+        render_json=json.dumps(render.to_dict(), sort_keys=True),  # deprecated copy
     )
 
 
@@ -70,7 +70,7 @@ def score(payload: bytes, model: LoadedModel, max_frames: int) -> ScoreReply:
     t0 = time.perf_counter_ns()
     reply = ScoreReply(model_version=model.version)
     try:
-        frames, caption = _score_input(payload, model.image_size, max_frames)
+        frames, caption = _score_input(payload, model.frame_size, max_frames)
         scores = model.score_video(frames, caption)  # (T,)
         if not np.isfinite(scores).all():
             raise _BadRequest(ErrorCode.ERROR_CODE_NON_FINITE, "the critic gave a non-finite score")

@@ -89,11 +89,10 @@ def render_ms(bench: ActorBench, env: TaskEnv) -> float:
     """One frame rendered as the served model was trained (its checkpoint's render spec): the
     median ms over --repeats runs of 50, after one to warm up."""
     from vlc_client.reward_env import metaworld_camera
-    from vlc_client.sim.render import RenderSpec
 
     env.set_scene(0)
     env.env.reset()
-    camera = metaworld_camera(env.env, checkpoint.read_config(bench.checkpoint).render or RenderSpec())
+    camera = metaworld_camera(env.env, checkpoint.read_config(bench.checkpoint).render)
     camera()
     times = []
     for _ in range(bench.repeats):

@@ -70,7 +70,6 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
 
     from vlc_client.actor.task_env import TaskEnv
     from vlc_client.reward_env import metaworld_camera
-    from vlc_client.sim.render import RenderSpec
     from vlc_service.checkpoint import load
     from vlc_service.streaming import LoadedModel
     from vlc_trainer.metrics import spearman, strict_auc
@@ -84,7 +83,7 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
     space.seed(bench.seed)
     # Every policy before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's EGL is loaded.
     agents = {p: load_policy(bench.run_dir(task, p), env.env) for p in bench.policies if p != "random"}
-    camera = metaworld_camera(env.env, config.render or RenderSpec())
+    camera = metaworld_camera(env.env, config.render)
     caption = caption_of(task)
     rows, pooled, filmstrip = {}, {"success": [], "vlc_return": []}, {}
     try:

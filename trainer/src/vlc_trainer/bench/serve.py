@@ -59,7 +59,7 @@ def run(bench: ServeBench) -> dict[str, Any]:
     critic, config = checkpoint.load(bench.checkpoint, device=bench.device)
     model = LoadedModel(critic, config.version, config, inference=Inference(graph=bench.graph, bf16=bench.bf16))
     model.warm_up()
-    frames = random_frames(model.image_size)
+    frames = random_frames(model.frame_size)
     results: dict[str, Any] = {
         "model": model.version,
         "threads": bench.threads,
@@ -119,7 +119,7 @@ def measure_on_one_server(bench: ServeBench, model: LoadedModel, frames: np.ndar
             pool = [SimActor(session, "sim-main")]
         else:
             pool = [SimActor(session, f"sim-{i}") for i in range(max(bench.actors))]
-        workers = (ActorProcesses(endpoint, max(bench.actors), bench.actor_processes, model.image_size)
+        workers = (ActorProcesses(endpoint, max(bench.actors), bench.actor_processes, model.frame_size)
                    if bench.actor_processes else None)  # fmt: skip
 
         def actors_run(n: int, tag: str, depth: int) -> tuple[list[float], float]:

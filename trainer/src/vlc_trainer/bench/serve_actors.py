@@ -25,9 +25,9 @@ CAPTION = caption_of("drawer-open-v3")
 loads MiniLM for it (a GPU machine without the MiniLM wheel runs the bench too)."""
 
 
-def random_frames(image_size: int, count: int = 64) -> np.ndarray:
+def random_frames(size: int, count: int = 64) -> np.ndarray:
     """What every simulated actor shows the critic, the same in every process (seed 0)."""
-    return np.random.default_rng(0).integers(0, 256, (count, image_size, image_size, 3), dtype=np.uint8)
+    return np.random.default_rng(0).integers(0, 256, (count, size, size, 3), dtype=np.uint8)
 
 
 class SimActor:
@@ -109,14 +109,14 @@ class ActorProcesses:
     """Simulated actors spread over worker processes (actor i in worker i mod P), so that their
     Python does not share one interpreter lock: closer to real actors, one process each."""
 
-    def __init__(self, endpoint: str, count: int, processes: int, image_size: int) -> None:
+    def __init__(self, endpoint: str, count: int, processes: int, size: int) -> None:
         import multiprocessing
 
         context = multiprocessing.get_context("spawn")  # Zenoh: never fork after a session opened
         self.results = context.Queue()
         self.commands = [context.Queue() for _ in range(processes)]
         self.workers = [
-            context.Process(target=_actor_worker, args=(endpoint, list(range(w, count, processes)), image_size,
+            context.Process(target=_actor_worker, args=(endpoint, list(range(w, count, processes)), size,
                                                         self.commands[w], self.results), daemon=True)
             for w in range(processes)
         ]  # fmt: skip
@@ -143,10 +143,10 @@ class ActorProcesses:
             worker.join(timeout=30)
 
 
-def _actor_worker(endpoint: str, ids: list[int], image_size: int, commands, results) -> None:
+def _actor_worker(endpoint: str, ids: list[int], size: int, commands, results) -> None:
     session = open_session(BusConfig(connect=(endpoint,)))
     actors = [(i, SimActor(session, f"sim-{i}")) for i in ids]
-    frames = random_frames(image_size)
+    frames = random_frames(size)
     time.sleep(0.3)  # subscriptions reach the server
     results.put({"ready": True})
     while (command := commands.get()) is not None:

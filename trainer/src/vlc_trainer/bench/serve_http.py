@@ -45,7 +45,7 @@ def build_app(checkpoint_dir: str, graph: str = "eager"):
     critic, config = checkpoint.load(checkpoint_dir)
     model = LoadedModel(critic, config.version, config, inference=Inference(graph=graph))
     model.warm_up()
-    size, frames = critic.config.image_size, critic.config.max_frames
+    size, frames = model.frame_size, critic.config.max_frames
     shape = (1, frames, size, size, 3)
     app = FastAPI()
 

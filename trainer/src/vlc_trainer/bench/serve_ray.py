@@ -33,8 +33,9 @@ def serve_forever(checkpoint_dir: str, port: int, threads: int, max_batch: int, 
 
             torch.set_num_threads(threads)
             critic, saved = checkpoint.load(checkpoint_dir)
-            self.model = LoadedModel(critic, saved["version"], saved, inference=Inference(graph=graph))
-            self.shape = (critic.config.max_frames, critic.config.image_size, critic.config.image_size, 3)
+            self.model = LoadedModel(critic, saved.version, saved, inference=Inference(graph=graph))
+            size = self.model.frame_size
+            self.shape = (critic.config.max_frames, size, size, 3)
 
         @serve.batch(max_batch_size=max_batch, batch_wait_timeout_s=batch_wait_ms / 1000)
         async def scores(self, items: list[tuple[bytes, str]]) -> list[float]:

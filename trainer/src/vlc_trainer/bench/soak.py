@@ -32,7 +32,7 @@ NS = "soak"
 
 
 def run(bench: SoakBench) -> dict[str, Any]:
-    size = checkpoint.read_config(bench.checkpoint).model.image_size
+    size = checkpoint.read_config(bench.checkpoint).render.width
     endpoint = free_loopback_endpoint()
     argv = ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--server-id", "soak",
             "--no-follow-models", "--log-level", "warning", "--max-episodes", str(max(1024, 2 * bench.actors))]  # fmt: skip

@@ -39,7 +39,7 @@ def offline_part(args: Args, critic, config: checkpoint.CheckpointConfig, rng: n
         val_fraction=args.val_fraction, seed=args.seed, progress=args.progress,
     )  # fmt: skip
     info, pairs = load_records(train_args)
-    if RenderSpec.from_dict(info["render"]) != (config.render or RenderSpec()):
+    if RenderSpec.from_dict(info["render"]) != config.render:
         raise DatasetError(
             f"{args.data[0]} was rendered as {info['render']}, but {args.checkpoint} serves frames rendered as "
             f"{config.render}: their features would not match the episodes' (use the checkpoint's own data)"
@@ -109,7 +109,7 @@ def main(args: Args) -> dict[str, Any]:
     for group in optimizer.param_groups:
         group["lr"] = args.lr * group["lr_scale"]
     session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
-    ring = EpisodeRing(args.ring, feature_spec(critic, config.render.to_dict() if config.render else {}))
+    ring = EpisodeRing(args.ring, feature_spec(critic, config.render.to_dict()))
     collector = EpisodeCollector(session, args.namespace, ring)
     archive = None
     if args.save_episodes:  # the ring on disk, as a dataset vlc-train reads

@@ -21,6 +21,7 @@ import zenoh
 
 from vlc_client import keys
 from vlc_client.inbox import BoundedInbox
+from vlc_client.render_spec import RenderSpec
 from vlc_client.tasks import MW50, caption_of
 from vlc_service.episodes import EpisodeDecodeError, FinishedEpisode, decode_episode
 from vlc_trainer.data import EpisodeRecord
@@ -41,12 +42,12 @@ def record_of(episode: FinishedEpisode, arrival: int) -> EpisodeRecord:
     """The training record of an on-policy episode: success at any step is its outcome."""
     task = TASK_OF_CAPTION.get(episode.caption, "other")
     first = episode.first_success_step
+    render = RenderSpec.from_dict(episode.feature_spec["render"])  # how the server's frames were rendered
     return EpisodeRecord(
         id=f"{POLICY}/{episode.actor_id}/{episode.episode_id}/{arrival}", file="", task=task,
         caption=episode.caption, policy=POLICY, index=arrival, success=episode.success,
         length=episode.steps - 1, first_success_step=first if first >= 0 else None, n_frames=episode.steps,
-        frame_stride=1, camera=str(episode.feature_spec.get("render", {}).get("camera", "")),
-        width=int(episode.feature_spec.get("image_size", 0)), height=int(episode.feature_spec.get("image_size", 0)),
+        frame_stride=1, camera=render.camera, width=render.width, height=render.height,
         seed=0, scene_mt1_seed=-1, scene_index=-1, source=f"bus:{episode.actor_id}/{episode.episode_id}",
     )  # fmt: skip
 

@@ -23,8 +23,7 @@ class LocalCritic:
         model, config = checkpoint.load(directory, device=device)
         self.model = LoadedModel(model, config.version, config)
         self.version = self.model.version
-        size = self.model.image_size
-        self.spec = config.render or RenderSpec(width=size, height=size)
+        self.spec = config.render
         self.where = str(directory)
 
     def score(self, frames: np.ndarray, caption: str) -> np.ndarray:
