@@ -59,7 +59,7 @@ def test_a_survivor_takes_back_the_recent_first_steps_it_passed_over_when_their_
     the survivor must not leave that step 0 unanswered (the fresh-clone CI saw a 5 s gap)."""
     import time
 
-    from vlc_service.server import app
+    from vlc_service.server import shard
 
     survivor = CriticServer(sessions[0], kit.tiny_model(), namespace=kit.NS, server_id="b", follow_models=False,
                             shard=Shard.parse("auto")).start()  # fmt: skip
@@ -73,7 +73,7 @@ def test_a_survivor_takes_back_the_recent_first_steps_it_passed_over_when_their_
         assert "a" in survivor.shard.live
         video = kit.frames(1)
         stale.send("e0", 0, video[0])
-        time.sleep(app.PASSED_OVER_S + 0.2)  # too old to be taken back: its replica had a second to answer
+        time.sleep(shard.PASSED_OVER_S + 0.2)  # too old to be taken back: its replica had a second to answer
         fresh.send("e0", 0, video[0])
         assert stale.nothing_more(0.2) and fresh.nothing_more(0.2)  # both passed over to "a"
         dying.undeclare()
@@ -84,6 +84,45 @@ def test_a_survivor_takes_back_the_recent_first_steps_it_passed_over_when_their_
         stale.close()
         fresh.close()
         survivor.close()
+
+
+class OnlyMine:
+    """A shard policy of the test's own: the server asks it, and knows no other rule."""
+
+    shared = True
+
+    def __init__(self):
+        self.started, self.passed = None, []
+
+    def start(self, session, namespace, me, take_back):
+        self.started, self.take_back = (namespace, me), take_back
+        return []
+
+    def owns(self, actor_id, served_by=""):
+        return actor_id.startswith("mine")
+
+    def passed_over(self, arrival, served_by):
+        self.passed.append(arrival)
+
+
+def test_the_server_is_handed_its_shard_policy_and_answers_what_it_owns(sessions, serve, kit):
+    policy = OnlyMine()
+    serve(shard=policy, server_id="only-mine")
+    mine, theirs = kit.Actor(sessions[1], "mine-0"), kit.Actor(sessions[1], "theirs-0")
+    try:
+        assert policy.started == (kit.NS, "only-mine")
+        video = kit.frames(2)
+        theirs.send("e", 0, video[0])
+        mine.send("e", 0, video[0])
+        [answer] = mine.answers(1)
+        assert isinstance(answer, Reward) and theirs.nothing_more(0.3)
+        assert [a.actor_id for a in policy.passed] == ["theirs-0"]
+        policy.take_back(policy.passed)  # what a policy hands back is answered like a new arrival
+        [taken] = theirs.answers(1)
+        assert isinstance(taken, Reward) and taken.step == 0
+    finally:
+        mine.close()
+        theirs.close()
 
 
 def test_two_replicas_behind_a_router_answer_four_actors_exactly_once(endpoint, kit):

@@ -42,7 +42,7 @@ from vlc_service.episodes import FinishedEpisode, encode_episode
 from vlc_service.live_view import RewardLog, Step
 from vlc_service.server import queries
 from vlc_service.server.follower import ModelFollower, bus_loader
-from vlc_service.server.shard import LiveShare, Shard
+from vlc_service.server.shard import Shard, ShardPolicy
 from vlc_service.server.stats import ServerStats
 from vlc_service.server.wire import Identity, decode_observation, encode_answer, peek_identity
 from vlc_service.settings import Batching, WireLimits  # noqa: F401  (Batching re-exported)
@@ -52,10 +52,6 @@ log = logging.getLogger("vlc.server")
 
 # Past this many times --max-queue waiting, arrivals are dropped unanswered (counted).
 HARD_QUEUE_FACTOR = 8
-# How long, and how many bytes of, first steps passed over to another replica are kept, to be
-# taken back if that replica dies meanwhile (shard.py).
-PASSED_OVER_S = 1.0
-PASSED_OVER_BYTES = 32 << 20
 
 
 @dataclasses.dataclass(frozen=True)
@@ -81,7 +77,7 @@ class CriticServer:
         follow_models: bool = True,
         rerun: RewardLog | None = None,
         device: str = "cpu",
-        shard: Shard | LiveShare | None = None,
+        shard: ShardPolicy | None = None,
         publish_episodes: bool = False,
     ) -> None:
         self.session = session
@@ -102,10 +98,7 @@ class CriticServer:
         self.follow_models = follow_models
         self.rerun = rerun
         self.device = device
-        self.shard = shard or Shard()
-        if isinstance(self.shard, LiveShare):
-            self.shard.me = self.server_id
-            self.shard.on_left = self._take_back
+        self.shard: ShardPolicy = shard or Shard()
         self.stats = ServerStats()
         # Unbounded as a queue, bounded in what it holds: past max_queue, arrivals are queued
         # as image-less records that become OVERLOADED Errors (so order per episode holds).
@@ -113,9 +106,6 @@ class CriticServer:
         # Answers, worker -> publisher thread (bounded by the batches in flight: the worker
         # produces at most one answer per arrival it took).
         self._outbox: queue.Queue = queue.Queue()
-        self._passed_over: collections.deque[Arrival] = collections.deque()
-        self._passed_over_bytes = 0
-        self._passed_lock = threading.Lock()
         self._score_queries: queue.Queue = queue.Queue(maxsize=16)
         self._status_queries: queue.Queue = queue.Queue(maxsize=64)
         self.follower = ModelFollower(
@@ -140,10 +130,7 @@ class CriticServer:
     def start(self) -> CriticServer:
         s, ns = self.session, self.namespace
         self.scorer.model.warm_up()  # before the token: the first actor must not wait for lazy loading
-        self._entities = []
-        if isinstance(self.shard, LiveShare):
-            # Before the first observation: a live replica must never be taken for a dead one.
-            self._entities.append(self.shard.follow(s, keys.alive_servers(ns)))
+        self._entities = self.shard.start(s, ns, self.server_id, self._take_back)  # before any observation
         self._entities += [
             s.declare_subscriber(keys.obs_all(ns), self._on_observation),
             # complete: a score query goes to one replica, not to all of them (Zenoh's BEST_MATCHING)
@@ -206,8 +193,7 @@ class CriticServer:
         if self.shard.shared:
             served_by = peek_identity(actor_id, payload).served_by
             if not self.shard.owns(actor_id, served_by):  # another replica's (see shard.py)
-                if isinstance(self.shard, LiveShare) and not served_by:
-                    self._pass_over(Arrival(actor_id, payload, t_ns))
+                self.shard.passed_over(Arrival(actor_id, payload, t_ns), served_by)
                 return
         size = len(payload)
         depth = self._intake.qsize()
@@ -227,27 +213,10 @@ class CriticServer:
         prefix = payload[:4096]
         self._intake.put(Arrival(actor_id, None, t_ns, peek_identity(actor_id, prefix), rejection))
 
-    def _pass_over(self, arrival: Arrival) -> None:
-        """Keep a first step another replica owns for PASSED_OVER_S, in case that replica is dying."""
-        with self._passed_lock:
-            self._passed_over.append(arrival)
-            self._passed_over_bytes += len(arrival.payload)
-            cutoff = arrival.t_ns - int(PASSED_OVER_S * 1e9)
-            while self._passed_over and (
-                self._passed_over[0].t_ns < cutoff or self._passed_over_bytes > PASSED_OVER_BYTES
-            ):
-                self._passed_over_bytes -= len(self._passed_over.popleft().payload)
-
-    def _take_back(self, replica: str) -> None:
-        """`replica` left (a Zenoh callback): queue the recent first steps passed over that are ours now."""
-        cutoff = time.perf_counter_ns() - int(PASSED_OVER_S * 1e9)
-        with self._passed_lock:
-            passed, self._passed_over, self._passed_over_bytes = list(self._passed_over), collections.deque(), 0
-        taken = [a for a in passed if a.t_ns >= cutoff and self.shard.owns(a.actor_id)]
-        for arrival in taken:
+    def _take_back(self, arrivals: list[Arrival]) -> None:
+        """Arrivals the shard policy hands back (a Zenoh callback): queued like new ones."""
+        for arrival in arrivals:
             self._intake.put(arrival)
-        if taken:
-            log.info("took back %d first steps passed over to %s, which left", len(taken), replica)
 
     # -- the batch worker -------------------------------------------------------------------
 

@@ -18,23 +18,66 @@ only what it owns. Two rules:
 A client may see a replica's token go before a survivor does, and start its new episode in
 between: the survivor, still counting the dead replica, passes over that step 0. So each
 replica keeps, for a second, the first steps it passed over (observations that name no
-replica), and when a replica leaves it takes back those it now owns (`on_left`; app.py). A step
-0 the dying replica answered in its last second may so be answered twice; the client keeps the
-first answer of each step.
+replica), and when a replica leaves it hands those it now owns back to its server to answer. A
+step 0 the dying replica answered in its last second may so be answered twice; the client keeps
+the first answer of each step.
+
+Both are a `ShardPolicy`, which the server is handed (cli.py parses --shard): the server asks it
+whether it owns an observation, gives it what it passes over, and starts it with its id and a
+way to take observations back; it knows nothing of either rule.
 """
 
 from __future__ import annotations
 
+import collections
 import dataclasses
 import hashlib
 import logging
 import threading
+import time
 import zlib
 from collections.abc import Callable
+from typing import Protocol
 
 import zenoh
 
+from vlc_client import keys
+
 log = logging.getLogger("vlc.server")
+
+# How long, and how many bytes of, first steps passed over to another replica are kept, to be
+# taken back if that replica dies meanwhile.
+PASSED_OVER_S = 1.0
+PASSED_OVER_BYTES = 32 << 20
+
+
+class Arrival(Protocol):
+    """An observation as the server queued it: what a policy reads of one."""
+
+    actor_id: str
+    payload: bytes | None
+    t_ns: int  # time.perf_counter_ns() at arrival
+
+
+TakeBack = Callable[[list], None]
+"""The server's way to queue arrivals a policy hands back (called on Zenoh's thread: must not block)."""
+
+
+class ShardPolicy(Protocol):
+    """Which observations a replica answers (`Shard` or `LiveShare`)."""
+
+    @property
+    def shared(self) -> bool:
+        """Other replicas share the actors (False: answer everything, ask nothing)."""
+
+    def start(self, session: zenoh.Session, namespace: str, me: str, take_back: TakeBack) -> list:
+        """Begin as replica `me`; returns the Zenoh entities to undeclare at close."""
+
+    def owns(self, actor_id: str, served_by: str = "") -> bool:
+        """Answer this observation (of an episode answered so far by `served_by`, or a new one)?"""
+
+    def passed_over(self, arrival: Arrival, served_by: str) -> None:
+        """An observation this replica does not own (it may be handed back later)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -62,6 +105,12 @@ class Shard:
     def owns(self, actor_id: str, served_by: str = "") -> bool:
         return self.count == 1 or zlib.crc32(actor_id.encode()) % self.count == self.index
 
+    def start(self, session: zenoh.Session, namespace: str, me: str, take_back: TakeBack) -> list:
+        return []  # nothing to follow: the rule is fixed
+
+    def passed_over(self, arrival: Arrival, served_by: str) -> None:
+        pass  # its owner is fixed too: a replacement with the same --shard answers it
+
     def __str__(self) -> str:
         return f"{self.index}/{self.count}"
 
@@ -79,17 +128,36 @@ def owner(actor_id: str, replicas: set[str] | frozenset[str]) -> str | None:
 class LiveShare:
     """`--shard auto`: ownership by rendezvous hashing over the replicas whose tokens are alive.
 
-    `me` is set when the server starts; the live set follows the liveliness tokens (a Zenoh
-    callback calls `joined` / `left`, which only update a set)."""
+    `me` is set when the server starts it; the live set follows the liveliness tokens (a Zenoh
+    callback calls `joined` / `left`, which only update a set, and hands back the first steps
+    passed over that are this replica's now)."""
 
     def __init__(self) -> None:
         self.me = ""
         self._live: frozenset[str] = frozenset()
         self._lock = threading.Lock()
-        self.on_left: Callable[[str], None] | None = None
-        """Called (on Zenoh's thread: it must not block) after a replica has left the live set."""
+        self._take_back: TakeBack | None = None
+        self._passed: collections.deque = collections.deque()  # first steps passed over, oldest first
+        self._passed_bytes = 0
+        self._passed_lock = threading.Lock()
 
     shared = True
+
+    def start(self, session: zenoh.Session, namespace: str, me: str, take_back: TakeBack) -> list:
+        # Before the first observation: a live replica must never be taken for a dead one.
+        self.me, self._take_back = me, take_back
+        return [self.follow(session, keys.alive_servers(namespace))]
+
+    def passed_over(self, arrival: Arrival, served_by: str) -> None:
+        """Keep a first step (it names no replica) for PASSED_OVER_S, in case its replica is dying."""
+        if served_by or arrival.payload is None:
+            return
+        with self._passed_lock:
+            self._passed.append(arrival)
+            self._passed_bytes += len(arrival.payload)
+            cutoff = arrival.t_ns - int(PASSED_OVER_S * 1e9)
+            while self._passed and (self._passed[0].t_ns < cutoff or self._passed_bytes > PASSED_OVER_BYTES):
+                self._passed_bytes -= len(self._passed.popleft().payload)
 
     def joined(self, replica: str) -> None:
         with self._lock:
@@ -126,8 +194,17 @@ class LiveShare:
         else:
             self.left(replica)
             log.info("replica %s left; its actors move to the others (%s)", replica, self)
-            if self.on_left is not None:
-                self.on_left(replica)
+            self._hand_back(replica)
+
+    def _hand_back(self, replica: str) -> None:
+        """`replica` left: the recent first steps passed over that are ours now go to the server."""
+        cutoff = time.perf_counter_ns() - int(PASSED_OVER_S * 1e9)
+        with self._passed_lock:
+            passed, self._passed, self._passed_bytes = list(self._passed), collections.deque(), 0
+        taken = [a for a in passed if a.t_ns >= cutoff and self.owns(a.actor_id)]
+        if taken and self._take_back is not None:
+            self._take_back(taken)
+            log.info("took back %d first steps passed over to %s, which left", len(taken), replica)
 
     def __str__(self) -> str:
         return f"auto ({len(self.live)} live)"
