@@ -41,10 +41,10 @@ def test_cached_features_equal_freshly_computed_ones(data):
 
 def test_the_cache_is_rebuilt_when_the_tower_or_the_render_changes(data):
     critic = tower_critic()
-    render = data.info["render"]
+    render = data.render
     base = FeatureCache(data, cache_spec(critic, render))
     tuned = FeatureCache(data, cache_spec(tower_critic(tower_tune_blocks=1), render))
-    other_render = FeatureCache(data, cache_spec(critic, {**render, "camera": "topview", "rotate_180": False}))
+    other_render = FeatureCache(data, cache_spec(critic, dataclasses.replace(render, camera="topview")))
     other_weights = dict(cache_spec(critic, render), tower={"name": "efficientnet-lite0", "sha256": "0" * 64})
     roots = {base.root, tuned.root, other_render.root, FeatureCache(data, other_weights).root}
     assert len(roots) == 4  # each change is another directory: a stale cache is never read
@@ -59,7 +59,7 @@ def test_the_cache_is_rebuilt_when_the_tower_or_the_render_changes(data):
 def test_building_resumes_and_redoes_a_changed_episode(data):
     critic = tower_critic()
     records = list(data)
-    cache = FeatureCache(data, cache_spec(critic, data.info["render"]))
+    cache = FeatureCache(data, cache_spec(critic, data.render))
     cache.build(critic, records[:2], progress=False)  # an interrupted build
     resumed = FeatureCache(data, cache.spec)
     assert resumed.missing(records) == records[2:]
@@ -71,7 +71,7 @@ def test_building_resumes_and_redoes_a_changed_episode(data):
 
 def test_the_tower_cache_of_a_cnn_is_refused(data):
     with pytest.raises(ValueError, match="no frozen part"):
-        cache_spec(Critic(ModelConfig.tiny()), data.info["render"])
+        cache_spec(Critic(ModelConfig.tiny()), data.render)
     with pytest.raises(ValueError, match="no frozen part"):
         encode(Critic(ModelConfig.tiny()), np.zeros((1, 32, 32, 3), np.uint8))
 
@@ -79,11 +79,11 @@ def test_the_tower_cache_of_a_cnn_is_refused(data):
 def test_a_copied_dataset_keeps_its_cache(data, tmp_path):
     critic = tower_critic()
     records = list(data)
-    FeatureCache(data, cache_spec(critic, data.info["render"])).build(critic, records, progress=False)
+    FeatureCache(data, cache_spec(critic, data.render)).build(critic, records, progress=False)
     moved = tmp_path / "moved"
     shutil.copytree(data.root, moved)
     copy = Dataset(moved)
-    assert FeatureCache(copy, cache_spec(critic, copy.info["render"])).missing(list(copy)) == []
+    assert FeatureCache(copy, cache_spec(critic, copy.render)).missing(list(copy)) == []
 
 
 @pytest.mark.slow
@@ -100,7 +100,7 @@ def test_vlc_features_builds_ahead_what_vlc_train_then_finds(dataset_copy):
     again = subprocess.run(argv, capture_output=True, text=True, timeout=300)
     assert json.loads(again.stdout)[str(dataset_copy)]["computed"] == 0
     data = Dataset(dataset_copy)
-    assert FeatureCache(data, cache_spec(tower_critic(), data.info["render"])).missing(list(data)) == []
+    assert FeatureCache(data, cache_spec(tower_critic(), data.render)).missing(list(data)) == []
     bad = subprocess.run([exe, "--data", str(dataset_copy), "--image-encoder", "cnn"], capture_output=True,
                          text=True, timeout=120)  # fmt: skip
     assert bad.returncode == 2 and "efficientnet-lite0" in bad.stderr

@@ -110,7 +110,7 @@ class RenderSpec:
 
     @classmethod
     def served_in(cls, status: proto.Status) -> RenderSpec | None:
-        """The spec a server's Status carries (None when its checkpoint records none)."""
+        """The spec a server's Status carries (None from an older server that sends none)."""
         return cls.from_proto(status.render) if status.HasField("render") else None
 
     def _check_rotation(self, rotate_180: Any) -> None:

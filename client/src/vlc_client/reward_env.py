@@ -14,7 +14,8 @@ standard deviation of the discounted return, so its moving average has variance 
 (github.com/reginald-mclean/vlc_rl, sac_jax.py) makes offset, Gymnasium scaling and an added
 constant three separate switches, and its offset switch is documented as "use the values at
 the 12th step" (the first full 12-frame window) rather than step 0; we always offset by
-step 0, the contract of the bus, and always scale.
+step 0, the contract of the bus. The scaling is `normalize=True` (vlc-actor's) or the
+`NormalizeVLCReward` wrapper over an unscaled env (`gymnasium.make("vlc/<task>")`).
 Weights: 1 and 50 (the paper's).
 
 Needs the `sim` extra (gymnasium); the core client does not.

@@ -1,6 +1,6 @@
 """Checkpoints over the bus: announce one, serve its bytes in chunks, fetch and verify it.
 
-    publisher: CheckpointPublisher(session, ns, "runs/train/best").announce()
+    publisher: CheckpointPublisher(session, ns).publish("runs/train/best")
         puts a CheckpointAnnounce on vlc/<ns>/model/announce, answers vlc/<ns>/model/latest
         with it, and serves ChunkRequest -> Chunk on vlc/<ns>/model/chunk;
     receiver:  fetch(session, ns, announce, into=DIR)

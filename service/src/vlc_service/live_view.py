@@ -3,7 +3,7 @@
 Entities (one recording, `vlc-<ns>`, shared with actors that log to it):
 
     vlc/<ns>/reward/<actor>/<episode>     reward on the `step` timeline (the bus key, per episode)
-    vlc/<ns>/camera/<actor>               the actor's latest frame, every --rerun-frame-every steps
+    vlc/<ns>/camera/<actor>               the actor's latest frame, every --rerun-view.frame-every steps
     vlc/<ns>/server/<id>/health           a table of the server's health, refreshed every second
     vlc/<ns>/server/<id>/events           model loads and rejections (text events)
     vlc/<ns>/server/<id>/<measure>        the same health figures as scalars, on the `server_s` timeline

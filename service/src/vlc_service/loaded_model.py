@@ -79,7 +79,7 @@ class LoadedModel:
         """What the frozen features are (model.feature_spec); None for a model without a frozen tower."""
         if self.model.tower is None:
             return None
-        return feature_spec(self.model, self.config.render.to_dict())
+        return feature_spec(self.model, self.config.render)
 
     @torch.inference_mode()
     def score_windows(self, tokens: torch.Tensor, windows: torch.Tensor) -> torch.Tensor:

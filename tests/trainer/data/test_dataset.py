@@ -93,6 +93,21 @@ def test_not_a_dataset(tmp_path):
         Dataset(tmp_path)
 
 
+def test_the_render_spec_is_read_typed_once_and_a_bad_one_is_named(tiny_dataset, dataset_copy):
+    from vlc_client.render_spec import RenderSpec
+
+    assert Dataset(tiny_dataset).render == RenderSpec.from_dict(Dataset(tiny_dataset).info["render"])
+    info = json.loads((dataset_copy / "dataset.json").read_text())
+    info["render"]["camera"] = "sideways"
+    (dataset_copy / "dataset.json").write_text(json.dumps(info))
+    with pytest.raises(DatasetError, match=r"dataset.json: bad render spec: unknown camera 'sideways'"):
+        _ = Dataset(dataset_copy).render
+    del info["render"]
+    (dataset_copy / "dataset.json").write_text(json.dumps(info))
+    with pytest.raises(DatasetError, match=r"dataset.json has no render spec"):
+        _ = Dataset(dataset_copy).render
+
+
 def test_read_episode_without_a_manifest(tiny_dataset):
     record = Dataset(tiny_dataset).records[0]
     assert read_episode(tiny_dataset / record.file).record.content_fields() == record.content_fields()

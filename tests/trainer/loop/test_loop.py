@@ -166,7 +166,7 @@ def test_a_gate_that_fails_publishes_nothing_and_the_next_round_starts_from_the_
     for i, success_at in enumerate([3, -1, -1]):
         frozen = np.random.default_rng(i).standard_normal((8, *width)).astype(np.float16)
         done = FinishedEpisode("a0", f"e{i}", CAPTION, "vlc-x", frozen, np.arange(8, dtype=np.float32), success_at,
-                               {"tower": "t"})  # fmt: skip
+                               SPEC)  # fmt: skip
         episodes.append(types.SimpleNamespace(record=record_of(done, i), episode=done, arrival=i))
     before = {k: v.clone() for k, v in critic.state_dict().items()}
     entry, _ = trainer.run(episodes, episodes)
@@ -247,14 +247,13 @@ def test_the_ring_on_disk_is_a_bounded_dataset_vlc_train_trains_on_with_the_cach
 
     from vlc_service.model.feature_spec import feature_spec
     from vlc_trainer.data import Dataset, DatasetError
-    from vlc_trainer.data.dataset import read_info
     from vlc_trainer.loop.archive import EpisodeArchive
 
     data, ckpt = trained
     critic, config = checkpoint.load(ckpt)
-    spec = feature_spec(critic, config.render.to_dict())
+    spec = feature_spec(critic, config.render)
     ring = EpisodeRing(2, spec)
-    archive = EpisodeArchive(tmp_path / "episodes", read_info(data)["render"], ring.spec, per_caption=2)
+    archive = EpisodeArchive(tmp_path / "episodes", config.render, ring.spec, per_caption=2)
     width = critic.encode_frozen(torch.zeros(1, 32, 32, 3, dtype=torch.uint8)).shape[1:]  # one frame's feature
     for i, success_at in enumerate([-1, 4, -1]):
         frozen = np.random.default_rng(i).standard_normal((9, *width)).astype(np.float16)

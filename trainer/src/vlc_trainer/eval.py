@@ -12,7 +12,6 @@ import numpy as np
 import torch
 import tqdm
 
-from vlc_client.render_spec import RenderSpec
 from vlc_client.tasks import caption_of, resolve_tasks
 from vlc_service import checkpoint
 from vlc_service.model import Critic
@@ -128,7 +127,7 @@ def evaluated_tasks(args: Args, data: Dataset, size: int) -> list[str]:
     tasks = [t for t in resolve_tasks(args.tasks) if t in set(data.tasks)]
     if not tasks:
         raise DatasetError(f"{args.data} has no episodes of {args.tasks!r}")
-    render = RenderSpec.from_dict(data.info["render"])
+    render = data.render
     if (render.width, render.height) != (size, size):
         raise DatasetError(f"{args.data} has {render.width}x{render.height} frames; the model takes {size}x{size}")
     # The rest of the spec may differ on purpose (the MSAA-off study evaluates a model on frames it was not trained on).
@@ -325,5 +324,5 @@ def markdown(s: dict[str, Any]) -> str:
 
 
 if __name__ == "__main__":
-    # `python -m vlc_trainer.eval` (torchrun): this module's own main, not a second copy of it
+    # `python -m vlc_trainer.eval`: this module's own main, not a second copy of it
     entrypoint.run("vlc-eval", Args, main, eval_cli.__doc__)

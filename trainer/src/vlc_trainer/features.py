@@ -34,6 +34,7 @@ import numpy as np
 import torch
 import tqdm
 
+from vlc_client.render_spec import RenderSpec
 from vlc_service.model import Critic
 from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer.data import Dataset, EpisodeRecord
@@ -42,7 +43,7 @@ CACHE_DIR = "features"
 BATCH = 64  # frames per tower call
 
 
-def cache_spec(critic: Critic, render: dict[str, Any]) -> dict[str, Any]:
+def cache_spec(critic: Critic, render: RenderSpec) -> dict[str, Any]:
     """Everything the cached numbers depend on (one definition, shared with the server)."""
     return feature_spec(critic, render)
 
@@ -130,7 +131,7 @@ def build_caches(
         by_root.setdefault(str(data.root), (data, []))[1].append(record)
     caches = {}
     for root, (data, records) in by_root.items():
-        cache = FeatureCache(data, cache_spec(critic, data.info["render"]))
+        cache = FeatureCache(data, cache_spec(critic, data.render))
         cache.build(critic, records, progress)
         caches[root] = cache
     return caches

@@ -52,7 +52,7 @@ def main(args: Args) -> dict[str, Any]:
         config = ModelConfig(image_encoder=args.image_encoder, tower_tune_blocks=args.tower_tune_blocks,
                              text_encoder="hashed")  # fmt: skip
         critic = Critic(config).eval()  # only its frozen tower runs
-        cache = FeatureCache(data, cache_spec(critic, data.info["render"]))
+        cache = FeatureCache(data, cache_spec(critic, data.render))
         computed = cache.build(critic, list(data), args.progress)
         summary[str(root)] = {"cache": str(cache.root), "computed": computed, "episodes": len(data)}
     print(json.dumps(summary))

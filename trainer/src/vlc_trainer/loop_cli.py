@@ -16,7 +16,7 @@ model it published.
 
     vlc-server --checkpoint models/vlc-mw50 --publish-episodes &
     vlc-loop --checkpoint models/vlc-mw50 --data data/mw50-paper --out runs/loop &
-    vlc-actor --task door-close-v3 --reward vlc+sparse --out runs/door-close
+    vlc-actor --task door-close-v3 --reward vlc --out runs/door-close   # vlc: the critic's reward + sparse success
 """
 
 from __future__ import annotations

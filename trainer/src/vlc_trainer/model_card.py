@@ -2,8 +2,8 @@
 
     python -m vlc_trainer.model_card MODEL_DIR --run RUN_DIR --recipe "make model"
 
-Reads MODEL_DIR/config.json (the selected step), MODEL_DIR/eval*.md (vlc-eval tables),
-RUN_DIR/history.jsonl and RUN_DIR/train.json (the vlc-train summary); writes
+Reads MODEL_DIR/config.json (the selected step), MODEL_DIR/model.safetensors (its size),
+MODEL_DIR/eval*.md (vlc-eval tables) and RUN_DIR/train.json (the vlc-train summary); writes
 MODEL_DIR/README.md. Every figure in it comes from those files.
 """
 
@@ -82,7 +82,7 @@ class Args:
     model_dir: Annotated[pathlib.Path, tyro.conf.Positional]
     """The shipped checkpoint directory (its config.json and eval*.md are read, README.md written)."""
     run: pathlib.Path
-    """The vlc-train run directory it was selected from (history.jsonl, train.json)."""
+    """The vlc-train run directory it was selected from (its train.json is read)."""
     recipe: str
     """The command that makes it, quoted in the card (e.g. "make model")."""
     notes: pathlib.Path | None = None

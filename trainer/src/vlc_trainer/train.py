@@ -17,6 +17,7 @@ import torch.distributed as dist
 import tqdm
 from torch import nn
 
+from vlc_client.render_spec import RenderSpec
 from vlc_client.tasks import resolve_tasks
 from vlc_service.devices import torch_device
 from vlc_service.model import Critic
@@ -65,26 +66,25 @@ def is_val(record: EpisodeRecord, fraction: float) -> bool:
     return zlib.crc32(record.id.encode()) % 1000 < fraction * 1000
 
 
-def load_records(args: Args) -> tuple[dict[str, Any], list[tuple[Dataset, EpisodeRecord]]]:
-    """The datasets' shared info and their episodes of --tasks (the datasets must share a render spec)."""
+def load_records(args: Args) -> tuple[RenderSpec, list[tuple[Dataset, EpisodeRecord]]]:
+    """The datasets' shared render spec and their episodes of --tasks (the datasets must share it)."""
     tasks = set(resolve_tasks(args.tasks))
-    infos, records = [], []
+    renders, records = [], []
     for root in args.data:
         data = Dataset(root)
-        infos.append(data.info)
+        renders.append(data.render)
         cut = [r for r in data if r.cut]
         if cut:  # recorded episodes that stopped before their end: outcome unknown
             print(f"vlc-train: left out {len(cut)} cut-off episode(s) of {root}", file=sys.stderr)
         records += [(data, r) for r in data if r.task in tasks and not r.cut]
-    renders = {json.dumps(i["render"], sort_keys=True) for i in infos}
-    if len(renders) > 1:
-        raise DatasetError(f"the datasets were rendered differently: {sorted(renders)}")
-    render = infos[0]["render"]
-    if render["width"] != render["height"]:
-        raise DatasetError(f"the critic takes square frames; the data has {render['width']}x{render['height']}")
+    if len(set(renders)) > 1:
+        raise DatasetError(f"the datasets were rendered differently: {sorted(set(map(str, renders)))}")
+    render = renders[0]
+    if render.width != render.height:
+        raise DatasetError(f"the critic takes square frames; the data has {render.width}x{render.height}")
     if not records:
         raise DatasetError(f"no episodes of the tasks {args.tasks!r} in {[str(p) for p in args.data]}")
-    return infos[0], records
+    return render, records
 
 
 @torch.no_grad()
@@ -134,11 +134,11 @@ def lr_at(step: int, args: Args) -> float:
 def main(args: Args) -> dict[str, Any]:
     rank, world, device = start(args)
     rng = np.random.default_rng([args.seed, rank])
-    info, pairs = load_records(args)
+    render, pairs = load_records(args)
     records = [r for _, r in pairs]
     captions = sorted({r.caption for r in records})
     critic = Critic(args.model).to(device).train()
-    store, augment = stores(critic, pairs, args, rank, world, size=info["render"]["width"])
+    store, augment = stores(critic, pairs, args, rank, world, size=render.width)
     scorer = PairScorer(critic)
     step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
     optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
@@ -146,7 +146,7 @@ def main(args: Args) -> dict[str, Any]:
     sampler = batch_sampler(args, pairs, store, augment, rng)
     logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
     publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None
-    extra = {"render": info["render"], "tasks": sorted({r.task for r in records}), "captions": captions}
+    extra = {"render": render, "tasks": sorted({r.task for r in records}), "captions": captions}
     saver = Saver(args.out, critic, optimizer, rng, best, extra, _jsonable(args), publisher)
     val = [r for r in records if is_val(r, args.val_fraction)]
 

@@ -100,7 +100,7 @@ class MBConv(nn.Module):
 
 
 class EfficientNetLite(nn.Module):
-    """The ImageNet classifier; `features` is what the critic uses (pooled 1280-d)."""
+    """The ImageNet classifier; its pooled 1280-d features (`head` after `run_blocks`) are what the critic uses."""
 
     def __init__(self, name: str = "efficientnet-lite0", classes: int = 1000) -> None:
         super().__init__()

@@ -13,14 +13,13 @@ from vlc_client.render_spec import RenderSpec
 from vlc_service.model.critic import Critic
 
 
-def feature_spec(critic: Critic, render: dict[str, Any]) -> dict[str, Any]:
-    """Everything the cached numbers depend on (format 1), for frames rendered as `render` (a
-    render spec's JSON, as the dataset or checkpoint records it). `image_size` is read from the
-    spec (it names the cache directory); `views` stays at 1, the frames as rendered (cached
-    augmented views were an experiment that lost), so caches made when it could be more keep
-    their key."""
+def feature_spec(critic: Critic, render: RenderSpec) -> dict[str, Any]:
+    """Everything the cached numbers depend on (format 1), for frames rendered as `render`.
+    `image_size` is the spec's width (it names the cache directory); `views` stays at 1, the
+    frames as rendered (cached augmented views were an experiment that lost), so caches made
+    when it could be more keep their key."""
     config = critic.config
     if critic.tower is None:
         raise ValueError(f"the {config.image_encoder!r} image encoder has no frozen part to cache")
     return {"tower": critic.tower.identity(), "tune_blocks": config.tower_tune_blocks,
-            "image_size": RenderSpec.from_dict(render).width, "render": render, "views": 1, "format": 1}  # fmt: skip
+            "image_size": render.width, "render": render.to_dict(), "views": 1, "format": 1}  # fmt: skip

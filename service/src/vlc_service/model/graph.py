@@ -14,7 +14,7 @@ frames of one size and with no gradients, so it may run it as:
   it is refused: Inductor's C++ took 40 s for one static batch size on this machine, and the
   dynamic graph over 6 minutes without finishing (trace gives most of the gain at once).
 
-Graphs are cached per process by (tower, cut, grid, image size, device, mode): a hot-swapped
+Graphs are cached per process by (tower, cut, frame size, device, mode): a hot-swapped
 checkpoint on the same tower reuses the graph instead of tracing or compiling it again.
 """
 
@@ -52,8 +52,9 @@ def tower_graph(critic: Critic, mode: str, size: int) -> Graph | None:
 
 
 def traced(part: FrozenPart, example: torch.Tensor) -> Graph:
-    # Expected warnings, silenced: the tracer notes that "same" padding is read from the image
-    # size (fixed for a model, so a constant is right), and this torch calls jit.freeze
+    # Expected warnings, silenced: the tracer notes that "same" padding is read from the frame
+    # size (fixed by the checkpoint's render spec and part of the cache key, so a constant is
+    # right), and this torch calls jit.freeze
     # deprecated in favour of torch.compile (which costs a minute at start; see "compile").
     with torch.inference_mode(), warnings.catch_warnings():
         warnings.simplefilter("ignore", torch.jit.TracerWarning)

@@ -51,7 +51,7 @@ class Args:
     server_id: str = ""
     """This server's name on the bus (liveliness token, status); default: <host>-<pid>."""
     bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig()
-    """Where to join the bus (a peer with no --listen and no --zenoh-config listens on tcp/127.0.0.1:7447)."""
+    """Where to join the bus (a peer with no --listen, --connect or --zenoh-config listens on tcp/127.0.0.1:7447)."""
     shard: str = "0/1"
     """Replicas behind a router: auto (share the actors among the live replicas; a dead one's actors move to the others) or I/N (a fixed share: crc32(actor id) mod N == I)."""
     batching: Annotated[Batching, tyro.conf.OmitArgPrefixes] = Batching()

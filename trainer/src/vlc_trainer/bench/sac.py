@@ -4,7 +4,7 @@ Every variant updates on the same random batch of Meta-World-sized transitions (
 observations, 4-d actions); the variants take turns within each repeat (so a noisy neighbour
 hits them alike) and the median over repeats is reported, with the ratio to the plain update:
 CleanRL's form with two separate Q-networks and unfused Adam, the baseline the fused
-`vlc_client.actor.sac.SAC` must equal (tests/client/actor/test_sac.py checks it does).
+`vlc_client.actor.sac.SAC` must equal (tests/trainer/bench/test_sac.py checks it does).
 "ms per env step" divides by `update_every`: the cost of SAC's learning per environment step.
 """
 

@@ -16,6 +16,7 @@ from typing import Any
 
 import torch
 
+from vlc_client.render_spec import RenderSpec
 from vlc_service.devices import torch_device
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.bench.options import TrainBench
@@ -49,7 +50,9 @@ def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
     critic = Critic(ModelConfig(image_encoder=encoder, text_encoder=bench.text_encoder)).to(device).train()
     scorer = PairScorer(critic)
     optimizer = torch.optim.AdamW(critic.parameters(), lr=1e-4)
-    videos, captions = critic.fake_batch(clips)  # (clips, 12, 96, 96, 3) uint8
+    videos, captions = critic.fake_batch(
+        clips, size=RenderSpec().width
+    )  # (clips, 12, 96, 96, 3) uint8: the default frames
     videos = videos.to(device)
     captions = captions[: bench.captions_per_batch]
     inputs = videos

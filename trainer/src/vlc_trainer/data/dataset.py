@@ -12,12 +12,14 @@ two) is redone on resume; a torn last line (a crash mid-append) is dropped on re
 from __future__ import annotations
 
 import collections
+import functools
 import json
 import os
 import pathlib
 from collections.abc import Iterable, Iterator
 from typing import Any
 
+from vlc_client.render_spec import RenderSpec
 from vlc_trainer.data.episode import DatasetError, EpisodeArrays, EpisodeRecord, read_episode, sha256_of
 
 FORMAT = "vlc-episodes"
@@ -39,6 +41,16 @@ def read_info(root: pathlib.Path) -> dict[str, Any]:
             f"{path}: format {info.get('format')!r} v{info.get('version')!r}, expected {FORMAT!r} v{FORMAT_VERSION}"
         )
     return info
+
+
+def render_of(root: pathlib.Path, info: dict[str, Any]) -> RenderSpec:
+    """The render spec of a dataset's info; DatasetError naming its file when it is missing or bad."""
+    try:
+        return RenderSpec.from_dict(info["render"])
+    except KeyError:
+        raise DatasetError(f"{root / INFO_FILE} has no render spec") from None
+    except (TypeError, ValueError) as err:
+        raise DatasetError(f"{root / INFO_FILE}: bad render spec: {err}") from None
 
 
 def read_manifest(root: pathlib.Path, drop_torn_tail: bool = False) -> list[EpisodeRecord]:
@@ -104,6 +116,11 @@ class Dataset:
     def tasks(self) -> list[str]:
         return sorted({r.task for r in self.records})
 
+    @functools.cached_property
+    def render(self) -> RenderSpec:
+        """How its frames were rendered (dataset.json's render spec, checked once here)."""
+        return render_of(self.root, self.info)
+
     def select(
         self,
         tasks: Iterable[str] | None = None,
@@ -125,8 +142,8 @@ class Dataset:
         if self.info.get("frames") is False:
             raise DatasetError(
                 f"{self.root} holds no frames, only the frozen tower features of its episodes ({self.info.get('created_by')}: "
-                f"they never crossed the bus as pixels): train on it with the tower and views it was cached for "
-                f"({self.info.get('feature_spec', {}).get('tower', {}).get('name')}, 1 view)"
+                f"they never crossed the bus as pixels): train on it with the tower it was cached for "
+                f"({self.info.get('feature_spec', {}).get('tower', {}).get('name')})"
             )
         path = self.root / record.file
         if verify and path.is_file() and record.sha256 and sha256_of(path) != record.sha256:

@@ -28,6 +28,7 @@ from typing import Any
 
 import numpy as np
 
+from vlc_client.render_spec import RenderSpec
 from vlc_trainer.data.dataset import FORMAT, FORMAT_VERSION, INFO_FILE, MANIFEST_FILE, read_manifest
 from vlc_trainer.features import CACHE_DIR, cache_key
 from vlc_trainer.loop.ring import OnPolicyEpisode
@@ -43,11 +44,11 @@ def _write_atomic(path: pathlib.Path, data: bytes) -> None:
 class EpisodeArchive:
     """Writes each kept on-policy episode as a record, a small episode file and its cached features."""
 
-    def __init__(self, root: pathlib.Path, render: dict[str, Any], spec: dict[str, Any], per_caption: int) -> None:
+    def __init__(self, root: pathlib.Path, render: RenderSpec, spec: dict[str, Any], per_caption: int) -> None:
         self.root, self.spec, self.per_caption = root, spec, per_caption
         self.features = root / CACHE_DIR / cache_key(spec)
         info = {"format": FORMAT, "version": FORMAT_VERSION, "created_by": "vlc-loop", "frames": False,
-                "frame_stride": 1, "render": render, "feature_spec": spec}  # fmt: skip
+                "frame_stride": 1, "render": render.to_dict(), "feature_spec": spec}  # fmt: skip
         _write_atomic(root / INFO_FILE, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
         _write_atomic(self.features / "cache.json", (json.dumps(spec, indent=2, sort_keys=True) + "\n").encode())
         self.kept: dict[str, collections.deque] = {}  # caption -> records, oldest first

@@ -17,12 +17,10 @@ import numpy as np
 import torch
 
 from vlc_client.bus import DEFAULT_ENDPOINT, open_session
-from vlc_client.render_spec import RenderSpec
 from vlc_service import checkpoint
 from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer import train_cli
 from vlc_trainer.data import DatasetError
-from vlc_trainer.data.dataset import read_info
 from vlc_trainer.loop.archive import EpisodeArchive
 from vlc_trainer.loop.relabels import relabel_payloads, send_relabels
 from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
@@ -38,13 +36,13 @@ def offline_part(args: Args, critic, config: checkpoint.CheckpointConfig, rng: n
         captions_per_batch=args.captions_per_batch, failures_per_batch=args.failures_per_batch,
         val_fraction=args.val_fraction, seed=args.seed, progress=args.progress,
     )  # fmt: skip
-    info, pairs = load_records(train_args)
-    if RenderSpec.from_dict(info["render"]) != config.render:
+    render, pairs = load_records(train_args)
+    if render != config.render:
         raise DatasetError(
-            f"{args.data[0]} was rendered as {info['render']}, but {args.checkpoint} serves frames rendered as "
+            f"{args.data[0]} was rendered as {render}, but {args.checkpoint} serves frames rendered as "
             f"{config.render}: their features would not match the episodes' (use the checkpoint's own data)"
         )
-    store, augment = stores(critic, pairs, train_args, 0, 1)
+    store, augment = stores(critic, pairs, train_args, 0, 1, size=render.width)
     sampler = batch_sampler(train_args, pairs, store, augment, rng)
     records = [r for _, r in pairs]
     val = [r for r in records if is_val(r, args.val_fraction)]
@@ -109,11 +107,11 @@ def main(args: Args) -> dict[str, Any]:
     for group in optimizer.param_groups:
         group["lr"] = args.lr * group["lr_scale"]
     session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
-    ring = EpisodeRing(args.ring, feature_spec(critic, config.render.to_dict()))
+    ring = EpisodeRing(args.ring, feature_spec(critic, config.render))
     collector = EpisodeCollector(session, args.namespace, ring)
     archive = None
     if args.save_episodes:  # the ring on disk, as a dataset vlc-train reads
-        archive = EpisodeArchive(args.out / "episodes", read_info(args.data[0])["render"], ring.spec, args.ring)
+        archive = EpisodeArchive(args.out / "episodes", config.render, ring.spec, args.ring)
     publisher = None
     if args.publish:
         from vlc_service.checkpoint_bus import CheckpointPublisher

@@ -4,8 +4,8 @@
 (its frames' frozen tower features, caption, outcome, the model that scored it and its
 scores). `EpisodeCollector` subscribes to them through a `BoundedInbox` (when full, episodes are
 dropped and counted), and the trainer's thread decodes them into the ring in `drain`. Each kept episode becomes an `EpisodeRecord` (task from its
-caption, policy "on-policy", success at any step) whose features a `BatchSampler` reads
-through `RingStore`, so on-policy episodes train exactly as cached offline ones do.
+caption, policy "on-policy", success at any step) whose features `loop.batches.OnPolicyBatches`
+reads through `RingStore`, so on-policy episodes train exactly as cached offline ones do.
 """
 
 from __future__ import annotations

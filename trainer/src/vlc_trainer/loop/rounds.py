@@ -7,8 +7,9 @@ offline batch and one on-policy batch, `batches.py`), then measures:
   on): video->text cross-entropy and R@1 over the offline captions;
 - on-policy ranking: P(a success's critic return > a failure's of the same caption), the
   return being the mean reward (score_t - score_0) over the episode's steps, as SAC sums it.
-  Before = the model that served the episodes (the scores the server sent: out of sample);
-  after = the new weights on the same episodes (in sample: they were just trained on).
+  Before = the round's starting (last published) weights rescoring the ring's episodes; after =
+  the new weights on the same episodes (in sample: they were just trained on). The scores the
+  server sent for the round's new episodes give `served_ranking_new` (out of sample).
 
 The gate: the new weights are published only if offline R@1 stays within `gate_margin` of
 the starting checkpoint's (a fixed reference, so small losses cannot pile up round after

@@ -3,7 +3,7 @@
     vlc-score clip.mp4 --caption "open the drawer"                         # the shipped critic, in process
     vlc-score clip.mp4 --caption "open the drawer" --caption "close the drawer"   # which does it believe?
     vlc-score frames/ --caption "push the button" --connect tcp/127.0.0.1:7447 --plot runs/score.png
-    vlc-score data/mw50/episodes/drawer-open-v3/expert-0.npz --rerun runs/score.rrd   # its own caption
+    vlc-score data/mw50/episodes/drawer-open-v3/expert-00000.npz --rerun runs/score.rrd   # its own caption
 
 VIDEO is an mp4/webm/mkv/mov/avi/gif file, a folder of images (natural name order), one image,
 or a dataset episode (.npz). Its frames are centre-cropped and resized to the critic's frames
