@@ -17,7 +17,7 @@ from collections.abc import Callable
 
 import numpy as np
 import torch
-from torchvision.transforms import v2  # at import, not lazily: it loads Triton, which segfaults after an EGL frame
+from torchvision.transforms import v2
 
 from vlc_trainer.data import Dataset, EpisodeRecord
 

@@ -39,7 +39,6 @@ def main(args: Args) -> dict:
     out.mkdir(parents=True, exist_ok=True)
     train = TaskEnv(args.task, args.seed, args.max_episode_steps)
     evaluation = TaskEnv(args.task, args.seed + 10_000, args.max_episode_steps)
-    # Before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's (EGL) is loaded.
     agent, buffer = make_learner(args, train)
     actor_id = args.actor_id or f"{args.task}-{args.seed}-{socket.gethostname()}-{os.getpid()}"
     critic = CriticLink.open(args, train, actor_id) if args.reward == "vlc" else None

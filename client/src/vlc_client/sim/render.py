@@ -11,6 +11,7 @@ import mujoco
 import numpy as np
 
 from vlc_client.render_spec import RenderSpec
+from vlc_client.sim.llvm_order import load_triton_first
 
 __all__ = ["FrameRenderer", "RenderSpec"]
 
@@ -27,6 +28,7 @@ class FrameRenderer:
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.width)
         model.vis.global_.offheight = max(model.vis.global_.offheight, spec.height)
         model.vis.quality.offsamples = spec.multisample  # read when the GL context is made, just below
+        load_triton_first()  # before Mesa's LLVM enters the process with the context (llvm_order.py)
         self._renderer = mujoco.Renderer(model, height=spec.height, width=spec.width)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = spec.shadows
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = spec.reflections

@@ -81,7 +81,6 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
     env = TaskEnv(task, bench.seed + 10_000, steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
     space.seed(bench.seed)
-    # Every policy before the camera: Adam imports Triton, whose LLVM segfaults once Mesa's EGL is loaded.
     agents = {p: load_policy(bench.run_dir(task, p), env.env) for p in bench.policies if p != "random"}
     camera = metaworld_camera(env.env, config.render)
     caption = caption_of(task)
