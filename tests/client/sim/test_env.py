@@ -4,6 +4,7 @@ import metaworld
 import numpy as np
 import pytest
 from metaworld.policies import ENV_POLICY_MAP
+from metaworld.sawyer_xyz_env import SawyerXYZEnv
 
 from vlc_client.sim.env import Scene, SceneBank, SimState, bare_env, make_env, reset_to_scene
 from vlc_client.sim.render import FrameRenderer, RenderSpec
@@ -73,12 +74,30 @@ def test_make_env_resets_like_any_gymnasium_env_through_a_scene_sequence():
 def test_the_widened_space_holds_the_goal_that_metaworlds_own_space_excludes():
     env = make_env("reach-v3")
     obs, _ = env.reset()
-    assert not env.unwrapped.observation_space.contains(obs)  # Meta-World's defect, still there
+    assert not env.metaworld.observation_space.contains(obs)  # Meta-World's defect, still there
     assert env.observation_space.contains(obs)
-    np.testing.assert_array_equal(env.observation_space.low[36:39], env.unwrapped.goal_space.low)
+    np.testing.assert_array_equal(env.observation_space.low[36:39], env.metaworld.goal_space.low)
 
 
 def test_check_env_passes_on_the_wrapped_env():
     from gymnasium.utils.env_checker import check_env
 
     check_env(make_env("drawer-open-v3"), skip_render_check=True)
+
+
+def test_stable_baselines3s_check_env_passes_and_metaworlds_api_stays_reachable():
+    """SB3 takes a base env with `compute_reward` for a goal env: make_env is the base, and
+    Meta-World's env, its attributes and its reward function stay one step away."""
+    from stable_baselines3.common.env_checker import check_env
+
+    env = make_env("reach-v3")
+    check_env(env, warn=False)  # raised "Goal conditioned envs ... require ... spaces.Dict" before
+    assert env.unwrapped is env and isinstance(env.metaworld, SawyerXYZEnv)
+    assert env.unwrapped.model is env.metaworld.model  # read through
+    env.unwrapped.max_path_length = 20  # and written through, as on Meta-World's env itself
+    assert env.metaworld.max_path_length == 20 and "max_path_length" not in vars(env)
+    with pytest.raises(AttributeError, match=r"env.unwrapped.metaworld.compute_reward"):
+        env.unwrapped.compute_reward  # noqa: B018
+    env.reset()
+    reward, *_ = env.metaworld.compute_reward(np.zeros(4), env.metaworld._get_obs())
+    assert np.isfinite(reward)

@@ -11,10 +11,8 @@ from vlc_client.sim import MW50, caption_of
 
 def tiny_with_render(kit):
     model = kit.tiny_model()
-    model.config = model.config.replace(
-        render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32})
-    )  # the tiny model's frames
-    return model
+    assert model.config.render == RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32})
+    return model  # the env renders what the server's render spec says: corner, 32 px
 
 
 def test_every_mw50_task_has_an_id():
@@ -52,6 +50,21 @@ def test_check_env_passes_on_the_vlc_rewarded_env(serve, kit, sessions):
         check_env(env, skip_render_check=True)
         env.close()
         assert not sessions[1].is_closed()  # a client it was given stays open
+
+
+def test_both_checkers_pass_on_vlc_task_as_a_user_makes_it(serve, kit, endpoint):
+    """gymnasium.make, as the README's line: Gymnasium's check_env and Stable-Baselines3's (which
+    took Meta-World's `compute_reward` for a goal env's before make_env became the base env)."""
+    from gymnasium.utils.env_checker import check_env
+    from stable_baselines3.common.env_checker import check_env as sb3_check_env
+
+    serve(tiny_with_render(kit))
+    env = gym.make("vlc/reach-v3", connect=endpoint, namespace=kit.NS)
+    check_env(env.unwrapped, skip_render_check=True)  # Gymnasium's advice: the base env
+    check_env(env, skip_render_check=True)
+    sb3_check_env(env, warn=False)
+    assert env.unwrapped.metaworld.model is env.unwrapped.model  # Meta-World's API through unwrapped
+    env.close()
 
 
 def test_the_scaling_wrapper_gives_the_paper_reward_the_actor_computes_inside(serve, kit, sessions):

@@ -89,7 +89,22 @@ class MetaWorldEnv(gym.Wrapper):
     tasks show the goal there, so every observation lies outside it and Gymnasium's
     `check_env` fails. Those three bounds become the task's `goal_space`, where the goals are
     drawn from.
+
+    This env is the base of any wrappers over it (`unwrapped` is itself), as Gymnasium's and
+    Stable-Baselines3's checkers take it: Meta-World's env has a `compute_reward(action, obs)`,
+    and SB3 takes any base env with that name for a goal env and fails it. Meta-World's env
+    is `metaworld`; its other attributes are read and written through this one as before
+    (`env.unwrapped.model`, `env.unwrapped.max_path_length = 20`), and its reward function is
+    `env.unwrapped.metaworld.compute_reward`.
     """
+
+    HIDDEN = frozenset({"compute_reward"})  # Meta-World names a checker misreads; under `metaworld`
+    # This env's own attributes, declared on the class so that setting them never reaches Meta-World's.
+    task: str = ""
+    bank: SceneBank | None = None
+    run_seed: int = 0
+    next_scene: int = 0
+    _own_spec: gym.envs.registration.EnvSpec | None = None
 
     def __init__(self, task: str, seed: int = 0) -> None:
         env = bare_env(task)
@@ -100,6 +115,39 @@ class MetaWorldEnv(gym.Wrapper):
         self.observation_space = gym.spaces.Box(low, high, dtype=declared.dtype)
         self.task = task
         self.bank, self.run_seed, self.next_scene = SceneBank(), seed, 0
+
+    @property
+    def unwrapped(self) -> MetaWorldEnv:
+        return self
+
+    @property
+    def spec(self) -> gym.envs.registration.EnvSpec | None:
+        """What gymnasium.make made it from (it sets the base env's spec), else Meta-World's (None)."""
+        return self._own_spec if self._own_spec is not None else self.env.spec
+
+    @spec.setter
+    def spec(self, value: gym.envs.registration.EnvSpec | None) -> None:
+        self._own_spec = value
+
+    @property
+    def metaworld(self) -> SawyerXYZEnv:
+        """Meta-World's own env (all of its API)."""
+        return self.env
+
+    def __getattr__(self, name: str) -> Any:  # only for names this env does not have itself
+        env = self.__dict__.get("env")
+        if env is None or name.startswith("__") or name in self.HIDDEN:
+            where = f"; Meta-World's is env.unwrapped.metaworld.{name}" if name in self.HIDDEN else ""
+            raise AttributeError(f"{type(self).__name__} has no attribute {name!r}{where}")
+        return getattr(env, name)
+
+    def __setattr__(self, name: str, value: Any) -> None:
+        env = self.__dict__.get("env")
+        own = name in self.__dict__ or hasattr(type(self), name)
+        if env is not None and not own and hasattr(env, name):
+            setattr(env, name, value)  # Meta-World's setting, as `env.unwrapped.<name> = ...` always set it
+        else:
+            super().__setattr__(name, value)
 
     def reset(self, *, seed: int | None = None, options: dict[str, Any] | None = None):
         if seed is not None:
