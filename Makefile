@@ -45,8 +45,8 @@ test-all: install install-browser
 	$(PY) -m pytest tests
 
 lint: install
-	$(VENV)/bin/ruff check client service trainer tests scripts
-	$(VENV)/bin/ruff format --check client service trainer tests scripts
+	$(VENV)/bin/ruff check client service trainer tests scripts examples
+	$(VENV)/bin/ruff format --check client service trainer tests scripts examples
 
 # Regenerate the committed protobuf code from proto/ (test: tests/proto/test_generated.py).
 proto: install

@@ -4,6 +4,9 @@ import math
 import pathlib
 import re
 
+import numpy as np
+import pytest
+
 from vlc_client.render_spec import RenderSpec
 
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
@@ -27,7 +30,7 @@ def test_the_reward_your_own_env_example_gets_a_reward(serve, kit, endpoint, cap
 
 
 def test_the_one_line_gymnasium_example_gets_a_scaled_reward(serve, kit, endpoint):
-    (example,) = [b for b in python_blocks(README.read_text()) if "gymnasium.make" in b]
+    (example,) = [b for b in python_blocks(README.read_text()) if "gymnasium.make" in b and "stable_baselines3" not in b]
     model = kit.tiny_model()
     model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32}))
     serve(model, namespace="default", server_id="readme-gym")
@@ -35,4 +38,18 @@ def test_the_one_line_gymnasium_example_gets_a_scaled_reward(serve, kit, endpoin
     scope = {}
     exec(compile(example.replace("tcp/127.0.0.1:7447", endpoint), str(README), "exec"), scope)
     assert math.isfinite(scope["reward"]) and "vlc_reward" in scope["info"]
+    scope["env"].close()
+
+
+@pytest.mark.slow  # SB3's SAC for 300 steps against the server (about half a minute)
+def test_the_stable_baselines3_example_learns_from_the_critics_rewards(serve, kit, endpoint):
+    (example,) = [b for b in python_blocks(README.read_text()) if "stable_baselines3" in b]
+    serve(kit.tiny_model(), namespace="default", server_id="readme-sb3")
+    assert "tcp/127.0.0.1:7447" in example
+    scope = {}
+    exec(compile(example.replace("tcp/127.0.0.1:7447", endpoint), str(README), "exec"), scope)
+    model = scope["model"]
+    assert model.num_timesteps == 300 and model._n_updates > 0  # it trained, past learning_starts
+    rewards = model.replay_buffer.rewards[: model.replay_buffer.pos, 0]  # (300,)
+    assert np.isfinite(rewards).all() and len(np.unique(rewards)) > 10  # the critic's, step by step
     scope["env"].close()
