@@ -30,7 +30,9 @@ def test_the_reward_your_own_env_example_gets_a_reward(serve, kit, endpoint, cap
 
 
 def test_the_one_line_gymnasium_example_gets_a_scaled_reward(serve, kit, endpoint):
-    (example,) = [b for b in python_blocks(README.read_text()) if "gymnasium.make" in b and "stable_baselines3" not in b]
+    (example,) = [
+        b for b in python_blocks(README.read_text()) if "gymnasium.make" in b and "stable_baselines3" not in b
+    ]
     model = kit.tiny_model()
     model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32}))
     serve(model, namespace="default", server_id="readme-gym")

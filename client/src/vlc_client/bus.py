@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import json
+import os
 import pathlib
 import socket
 from typing import Literal
@@ -80,11 +81,24 @@ def free_loopback_endpoint() -> str:
         return f"tcp/127.0.0.1:{s.getsockname()[1]}"
 
 
+_opened_in_pid: int | None = None  # the process that opened a session through here, if any
+
+
 def open_session(bus: BusConfig) -> zenoh.Session:
-    """A Zenoh session for `bus`; ValueError naming the endpoint when it cannot be opened."""
+    """A Zenoh session for `bus`; ValueError naming the endpoint when it cannot be opened, and
+    RuntimeError in a process forked from one that had opened a session (Zenoh would hang)."""
+    global _opened_in_pid
+    if _opened_in_pid is not None and _opened_in_pid != os.getpid():
+        raise RuntimeError(
+            f"this process was forked from process {_opened_in_pid} after it opened a Zenoh session, and "
+            "Zenoh hangs in such a child: start processes with spawn (multiprocessing.get_context('spawn'); "
+            "for gymnasium.make_vec(..., vectorization_mode='async') pass vector_kwargs={'context': 'spawn'})"
+        )
     config = bus.to_zenoh()
     try:
-        return zenoh.open(config)
+        session = zenoh.open(config)
+        _opened_in_pid = os.getpid()
+        return session
     except Exception as err:  # e.g. the port is taken, or an endpoint does not parse
         where = ", ".join(bus.listen + bus.connect) or "the default endpoints"
         raise ValueError(f"cannot open a Zenoh {bus.mode} session on {where}: {err}") from None
