@@ -92,13 +92,16 @@ def test_actor_bench_runs_the_three_modes_against_a_real_server(tmp_path):
     checkpoint.save(tmp_path / "tiny", Critic(ModelConfig.tiny()), extra={"render": render})
     exe = pathlib.Path(sys.executable).with_name("vlc-bench")
     argv = ["actor", "--checkpoint", str(tmp_path / "tiny"), "--task", "reach-v3", "--steps", "20",
-            "--episode-steps", "10", "--pipeline", "4", "--repeats", "1", "--json-out", str(tmp_path / "a.json")]  # fmt: skip
+            "--episode-steps", "10", "--pipeline", "4", "--repeats", "1", "--vec-envs", "1", "2",
+            "--json-out", str(tmp_path / "a.json")]  # fmt: skip
     done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=300)
     assert done.returncode == 0, done.stderr
     assert "| reward | env steps/s |" in done.stdout and "vlc, pipelined (4)" in done.stdout
     results = json.loads((tmp_path / "a.json").read_text())
     assert [r["mode"] for r in results["rows"]] == ["sparse", "vlc, blocking", "vlc, pipelined (4)"]
     assert results["render_ms"] > 0 and results["sac_update_ms"] > 0
+    assert [r["envs"] for r in results["vec_rows"]] == [1, 2] and "| gymnasium.make_vec" in done.stdout
+    assert all(r["steps_per_s"] > 0 and r["physics_steps_per_s"] > 0 for r in results["vec_rows"])
 
 
 @pytest.mark.slow

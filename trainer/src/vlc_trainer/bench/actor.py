@@ -5,7 +5,9 @@ their own measured separately, do not hide the reward path): `sparse` (no camera
 critic), `vlc` waiting for each reward, and `vlc --pipeline N`. A real `vlc-server`
 subprocess with the given checkpoint answers on loopback; one torch thread each. Also: what
 a rendered frame costs, so the share of rendering in a vlc step is known, and what one SAC
-update costs.
+update costs. With `--vec-envs`, also what a user's vector env does: `gymnasium.make_vec` of
+`vlc/TASK` with N sub-envs (async, spawned) against the one server, beside `make_env`'s
+sub-envs without a reward (physics only), so the reward's share of a step is known.
 """
 
 from __future__ import annotations
@@ -51,6 +53,7 @@ def run(bench: ActorBench) -> dict[str, Any]:
     try:
         wait_for_server_at(endpoint, NS, server, timeout=120)
         results["rows"] = rows_by_reward(bench, endpoint)
+        results["vec_rows"] = [vec_row(bench, endpoint, n) for n in bench.vec_envs]
         env = TaskEnv(bench.task, 0, bench.episode_steps)
         results["render_ms"] = render_ms(bench, env)
         results["sac_update_ms"] = sac_update_ms(env)
@@ -83,6 +86,44 @@ def rows_by_reward(bench: ActorBench, endpoint: str) -> list[dict[str, Any]]:
             rows.append({"mode": name, "steps_per_s": round(statistics.median(rates), 1)})
             print(f"  {name}: {rows[-1]['steps_per_s']} steps/s", flush=True)
     return rows
+
+
+def vec_rate(bench: ActorBench, n: int, **make: Any) -> float:
+    """Env steps/s summed over the sub-envs of one make_vec (random actions), median of --repeats."""
+    import gymnasium as gym
+
+    import vlc_client.sim  # noqa: F401  (registers vlc/<task>)
+
+    rates = []
+    for _ in range(bench.repeats):
+        envs = gym.make_vec(vector_kwargs={"context": "spawn"}, num_envs=n, vectorization_mode="async",
+                            max_episode_steps=bench.episode_steps, **make)  # fmt: skip
+        try:
+            envs.reset(seed=0)
+            steps = max(1, bench.steps // n)
+            started = time.perf_counter()
+            for _ in range(steps):
+                envs.step(envs.action_space.sample())
+            rates.append(steps * n / (time.perf_counter() - started))
+        finally:
+            envs.close()
+    return round(statistics.median(rates), 1)
+
+
+def vec_row(bench: ActorBench, endpoint: str, n: int) -> dict[str, Any]:
+    """make_vec of vlc/TASK x n against the server, and of make_env(TASK) x n (no reward, no frame)."""
+    import gymnasium as gym
+
+    from vlc_client.sim.env import make_env
+
+    rewarded = vec_rate(bench, n, id=f"vlc/{bench.task}", connect=endpoint, namespace=NS)
+    physics_id = f"vlc-bench/{bench.task}"
+    if physics_id not in gym.registry:
+        gym.register(id=physics_id, entry_point=make_env, kwargs={"task": bench.task})
+    plain = vec_rate(bench, n, id=physics_id)
+    row = {"envs": n, "steps_per_s": rewarded, "physics_steps_per_s": plain}
+    print(f"  make_vec x {n}: {rewarded} steps/s rewarded, {plain} physics only", flush=True)
+    return row
 
 
 def render_ms(bench: ActorBench, env: TaskEnv) -> float:
@@ -132,3 +173,11 @@ def print_table(results: dict[str, Any]) -> None:
         print(f"| {row['mode']} | {row['steps_per_s']} | {ms:.2f} | {share} |")
     print(f"one rendered frame: {results['render_ms']} ms; one SAC update (batch 256, 3 x 400): "
           f"{results['sac_update_ms']} ms")  # fmt: skip
+    if results.get("vec_rows"):
+        print(
+            "\n| gymnasium.make_vec, sub-envs (async) | env steps/s, rewarded | physics only | the reward's share of a step |"
+        )
+        print("|---|---|---|---|")
+        for row in results["vec_rows"]:
+            share = 1 - (1 / row["physics_steps_per_s"]) / (1 / row["steps_per_s"])
+            print(f"| {row['envs']} | {row['steps_per_s']} | {row['physics_steps_per_s']} | {share:.0%} |")

@@ -148,6 +148,8 @@ class ActorBench:
     """Episode length."""
     pipeline: int = 8
     """Depth of the pipelined run."""
+    vec_envs: tuple[int, ...] = ()
+    """Also gymnasium.make_vec("vlc/TASK") with this many sub-envs each (e.g. 1 4 8; async, spawned), and the same without a reward (physics only)."""
     repeats: int = 3
     """Runs per mode (the median is reported)."""
     json_out: pathlib.Path | None = None
