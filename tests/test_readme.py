@@ -7,8 +7,6 @@ import re
 import numpy as np
 import pytest
 
-from vlc_client.render_spec import RenderSpec
-
 README = pathlib.Path(__file__).resolve().parents[1] / "README.md"
 
 
@@ -18,11 +16,7 @@ def python_blocks(text: str) -> list[str]:
 
 def test_the_reward_your_own_env_example_gets_a_reward(serve, kit, endpoint, capsys):
     (example,) = [b for b in python_blocks(README.read_text()) if "VLCRewardEnv" in b]
-    model = kit.tiny_model()
-    model.config = model.config.replace(
-        render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32})
-    )  # the tiny model's frames
-    serve(model, namespace="default", server_id="readme")
+    serve(kit.tiny_model(), namespace="default", server_id="readme")  # its render spec: corner, 32 px
     assert "tcp/127.0.0.1:7447" in example  # the default endpoint; here the test's own
     exec(compile(example.replace("tcp/127.0.0.1:7447", endpoint), str(README), "exec"), {})
     reward, raw = map(float, capsys.readouterr().out.split())
@@ -33,9 +27,7 @@ def test_the_one_line_gymnasium_example_gets_a_scaled_reward(serve, kit, endpoin
     (example,) = [
         b for b in python_blocks(README.read_text()) if "gymnasium.make" in b and "stable_baselines3" not in b
     ]
-    model = kit.tiny_model()
-    model.config = model.config.replace(render=RenderSpec.from_dict({"camera": "corner", "width": 32, "height": 32}))
-    serve(model, namespace="default", server_id="readme-gym")
+    serve(kit.tiny_model(), namespace="default", server_id="readme-gym")
     assert "tcp/127.0.0.1:7447" in example
     scope = {}
     exec(compile(example.replace("tcp/127.0.0.1:7447", endpoint), str(README), "exec"), scope)

@@ -6,7 +6,7 @@ from vlc_client import codec, keys
 from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Reward, ScoreReply, ScoreRequest
 from vlc_service.server import CriticServer
-from vlc_service.server.shard import Shard, owner
+from vlc_service.server.shard import PassedOver, Shard, owner
 
 ACTORS = ["actor-a", "actor-b", "actor-c", "actor-d"]
 
@@ -101,8 +101,8 @@ class OnlyMine:
     def owns(self, actor_id, served_by=""):
         return actor_id.startswith("mine")
 
-    def passed_over(self, arrival, served_by):
-        self.passed.append(arrival)
+    def passed_over(self, actor_id, payload, t_ns, served_by):
+        self.passed.append(PassedOver(actor_id, payload, t_ns))
 
 
 def test_the_server_is_handed_its_shard_policy_and_answers_what_it_owns(sessions, serve, kit):

@@ -176,3 +176,10 @@ def test_rl_bench_answers_bad_settings_with_a_clear_error_before_running_anythin
         done = subprocess.run([str(exe), "rl", *bad, "--out", str(tmp_path / "rl")], capture_output=True, text=True, timeout=60)  # fmt: skip
         assert done.returncode == 2 and says in done.stderr, done.stderr
     assert not (tmp_path / "rl").exists()
+
+
+def test_actor_bench_refuses_a_vector_env_of_no_sub_envs_before_starting_anything():
+    from vlc_trainer.bench.options import ActorBench
+
+    with pytest.raises(ValueError, match="each of --vec-envs must be >= 1"):
+        ActorBench(vec_envs=(4, 0))

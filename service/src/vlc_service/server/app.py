@@ -42,7 +42,7 @@ from vlc_service.episodes import FinishedEpisode, encode_episode
 from vlc_service.live_view import RewardLog, Step
 from vlc_service.server import queries
 from vlc_service.server.follower import ModelFollower, bus_loader
-from vlc_service.server.shard import Shard, ShardPolicy
+from vlc_service.server.shard import PassedOver, Shard, ShardPolicy
 from vlc_service.server.stats import ServerStats
 from vlc_service.server.wire import Identity, decode_observation, encode_answer, peek_identity
 from vlc_service.settings import Batching, WireLimits  # noqa: F401  (Batching re-exported)
@@ -193,7 +193,7 @@ class CriticServer:
         if self.shard.shared:
             served_by = peek_identity(actor_id, payload).served_by
             if not self.shard.owns(actor_id, served_by):  # another replica's (see shard.py)
-                self.shard.passed_over(Arrival(actor_id, payload, t_ns), served_by)
+                self.shard.passed_over(actor_id, payload, t_ns, served_by)
                 return
         size = len(payload)
         depth = self._intake.qsize()
@@ -213,10 +213,10 @@ class CriticServer:
         prefix = payload[:4096]
         self._intake.put(Arrival(actor_id, None, t_ns, peek_identity(actor_id, prefix), rejection))
 
-    def _take_back(self, arrivals: list[Arrival]) -> None:
-        """Arrivals the shard policy hands back (a Zenoh callback): queued like new ones."""
-        for arrival in arrivals:
-            self._intake.put(arrival)
+    def _take_back(self, passed: list[PassedOver]) -> None:
+        """Observations the shard policy hands back (a Zenoh callback): queued like new ones."""
+        for actor_id, payload, t_ns in passed:
+            self._intake.put(Arrival(actor_id, payload, t_ns))
 
     # -- the batch worker -------------------------------------------------------------------
 

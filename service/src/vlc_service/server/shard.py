@@ -37,7 +37,7 @@ import threading
 import time
 import zlib
 from collections.abc import Callable
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import zenoh
 
@@ -51,16 +51,16 @@ PASSED_OVER_S = 1.0
 PASSED_OVER_BYTES = 32 << 20
 
 
-class Arrival(Protocol):
-    """An observation as the server queued it: what a policy reads of one."""
+class PassedOver(NamedTuple):
+    """A first step kept by `LiveShare` in case its replica is dying."""
 
     actor_id: str
-    payload: bytes | None
+    payload: bytes
     t_ns: int  # time.perf_counter_ns() at arrival
 
 
-TakeBack = Callable[[list], None]
-"""The server's way to queue arrivals a policy hands back (called on Zenoh's thread: must not block)."""
+TakeBack = Callable[[list[PassedOver]], None]
+"""The server's way to queue observations a policy hands back (called on Zenoh's thread: must not block)."""
 
 
 class ShardPolicy(Protocol):
@@ -76,8 +76,8 @@ class ShardPolicy(Protocol):
     def owns(self, actor_id: str, served_by: str = "") -> bool:
         """Answer this observation (of an episode answered so far by `served_by`, or a new one)?"""
 
-    def passed_over(self, arrival: Arrival, served_by: str) -> None:
-        """An observation this replica does not own (it may be handed back later)."""
+    def passed_over(self, actor_id: str, payload: bytes, t_ns: int, served_by: str) -> None:
+        """An observation this replica does not own (a policy may hand it back later)."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -108,7 +108,7 @@ class Shard:
     def start(self, session: zenoh.Session, namespace: str, me: str, take_back: TakeBack) -> list:
         return []  # nothing to follow: the rule is fixed
 
-    def passed_over(self, arrival: Arrival, served_by: str) -> None:
+    def passed_over(self, actor_id: str, payload: bytes, t_ns: int, served_by: str) -> None:
         pass  # its owner is fixed too: a replacement with the same --shard answers it
 
     def __str__(self) -> str:
@@ -137,7 +137,7 @@ class LiveShare:
         self._live: frozenset[str] = frozenset()
         self._lock = threading.Lock()
         self._take_back: TakeBack | None = None
-        self._passed: collections.deque = collections.deque()  # first steps passed over, oldest first
+        self._passed: collections.deque[PassedOver] = collections.deque()  # first steps passed over, oldest first
         self._passed_bytes = 0
         self._passed_lock = threading.Lock()
 
@@ -148,14 +148,14 @@ class LiveShare:
         self.me, self._take_back = me, take_back
         return [self.follow(session, keys.alive_servers(namespace))]
 
-    def passed_over(self, arrival: Arrival, served_by: str) -> None:
+    def passed_over(self, actor_id: str, payload: bytes, t_ns: int, served_by: str) -> None:
         """Keep a first step (it names no replica) for PASSED_OVER_S, in case its replica is dying."""
-        if served_by or arrival.payload is None:
+        if served_by:
             return
         with self._passed_lock:
-            self._passed.append(arrival)
-            self._passed_bytes += len(arrival.payload)
-            cutoff = arrival.t_ns - int(PASSED_OVER_S * 1e9)
+            self._passed.append(PassedOver(actor_id, payload, t_ns))
+            self._passed_bytes += len(payload)
+            cutoff = t_ns - int(PASSED_OVER_S * 1e9)
             while self._passed and (self._passed[0].t_ns < cutoff or self._passed_bytes > PASSED_OVER_BYTES):
                 self._passed_bytes -= len(self._passed.popleft().payload)
 

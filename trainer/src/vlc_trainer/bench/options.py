@@ -155,6 +155,10 @@ class ActorBench:
     json_out: pathlib.Path | None = None
     """Also write the results as JSON here."""
 
+    def __post_init__(self) -> None:
+        if min(self.steps, self.episode_steps, self.pipeline, self.repeats, *self.vec_envs) < 1:
+            raise ValueError("--steps, --episode-steps, --pipeline, --repeats and each of --vec-envs must be >= 1")
+
 
 @dataclasses.dataclass(frozen=True)
 class SACBench:
