@@ -150,6 +150,66 @@ def _parse(cls, sample):
     return message
 
 
+# Tiny random CLIPs, each saved in its library's own format (nothing is downloaded): what a
+# user's local open_clip directory or transformers snapshot looks like, 32 px, 16-d embeddings.
+OPEN_CLIP_CFG = {
+    "embed_dim": 16,
+    "vision_cfg": {"image_size": 32, "layers": 2, "width": 32, "patch_size": 8, "head_width": 16},
+    "text_cfg": {"context_length": 77, "vocab_size": 49408, "width": 32, "heads": 2, "layers": 1},
+}
+
+
+def make_open_clip_dir(path, seed=0):
+    """open_clip's Hugging Face layout: open_clip_config.json and open_clip_model.safetensors."""
+    import json
+
+    import open_clip
+    import safetensors.torch
+    import torch
+    from open_clip.constants import HF_CONFIG_NAME, HF_SAFE_WEIGHTS_NAME
+    from open_clip.push_to_hf_hub import save_config_for_hf
+
+    path.mkdir(parents=True, exist_ok=True)
+    (path / HF_CONFIG_NAME).write_text(json.dumps({"model_cfg": OPEN_CLIP_CFG}))
+    torch.manual_seed(seed)
+    model = open_clip.create_model(f"local-dir:{path}")  # random: the directory has no weights yet
+    safetensors.torch.save_file(model.state_dict(), str(path / HF_SAFE_WEIGHTS_NAME))
+    save_config_for_hf(model, path / HF_CONFIG_NAME, OPEN_CLIP_CFG)
+    return path
+
+
+def make_transformers_clip_dir(path, seed=0):
+    """A transformers snapshot: CLIPModel.save_pretrained and a CLIPTokenizer over a letter vocabulary."""
+    import json
+    import string
+
+    import torch
+    from transformers import CLIPConfig, CLIPModel, CLIPTokenizer
+
+    path.mkdir(parents=True, exist_ok=True)
+    vocab = {"<|startoftext|>": 0, "<|endoftext|>": 1}
+    for c in string.ascii_lowercase + string.digits:
+        vocab[c], vocab[c + "</w>"] = len(vocab), len(vocab) + 1
+    (path / "vocab.json").write_text(json.dumps(vocab))
+    (path / "merges.txt").write_text("#version: 0.2\n")
+    CLIPTokenizer(str(path / "vocab.json"), str(path / "merges.txt")).save_pretrained(path)
+    text = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=1, num_attention_heads=2,
+                vocab_size=len(vocab), max_position_embeddings=77, bos_token_id=0, eos_token_id=1, pad_token_id=1)  # fmt: skip
+    vision = dict(hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2, image_size=32,
+                  patch_size=8)  # fmt: skip
+    torch.manual_seed(seed)
+    CLIPModel(CLIPConfig(text_config=text, vision_config=vision, projection_dim=16)).save_pretrained(path)
+    return path
+
+
+@pytest.fixture(scope="session")
+def clip_dirs(tmp_path_factory):
+    """{"open_clip": dir, "transformers": dir}: one tiny random CLIP per library, for the session."""
+    root = tmp_path_factory.mktemp("tiny-clips")
+    return {"open_clip": make_open_clip_dir(root / "open_clip"),
+            "transformers": make_transformers_clip_dir(root / "transformers")}  # fmt: skip
+
+
 @pytest.fixture
 def kit():
     """The helpers above, for test modules (conftest is not importable under --import-mode=importlib)."""
@@ -159,6 +219,8 @@ def kit():
         NS=NS,
         TINY_RENDER=TINY_RENDER,
         frames=frames,
+        make_open_clip_dir=make_open_clip_dir,
+        make_transformers_clip_dir=make_transformers_clip_dir,
         tiny_config=tiny_config,
         tiny_model=tiny_model,
         wait_for_server=wait_for_server,

@@ -4,6 +4,7 @@ vlc-train and vlc-eval build what is missing on first use; this builds it ahead,
 process per dataset side by side. What the cache holds and when it is rebuilt: features.py.
 
     vlc-features --data data/mw50-train --image-encoder efficientnet-lite0
+    vlc-features --data data/mw50-train --image-encoder clip --clip-path ~/weights/clip-vit-b32
 """
 
 from __future__ import annotations
@@ -24,7 +25,9 @@ class Args:
     data: tuple[pathlib.Path, ...]
     """vlc-datagen dataset directories whose cache to build."""
     image_encoder: str = "efficientnet-lite0"
-    """The pretrained tower (as --model.image-encoder of vlc-train)."""
+    """The pretrained tower (as --model.image-encoder of vlc-train): efficientnet-lite0, efficientnet-lite2 or clip."""
+    clip_path: str = ""
+    """With --image-encoder clip: the local CLIP directory (as --model.clip-path of vlc-train)."""
     tower_tune_blocks: int = 0
     """As --model.tower-tune-blocks of vlc-train: cache the input of the top this many blocks."""
     threads: int = 0
@@ -35,6 +38,12 @@ class Args:
     def __post_init__(self) -> None:
         if self.image_encoder not in PRETRAINED_TOWERS:
             raise ValueError(f"--image-encoder must be one of {PRETRAINED_TOWERS}, got {self.image_encoder!r}")
+        self.model_config()  # a clip tower without --clip-path, or a bad cut, is refused before any work
+
+    def model_config(self) -> ModelConfig:
+        """The critic whose frozen tower runs (its text encoder never does)."""
+        return ModelConfig(image_encoder=self.image_encoder, clip_path=self.clip_path,
+                           tower_tune_blocks=self.tower_tune_blocks, text_encoder="hashed")  # fmt: skip
 
 
 def main(args: Args) -> dict[str, Any]:
@@ -49,9 +58,7 @@ def main(args: Args) -> dict[str, Any]:
     summary = {}
     for root in args.data:
         data = Dataset(root)
-        config = ModelConfig(image_encoder=args.image_encoder, tower_tune_blocks=args.tower_tune_blocks,
-                             text_encoder="hashed")  # fmt: skip
-        critic = Critic(config).eval()  # only its frozen tower runs
+        critic = Critic(args.model_config()).eval()  # only its frozen tower runs
         cache = FeatureCache(data, cache_spec(critic, data.render))
         computed = cache.build(critic, list(data), args.progress)
         summary[str(root)] = {"cache": str(cache.root), "computed": computed, "episodes": len(data)}

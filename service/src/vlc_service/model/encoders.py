@@ -9,7 +9,6 @@ from __future__ import annotations
 
 import copy
 import os
-import pathlib
 import re
 import zlib
 
@@ -113,6 +112,9 @@ class PretrainedTower(nn.Module):
 
     def identity(self) -> dict[str, str]:
         return {"name": self.name, "sha256": weights_sha256(self.name)}
+
+    def frozen_part(self) -> FrozenPart:
+        return FrozenPart(self)
 
     @torch.no_grad()
     def frozen(self, images: torch.Tensor) -> torch.Tensor:
@@ -251,41 +253,3 @@ class TunedMiniLMTop(nn.Module):
                 x = x if torch.is_tensor(x) else x[0]  # older transformers return a tuple
             pooled[caption] = F.normalize(x.mean(dim=1), dim=-1)  # (1, 384): mean over tokens, as frozen
         return torch.cat([pooled[c] for c in captions])  # (B, 384)
-
-
-class CLIPTowers(nn.Module):
-    """The image and text towers of a local transformers CLIP directory, fine-tuned (paper §3)."""
-
-    MEAN = (0.48145466, 0.4578275, 0.40821073)  # OpenAI CLIP's pixel statistics
-    STD = (0.26862954, 0.26130258, 0.27577711)
-
-    def __init__(self, config: ModelConfig) -> None:
-        super().__init__()
-        from transformers import AutoTokenizer, CLIPModel
-
-        path = pathlib.Path(config.clip_path)
-        if not (path / "config.json").is_file():
-            raise ValueError(f"{path} is not a local CLIP directory (no config.json); weights are never downloaded")
-        self.clip = CLIPModel.from_pretrained(path, local_files_only=True)
-        self.tokenizer = AutoTokenizer.from_pretrained(path, local_files_only=True)
-        self.image_proj = nn.Linear(self.clip.config.projection_dim, config.width)
-        self.register_buffer("mean", torch.tensor(self.MEAN).view(1, 3, 1, 1), persistent=False)
-        self.register_buffer("std", torch.tensor(self.STD).view(1, 3, 1, 1), persistent=False)
-
-    @property
-    def text_dim(self) -> int:
-        return self.clip.config.projection_dim
-
-    def encode_images(self, images: torch.Tensor) -> torch.Tensor:
-        size = self.clip.config.vision_config.image_size
-        x = (to_float(images) + 1) / 2  # (N, 3, H, W) in [0, 1]
-        x = F.interpolate(x, size=(size, size), mode="bilinear", align_corners=False)  # (N, 3, S, S)
-        x = (x - self.mean) / self.std  # (N, 3, S, S)
-        pooled = self.clip.vision_model(pixel_values=x).pooler_output  # (N, hidden)
-        return self.image_proj(self.clip.visual_projection(pooled))  # (N, width)
-
-    def encode_text(self, captions: list[str]) -> torch.Tensor:
-        batch = self.tokenizer(captions, padding=True, truncation=True, max_length=77, return_tensors="pt")
-        batch = {k: v.to(self.mean.device) for k, v in batch.items()}
-        pooled = self.clip.text_model(**batch).pooler_output  # (B, hidden)
-        return self.clip.text_projection(pooled)  # (B, projection_dim)

@@ -26,7 +26,6 @@ from collections.abc import Callable
 import torch
 
 from vlc_service.model.critic import Critic
-from vlc_service.model.encoders import FrozenPart
 
 Graph = Callable[[torch.Tensor], torch.Tensor]
 MODES = ("eager", "trace", "compile")
@@ -43,15 +42,15 @@ def tower_graph(critic: Critic, mode: str, size: int) -> Graph | None:
     if mode == "eager" or critic.tower is None:
         return None
     tower, device = critic.tower, critic.device
-    key = (tower.name, tower.cut, size, str(device), mode)  # the cut says whether the top is tuned
+    key = (tower.name, tower.identity()["sha256"], tower.cut, size, str(device), mode)  # the cut: is the top tuned
     if key not in _graphs:
-        part = FrozenPart(tower).to(device).eval()
+        part = tower.frozen_part().to(device).eval()
         example = torch.zeros(2, size, size, 3, dtype=torch.uint8, device=device)  # (2, S, S, 3)
         _graphs[key] = traced(part, example) if mode == "trace" else compiled(part, device)
     return _graphs[key]
 
 
-def traced(part: FrozenPart, example: torch.Tensor) -> Graph:
+def traced(part: torch.nn.Module, example: torch.Tensor) -> Graph:
     # Expected warnings, silenced: the tracer notes that "same" padding is read from the frame
     # size (fixed by the checkpoint's render spec and part of the cache key, so a constant is
     # right), and this torch calls jit.freeze
@@ -62,7 +61,7 @@ def traced(part: FrozenPart, example: torch.Tensor) -> Graph:
         return torch.jit.freeze(torch.jit.trace(part, example, check_trace=False))
 
 
-def compiled(part: FrozenPart, device: torch.device) -> Graph:
+def compiled(part: torch.nn.Module, device: torch.device) -> Graph:
     if device.type != "cuda":
         raise ValueError(
             f"--graph compile is for CUDA, not {device.type}: on a CPU Inductor compiles for minutes "

@@ -110,7 +110,7 @@ class CriticServer:
         self._status_queries: queue.Queue = queue.Queue(maxsize=64)
         self.follower = ModelFollower(
             current=lambda: self.scorer.model,
-            load=bus_loader(session, self.namespace, device, model.inference),
+            load=bus_loader(session, self.namespace, device, model.inference, model.model.config.clip_path or None),
             latest=functools.partial(checkpoint_bus.latest, session, self.namespace, timeout=1.0),
             on_event=self._event,
         )

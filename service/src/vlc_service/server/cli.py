@@ -44,6 +44,8 @@ class Args:
     """Checkpoint directory (config.json + model.safetensors); default: the shipped models/vlc-mw50."""
     device: str = "cpu"
     """Torch device: cpu, cuda, cuda:1, ..."""
+    clip_path: str = ""
+    """A clip checkpoint's CLIP directory on this machine, if not where its config.json says (its weights' sha256 must be the recorded one); announced clip checkpoints are loaded with it too."""
     inference: Annotated[Inference, tyro.conf.OmitArgPrefixes] = Inference()
     """How the critic runs: the tower as a graph, bf16."""
     namespace: str = "default"
@@ -91,7 +93,7 @@ def build(args: Args, session) -> CriticServer:
     from vlc_service.server.app import CriticServer, default_server_id
     from vlc_service.streaming import LoadedModel
 
-    model, config = checkpoint.load(args.checkpoint, device=args.device)
+    model, config = checkpoint.load(args.checkpoint, device=args.device, clip_path=args.clip_path or None)
     target = dataclasses.replace(RerunTarget.parse(args.rerun), bind=args.rerun_bind)
     server_id = args.server_id or default_server_id()
     rerun = RewardLog(target, namespace=args.namespace, server_id=server_id, limits=args.rerun_view) if (

@@ -102,14 +102,18 @@ class ModelFollower:
         log.info("loaded checkpoint %s from %s; new episodes use it", model.version, announce.source or "?")
 
 
-def bus_loader(session: zenoh.Session, namespace: str, device: str, inference: Inference) -> Loader:
+def bus_loader(
+    session: zenoh.Session, namespace: str, device: str, inference: Inference, clip_path: str | None = None
+) -> Loader:
     """The loader a server uses: fetch the announced files over the bus, verify, load on `device`
-    to run as `inference` says, warm up (a graph of the same tower is reused, not made again)."""
+    to run as `inference` says, warm up (a graph of the same tower is reused, not made again).
+    `clip_path`: where this server's CLIP weights are (a clip checkpoint trained elsewhere names
+    the trainer's directory; its recorded sha256 is still checked)."""
 
     def load(announce: CheckpointAnnounce) -> LoadedModel:
         with tempfile.TemporaryDirectory(prefix="vlc-server-model-") as tmp:
             checkpoint_bus.fetch(session, namespace, announce, tmp)
-            model, config = checkpoint.load(tmp, device=device)
+            model, config = checkpoint.load(tmp, device=device, clip_path=clip_path)
         loaded = LoadedModel(model, config.version, config, inference=inference)
         loaded.warm_up()
         return loaded
