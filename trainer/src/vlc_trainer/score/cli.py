@@ -4,12 +4,18 @@
     vlc-score clip.mp4 --caption "open the drawer" --caption "close the drawer"   # which does it believe?
     vlc-score frames/ --caption "push the button" --connect tcp/127.0.0.1:7447 --plot runs/score.png
     vlc-score data/mw50/episodes/drawer-open-v3/expert-00000.npz --rerun runs/score.rrd   # its own caption
+    vlc-score ~/lerobot/my-dataset --camera observation.images.front   # annotate a whole LeRobot dataset
 
 VIDEO is an mp4/webm/mkv/mov/avi/gif file, a folder of images (natural name order), one image,
 or a dataset episode (.npz). Its frames are centre-cropped and resized to the critic's frames
 (its render spec), with a warning when the picture obviously differs from what it was trained
 on. score[t] is the critic's score of the window of frames 0..t, as the server computes it at
 step t of a stream; reward[t] = score[t] - score[0], the reward an actor would get.
+
+VIDEO may also be a LeRobot dataset directory (format v3.0): then every episode is scored for
+its own task and the per-frame score and reward are written beside it, in DIR/vlc/<model
+version>/ (rewards.parquet keyed by LeRobot's `index`, `episode_index` and `frame_index`;
+resumable), with a summary per task of the final reward of successes vs failures.
 """
 
 from __future__ import annotations
@@ -28,7 +34,7 @@ from vlc_service.checkpoint_files import default_checkpoint, read_config
 @dataclasses.dataclass(frozen=True)
 class Args:
     video: Annotated[pathlib.Path, tyro.conf.Positional, tyro.conf.arg(metavar="VIDEO")]
-    """An mp4/webm/mkv/mov/avi/gif file, a folder of images, one image, or a dataset episode (.npz)."""
+    """An mp4/webm/mkv/mov/avi/gif file, a folder of images, one image, a dataset episode (.npz), or a LeRobot dataset directory (annotated whole)."""
     caption: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """The task in words; repeat --caption to compare several. Required, except for a dataset episode (its own caption)."""
     checkpoint: pathlib.Path = default_checkpoint()
@@ -49,6 +55,10 @@ class Args:
     """Also write the scores as JSON here ({"captions": {caption: {"scores": [...], "rewards": [...]}}, ...})."""
     timeout_s: float = 60.0
     """How long to wait for the server's answer (with --connect)."""
+    camera: str | None = None
+    """A LeRobot dataset's camera to score (its feature key, e.g. observation.images.front); default: its first."""
+    progress: bool = True
+    """Show a progress bar (a LeRobot dataset)."""
 
     def __post_init__(self) -> None:
         if self.every < 0 or self.timeout_s <= 0:
@@ -66,6 +76,10 @@ def main(args: Args) -> dict:
 
     if not args.connect:
         read_config(args.checkpoint)  # a wrong --checkpoint is named before torch loads (seconds)
+    if is_lerobot_dataset(args.video):
+        return annotate_lerobot(args)
+    if args.camera is not None:
+        raise ValueError("--camera picks a LeRobot dataset's camera; VIDEO is not a LeRobot dataset")
     video = read_video(args.video)
     captions = list(args.caption) or ([video.caption] if video.caption else [])
     if not captions:
@@ -95,6 +109,31 @@ def main(args: Args) -> dict:
         args.json_out.parent.mkdir(parents=True, exist_ok=True)
         args.json_out.write_text(json.dumps(result, indent=1))
     return result
+
+
+def annotate_lerobot(args: Args) -> dict:
+    from vlc_trainer.lerobot.annotate import annotate, print_summary
+    from vlc_trainer.lerobot.dataset import LeRobotDataset
+
+    if args.caption or args.plot or args.rerun:
+        raise ValueError("a LeRobot dataset is scored for each episode's own task and written beside it: "
+                         "--caption, --plot and --rerun are for one video")  # fmt: skip
+    data = LeRobotDataset(args.video)  # a bad dataset is named before the critic loads
+    data.camera(args.camera)
+    critic = open_critic(args)
+    try:
+        summary = annotate(data, critic, args.camera, args.progress)
+    finally:
+        critic.close()
+    print_summary(summary)
+    if args.json_out:
+        args.json_out.parent.mkdir(parents=True, exist_ok=True)
+        args.json_out.write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def is_lerobot_dataset(path: pathlib.Path) -> bool:
+    return path.is_dir() and (path / "meta" / "info.json").is_file()
 
 
 def open_critic(args: Args):
