@@ -74,8 +74,16 @@ class Args:
     """Worker processes (spawned); 0 = one per CPU core, 1 = in this process."""
     progress: bool = True
     """Show a progress bar."""
+    lerobot_out: pathlib.Path | None = None
+    """Also write the finished dataset here as a LeRobot dataset (format v3.0: parquet + one AV1 mp4; a new directory)."""
+    lerobot_crf: int = 30
+    """The LeRobot video's AV1 quality (LeRobot's default 30; lower is closer to the renders and larger)."""
 
     def __post_init__(self) -> None:
+        if self.lerobot_out is not None and self.lerobot_out.exists():
+            raise ValueError(f"--lerobot-out {self.lerobot_out} exists: the export writes a new directory")
+        if not 0 <= self.lerobot_crf <= 63:
+            raise ValueError(f"--lerobot-crf must be in 0-63, got {self.lerobot_crf}")
         for name in ("successes", "failures", "stopped", "scenes", "workers"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name} must be >= 0, got {getattr(self, name)}")
@@ -185,6 +193,13 @@ def main(args: Args) -> dict[str, Any]:
     wall = time.perf_counter() - start
     summary = _summarize(args, jobs, todo, results, writer, wall, workers)
     _print_summary(summary)
+    if args.lerobot_out is not None:
+        from vlc_trainer.data import Dataset
+        from vlc_trainer.lerobot.export import export
+
+        summary["lerobot"] = export(Dataset(args.out), args.lerobot_out, crf=args.lerobot_crf, progress=args.progress)
+        print(f"  as a LeRobot dataset: {summary['lerobot']['out']} ({summary['lerobot']['frames']} frames at "
+              f"{summary['lerobot']['fps']:g} fps, video {summary['lerobot']['video_bytes']} bytes)")  # fmt: skip
     return summary
 
 
