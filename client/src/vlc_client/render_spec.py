@@ -31,6 +31,9 @@ CAMERA_ROTATE_180: dict[str, bool] = {
     "gripperPOV": False,
 }
 CAMERAS: tuple[str, ...] = tuple(CAMERA_ROTATE_180)
+# Frames that were never rendered here (a LeRobot dataset's camera, a real robot's): a spec
+# with this camera says their size only; nothing can render it.
+RECORDED = "recorded"
 MIN_SIZE, MAX_SIZE = 16, 1024
 MULTISAMPLE = (0, 2, 4, 8, 16)
 # What a spec that names no multisampling means: MuJoCo's default, in every file written before the field.
@@ -42,7 +45,7 @@ class RenderSpec:
     """How frames are rendered; recorded with every dataset and checkpoint."""
 
     camera: str = "corner"
-    """Meta-World camera: corner, corner2, corner3, corner4, topview, behindGripper, gripperPOV."""
+    """Meta-World camera: corner, corner2, corner3, corner4, topview, behindGripper, gripperPOV (or "recorded": frames from outside Meta-World, which no actor can render)."""
     width: int = 96
     """Frame width in pixels (16-1024)."""
     height: int = 96
@@ -55,7 +58,7 @@ class RenderSpec:
     """MSAA samples per pixel (0, 2, 4, 8, 16): 0 is about 2x cheaper on the CPU, but the critic must be trained on the same."""
 
     def __post_init__(self) -> None:
-        if self.camera not in CAMERA_ROTATE_180:
+        if self.camera not in CAMERA_ROTATE_180 and self.camera != RECORDED:
             raise ValueError(f"unknown camera {self.camera!r}; choose one of {', '.join(CAMERAS)}")
         for name in ("width", "height"):
             value = getattr(self, name)
@@ -71,7 +74,7 @@ class RenderSpec:
 
     @property
     def rotate_180(self) -> bool:
-        return CAMERA_ROTATE_180[self.camera]
+        return CAMERA_ROTATE_180.get(self.camera, False)
 
     # -- JSON (dataset.json, config.json) ----------------------------------------------------
 

@@ -85,3 +85,13 @@ def test_spec_round_trips_through_its_record():
     spec = RenderSpec("corner2", 64, 48, shadows=True)
     record = spec.to_dict()
     assert record["rotate_180"] is True and RenderSpec.from_dict(record) == spec
+
+
+def test_a_recorded_spec_is_refused_by_the_renderer():
+    from vlc_client.render_spec import RECORDED
+    from vlc_client.sim.env import make_env
+
+    spec = RenderSpec(camera=RECORDED, width=32, height=32)  # a critic trained on a LeRobot dataset's frames
+    assert not spec.rotate_180
+    with pytest.raises(ValueError, match="recorded outside Meta-World"):
+        FrameRenderer(make_env("reach-v3").unwrapped.model, spec)

@@ -21,6 +21,7 @@ from vlc_trainer.clips import FrameStore, even_indices, frame_rewards
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.eval_cli import Args  # the options live torch-free, for --help
 from vlc_trainer.features import FeatureStore, build_caches
+from vlc_trainer.lerobot.importer import open_dataset
 from vlc_trainer.metrics import bootstrap_ci, motion, perturb, spearman, strict_auc
 
 CONFUSABLE = [
@@ -106,7 +107,7 @@ def selection(scorer: Scorer, groups, hard: bool, cut: bool, rng=None) -> dict[s
 
 def main(args: Args) -> dict[str, Any]:
     critic, config = checkpoint.load(args.checkpoint, args.device)
-    data = Dataset(args.data)
+    data = open_dataset(args.data)  # a LeRobot dataset: its (single) import
     tasks = evaluated_tasks(args, data, config.render.width)
     records = [r for r in data if r.task in set(tasks)]
     captions = [caption_of(t) for t in tasks]

@@ -28,6 +28,10 @@ class Args:
     """The pretrained tower (as --model.image-encoder of vlc-train): efficientnet-lite0, efficientnet-lite2 or clip."""
     clip_path: str = ""
     """With --image-encoder clip: the local CLIP directory (as --model.clip-path of vlc-train)."""
+    lerobot_camera: str | None = None
+    """A LeRobot dataset's camera to import (its feature key); default: its first, or the one import it has."""
+    lerobot_size: int | None = None
+    """A LeRobot dataset's import frame size (square; default 96, or its vlc-datagen export's own)."""
     tower_tune_blocks: int = 0
     """As --model.tower-tune-blocks of vlc-train: cache the input of the top this many blocks."""
     threads: int = 0
@@ -50,18 +54,19 @@ def main(args: Args) -> dict[str, Any]:
     import torch
 
     from vlc_service.model import Critic
-    from vlc_trainer.data import Dataset
     from vlc_trainer.features import FeatureCache, cache_spec
+    from vlc_trainer.lerobot.importer import open_dataset
 
     if args.threads:
         torch.set_num_threads(args.threads)
     summary = {}
     for root in args.data:
-        data = Dataset(root)
+        data = open_dataset(root, args.lerobot_camera, args.lerobot_size, args.progress)  # LeRobot: imported once
         critic = Critic(args.model_config()).eval()  # only its frozen tower runs
         cache = FeatureCache(data, cache_spec(critic, data.render))
         computed = cache.build(critic, list(data), args.progress)
-        summary[str(root)] = {"cache": str(cache.root), "computed": computed, "episodes": len(data)}
+        summary[str(root)] = {"cache": str(cache.root), "computed": computed, "episodes": len(data),
+                              "dataset": str(data.root)}  # fmt: skip
     print(json.dumps(summary))
     return summary
 

@@ -26,6 +26,8 @@ from vlc_trainer import entrypoint, train_cli
 from vlc_trainer.clips import BatchSampler, FrameStore, even_indices, pixel_augmentation
 from vlc_trainer.data import Dataset, DatasetError, EpisodeRecord
 from vlc_trainer.features import FeatureStore, build_caches
+from vlc_trainer.lerobot.importer import POLICY as LEROBOT_POLICY
+from vlc_trainer.lerobot.importer import open_dataset
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.publishing import TrainingPublisher
 from vlc_trainer.run_dir import Saver, resume
@@ -62,21 +64,26 @@ def param_groups(critic: Critic) -> list[dict[str, Any]]:
     return groups
 
 
+def is_noisy(policy: str) -> bool:
+    """The failures --negatives noisy keeps: the noisy expert's, and a LeRobot dataset's (policy unknown)."""
+    return policy.startswith("noisy") or policy == LEROBOT_POLICY
+
+
 def is_val(record: EpisodeRecord, fraction: float) -> bool:
     return zlib.crc32(record.id.encode()) % 1000 < fraction * 1000
 
 
 def load_records(args: Args) -> tuple[RenderSpec, list[tuple[Dataset, EpisodeRecord]]]:
     """The datasets' shared render spec and their episodes of --tasks (the datasets must share it)."""
-    tasks = set(resolve_tasks(args.tasks))
+    tasks = None if args.tasks == "all" else set(resolve_tasks(args.tasks))
     renders, records = [], []
     for root in args.data:
-        data = Dataset(root)
+        data = open_dataset(root, progress=args.progress)  # a LeRobot dataset is imported once
         renders.append(data.render)
         cut = [r for r in data if r.cut]
         if cut:  # recorded episodes that stopped before their end: outcome unknown
             print(f"vlc-train: left out {len(cut)} cut-off episode(s) of {root}", file=sys.stderr)
-        records += [(data, r) for r in data if r.task in tasks and not r.cut]
+        records += [(data, r) for r in data if (tasks is None or r.task in tasks) and not r.cut]
     if len(set(renders)) > 1:
         raise DatasetError(f"the datasets were rendered differently: {sorted(set(map(str, renders)))}")
     render = renders[0]
@@ -197,7 +204,7 @@ def batch_sampler(args: Args, pairs, store, augment, rng: np.random.Generator) -
     train = [r for _, r in pairs if not is_val(r, args.val_fraction)]
     positives = [r for r in train if r.success]
     negatives = [] if args.negatives == "none" else [
-        r for r in train if not r.success and (args.negatives == "all" or r.policy.startswith("noisy"))
+        r for r in train if not r.success and (args.negatives == "all" or is_noisy(r.policy))
     ]  # fmt: skip
     return BatchSampler(positives, negatives, store, args.captions_per_batch, args.failures_per_batch, rng, augment,
                         frames=args.model.max_frames)  # fmt: skip

@@ -39,11 +39,11 @@ RECIPE_MODEL = ModelConfig(image_encoder="efficientnet-lite0")
 @dataclasses.dataclass(frozen=True)
 class Args:
     data: tuple[pathlib.Path, ...]
-    """One or more vlc-datagen dataset directories (the model takes their frame size)."""
+    """One or more dataset directories: vlc-datagen's, or LeRobot datasets (imported once beside them, 96 px; vlc-features --lerobot-camera/--lerobot-size picks another import). The model takes their frame size."""
     out: pathlib.Path
     """Run directory: OUT/best (selected checkpoint), OUT/last (resumable), OUT/history.jsonl."""
     tasks: str = "mw50"
-    """Tasks to train on: mw50, mw40 (holds out MW10), mw10 or a comma-separated list."""
+    """Tasks to train on: mw50, mw40 (holds out MW10), mw10, a comma-separated list, or all (every task of the data: a LeRobot dataset's task strings)."""
     negatives: Literal["all", "noisy", "none"] = "noisy"
     """Which failures are extra negatives: only the noisy policy's (the recipe: the expert-stopped ones cost 11 points of held-out selection, models/README.md), all, or none."""
     steps: int = 1200
@@ -97,7 +97,8 @@ class Args:
             raise ValueError("--failures-per-batch and --alpha must be >= 0")
         if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
             raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
-        resolve_tasks(self.tasks)
+        if self.tasks != "all":
+            resolve_tasks(self.tasks)
 
 
 def cli() -> None:

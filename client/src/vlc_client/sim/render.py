@@ -10,7 +10,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
-from vlc_client.render_spec import RenderSpec
+from vlc_client.render_spec import RECORDED, RenderSpec
 from vlc_client.sim.llvm_order import load_triton_first
 
 __all__ = ["FrameRenderer", "RenderSpec"]
@@ -23,6 +23,9 @@ class FrameRenderer:
     """
 
     def __init__(self, model: mujoco.MjModel, spec: RenderSpec) -> None:
+        if spec.camera == RECORDED:
+            raise ValueError("this render spec's frames were recorded outside Meta-World (a critic trained on a "
+                             "LeRobot dataset): there is no camera to render them with")  # fmt: skip
         self.spec = spec
         # The offscreen buffer must be at least as large as the frame.
         model.vis.global_.offwidth = max(model.vis.global_.offwidth, spec.width)

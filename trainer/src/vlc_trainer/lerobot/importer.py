@@ -1,0 +1,118 @@
+"""A LeRobot dataset as a vlc dataset, so vlc-features, vlc-train and vlc-eval read it.
+
+`open_dataset(DIR)` takes either kind of directory. A LeRobot one is imported once into
+DIR/vlc/import-<camera>-<size>px/ (an ordinary vlc dataset, resumable episode by episode):
+its frames from one camera, centre-cropped and resized to a square `size`, its task string as
+the caption, its outcome as the success. Episodes whose outcome the dataset does not say are
+left out (the loss needs to know successes from failures). A dataset exported by vlc-datagen
+keeps its Meta-World task names, policies and render spec; any other is a "recorded" camera (a
+critic trained on it scores such frames, no actor can render them) and its episodes' policy is
+"lerobot", which vlc-train's `--negatives noisy` counts as a noisy failure (its actual policy
+is unknown). An imported episode's env steps are its frames.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+import re
+import sys
+
+import numpy as np
+
+from vlc_client.render_spec import RECORDED, RenderSpec
+from vlc_trainer.data import Dataset, DatasetError, DatasetWriter, EpisodeRecord, write_episode
+from vlc_trainer.lerobot.dataset import LeRobotDataset, LeRobotEpisode, is_lerobot_dataset
+
+IMPORTS = "vlc"
+DEFAULT_SIZE = 96  # the shipped critics' frames
+POLICY = "lerobot"
+
+
+def open_dataset(root: str | pathlib.Path, camera: str | None = None, size: int | None = None,
+                 progress: bool = False) -> Dataset:  # fmt: skip
+    """The vlc dataset at `root`, or the import of the LeRobot dataset there (made if missing).
+    With neither `camera` nor `size`, a single existing import is the one read."""
+    root = pathlib.Path(root)
+    if not is_lerobot_dataset(root):
+        return Dataset(root)
+    if camera is None and size is None:
+        existing = sorted((root / IMPORTS).glob("import-*/dataset.json"))
+        if len(existing) == 1:
+            return Dataset(existing[0].parent)
+        if len(existing) > 1:
+            names = ", ".join(str(p.parent) for p in existing)
+            raise DatasetError(f"{root} has several imports ({names}): pass the one to read as --data")
+    return import_lerobot(LeRobotDataset(root), camera, size, progress)
+
+
+def import_lerobot(data: LeRobotDataset, camera: str | None = None, size: int | None = None,
+                   progress: bool = False) -> Dataset:  # fmt: skip
+    from tqdm import tqdm
+
+    from vlc_trainer.score.fit import fit_frames
+
+    exported = data.info.get("vlc", {})  # written by vlc-datagen --lerobot-out
+    camera = data.camera(camera)
+    spec = render_spec(data, camera, size)
+    out = data.root / IMPORTS / f"import-{camera.split('.')[-1]}-{spec.width}px"
+    writer = DatasetWriter(out, {"render": spec.to_dict(), "frame_stride": 1, "source": str(data.root),
+                                 "camera_feature": camera, "created_by": "vlc_trainer.lerobot.importer"})  # fmt: skip
+    unknown, warned = 0, set()
+    for episode in tqdm(data.episodes, desc="importing LeRobot episodes", unit="ep", disable=not progress):
+        if episode.success is None:
+            unknown += 1
+            continue
+        record = record_of(episode, camera, spec, exported)
+        if writer.finished(record.id):
+            continue
+        frames, notes = fit_frames(data.frames(episode, camera), spec.width, spec.height)
+        for note in set(notes) - warned:
+            print(f"vlc import: warning: {note}", file=sys.stderr)
+            warned.add(note)
+        path = out / record.file
+        sha = write_episode(path, record, arrays_of(episode, frames, data))
+        writer.append(dataclasses.replace(record, sha256=sha))
+    if unknown:
+        print(f"vlc import: left out {unknown} episode(s) of {data.root} whose outcome it does not record "
+              "(no next.success column or success field)", file=sys.stderr)  # fmt: skip
+    if not writer.records:
+        raise DatasetError(f"{data.root}: no episode with a known outcome to import")
+    return Dataset(out)
+
+
+def render_spec(data: LeRobotDataset, camera: str, size: int | None) -> RenderSpec:
+    exported = data.info.get("vlc", {}).get("render")
+    if exported is not None and camera.endswith("." + exported["camera"]) and size in (None, exported["width"]):
+        return RenderSpec.from_dict(exported)  # Meta-World frames: the spec they were rendered with
+    side = size or DEFAULT_SIZE
+    return RenderSpec(camera=RECORDED, width=side, height=side)
+
+
+def slug(task: str) -> str:
+    """A task string as a task name: lower case words joined by dashes."""
+    return re.sub(r"[^a-z0-9]+", "-", task.lower()).strip("-")[:64] or "task"
+
+
+def record_of(episode: LeRobotEpisode, camera: str, spec: RenderSpec, exported: dict) -> EpisodeRecord:
+    task = str(episode.row.get("vlc/task") or slug(episode.task))
+    policy = str(episode.row.get("vlc/policy") or POLICY)
+    T = episode.length - 1  # frame i shows step i: T steps between the first and the last
+    return EpisodeRecord(
+        id=f"{task}/{policy}-{episode.index:06d}", file=f"episodes/{task}/{policy}-{episode.index:06d}.npz",
+        task=task, caption=episode.task, policy=policy, index=episode.index, success=bool(episode.success),
+        length=T, first_success_step=None, n_frames=episode.length, frame_stride=1, camera=spec.camera,
+        width=spec.width, height=spec.height, seed=0, scene_mt1_seed=0, scene_index=episode.index,
+        source=str(episode.row.get("vlc/id") or f"lerobot:{episode.index}"),
+    )  # fmt: skip
+
+
+def arrays_of(episode: LeRobotEpisode, frames: np.ndarray, data: LeRobotDataset) -> dict[str, np.ndarray]:
+    """The arrays a vlc episode holds; what LeRobot does not give (dense reward, simulator state) is zeros."""
+    n, T = episode.length, episode.length - 1
+    success = np.zeros(T + 1, dtype=bool)
+    success[-1] = bool(episode.success)  # the outcome, as the last step's flag
+    return {"frames": frames, "frame_steps": np.arange(n, dtype=np.int32), "actions": np.zeros((T, 4), np.float32),
+            "rewards": np.zeros(T, np.float32), "success": success, "qpos": np.zeros((T + 1, 1), np.float32),
+            "qvel": np.zeros((T + 1, 1), np.float32), "mocap_pos": np.zeros((T + 1, 1, 3), np.float32),
+            "mocap_quat": np.zeros((T + 1, 1, 4), np.float32)}  # fmt: skip
