@@ -18,6 +18,8 @@ def main() -> None:
     meta = data.meta
     print(f"{root}: {meta.total_episodes} episodes, {meta.total_frames} frames, {len(meta.tasks)} tasks, "
           f"{meta.fps} fps, cameras {meta.video_keys}")  # fmt: skip
+    stats = meta.stats or {}
+    print("stats:", {k: tuple(getattr(v.get("mean"), "shape", ())) for k, v in stats.items()})
     row = data.hf_dataset[len(data.hf_dataset) // 2]
     print("a row:", {k: tuple(getattr(v, "shape", ())) for k, v in row.items()})
     episode = meta.episodes[len(meta.episodes) // 2]

@@ -169,3 +169,31 @@ def test_the_server_traces_the_frozen_clip_part_to_the_same_features(clip_dirs, 
             x = frames(n, size=32, seed=n)
             with torch.inference_mode():
                 torch.testing.assert_close(traced(x), critic.encode_frozen(x), rtol=0, atol=1e-5)
+
+
+def test_caption_embeddings_are_cached_on_the_cpu_and_bounded(clip_dirs, monkeypatch):
+    from vlc_service.model import clip as clip_module
+
+    clip = local_clip(clip_dirs["transformers"])
+    monkeypatch.setattr(clip_module, "TEXT_CACHE", 2)
+    clip._text_cache.clear()
+    assert clip.encode_text(CAPTIONS[:2]).device.type == "cpu" and len(clip._text_cache) == 2
+    again = clip.encode_text(CAPTIONS[2:])  # a third caption: the full cache starts over, never grows past 2
+    assert len(clip._text_cache) == 1 and again.shape == (1, 16)
+
+
+def test_a_weights_file_the_libraries_do_not_read_is_no_weights(clip_dirs, tmp_path):
+    odd = shutil.copytree(clip_dirs["open_clip"], tmp_path / "odd")
+    (odd / "open_clip_model.safetensors").rename(odd / "open_clip_model.pt")  # open_clip would build a random tower
+    with pytest.raises(ClipError, match="has no weights file"):
+        Critic(config(odd))
+
+
+@pytest.mark.skipif(not torch.cuda.is_available(), reason="needs a CUDA device")
+@pytest.mark.parametrize("library", LIBRARIES)
+def test_on_a_gpu_frames_and_captions_meet_the_shared_model_where_it_is(clip_dirs, library):
+    critic = Critic(config(clip_dirs[library], tower_tune_blocks=1)).to("cuda").eval()
+    videos, captions = critic.fake_batch(2, frames=4, size=32)
+    with torch.no_grad():
+        scores = critic(videos.cuda(), captions)  # the tower moves the shared CLIP to the GPU first
+        assert scores.device.type == "cuda" and critic.encode_text(captions).device.type == "cuda"

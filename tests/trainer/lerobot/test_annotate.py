@@ -37,7 +37,8 @@ def dataset(tmp_path):
 def test_every_frame_gets_the_score_of_scoring_its_episode_directly(dataset, tiny):
     summary = main(Args(video=dataset, checkpoint=tiny, progress=False))
     out = pathlib.Path(summary["out"])
-    assert out.parent == dataset / "vlc" and summary["scored_now"] == 4 and summary["frames"] == 278
+    assert out == dataset / "vlc" / summary["model_version"] / "observation.images.corner"  # per model and camera
+    assert summary["scored_now"] == 4 and summary["frames"] == 278
     rewards = pq.read_table(out / "rewards.parquet").to_pydict()
     assert list(rewards) == ["index", "episode_index", "frame_index", "timestamp", "vlc.score", "vlc.reward"]
     assert rewards["index"] == list(range(278))  # joins onto LeRobot's own frames by `index`

@@ -64,8 +64,9 @@ def test_an_exported_dataset_comes_back_with_its_tasks_policies_and_render_spec(
     export(source, tmp_path / "lerobot", progress=False)
     back = open_dataset(tmp_path / "lerobot")
     assert back.render == source.render
-    assert [(r.task, r.policy, r.caption, r.success, r.n_frames) for r in back] == [
-        (r.task, r.policy, r.caption, r.success, r.n_frames) for r in source]  # fmt: skip
+    assert [(r.task, r.policy, r.caption, r.success) for r in back] == [
+        (r.task, r.policy, r.caption, r.success) for r in source]  # fmt: skip
+    assert all(b.n_frames <= r.n_frames for b, r in zip(back, source, strict=True))  # at the stride's steps
     main(train_args(tmp_path / "lerobot", tmp_path / "run", tasks="reach-v3,drawer-open-v3"))
     assert checkpoint.read_config(tmp_path / "run" / "best").tasks == ("drawer-open-v3", "reach-v3")
 
@@ -76,3 +77,14 @@ def test_episodes_of_unknown_outcome_are_left_out_and_none_left_is_an_error(lero
     (lerobot_made / "meta/info.json").write_text(json.dumps(info))
     with pytest.raises(DatasetError, match="no episode with a known outcome to import"):
         open_dataset(lerobot_made)
+
+
+def test_a_stopped_import_is_finished_on_the_next_read(lerobot_made):
+    first = open_dataset(lerobot_made)
+    marker = first.root / "import-complete.json"
+    assert json.loads(marker.read_text()) == {"episodes": 4, "imported": 4, "unknown_outcome": 0}
+    marker.unlink()  # as if stopped before the end: episode 3's file never written
+    (first.root / first.records[3].file).unlink()
+    again = open_dataset(lerobot_made)
+    assert len(again) == 4 and marker.is_file()
+    assert again.load(again.records[3]).frames.shape == (101, 96, 96, 3)

@@ -31,7 +31,8 @@ from torch import nn
 from vlc_service.model.config import ModelConfig
 
 LIBRARIES = ("open_clip", "transformers")
-WEIGHT_SUFFIXES = (".safetensors", ".bin", ".pth", ".pt")
+WEIGHT_SUFFIXES = (".safetensors", ".bin", ".pth")  # what open_clip and transformers look for in a directory
+TEXT_CACHE = 4096  # captions whose embeddings are kept (the server bounds its own caption cache too)
 OPENAI_MEAN = (0.48145466, 0.4578275, 0.40821073)  # CLIP's pixel statistics, transformers' default
 OPENAI_STD = (0.26862954, 0.26130258, 0.27577711)
 
@@ -76,8 +77,9 @@ def _file_sha256(path: str, size: int, mtime_ns: int) -> str:
 
 
 def weights_sha256(path: pathlib.Path) -> str:
-    """sha256 of the directory's weights: the file's own when there is one (comparable with a
-    published hash), else of the sorted (name, sha256) lines of every weights file."""
+    """sha256 of the directory's weights: the file's own when there is one (then comparable with a
+    published hash), else of the sorted (name, sha256) lines of every weights file there (a
+    snapshot holding several formats of the same weights is hashed whole: slower, still exact)."""
     shas = []
     for file in weight_files(path):
         stat = file.stat()
@@ -114,8 +116,8 @@ class LocalClip:
             raise ClipError(f"{self.path} is an open_clip directory: install the clip extra "
                             "(pip install 'vlc-service[clip]')") from None  # fmt: skip
         name = f"local-dir:{self.path}"
-        try:
-            self.model = open_clip.create_model(name, device="cpu")
+        try:  # require_pretrained: a directory whose weights open_clip cannot find is an error, never a random tower
+            self.model = open_clip.create_model(name, device="cpu", require_pretrained=True)
             self.tokenizer = open_clip.get_tokenizer(name)
         except (ValueError, RuntimeError, FileNotFoundError, KeyError) as err:
             raise ClipError(f"{self.path}: open_clip could not build it: {err}") from err
@@ -131,8 +133,8 @@ class LocalClip:
     def _load_transformers(self) -> None:
         from transformers import CLIPModel
 
-        try:
-            self.model = CLIPModel.from_pretrained(self.path, local_files_only=True)
+        try:  # float32 whatever the snapshot's dtype: the pixels and the critic are float32
+            self.model = CLIPModel.from_pretrained(self.path, local_files_only=True, dtype=torch.float32)
         except (OSError, ValueError) as err:
             raise ClipError(f"{self.path}: transformers could not load it: {err}") from err
         self.tokenizer = None  # loaded on the first caption: a vision-only use needs no tokenizer files
@@ -147,7 +149,10 @@ class LocalClip:
         processor = self.path / "preprocessor_config.json"
         if not processor.is_file():
             return OPENAI_MEAN, OPENAI_STD
-        data = json.loads(processor.read_text())
+        try:
+            data = json.loads(processor.read_text())
+        except (OSError, ValueError) as err:
+            raise ClipError(f"{processor} is not valid JSON: {err}") from err
         return tuple(data.get("image_mean", OPENAI_MEAN)), tuple(data.get("image_std", OPENAI_STD))
 
     def identity(self) -> dict[str, str]:
@@ -199,16 +204,20 @@ class LocalClip:
         return self._vision.post_layernorm, self.model.visual_projection
 
     def encode_text(self, captions: list[str]) -> torch.Tensor:
-        """The library's own projected text embedding, unnormalised, cached per caption: (B, embed_dim)."""
+        """The library's own projected text embedding, unnormalised, cached per caption on the
+        CPU (the model may sit on a GPU, moved there by the tower): (B, embed_dim) on the CPU."""
         new = sorted({c for c in captions if c not in self._text_cache})
         if new:
+            if len(self._text_cache) + len(new) > TEXT_CACHE:
+                self._text_cache.clear()  # bounded: a stream of new captions cannot grow it forever
             with torch.no_grad():
-                self._text_cache.update(zip(new, self._embed_text(new), strict=True))
+                self._text_cache.update(zip(new, self._embed_text(new).cpu(), strict=True))
         return torch.stack([self._text_cache[c] for c in captions])  # (B, embed_dim)
 
     def _embed_text(self, captions: list[str]) -> torch.Tensor:
+        device = next(self.model.parameters()).device
         if self.library == "open_clip":
-            return self.model.encode_text(self.tokenizer(captions))  # (B, embed_dim)
+            return self.model.encode_text(self.tokenizer(captions).to(device))  # (B, embed_dim)
         if self.tokenizer is None:
             from transformers import AutoTokenizer
 
@@ -216,8 +225,8 @@ class LocalClip:
                 self.tokenizer = AutoTokenizer.from_pretrained(self.path, local_files_only=True)
             except (OSError, ValueError) as err:
                 raise ClipError(f"{self.path}: no tokenizer for the clip text encoder: {err}") from err
-        batch = self.tokenizer(captions, padding=True, truncation=True, return_tensors="pt")
-        pooled = self.model.text_model(**batch).pooler_output  # (B, hidden)
+        batch = self.tokenizer(captions, padding=True, truncation=True, max_length=77, return_tensors="pt")
+        pooled = self.model.text_model(**{k: v.to(device) for k, v in batch.items()}).pooler_output  # (B, hidden)
         return self.model.text_projection(pooled)  # (B, embed_dim)
 
 

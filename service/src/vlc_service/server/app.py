@@ -79,6 +79,7 @@ class CriticServer:
         device: str = "cpu",
         shard: ShardPolicy | None = None,
         publish_episodes: bool = False,
+        clip_path: str | None = None,
     ) -> None:
         self.session = session
         self.namespace = keys.check_name(namespace, "namespace")
@@ -110,7 +111,11 @@ class CriticServer:
         self._status_queries: queue.Queue = queue.Queue(maxsize=64)
         self.follower = ModelFollower(
             current=lambda: self.scorer.model,
-            load=bus_loader(session, self.namespace, device, model.inference, model.model.config.clip_path or None),
+            # Announced clip checkpoints load with this server's CLIP directory: the one it was
+            # told (vlc-server --clip-path), else the one its current model uses.
+            load=bus_loader(
+                session, self.namespace, device, model.inference, clip_path or model.model.config.clip_path or None
+            ),  # fmt: skip
             latest=functools.partial(checkpoint_bus.latest, session, self.namespace, timeout=1.0),
             on_event=self._event,
         )

@@ -116,6 +116,7 @@ def build(args: Args, session) -> CriticServer:
         device=args.device,
         shard=Shard.parse(args.shard),
         publish_episodes=args.publish_episodes,
+        clip_path=args.clip_path or None,
     )
 
 

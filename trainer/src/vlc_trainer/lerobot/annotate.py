@@ -1,8 +1,8 @@
 """The critic's score and reward of every frame of a LeRobot dataset, written beside it.
 
-    DIR/vlc/<model version>/episode-000042.parquet   one per episode, written whole (resumable)
-    DIR/vlc/<model version>/rewards.parquet          all of them, once every episode is done
-    DIR/vlc/<model version>/summary.json             per task: final reward of successes vs failures
+    DIR/vlc/<model version>/<camera>/episode-000042.parquet   one per episode, written whole (resumable)
+    DIR/vlc/<model version>/<camera>/rewards.parquet          all of them, once every episode is done
+    DIR/vlc/<model version>/<camera>/summary.json             per task: final reward of successes vs failures
 
 Each row is one frame, keyed as LeRobot keys its data files: `index` (the dataset-wide frame
 index), `episode_index`, `frame_index`, `timestamp`; then `vlc.score` (S of frames 0..t for the
@@ -35,18 +35,19 @@ def annotate(data: LeRobotDataset, critic, camera: str | None = None, progress: 
     import pyarrow.parquet as pq
     from tqdm import tqdm
 
-    from vlc_trainer.score.fit import fit_frames
+    from vlc_trainer.score.fit import FrameFit
 
     camera = data.camera(camera)
-    out = data.root / ANNOTATION_DIR / critic.version
+    out = data.root / ANNOTATION_DIR / critic.version / camera
     out.mkdir(parents=True, exist_ok=True)
     spec, warned, scored = critic.spec, set(), 0
+    fit = FrameFit(spec.width, spec.height)  # the critic's frames
     finals: dict[str, dict[str, list[float]]] = {}
     for episode in tqdm(data.episodes, desc="vlc-score episodes", unit="ep", disable=not progress):
         path = out / f"episode-{episode.index:06d}.parquet"
         if not path.is_file():
-            frames, notes = fit_frames(data.frames(episode, camera), spec.width, spec.height)
-            for note in set(notes) - warned:  # each kind of mismatch said once, not per episode
+            frames = data.frames(episode, camera, fit)  # (T, S, S, 3), fitted as decoded
+            for note in set(fit.notes) - warned:  # each kind of mismatch said once, not per episode
                 print(f"vlc-score: warning: {note}", file=sys.stderr)
                 warned.add(note)
             scores = critic.score(frames, episode.task)  # (T,)

@@ -6,7 +6,8 @@
     DIR/data/chunk-*/file-*.parquet              one row per frame: index, episode_index, frame_index, ...
     DIR/videos/<camera>/chunk-*/file-*.mp4       several episodes per file, one after another in time
 
-An episode's caption is its task string; its outcome is `next.success` at any of its frames when
+An episode's caption is the task string of its first frame (its `task_index`; an episode's list
+of tasks in meta/episodes is unordered); its outcome is `next.success` at any of its frames when
 the dataset has that column (LeRobot's convention for the env's success flag), else an episode
 column `success`, else unknown (None). Cameras are the features of dtype video (or image, PNG
 bytes in the data files).
@@ -18,7 +19,7 @@ import dataclasses
 import io
 import json
 import pathlib
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from typing import Any
 
 import numpy as np
@@ -61,6 +62,9 @@ class LeRobotDataset:
         if version != CODEBASE_VERSION:
             raise LeRobotError(f"{path}: codebase_version {version!r}; this reader takes {CODEBASE_VERSION!r} "
                                "(convert older datasets with LeRobot's own converter)")  # fmt: skip
+        missing = [key for key in ("fps", "features", "data_path") if key not in self.info]
+        if missing:
+            raise LeRobotError(f"{path} lacks {', '.join(missing)}: not a LeRobot v3.0 info.json")
         self.fps = float(self.info["fps"])
         self.features: dict[str, dict[str, Any]] = self.info["features"]
         self.cameras = [k for k, f in self.features.items() if f.get("dtype") in ("video", "image")]
@@ -85,30 +89,46 @@ class LeRobotDataset:
         if not files:
             raise LeRobotError(f"{self.root / 'meta' / 'episodes'} has no episode files (chunk-*/file-*.parquet)")
         rows = [r for f in files for r in self._parquet(f).to_pylist()]
-        outcomes = self._outcomes(rows)
+        tasks = self._task_strings()
+        first_task, outcomes = self._scan_frames(rows)
         episodes = []
         for row in sorted(rows, key=lambda r: r["episode_index"]):
-            tasks = row.get("tasks") or []
-            if not tasks:
-                raise LeRobotError(f"{self.root}: episode {row['episode_index']} has no task string to caption it")
             index = int(row["episode_index"])
+            task = tasks.get(first_task.get(index, -1)) or next(iter(row.get("tasks") or []), None)
+            if not task:
+                raise LeRobotError(f"{self.root}: episode {index} has no task string to caption it")
             success = outcomes.get(index, row.get("success"))
-            episodes.append(LeRobotEpisode(index, str(tasks[0]), int(row["length"]),
+            episodes.append(LeRobotEpisode(index, str(task), int(row["length"]),
                                            None if success is None else bool(success),
                                            int(row["dataset_from_index"]), row))  # fmt: skip
         return episodes
 
-    def _outcomes(self, rows: list[dict[str, Any]]) -> dict[int, bool]:
-        """Per episode: `next.success` at any frame, when the data files have that column."""
-        if SUCCESS_COLUMN not in self.features:
+    def _task_strings(self) -> dict[int, str]:
+        """task_index -> task string (meta/tasks.parquet: the strings are its pandas index)."""
+        path = self.root / "meta" / "tasks.parquet"
+        if not path.is_file():
             return {}
+        table = self._parquet(path).to_pydict()
+        names = table.get("task") or table.get("__index_level_0__") or []
+        return dict(zip(table.get("task_index", []), names, strict=False))
+
+    def _scan_frames(self, rows: list[dict[str, Any]]) -> tuple[dict[int, int], dict[int, bool]]:
+        """Per episode: the task_index of its first frame, and `next.success` at any frame (when
+        the data files have that column)."""
+        columns = ["episode_index", "frame_index", "task_index"]
+        has_success = SUCCESS_COLUMN in self.features
+        first_task: dict[int, int] = {}
         outcomes: dict[int, bool] = {}
         for path in self._data_files(rows):
-            table = self._parquet(path, ["episode_index", SUCCESS_COLUMN]).to_pydict()
-            for episode, value in zip(table["episode_index"], table[SUCCESS_COLUMN], strict=True):
-                flag = bool(value[0] if isinstance(value, list) else value)
-                outcomes[int(episode)] = outcomes.get(int(episode), False) or flag
-        return outcomes
+            table = self._parquet(path, columns + ([SUCCESS_COLUMN] if has_success else [])).to_pydict()
+            for i, (episode, frame) in enumerate(zip(table["episode_index"], table["frame_index"], strict=True)):
+                if frame == 0:
+                    first_task[int(episode)] = int(table["task_index"][i])
+                if has_success:
+                    value = table[SUCCESS_COLUMN][i]
+                    flag = bool(value[0] if isinstance(value, list) else value)
+                    outcomes[int(episode)] = outcomes.get(int(episode), False) or flag
+        return first_task, outcomes
 
     def _data_files(self, rows: list[dict[str, Any]]) -> list[pathlib.Path]:
         pairs = sorted({(int(r["data/chunk_index"]), int(r["data/file_index"])) for r in rows})
@@ -124,39 +144,59 @@ class LeRobotDataset:
             raise LeRobotError(f"{self.root} has no camera {name!r}; it has {', '.join(self.cameras)}")
         return name
 
-    def frame_indices(self, episode: LeRobotEpisode) -> np.ndarray:
-        """(T,) the frame_index of each of its frames, in order."""
-        return np.arange(episode.length, dtype=np.int64)
-
-    def frames(self, episode: LeRobotEpisode, camera: str) -> np.ndarray:
-        """Its frames from `camera`: (T, H, W, 3) uint8, as decoded."""
+    def frames(self, episode: LeRobotEpisode, camera: str, fit: Fit | None = None) -> np.ndarray:
+        """Its frames from `camera`: (T, H, W, 3) uint8, as decoded, or each passed through `fit`
+        as it is decoded (so a long high-resolution episode is never held whole)."""
+        fit = fit or (lambda frame: frame)
+        if episode.length < 1:
+            raise LeRobotError(f"{self.root}: episode {episode.index} has no frames")
         if self.features[camera]["dtype"] == "image":
-            return self._image_frames(episode, camera)
+            return np.stack([fit(f) for f in self._image_frames(episode, camera)])
         row = episode.row
         path = self.root / self.info["video_path"].format(video_key=camera, chunk_index=row[f"videos/{camera}/chunk_index"],
                                                            file_index=row[f"videos/{camera}/file_index"])  # fmt: skip
-        start = float(row[f"videos/{camera}/from_timestamp"])
-        frames = decode_span(path, start, episode.length, self.fps)
+        start, stop = float(row[f"videos/{camera}/from_timestamp"]), float(row[f"videos/{camera}/to_timestamp"])
+        frames = decode_span(path, start, stop, episode.length, self.fps, fit)
         if len(frames) != episode.length:
-            raise LeRobotError(f"{path}: episode {episode.index} has {episode.length} frames from {start:.3f} s, "
-                               f"the video {len(frames)}")  # fmt: skip
-        return frames
+            raise LeRobotError(f"{path}: episode {episode.index} has {episode.length} frames in "
+                               f"[{start:.3f}, {stop:.3f}) s, the video {len(frames)}")  # fmt: skip
+        return np.stack(frames)
 
-    def _image_frames(self, episode: LeRobotEpisode, camera: str) -> np.ndarray:
+    def column(self, episode: LeRobotEpisode, name: str) -> np.ndarray:
+        """Its values of data column `name`, in frame order: (T, ...)."""
+        import pyarrow.parquet as pq
+
+        path = self._data_files([episode.row])[0]
+        try:
+            table = pq.read_table(path, columns=["frame_index", name],
+                                  filters=[("episode_index", "==", episode.index)]).to_pydict()  # fmt: skip
+        except (OSError, ValueError) as err:
+            raise LeRobotError(f"unreadable {path}: {err}") from err
+        order = np.argsort(table["frame_index"])
+        return np.asarray(table[name])[order]
+
+    def _image_frames(self, episode: LeRobotEpisode, camera: str) -> Iterator[np.ndarray]:
+        import pyarrow.parquet as pq
         from PIL import Image
 
         path = self._data_files([episode.row])[0]
-        table = self._parquet(path, ["episode_index", "frame_index", camera]).to_pydict()
-        images = sorted((f, img) for e, f, img in zip(table["episode_index"], table["frame_index"], table[camera],
-                                                      strict=True) if e == episode.index)  # fmt: skip
-        return np.stack([np.asarray(Image.open(io.BytesIO(img["bytes"])).convert("RGB")) for _, img in images])
+        try:  # only this episode's rows
+            table = pq.read_table(path, columns=["frame_index", camera],
+                                  filters=[("episode_index", "==", episode.index)]).to_pydict()  # fmt: skip
+        except (OSError, ValueError) as err:
+            raise LeRobotError(f"unreadable {path}: {err}") from err
+        for _, image in sorted(zip(table["frame_index"], table[camera], strict=True), key=lambda pair: pair[0]):
+            yield np.asarray(Image.open(io.BytesIO(image["bytes"])).convert("RGB"))  # (H, W, 3)
 
 
-def decode_span(path: pathlib.Path, start: float, count: int, fps: float) -> np.ndarray:
-    """`count` frames of the video at `path` from time `start` on: (count, H, W, 3) uint8.
+Fit = Callable[[np.ndarray], np.ndarray]
 
-    Seeks to the keyframe before `start` and decodes forward, keeping the frames whose time is
-    at or after `start` (half a frame of tolerance, as LeRobot's own decoder allows)."""
+
+def decode_span(path: pathlib.Path, start: float, stop: float, count: int, fps: float, fit: Fit) -> list[np.ndarray]:
+    """At most `count` frames of the video at `path` with times in [start, stop), each through `fit`.
+
+    Seeks to the keyframe before `start` and decodes forward; a frame counts when its time is
+    within half a frame of the span (so rounding in the stored times never drops or adds one)."""
     if not path.is_file():
         raise LeRobotError(f"{path}: missing video file")
     tolerance = 0.5 / fps
@@ -167,10 +207,10 @@ def decode_span(path: pathlib.Path, start: float, count: int, fps: float) -> np.
         for frame in container.decode(stream):
             if frame.time is None or frame.time < start - tolerance:
                 continue
-            frames.append(frame.to_ndarray(format="rgb24"))  # (H, W, 3)
-            if len(frames) == count:
-                break
-    return np.stack(frames) if frames else np.zeros((0, 0, 0, 3), np.uint8)
+            if frame.time >= stop - tolerance or len(frames) == count:
+                break  # the next episode's frames
+            frames.append(fit(frame.to_ndarray(format="rgb24")))  # (H, W, 3)
+    return frames
 
 
 def _open_video(path: pathlib.Path):

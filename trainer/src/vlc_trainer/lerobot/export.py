@@ -4,9 +4,12 @@ writer produces (compared with one it wrote: tests/trainer/lerobot/test_export.p
 Per frame: the camera's picture (one AV1 mp4 for all episodes, as LeRobot encodes by default),
 `observation.state` (the hand's position), `action` (the one taken at that frame's step),
 `next.reward` (Meta-World's dense reward) and `next.success`, with LeRobot's bookkeeping
-columns. A frame is stored every `frame_stride` env steps, so the dataset's fps is Meta-World's
-80 Hz over the stride. info.json also keeps the render spec under "vlc", for a critic to know
-the camera these frames came from.
+columns, and meta/stats.json (min, max, mean, std, count per feature; no per-episode stats).
+LeRobot's frames are evenly spaced, at Meta-World's 80 Hz over the dataset's frame stride: the
+frames of the stride's steps are kept (vlc-datagen stores short episodes at a finer stride),
+and an episode's last frame, its outcome, always, though its step may fall between two (then
+it stands up to one env step, 12.5 ms, late). info.json also keeps the render spec under
+"vlc", for a critic to know the camera these frames came from.
 """
 
 from __future__ import annotations
@@ -53,6 +56,7 @@ def export(
     shutil.rmtree(tmp, ignore_errors=True)
     video_path = tmp / VIDEO_PATH.format(video_key=camera, chunk_index=0, file_index=0)
     video_path.parent.mkdir(parents=True)
+    image_stats = ImageStats()
     rows: dict[str, list] = {k: [] for k in ("observation.state", "action", "next.reward", "next.success", "timestamp",
                                              "frame_index", "episode_index", "index", "task_index")}  # fmt: skip
     episodes: list[dict[str, Any]] = []
@@ -63,9 +67,11 @@ def export(
         for e, record in enumerate(tqdm(records, desc="vlc-datagen lerobot", unit="ep", disable=not progress)):
             episode = data.load(record)
             first, start_s = len(rows["index"]), len(rows["index"]) / fps
-            for i, (frame, step) in enumerate(zip(episode.frames, episode.frame_steps, strict=True)):
+            kept = evenly_spaced(episode.frame_steps, stride)
+            for i, (frame, step) in enumerate(zip(episode.frames[kept], episode.frame_steps[kept], strict=True)):
                 for packet in stream.encode(av.VideoFrame.from_ndarray(frame, format="rgb24")):
                     container.mux(packet)
+                image_stats.add(frame)
                 act = min(int(step), len(episode.actions) - 1)  # the last frame shows the end state: its last action
                 rows["observation.state"].append(episode.states["mocap_pos"][step].reshape(3).astype(np.float32))
                 rows["action"].append(episode.actions[act].astype(np.float32))
@@ -76,7 +82,7 @@ def export(
                 rows["episode_index"].append(e)
                 rows["index"].append(first + i)
                 rows["task_index"].append(tasks.index(record.caption))
-            n = len(episode.frames)
+            n = len(kept)
             episodes.append({"episode_index": e, "tasks": [record.caption], "length": n, "data/chunk_index": 0,
                              "data/file_index": 0, "dataset_from_index": first, "dataset_to_index": first + n,
                              f"videos/{camera}/chunk_index": 0, f"videos/{camera}/file_index": 0,
@@ -95,9 +101,52 @@ def export(
             "data_path": DATA_PATH, "video_path": VIDEO_PATH, "features": features(camera, render, fps, codec),
             "vlc": {"render": render.to_dict(), "frame_stride": stride, "source": str(data.root)}}  # fmt: skip
     (tmp / "meta/info.json").write_text(json.dumps(info, indent=4))
+    (tmp / "meta/stats.json").write_text(json.dumps({camera: image_stats.result(), **numeric_stats(rows)}, indent=1))
     os.replace(tmp, out)
     return {"out": str(out), "episodes": len(records), "frames": total, "tasks": len(tasks), "fps": fps,
             "video_bytes": (out / video_path.relative_to(tmp)).stat().st_size}  # fmt: skip
+
+
+def evenly_spaced(steps: np.ndarray, stride: int) -> np.ndarray:
+    """Indices of the frames at multiples of `stride` steps, and the last frame always."""
+    kept = [i for i, step in enumerate(steps) if step % stride == 0]
+    if kept[-1] != len(steps) - 1:
+        kept.append(len(steps) - 1)
+    return np.array(kept)
+
+
+class ImageStats:
+    """Per channel, over every exported frame, in [0, 1]: LeRobot's (3, 1, 1) image statistics."""
+
+    def __init__(self) -> None:
+        self.sum, self.squares, self.count = np.zeros(3), np.zeros(3), 0
+        self.min, self.max = np.full(3, np.inf), np.full(3, -np.inf)
+
+    def add(self, frame: np.ndarray) -> None:
+        x = frame.reshape(-1, 3) / 255.0  # (H * W, 3)
+        self.sum += x.sum(0)
+        self.squares += (x * x).sum(0)
+        self.count += len(x)
+        self.min, self.max = np.minimum(self.min, x.min(0)), np.maximum(self.max, x.max(0))
+
+    def result(self) -> dict[str, Any]:
+        mean = self.sum / self.count
+        std = np.sqrt(np.maximum(self.squares / self.count - mean**2, 0))
+
+        def shaped(v: np.ndarray) -> list:
+            return v.reshape(3, 1, 1).tolist()
+
+        return {"min": shaped(self.min), "max": shaped(self.max), "mean": shaped(mean), "std": shaped(std),
+                "count": [self.count]}  # fmt: skip
+
+
+def numeric_stats(rows: dict[str, list]) -> dict[str, Any]:
+    stats = {}
+    for name, values in rows.items():
+        x = np.asarray(values, dtype=np.float64).reshape(len(values), -1)  # (N, D)
+        stats[name] = {"min": x.min(0).tolist(), "max": x.max(0).tolist(), "mean": x.mean(0).tolist(),
+                       "std": x.std(0).tolist(), "count": [len(x)]}  # fmt: skip
+    return stats
 
 
 def features(camera: str, render, fps: float, codec: str) -> dict[str, Any]:

@@ -38,3 +38,15 @@ def fit_frames(
     for i, frame in enumerate(frames[:, top : top + crop_h, left : left + crop_w]):  # (crop_h, crop_w, 3)
         fitted[i] = np.asarray(Image.fromarray(frame).resize((width, height), Image.Resampling.LANCZOS))
     return fitted, notes
+
+
+class FrameFit:
+    """`fit_frames` one frame at a time (as a video is decoded, so it is never held whole at its
+    own size); `notes` holds the warnings of the last frame (they are the same for every frame)."""
+
+    def __init__(self, width: int, height: int) -> None:
+        self.width, self.height, self.notes = width, height, []
+
+    def __call__(self, frame: np.ndarray) -> np.ndarray:
+        fitted, self.notes = fit_frames(frame[None], self.width, self.height)  # (1, height, width, 3)
+        return fitted[0]
