@@ -81,3 +81,18 @@ def test_the_command_annotates_and_prints_its_summary(dataset, tiny):
                            "--no-progress"], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode == 0, done.stderr
     assert "| Open a drawer | 1, " in done.stdout and "4 episodes (4 scored now), 278 frames" in done.stdout
+
+
+@pytest.mark.slow  # a real server on the bus
+def test_through_a_running_server_the_annotation_is_the_in_process_one(dataset, tiny, tmp_path, serve, kit, endpoint):
+    from vlc_service.streaming import LoadedModel
+
+    local = main(Args(video=dataset, checkpoint=tiny, progress=False))
+    whole = pq.read_table(pathlib.Path(local["out"]) / "rewards.parquet")
+    shutil.rmtree(dataset / "vlc")
+    model, config = checkpoint.load(tiny)
+    serve(LoadedModel(model, config.version, config), namespace=kit.NS)
+    served = main(Args(video=dataset, connect=endpoint, namespace=kit.NS, progress=False))
+    assert served["out"] == local["out"] and set(served["tasks"]) == set(local["tasks"])
+    again = pq.read_table(pathlib.Path(served["out"]) / "rewards.parquet").to_pydict()
+    np.testing.assert_allclose(again["vlc.score"], whole.to_pydict()["vlc.score"], atol=1e-5)
