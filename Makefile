@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install install-browser screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-serve bench-actor serve model model-cards device-wheels clean
+.PHONY: install install-browser install-lerobot screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-tower bench-serve bench-actor serve model model-cards device-wheels clean
 
 install: $(STAMP)
 
@@ -41,7 +41,11 @@ install-browser:
 screenshot: install install-browser
 	VLC_SCREENSHOT_OUT=docs/rerun-view.png $(PY) -m pytest tests/browser -p no:cacheprovider
 
-test-all: install install-browser
+# LeRobot 0.4.4 in .lerobot/, on top of the venv (its pins clash with ours), for the LeRobot round-trip test.
+install-lerobot: install
+	scripts/install-lerobot.sh
+
+test-all: install install-browser install-lerobot
 	$(PY) -m pytest tests
 
 lint: install
@@ -61,6 +65,9 @@ bench-datagen: install
 
 bench-train: install
 	$(VENV)/bin/vlc-bench train
+
+bench-tower: install
+	$(VENV)/bin/vlc-bench tower
 
 bench-serve: install
 	$(VENV)/bin/vlc-bench serve

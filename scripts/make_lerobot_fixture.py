@@ -3,14 +3,11 @@ LeRobot's own API (`LeRobotDataset.create`, `add_frame`, `save_episode`, `finali
 
 LeRobot cannot be installed beside this project's pins (lerobot 0.4.4, the newest for Python
 3.11, wants torch < 2.11, av < 16, rerun-sdk < 0.27 and huggingface-hub < 0.36), so its dataset
-writer runs from a side directory on top of this venv, and the small result is committed for the
-tests (which read it with the project's own reader, no LeRobot needed):
+writer runs from .lerobot/ on top of this venv (`make install-lerobot`), and the small result is
+committed for the quick tests (which read it with the project's own reader, no LeRobot needed):
 
-    .venv/bin/pip install --target /tmp/lerobot --no-deps lerobot==0.4.4 datasets==4.8.5 \\
-        draccus==0.10.0 jsonlines==4.0.0 deepdiff orderly-set mergedeep pyyaml-include toml typing-inspect \\
-        mypy_extensions dill multiprocess xxhash einops termcolor pandas requests 'httpx<1' httpcore h11 \\
-        certifi charset-normalizer urllib3 idna python-dateutil tzdata accelerate psutil
-    PYTHONPATH=/tmp/lerobot .venv/bin/python scripts/make_lerobot_fixture.py --data data/mw50-loop
+    make install-lerobot
+    PYTHONPATH=.lerobot .venv/bin/python scripts/make_lerobot_fixture.py --data data/mw50-loop
 
 The episodes: a success and a failure of drawer-open-v3 and of button-press-v3 from a
 vlc-datagen dataset, every stored frame (96 px, camera corner, a frame every 2 env steps).
@@ -35,6 +32,9 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--data", type=pathlib.Path, required=True, help="a vlc-datagen dataset holding EPISODES")
     parser.add_argument("--out", type=pathlib.Path, default=OUT)
+    parser.add_argument(
+        "--episodes", nargs="+", default=EPISODES, help="episode ids of --data (default: the fixture's)"
+    )
     args = parser.parse_args()
     from lerobot.datasets.lerobot_dataset import LeRobotDataset
 
@@ -55,7 +55,7 @@ def main() -> None:
     shutil.rmtree(args.out, ignore_errors=True)
     made = LeRobotDataset.create("vlc/metaworld-v30", fps=FPS, features=features, root=args.out, use_videos=True,
                                  image_writer_threads=0)  # fmt: skip
-    for episode_id in EPISODES:
+    for episode_id in args.episodes:
         episode = data.load(data[episode_id])
         for frame, step in zip(episode.frames, episode.frame_steps, strict=True):
             made.add_frame({
@@ -68,7 +68,7 @@ def main() -> None:
         made.save_episode()
     made.finalize()
     shutil.rmtree(args.out / "images", ignore_errors=True)  # LeRobot's empty scratch folder
-    print(f"{args.out}: {len(EPISODES)} episodes, {sum(p.stat().st_size for p in args.out.rglob('*') if p.is_file())} bytes",
+    print(f"{args.out}: {len(args.episodes)} episodes, {sum(p.stat().st_size for p in args.out.rglob('*') if p.is_file())} bytes",
           file=sys.stderr)  # fmt: skip
 
 

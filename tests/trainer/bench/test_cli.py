@@ -48,6 +48,22 @@ def test_train_bench_prints_clips_per_second():
 
 
 @pytest.mark.slow
+def test_tower_bench_times_each_tower_against_the_first(tmp_path, clip_dirs):
+    exe = pathlib.Path(sys.executable).with_name("vlc-bench")
+    argv = ["tower", "--towers", "efficientnet-lite0", str(clip_dirs["open_clip"]), "--batch-sizes", "1", "3",
+            "--threads", "1", "--repeats", "1", "--frame-size", "32", "--json-out", str(tmp_path / "t.json")]  # fmt: skip
+    done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
+    assert done.returncode == 0, done.stderr
+    assert "| tower | GFLOPs / frame | torch threads | batch | ms / frame |" in done.stdout
+    results = json.loads((tmp_path / "t.json").read_text())
+    assert [(r["tower"].split("/")[-1], r["batch"]) for r in results["rows"]] == [
+        ("efficientnet-lite0", 1), ("efficientnet-lite0", 3), ("open_clip", 1), ("open_clip", 3)]  # fmt: skip
+    assert all(r["ms_per_frame"] > 0 and r["gflops_per_frame"] > 0 for r in results["rows"])
+    assert [r["x_first"] for r in results["rows"][:2]] == [1.0, 1.0]
+    assert results["text"][0]["ms_per_caption"] > 0  # the CLIP's text tower, uncached
+
+
+@pytest.mark.slow
 def test_serve_bench_runs_a_real_server_and_prints_its_table(tmp_path):
     import torch
 

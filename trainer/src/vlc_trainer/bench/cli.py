@@ -2,6 +2,7 @@
 
 vlc-bench datagen           data-generation throughput, 1 vs 2 workers, MW50 projection
 vlc-bench train             training throughput (clips/s) per image encoder and torch thread count
+vlc-bench tower             per-frame cost of each image tower (EfficientNet-Lite, CLIP ViT on random weights), per-caption text cost
 vlc-bench serve             vlc-server latency and steps/s vs the model in-process
 vlc-bench actor             actor env steps/s: sparse, vlc blocking, vlc pipelined
 vlc-bench sac               one SAC update's cost: plain vs fused, float32 vs bf16, 1 vs 2 threads
@@ -28,6 +29,7 @@ from vlc_trainer.bench.options import (
     SACBench,
     ServeBench,
     SoakBench,
+    TowerBench,
     TrainBench,
 )
 
@@ -36,6 +38,7 @@ from vlc_trainer.bench.options import (
 BENCHES = {
     "datagen": (DatagenBench, deferred("vlc_trainer.bench.datagen:run")),
     "train": (TrainBench, deferred("vlc_trainer.bench.train:run")),
+    "tower": (TowerBench, deferred("vlc_trainer.bench.tower:run")),
     "serve": (ServeBench, deferred("vlc_trainer.bench.serve:run")),
     "actor": (ActorBench, deferred("vlc_trainer.bench.actor:run")),
     "sac": (SACBench, deferred("vlc_trainer.bench.sac:run")),

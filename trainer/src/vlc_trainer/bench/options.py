@@ -76,6 +76,26 @@ class TrainBench:
 
 
 @dataclasses.dataclass(frozen=True)
+class TowerBench:
+    """Measure each image tower's frozen part per frame (what vlc-features and the server run) and the caption encoders per caption."""
+
+    towers: tuple[str, ...] = ("efficientnet-lite0", "ViT-B-32")
+    """Towers: efficientnet-lite0/-lite2 (their shipped weights) an open_clip architecture name (ViT-B-32, ViT-B-16, ...: built with random weights, saved to a temporary local directory and loaded through --model.clip-path, as a user's weights would be), or a local CLIP directory (your own weights)."""
+    batch_sizes: tuple[int, ...] = (1, 12, 64)
+    """Frames per call (1: one actor's step; 12: a window; 64: vlc-features' chunks)."""
+    threads: tuple[int, ...] = (1, 2)
+    """Torch thread counts to compare."""
+    frame_size: int = 96
+    """Frames' side in pixels, as rendered (CLIP resizes them to its own input size)."""
+    repeats: int = 5
+    """Timed calls per case, after one warm-up (the median is reported)."""
+    device: str = "cpu"
+    """Torch device (cuda on a GPU machine)."""
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+
+@dataclasses.dataclass(frozen=True)
 class ServeBench:
     """Measure vlc-server latency and throughput against in-process baselines."""
 
