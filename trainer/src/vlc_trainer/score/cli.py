@@ -76,6 +76,8 @@ def main(args: Args) -> dict:
 
     if not args.connect:
         read_config(args.checkpoint)  # a wrong --checkpoint is named before torch loads (seconds)
+    from vlc_trainer.lerobot.dataset import is_lerobot_dataset
+
     if is_lerobot_dataset(args.video):
         return annotate_lerobot(args)
     if args.camera is not None:
@@ -130,10 +132,6 @@ def annotate_lerobot(args: Args) -> dict:
         args.json_out.parent.mkdir(parents=True, exist_ok=True)
         args.json_out.write_text(json.dumps(summary, indent=1))
     return summary
-
-
-def is_lerobot_dataset(path: pathlib.Path) -> bool:
-    return path.is_dir() and (path / "meta" / "info.json").is_file()
 
 
 def open_critic(args: Args):
