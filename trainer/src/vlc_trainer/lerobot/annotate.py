@@ -25,7 +25,6 @@ import numpy as np
 from vlc_trainer.lerobot.dataset import LeRobotDataset, LeRobotEpisode
 
 ANNOTATION_DIR = "vlc"
-COLUMNS = ("index", "episode_index", "frame_index", "timestamp", "vlc.score", "vlc.reward")
 
 
 def annotate(data: LeRobotDataset, critic, camera: str | None = None, progress: bool = True) -> dict[str, Any]:
