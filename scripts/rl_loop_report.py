@@ -16,7 +16,7 @@ import json
 import pathlib
 import statistics
 
-from vlc_trainer.bench.rl import curves, interval95, mean_curve, offline_alignment
+from vlc_trainer.bench.rl import curves, interval95, mean_curve, offline_alignment, steps_to_reach
 
 STEPS, EVAL_EPISODES = 20000, 10
 TASKS = {"door-close-v3": "vlc-mw50", "faucet-open-v3": "vlc-mw40", "reach-v3": "vlc-mw50"}  # task -> critic
@@ -74,7 +74,7 @@ def summarise(runs: dict[str, dict]) -> dict:
             curves_here = row.pop("_curves")
             if rows["sparse_final"] and len(curves_here) == row["seeds"]:
                 mean = mean_curve([[tuple(p) for p in c] for c in curves_here])
-                row["steps_to_sparse_final"] = next((s for s, rate in mean if rate >= rows["sparse_final"]), None)
+                row["steps_to_sparse_final"] = steps_to_reach(mean, rows["sparse_final"])
         summary["tasks"][task] = rows
     return summary
 
