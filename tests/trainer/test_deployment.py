@@ -16,7 +16,7 @@ from vlc_trainer.train import Args, main
 
 TASKS = "reach-v3,drawer-open-v3"
 TINY = ["--model.image-encoder", "cnn", "--model.text-encoder", "hashed",
-        "--model.text-dim", "16", "--model.width", "32", "--model.heads", "2"]  # fmt: skip
+        "--model.width", "32", "--model.heads", "2"]  # fmt: skip
 
 
 def wait_until(condition, what, timeout=20.0):

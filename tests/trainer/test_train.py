@@ -101,7 +101,7 @@ def test_torchrun_ddp_on_two_cpu_processes(tiny_dataset, tmp_path):
             "--out", str(tmp_path / "ddp"), "--tasks", TASKS, "--steps", "2", "--captions-per-batch", "2",
             "--failures-per-batch", "2", "--eval-every", "2", "--val-fraction", "0.3", "--no-progress",
             "--model.image-encoder", "cnn", "--model.text-encoder", "hashed",
-            "--model.text-dim", "16", "--model.width", "32", "--model.heads", "2"]  # fmt: skip
+            "--model.width", "32", "--model.heads", "2"]  # fmt: skip
     done = subprocess.run(argv, capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr[-2000:]
     assert json.loads((tmp_path / "ddp" / "history.jsonl").read_text().splitlines()[-1])["step"] == 2
@@ -169,8 +169,8 @@ def test_help_lists_the_recipe_as_defaults_in_at_most_40_options_and_no_retired_
     done = subprocess.run([str(exe), "--help"], capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     # Each option's line starts with its name (a --no-X negation follows it on that line).
-    options = set(re.findall(r"^[│ ]*(?:-h, )?(--[a-z][a-z0-9.-]*)", done.stdout, re.MULTILINE)) - {"--help"}
-    assert len(options) <= 40, sorted(options)
+    options = set(re.findall(r"^[│ ]*(?:-h, )?(--[a-z][a-z0-9.-]*)", done.stdout, re.MULTILINE))
+    assert "--help" in options and len(options) <= 40, sorted(options)  # --help counted
     assert not options & set(RETIRED), sorted(options & set(RETIRED))
     recipe = Args(data=(pathlib.Path("d"),), out=pathlib.Path("o"))
     assert (recipe.model.image_encoder, recipe.negatives, recipe.steps, recipe.warmup, recipe.eval_every) == (
