@@ -18,7 +18,7 @@ def test_shipped_checkpoint(name, tasks):
     assert config.version == checkpoint.version_of(MODELS / name / "model.safetensors")
     assert len(config.tasks) == tasks and (MODELS / name / "README.md").exists()
     spec = config.render
-    assert (spec.width, spec.height) == (96, 96)  # config.json's older model.image_size agrees (checked on load)
+    assert (spec.width, spec.height) == (96, 96)
     frames = torch.from_numpy(
         np.random.default_rng(0).integers(0, 256, (1, 12, spec.height, spec.width, 3), dtype=np.uint8)
     )
