@@ -188,9 +188,9 @@ def test_the_typed_config_reads_and_writes_the_shipped_files_and_names_what_is_w
         checkpoint.read_config(models / name).write(tmp_path)
         assert json.loads((tmp_path / "config.json").read_text()) == raw  # written back as make model wrote it
     # vlc-mw50's config.json as shipped before the render spec owned the frame size (commit 2f29a3c)
-    older = pathlib.Path(__file__).parent / "data" / "config-mw50-before-render-owner.json"
-    raw = json.loads(older.read_text())
-    checkpoint.CheckpointConfig.from_json(older.read_text()).write(tmp_path)
+    older = (pathlib.Path(__file__).parent / "data" / "config-mw50-before-render-owner.json").read_text()
+    raw = json.loads(older)
+    checkpoint.CheckpointConfig.from_json(older).write(tmp_path)
     written = json.loads((tmp_path / "config.json").read_text())
     assert raw["model"].pop("input_norm") is False  # a retired field, at its only value
     assert raw["model"].pop("image_size") == raw["render"]["width"]  # the size, now the render spec's alone

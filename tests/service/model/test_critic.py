@@ -89,6 +89,8 @@ def test_bad_inputs(model):
         model.score(torch.zeros(1, 32), torch.zeros(1, 13, 32))
     with pytest.raises(ValueError, match="unknown text encoder"):
         ModelConfig(text_encoder="bert")
+    with pytest.raises(ValueError, match=r"MiniLM's own width \(384\)"):
+        ModelConfig(text_dim=16)  # the default text encoder is minilm
 
 
 def test_a_config_with_retired_fields_at_the_shipped_values_loads_and_other_values_are_refused():
