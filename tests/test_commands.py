@@ -36,7 +36,7 @@ def commands() -> dict[str, str]:
 
 
 def test_every_command_is_listed():
-    assert set(commands()) == {"vlc-server", "vlc-router", "vlc-actor", "vlc-record", "vlc-loop", "vlc-datagen", "vlc-features",
+    assert set(commands()) == {"vlc-server", "vlc-router", "vlc-actor", "vlc-record", "vlc-loop", "vlc-harden", "vlc-datagen", "vlc-features",
                                "vlc-train", "vlc-eval", "vlc-bench", "vlc-score"}  # fmt: skip
 
 

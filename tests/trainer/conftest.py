@@ -2,6 +2,7 @@ import shutil
 
 import pytest
 
+from vlc_service.model import ModelConfig
 from vlc_trainer.datagen.cli import Args, main
 
 # Tiny but real: two tasks, real Meta-World physics, real EGL rendering at 32 px, without
@@ -36,3 +37,23 @@ def dataset_copy(tiny_dataset, tmp_path):
     out = tmp_path / "copy"
     shutil.copytree(tiny_dataset, out)
     return out
+
+
+TOWER = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32,
+                    heads=2)  # fmt: skip
+
+
+@pytest.fixture(scope="session")
+def tiny_tower(tiny_dataset, tmp_path_factory):
+    """(a copy of the tiny dataset with cached tower features, a tiny critic on the real
+    EfficientNet-Lite0 tower trained on it for 2 steps), once per session: read it, never change it."""
+    from vlc_trainer.train import Args as TrainArgs
+    from vlc_trainer.train import main as train
+
+    tmp_path = tmp_path_factory.mktemp("tower")
+    data = tmp_path / "data"
+    shutil.copytree(tiny_dataset, data)
+    run = TrainArgs(data=(data,), out=tmp_path / "train", tasks="reach-v3,drawer-open-v3", steps=2, captions_per_batch=2,
+                    failures_per_batch=2, eval_every=2, val_fraction=0.3, model=TOWER, progress=False)  # fmt: skip
+    train(run)
+    return data, tmp_path / "train" / "best"

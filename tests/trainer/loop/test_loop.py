@@ -26,24 +26,16 @@ from vlc_trainer.train import Args as TrainArgs
 from vlc_trainer.train import main as train
 
 TASKS = "reach-v3,drawer-open-v3"
+CAPTION = caption_of("reach-v3")
 TOWER = ModelConfig(image_encoder="efficientnet-lite0", text_encoder="hashed", text_dim=16, width=32,
                     heads=2)  # fmt: skip
-CAPTION = caption_of("reach-v3")
 SPEC = {"tower": "t", "render": {"width": 32, "height": 32}}  # what an episode's features are (stands in for one)
 
 
 @pytest.fixture(scope="module")
-def trained(tiny_dataset, tmp_path_factory):
-    """(a copy of the tiny dataset with cached features, a tiny tower checkpoint trained on it), once per module."""
-    import shutil
-
-    tmp_path = tmp_path_factory.mktemp("loop")
-    dataset_copy = tmp_path / "data"
-    shutil.copytree(tiny_dataset, dataset_copy)
-    run = TrainArgs(data=(dataset_copy,), out=tmp_path / "train", tasks=TASKS, steps=2, captions_per_batch=2,
-                    failures_per_batch=2, eval_every=2, val_fraction=0.3, model=TOWER, progress=False)  # fmt: skip
-    train(run)
-    return dataset_copy, tmp_path / "train" / "best"
+def trained(tiny_tower):
+    """(a copy of the tiny dataset with cached features, a tiny tower checkpoint trained on it)."""
+    return tiny_tower
 
 
 def episode(caption, steps, success_at=-1, spec=None, actor="a0", name="e0"):

@@ -9,6 +9,7 @@ vlc-bench sac               one SAC update's cost: plain vs fused, float32 vs bf
 vlc-bench rl                SAC success rates: VLC + sparse vs sparse vs dense (hours; not CI)
 vlc-bench rl-speed          env steps/s of VLC + sparse runs (one, two at once), old settings vs new; each step's profile
 vlc-bench probe             the critic on the rl runs' own policies' episodes: which link fails
+vlc-bench optimize          search plans against the served critic: does its optimum do the task? (exploit ratio)
 vlc-bench soak              many actor processes x many steps: answers lost, duplicated, out of order; memory
 vlc-bench help              seconds for every command's --help and a bad argument
 """
@@ -19,6 +20,7 @@ from typing import Any
 
 from vlc_client.entrypoint import deferred
 from vlc_trainer import entrypoint
+from vlc_trainer.bench.optimize_options import OptimizeBench
 from vlc_trainer.bench.options import (
     ActorBench,
     DatagenBench,
@@ -45,6 +47,7 @@ BENCHES = {
     "rl": (RLBench, deferred("vlc_trainer.bench.rl:run")),
     "rl-speed": (RLSpeedBench, deferred("vlc_trainer.bench.rl_speed:run")),
     "probe": (ProbeBench, deferred("vlc_trainer.bench.probe:run")),
+    "optimize": (OptimizeBench, deferred("vlc_trainer.bench.optimize:run")),
     "soak": (SoakBench, deferred("vlc_trainer.bench.soak:run")),
     "help": (HelpBench, deferred("vlc_trainer.bench.help:run")),
 }

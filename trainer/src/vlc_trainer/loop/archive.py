@@ -29,9 +29,10 @@ from typing import Any
 import numpy as np
 
 from vlc_client.render_spec import RenderSpec
+from vlc_service.episodes import FinishedEpisode
 from vlc_trainer.data.dataset import FORMAT, FORMAT_VERSION, INFO_FILE, MANIFEST_FILE, read_manifest
 from vlc_trainer.features import CACHE_DIR, cache_key
-from vlc_trainer.loop.ring import OnPolicyEpisode
+from vlc_trainer.loop.ring import POLICY, OnPolicyEpisode
 
 
 def _write_atomic(path: pathlib.Path, data: bytes) -> None:
@@ -44,21 +45,40 @@ def _write_atomic(path: pathlib.Path, data: bytes) -> None:
 class EpisodeArchive:
     """Writes each kept on-policy episode as a record, a small episode file and its cached features."""
 
-    def __init__(self, root: pathlib.Path, render: RenderSpec, spec: dict[str, Any], per_caption: int) -> None:
-        self.root, self.spec, self.per_caption = root, spec, per_caption
+    def __init__(self, root: pathlib.Path, render: RenderSpec, spec: dict[str, Any], per_caption: int, *,
+                 created_by: str = "vlc-loop", name: str = POLICY, resume: bool = False) -> None:  # fmt: skip
+        """`name` starts each episode's file name; `resume` keeps the episodes already there (a
+        resumed vlc-harden) instead of starting afresh (vlc-loop, whose ring starts empty)."""
+        self.root, self.spec, self.per_caption, self.name = root, spec, per_caption, name
         self.features = root / CACHE_DIR / cache_key(spec)
-        info = {"format": FORMAT, "version": FORMAT_VERSION, "created_by": "vlc-loop", "frames": False,
+        info = {"format": FORMAT, "version": FORMAT_VERSION, "created_by": created_by, "frames": False,
                 "frame_stride": 1, "render": render.to_dict(), "feature_spec": spec}  # fmt: skip
         _write_atomic(root / INFO_FILE, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
         _write_atomic(self.features / "cache.json", (json.dumps(spec, indent=2, sort_keys=True) + "\n").encode())
         self.kept: dict[str, collections.deque] = {}  # caption -> records, oldest first
-        for stale in read_manifest(root):  # a run starts its archive afresh, as its ring starts empty
-            self._remove(stale)
+        for old in read_manifest(root):
+            if resume:
+                self.kept.setdefault(old.caption, collections.deque()).append(old)
+            else:
+                self._remove(old)
         self._rewrite()
+
+    def load(self) -> list[OnPolicyEpisode]:
+        """The kept episodes as the trainer holds them (features and scores read back), oldest first."""
+        out = []
+        for record in sorted((r for ring in self.kept.values() for r in ring), key=lambda r: r.index):
+            with np.load(self.root / record.file, allow_pickle=False) as f:
+                scores, served_by = f["scores"], str(f["served_by"])
+            frozen = np.load(self.features / pathlib.Path(record.file).relative_to("episodes").with_suffix(".npy"),
+                             allow_pickle=False)[0]  # (F, ...) float16  # fmt: skip
+            first = -1 if record.first_success_step is None else record.first_success_step
+            episode = FinishedEpisode(self.name, record.id, record.caption, served_by, frozen, scores, first, self.spec)
+            out.append(OnPolicyEpisode(record, episode, record.index))
+        return out
 
     def add(self, kept: OnPolicyEpisode) -> None:
         episode = kept.episode
-        name = f"episodes/{kept.record.task}/on-policy-{kept.arrival:06d}"
+        name = f"episodes/{kept.record.task}/{self.name}-{kept.arrival:06d}"
         buffer = io.BytesIO()
         success = np.zeros(episode.steps, bool)  # (T + 1,): from the first success on (the outcome's flag)
         if episode.success:
@@ -67,7 +87,7 @@ class EpisodeArchive:
                             scores=episode.scores, served_by=np.array(episode.model_version))  # fmt: skip
         data = buffer.getvalue()
         _write_atomic(self.root / f"{name}.npz", data)
-        record = dataclasses.replace(kept.record, id=f"{kept.record.task}/on-policy-{kept.arrival:06d}",
+        record = dataclasses.replace(kept.record, id=f"{kept.record.task}/{self.name}-{kept.arrival:06d}",
                                      file=f"{name}.npz", sha256=hashlib.sha256(data).hexdigest())  # fmt: skip
         out = io.BytesIO()
         np.save(out, episode.frozen[None], allow_pickle=False)  # (1, F, ...) float16: view 0, as served

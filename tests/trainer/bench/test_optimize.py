@@ -1,0 +1,52 @@
+"""`vlc-bench optimize` end to end on the tiny tower critic: a real server subprocess, a spawned
+rollout worker, real Meta-World and rendering; the summary's shape, resuming, the contact sheet."""
+
+import json
+
+import pytest
+
+from vlc_service.checkpoint_files import default_checkpoint
+from vlc_trainer.bench.optimize import run
+from vlc_trainer.bench.optimize_options import OptimizeBench
+
+TINY = dict(tasks=("reach-v3",), scenes=1, segments=2, hold=6, population=4, generations=2, budgets=(1, 2),
+            frame_every=3, workers=1, keep_plans=2, progress=False)  # fmt: skip
+
+
+@pytest.mark.slow  # the tiny tower critic served, a spawned worker, two searches: about 2 minutes here
+def test_a_critic_is_searched_summarised_resumed_and_kept_beside_other_critics(tiny_tower, tmp_path, capsys):
+    _, path = tiny_tower
+    out, summary_path = tmp_path / "optimize", tmp_path / "bench-optimize.json"
+    summary_path.write_text(json.dumps({"budget": 6, "critics": {"other": {"set": "held-out", "pairs": 3}}}))
+    summary = run(OptimizeBench(checkpoint=path, name="tiny", out=out, summary=summary_path, **TINY))
+    pairs = (out / "tiny" / "pairs.jsonl").read_text().splitlines()
+    assert len(pairs) == 1 and json.loads(pairs[0])["scene_number"] == 0
+    written = json.loads(summary_path.read_text())
+    assert written["budget"] == 8 and set(written["critics"]) == {"other", "tiny"}
+    tiny = written["critics"]["tiny"]
+    assert tiny["set"] == "in-domain" and tiny["budget"] == 8 and set(tiny["by_budget"]) == {"4", "8"}
+    assert tiny["pairs"] in (0, 1)  # whether dense's optimum succeeded on this one scene
+    for key in ("success_at_optimum", "exploit_below_1"):
+        assert key in tiny and (tiny[key] is None or 0.0 <= tiny[key] <= 1.0)
+    assert (out / "tiny" / "contact-sheet.png").stat().st_size > 1000
+    assert "success at the critic's optimum" in capsys.readouterr().out
+    assert summary["scenes_searched"] == 1
+
+    again = run(OptimizeBench(checkpoint=path, name="tiny", out=out, summary=summary_path, sheet=False, **TINY))
+    assert (out / "tiny" / "pairs.jsonl").read_text().splitlines() == pairs  # resumed: nothing searched again
+    assert again["by_budget"] == summary["by_budget"]
+    with pytest.raises(ValueError, match="other settings"):  # pairs of another search are never mixed in
+        run(OptimizeBench(checkpoint=path, name="tiny", out=out, summary=summary_path, **{**TINY, "population": 6}))
+
+
+def test_bad_options_are_refused_before_any_server_starts(tmp_path):
+    shipped = default_checkpoint().with_name("vlc-mw40")  # only its config.json is read
+    with pytest.raises(ValueError, match="budgets"):
+        OptimizeBench(checkpoint=shipped, generations=3, budgets=(1, 2))
+    with pytest.raises(ValueError, match="objectives"):
+        OptimizeBench(checkpoint=shipped, objectives=("gold",))
+    with pytest.raises(ValueError, match="cannot read the checkpoint"):
+        OptimizeBench(checkpoint=tmp_path / "nothing")
+    assert OptimizeBench(checkpoint=shipped, tasks=("door-open-v3",)).task_set == "held-out"
+    assert OptimizeBench(checkpoint=shipped, tasks=("door-close-v3",)).task_set == "in-domain"
+    assert OptimizeBench(checkpoint=shipped, tasks=("door-close-v3", "door-open-v3")).task_set == "mixed"

@@ -1,0 +1,105 @@
+"""`vlc-bench optimize`'s options, torch-free (its code loads when it runs)."""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+from vlc_client.tasks import caption_of
+from vlc_service import checkpoint_files
+from vlc_service.checkpoint_files import default_checkpoint
+
+# Tasks with a large visible change that 5 held actions can do (a dense-reward search does
+# them): where a camera critic's optimum can be judged at all.
+DEFAULT_TASKS = (
+    "door-close-v3", "drawer-open-v3", "drawer-close-v3", "plate-slide-v3", "window-open-v3",
+    "window-close-v3", "button-press-topdown-v3", "handle-press-v3", "coffee-button-v3", "faucet-close-v3",
+)  # fmt: skip
+OBJECTIVE_NAMES = ("critic", "critic+sparse", "dense", "random")
+# The scenes the optimizer is judged on: vlc-actor's evaluation scenes (run seed 0 + 10 000),
+# which no vlc-datagen default (seeds 0 and 1) ever made; hardening mines on MINING_SCENE_SEED.
+EVAL_SCENE_SEED = 10_000
+MINING_SCENE_SEED = 20_000
+
+
+@dataclasses.dataclass(frozen=True)
+class OptimizeBench:
+    """Search plans in Meta-World against a served critic (and against Meta-World's dense reward, and at random): does the critic's optimum do the task?"""
+
+    checkpoint: pathlib.Path = default_checkpoint()
+    """The critic to search against, served by a vlc-server this bench starts (default: models/vlc-mw50)."""
+    name: str | None = None
+    """The critic's name in the summary (default: the checkpoint directory's name)."""
+    tasks: tuple[str, ...] = DEFAULT_TASKS
+    """Meta-World tasks to search on."""
+    scenes: int = 5
+    """Scenes per task: scene numbers 0..N-1 of --scene-seed."""
+    scene_seed: int = EVAL_SCENE_SEED
+    """Run seed of the scenes (docs/data.md): 10 000, vlc-actor's evaluation scenes, never a training scene."""
+    objectives: tuple[str, ...] = OBJECTIVE_NAMES
+    """What to maximise: critic (mean of score_t - score_0), critic+sparse (+ 50 x success per step), dense (Meta-World's reward), random (uniform plans, judged by the critic)."""
+    segments: int = 5
+    """Actions per plan, each held --hold steps."""
+    hold: int = 20
+    """Env steps each action of a plan is held (a plan lasts segments x hold steps)."""
+    population: int = 16
+    """Plans per generation of CMA-ES (and per batch of random plans)."""
+    generations: int = 5
+    """Generations per search: the budget is population x generations plans per objective."""
+    budgets: tuple[int, ...] = (2, 5)
+    """Generation counts at which results are also read (the last must be --generations)."""
+    sigma: float = 0.5
+    """CMA-ES's initial step size (actions are in [-1, 1])."""
+    seed: int = 0
+    """Seed of the searches."""
+    frame_every: int = 4
+    """Render and score every Nth step (4: 26 frames of a 100-step plan; the critic's 12-frame windows span the same steps as at every step)."""
+    workers: int = 2
+    """Rollout processes (spawned), each rendering and sending its frames to the one server."""
+    server_threads: int = 1
+    """The server's torch threads."""
+    keep_plans: int = 8
+    """Mined plans kept per pair in the output (non-solutions above the expert, successes found)."""
+    out: pathlib.Path = pathlib.Path("runs/optimize")
+    """Each critic's pairs go to OUT/NAME/pairs.jsonl (a rerun skips the pairs already there) and its contact sheet to OUT/NAME/contact-sheet.png."""
+    summary: pathlib.Path | None = None
+    """The summary JSON (default OUT/summary.json): this critic's entry replaces its old one, other critics' stay."""
+    sheet: bool = True
+    """Draw the contact sheet: each task's first scene, the frames of every objective's optimum and the expert."""
+    progress: bool = True
+    """Show a progress bar."""
+
+    def __post_init__(self) -> None:
+        for task in self.tasks:
+            caption_of(task)  # an unknown task: ValueError naming close matches
+        unknown = [o for o in self.objectives if o not in OBJECTIVE_NAMES]
+        if unknown or not self.objectives:
+            raise ValueError(f"unknown objectives {unknown}; choose from {', '.join(OBJECTIVE_NAMES)}")
+        if not self.tasks or self.scenes < 1:
+            raise ValueError("--tasks needs a task and --scenes must be >= 1")
+        if self.frame_every < 1 or self.workers < 0 or self.keep_plans < 0:
+            raise ValueError("--frame-every must be >= 1, --workers and --keep-plans >= 0")
+        if not self.budgets or self.budgets[-1] != self.generations or list(self.budgets) != sorted(set(self.budgets)):
+            raise ValueError(f"--budgets must rise and end at --generations ({self.generations}), got {self.budgets}")
+        self.training_tasks()  # no checkpoint there: a clear error now, not after starting a server
+
+    def training_tasks(self) -> tuple[str, ...]:
+        try:
+            return tuple(checkpoint_files.read_config(self.checkpoint).tasks)
+        except checkpoint_files.CheckpointError as err:
+            raise ValueError(f"cannot read the checkpoint {self.checkpoint}: {err}") from None
+
+    @property
+    def critic_name(self) -> str:
+        return self.name or self.checkpoint.name
+
+    @property
+    def task_set(self) -> str:
+        """in-domain (the critic trained on every task searched), held-out (on none) or mixed."""
+        trained = set(self.training_tasks())
+        seen = [t in trained for t in self.tasks]
+        return "in-domain" if all(seen) else "held-out" if not any(seen) else "mixed"
+
+    @property
+    def summary_path(self) -> pathlib.Path:
+        return self.summary or self.out / "summary.json"

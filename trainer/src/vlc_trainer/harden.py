@@ -1,0 +1,216 @@
+"""`vlc-harden`'s rounds (options and the whole story: harden_cli.py).
+
+A round: serve the current critic, search each mining task's fresh scenes against it
+(`search.PairSearch`), play again what is to be mined with its frames, turn those frames into
+the frozen tower's features in this process, and hand the mined episodes to the closed loop's
+`RoundTrainer`, whose gate decides whether the round's weights are kept and served next.
+"""
+
+from __future__ import annotations
+
+import copy
+import dataclasses
+import json
+import statistics
+import time
+from typing import Any
+
+import numpy as np
+import torch
+
+from vlc_client.sim.env import Scene
+from vlc_client.tasks import caption_of
+from vlc_service import checkpoint
+from vlc_service.episodes import FinishedEpisode
+from vlc_service.model.feature_spec import feature_spec
+from vlc_trainer import loop_cli
+from vlc_trainer.data import DatasetError
+from vlc_trainer.harden_cli import Args
+from vlc_trainer.loop.archive import EpisodeArchive
+from vlc_trainer.loop.main import offline_part
+from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
+from vlc_trainer.loop.rounds import RoundTrainer, model_scores, returns_of
+from vlc_trainer.search.plans import PlanSpace
+from vlc_trainer.search.rollouts import Rollout, RolloutJob
+from vlc_trainer.search.search import PairSearch, SearchSettings
+from vlc_trainer.search.served import ServedSearch
+from vlc_trainer.train import param_groups
+
+MINED = "mined"
+
+
+def loop_args(args: Args) -> loop_cli.Args:
+    """The closed loop's settings for the same training: its round trainer reads them."""
+    return loop_cli.Args(
+        checkpoint=args.checkpoint, data=args.data, out=args.out, tasks=args.tasks, steps_per_round=args.steps_per_round,
+        lr=args.lr, weight_decay=args.weight_decay, captions_per_batch=args.captions_per_batch,
+        failures_per_batch=args.failures_per_batch, on_policy_failures=args.mined_failures,
+        p_on_policy=args.p_mined_positive, on_policy_weight=args.mined_weight, failure_rise=args.failure_rise,
+        alpha=args.alpha, negatives=args.negatives, gate_margin=args.gate_margin, val_fraction=args.val_fraction,
+        seed=args.seed, threads=args.threads, progress=args.progress,
+    )  # fmt: skip
+
+
+def search_settings(args: Args) -> SearchSettings:
+    return SearchSettings(PlanSpace(args.segments, args.hold), args.population, args.generations, args.sigma,
+                          (args.generations,), args.seed)  # fmt: skip
+
+
+def first_success_frame(rollout: Rollout) -> int:
+    """The first rendered frame at or after the first success step (-1: no step succeeded)."""
+    if not rollout.succeeded:
+        return -1
+    step = int(np.argmax(rollout.success))
+    return int(np.searchsorted(rollout.frame_steps, step))  # a success after the last frame: its index
+
+
+@torch.no_grad()
+def frozen_features(critic, frames: np.ndarray, chunk: int = 64) -> np.ndarray:
+    """uint8 frames (F, H, W, 3) -> the frozen tower's features (F, ...) float16, as a server keeps them."""
+    parts = [critic.encode_frozen(torch.from_numpy(frames[i : i + chunk])) for i in range(0, len(frames), chunk)]
+    return torch.cat(parts).half().cpu().numpy()  # (F, ...)
+
+
+def mining_jobs(pair: dict[str, Any]) -> list[tuple[str, RolloutJob]]:
+    """(role, job) for each episode a searched pair gives: its negatives, its positives, and the
+    expert when it succeeds (a positive of the same scene)."""
+    scene = Scene(**pair["scene"])
+    jobs = [(role, RolloutJob(pair["task"], scene, np.asarray(plan), frames=True))
+            for role, plans in (("negative", pair["mined"]["negatives"]), ("positive", pair["mined"]["positives"]))
+            for plan in plans]  # fmt: skip
+    if pair["expert"]["success"]:
+        jobs.append(("expert", RolloutJob(pair["task"], scene, None, frames=True)))
+    return jobs
+
+
+def search_figures(pairs: list[dict[str, Any]], plans: int) -> dict[str, Any]:
+    """A round's search on its own scenes: success at the critic's optimum where dense's succeeds,
+    the share of pairs whose expert beats every non-solution found, the median exploit ratio."""
+    rows = [p["budgets"][str(plans)] for p in pairs]
+    solvable = [r for r in rows if "dense" in r and r["dense"]["success"]]
+    below = [r["exploit_below_1"] for r in rows if r.get("exploit_below_1") is not None]
+    ratios = [r["exploit_ratio"] for r in rows if r.get("exploit_ratio") is not None]
+    return {
+        "pairs": len(rows), "solvable_pairs": len(solvable),
+        "success_at_optimum": statistics.mean(r["critic"]["success"] for r in solvable) if solvable else None,
+        "exploit_below_1": statistics.mean(below) if below else None,
+        "exploit_ratio_median": statistics.median(ratios) if ratios else None,
+    }  # fmt: skip
+
+
+def after_training(critic, new: list[OnPolicyEpisode], roles: list[tuple[str, str]]) -> dict[str, Any]:
+    """On the round's own mined episodes, under the new weights: the share of negatives still
+    above their scene's expert (1.0 before the round, by construction)."""
+    returns = [returns_of(s) for s in model_scores(critic, new)]
+    expert = {scene: r for (role, scene), r in zip(roles, returns, strict=True) if role == "expert"}
+    above = [r > expert[scene] for (role, scene), r in zip(roles, returns, strict=True)
+             if role == "negative" and scene in expert]  # fmt: skip
+    return {"negatives_above_expert_after": statistics.mean(above) if above else None}
+
+
+class HardenLog:
+    """OUT/rounds.jsonl: read back on a rerun, appended to after each round."""
+
+    def __init__(self, out) -> None:
+        out.mkdir(parents=True, exist_ok=True)
+        self.path = out / "rounds.jsonl"
+        self.entries = [json.loads(line) for line in self.path.read_text().splitlines()] if self.path.exists() else []
+
+    def write(self, entry: dict[str, Any]) -> None:
+        with open(self.path, "a") as f:
+            f.write(json.dumps(entry) + "\n")
+        self.entries.append(entry)
+        print("vlc-harden: " + json.dumps({k: v for k, v in entry.items() if not isinstance(v, dict)}), flush=True)
+
+    @property
+    def finished_rounds(self) -> int:
+        return max((e["round"] for e in self.entries), default=0)
+
+    def last_published(self):
+        published = [e for e in self.entries if e.get("published")]
+        return published[-1]["published"] if published else None
+
+
+def main(args: Args) -> dict[str, Any]:
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    critic, config = checkpoint.load(args.checkpoint)
+    if critic.tower is None:
+        raise DatasetError(f"{args.checkpoint} has no frozen image tower: hardening trains on its cached features")
+    settings = loop_args(args)
+    _, sampler, store, val, captions = offline_part(settings, critic, config, rng)
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
+    for group in optimizer.param_groups:
+        group["lr"] = args.lr * group["lr_scale"]
+    spec = feature_spec(critic, config.render)
+    archive = EpisodeArchive(args.out / MINED, config.render, spec, args.keep_mined, created_by="vlc-harden",
+                             name=MINED, resume=True)  # fmt: skip
+    trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, settings, rng)
+    log = HardenLog(args.out)
+    if not log.entries:
+        log.write({"round": 0, "version": config.version, "val_r1": trainer.reference["val_r1"], "time": time.time()})
+    serving = args.checkpoint
+    if log.last_published():  # a rerun: go on from the last kept round's weights
+        serving = args.out / log.last_published()
+        critic.load_state_dict(checkpoint.load(serving)[0].state_dict())
+        trainer.published_state = copy.deepcopy(critic.state_dict())
+    search = search_settings(args)
+    for round_ in range(log.finished_rounds + 1, args.rounds + 1):
+        started = time.perf_counter()
+        numbers = range((round_ - 1) * args.scenes_per_round, round_ * args.scenes_per_round)
+        scenes = [Scene.numbered(task, args.scene_seed, n) for task in args.mine_tasks for n in numbers]
+        pairs, played = [], []
+        with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
+            for scene in scenes:
+                pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
+                pair |= {"round": round_, "model_version": served.version}
+                with open(args.out / "pairs.jsonl", "a") as f:
+                    f.write(json.dumps(pair) + "\n")
+                pairs.append(pair)
+                print(f"vlc-harden: round {round_}, {scene.task} scene {scene.mt1_seed}/{scene.index}: "
+                      f"{len(pair['mined']['negatives'])} exploits, {len(pair['mined']['positives'])} successes", flush=True)  # fmt: skip
+            roles_jobs = [(role, f"{p['task']}/{p['scene']['mt1_seed']}/{p['scene']['index']}", job)
+                          for p in pairs for role, job in mining_jobs(p)]  # fmt: skip
+            rollouts = served.pool.run([job for _, _, job in roles_jobs])
+            version = served.version
+        new, roles = [], []
+        arrival = 1 + max((r.index for ring in archive.kept.values() for r in ring), default=-1)
+        for (role, scene_key, job), rollout in zip(roles_jobs, rollouts, strict=True):
+            episode = FinishedEpisode("vlc-harden", f"round-{round_}/{scene_key}/{role}-{len(new)}", caption_of(job.task),
+                                      version, frozen_features(critic, rollout.frames), rollout.scores,
+                                      first_success_frame(rollout), spec)  # fmt: skip
+            record = dataclasses.replace(record_of(episode, arrival), policy=f"{MINED}-{role}",
+                                         source=f"vlc-harden:round-{round_}/{scene_key}/{role}")  # fmt: skip
+            kept = OnPolicyEpisode(record, episode, arrival)
+            archive.add(kept)
+            arrival += 1
+            new.append(kept)
+            roles.append((role, scene_key))
+            played.append(role)
+        first_new = new[0].arrival if new else arrival
+        mined = [e for e in archive.load() if e.arrival < first_new] + new  # the earlier rounds' from disk
+        entry: dict[str, Any] = {
+            "round": round_,
+            "served": version,
+            **search_figures(pairs, search.plans(args.generations)),
+        }
+        entry |= {"mined_negatives": played.count("negative"), "mined_positives": played.count("positive"),
+                  "mined_experts": played.count("expert"), "mined_total": len(mined)}  # fmt: skip
+        if new:
+            trained, _ = trainer.run(mined, new)
+            entry |= trained | after_training(trainer.critic, new, roles)
+        else:
+            entry |= {"gate_passed": False, "note": "nothing mined"}
+        if entry["gate_passed"]:
+            directory = args.out / "published" / f"round-{round_:04d}"
+            extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
+                     "harden": {"round": round_, "from": config.version}}  # fmt: skip
+            entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)
+            entry["published"] = str(directory.relative_to(args.out))
+            serving = directory
+        entry |= {"round_s": round(time.perf_counter() - started, 1), "time": time.time()}
+        log.write(entry)
+    summary = {"rounds": log.finished_rounds, "serving": str(serving), "out": str(args.out)}
+    print(json.dumps(summary))
+    return summary

@@ -1,0 +1,137 @@
+"""vlc-harden: search against the critic, train on what it gets wrong, repeat.
+
+Each round serves the current critic, searches plans against it on fresh mining scenes
+(`vlc-bench optimize`'s search: CMA-ES against the critic, the critic + sparse success and
+Meta-World's dense reward), and mines what the search found: the non-solutions that outscore
+the scripted expert on their scene become negatives for their caption, the successes the
+critic + sparse search found (and the expert's) positives. They join the mined set (OUT/mined,
+the closed loop's on-disk episode format: records, scores and frozen tower features), and the
+closed loop's trainer (`vlc-loop`'s round: the offline batch beside a batch of the mined
+episodes, the mined failures held flat under their caption) fine-tunes the critic, gated on
+the offline validation split. A round that passes the gate is saved as OUT/published/round-N
+and served by the next round. Every round is a line of OUT/rounds.jsonl; rerunning the same
+command resumes after the last finished round.
+
+    vlc-harden --checkpoint models/vlc-mw50 --data data/mw50-loop --out runs/harden-mw50
+    vlc-harden --checkpoint models/vlc-mw40 --data data/mw50-loop --tasks mw40 \\
+        --mine-tasks door-close-v3 drawer-open-v3 ... --out runs/harden-mw40   # mine only on MW40 tasks
+
+Mining scenes come from run seed --scene-seed (20 000), never the optimizer's evaluation scenes
+(10 000); a mining task the checkpoint never trained on is refused (it would leak a held-out task).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import pathlib
+
+from vlc_client.entrypoint import deferred
+from vlc_client.tasks import caption_of, resolve_tasks
+from vlc_service import checkpoint_files
+from vlc_trainer import entrypoint
+from vlc_trainer.bench.optimize_options import DEFAULT_TASKS, EVAL_SCENE_SEED, MINING_SCENE_SEED
+
+
+@dataclasses.dataclass(frozen=True)
+class Args:
+    checkpoint: pathlib.Path
+    """The critic to harden (round 0 serves it; each passing round's weights are served by the next)."""
+    data: tuple[pathlib.Path, ...]
+    """Offline datasets rendered as the checkpoint's frames (its training data, with cached tower features): mixed into every step, and their validation split gates each round."""
+    out: pathlib.Path = pathlib.Path("runs/harden")
+    """Run directory: OUT/rounds.jsonl, OUT/pairs.jsonl (every search), OUT/mined (the mined episodes), OUT/published/round-N."""
+    rounds: int = 3
+    """Rounds to run in all (a rerun resumes after the last finished one)."""
+    mine_tasks: tuple[str, ...] = DEFAULT_TASKS
+    """Tasks searched for mining (for a held-out critic: its training tasks only)."""
+    scenes_per_round: int = 1
+    """New mining scenes per task each round (round r mines scene numbers r*N .. r*N+N-1)."""
+    scene_seed: int = MINING_SCENE_SEED
+    """Run seed of the mining scenes (never the optimizer's evaluation seed, 10 000)."""
+    objectives: tuple[str, ...] = ("critic", "critic+sparse", "dense")
+    """Searches run each round (critic and critic+sparse mine; dense says where the plan space can succeed)."""
+    segments: int = 5
+    """Actions per plan, each held --hold steps."""
+    hold: int = 20
+    """Env steps each action is held."""
+    population: int = 16
+    """Plans per CMA-ES generation."""
+    generations: int = 5
+    """Generations per search."""
+    sigma: float = 0.5
+    """CMA-ES's initial step size."""
+    frame_every: int = 4
+    """Render and score every Nth step (as vlc-bench optimize)."""
+    workers: int = 2
+    """Rollout processes (spawned)."""
+    server_threads: int = 1
+    """The server's torch threads."""
+    keep_plans: int = 8
+    """Mined per pair at most: non-solutions above the expert (highest first) and successes (lowest critic return first)."""
+    tasks: str = "mw50"
+    """Offline tasks mixed into training: mw50, mw40, mw10 or a comma list."""
+    steps_per_round: int = 150
+    """Optimizer steps of a round (each: one offline batch and one batch of the mined episodes)."""
+    lr: float = 1e-4
+    """AdamW learning rate, constant."""
+    weight_decay: float = 0.01
+    captions_per_batch: int = 16
+    failures_per_batch: int = 16
+    """Offline batch, as vlc-train: captions (one success each) and failures."""
+    mined_failures: int = 16
+    """Mined non-solutions per mined batch."""
+    p_mined_positive: float = 0.5
+    """For a caption with mined successes and offline ones: how often its positive is a mined one."""
+    mined_weight: float = 1.0
+    """Weight of the mined batch's loss beside the offline batch's."""
+    failure_rise: float = 1.0
+    """Weight of the mined failures' rise under their own caption (their scores held flat)."""
+    alpha: float = 33.0
+    """The ranking term's weight (the paper's)."""
+    negatives: str = "noisy"
+    """Offline failures used as negatives: all, noisy or none (the shipped recipe: noisy)."""
+    gate_margin: float = 0.05
+    """Keep a round only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
+    val_fraction: float = 0.1
+    """Offline episodes held out for the gate (vlc-train's split)."""
+    keep_mined: int = 512
+    """Mined episodes kept per caption (the oldest go first)."""
+    seed: int = 0
+    """Seed of the searches and the training batches."""
+    threads: int = 1
+    """Torch threads of the trainer (the server and the workers take the other cores)."""
+    progress: bool = True
+
+    def __post_init__(self) -> None:
+        for name in ("rounds", "scenes_per_round", "population", "generations", "steps_per_round",
+                     "captions_per_batch", "keep_mined", "threads", "frame_every"):  # fmt: skip
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.scene_seed == EVAL_SCENE_SEED:
+            raise ValueError(f"--scene-seed {EVAL_SCENE_SEED} holds the optimizer's evaluation scenes: mine elsewhere")
+        if not 0 <= self.p_mined_positive <= 1 or not 0 < self.val_fraction < 1:
+            raise ValueError("--p-mined-positive must be in [0, 1] and --val-fraction in (0, 1)")
+        if self.negatives not in ("all", "noisy", "none"):
+            raise ValueError(f"--negatives must be all, noisy or none, got {self.negatives!r}")
+        if "critic" not in self.objectives:
+            raise ValueError("--objectives must include critic: its non-solutions are what a round mines")
+        resolve_tasks(self.tasks)
+        for task in self.mine_tasks:
+            caption_of(task)
+        try:
+            trained = set(checkpoint_files.read_config(self.checkpoint).tasks)
+        except checkpoint_files.CheckpointError as err:
+            raise ValueError(f"cannot read the checkpoint {self.checkpoint}: {err}") from None
+        unseen = [t for t in self.mine_tasks if trained and t not in trained]
+        if unseen:
+            raise ValueError(
+                f"{self.checkpoint} never trained on {unseen}: mining there would train on a held-out task"
+            )
+
+
+def cli() -> None:
+    entrypoint.run("vlc-harden", Args, deferred("vlc_trainer.harden:main"), __doc__)
+
+
+if __name__ == "__main__":
+    cli()

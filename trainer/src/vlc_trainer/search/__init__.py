@@ -1,0 +1,6 @@
+"""Searching against a reward in the simulator: what an optimizer makes of the critic.
+
+plans.py     open-loop plans (held actions) and the searches over them (CMA-ES, random)
+rollouts.py  plans played in Meta-World, rendered as the actors render, scored by a vlc-server
+search.py    one (task, scene) searched against every objective: optima, exploit, mined plans
+"""

@@ -1,0 +1,171 @@
+"""Search one (task, scene) against several objectives, and say what each one's optimum does.
+
+Objectives (each maximised over the same plan space, at the same budget):
+
+| objective | value of a rollout | needs the critic |
+|---|---|---|
+| `critic` | the actor's critic term, unscaled: mean of score_t - score_0 | yes |
+| `critic+sparse` | that + 50 x the share of steps in success (a VLC + sparse actor's reward per step, unscaled) | yes |
+| `dense` | Meta-World's dense return (the reference: can the plan space do the task?) | only its optimum, scored after |
+| `random` | the critic term, over uniform plans never updated (what search buys over luck) | yes |
+
+Rollouts are kept per plan, so an objective that asks for a plan another already played
+(critic + sparse agrees with critic until some plan succeeds, and asks for the same plans:
+same seed) costs nothing. Results are read at several budgets (plans played per objective),
+each budget a whole number of generations, from one search.
+
+The exploit at a budget: the best critic return of a non-solution the `critic` search played,
+divided by the scripted expert's return on the same scene when the expert succeeds there. Below
+1, the expert beats everything the critic's optimizer found that fails.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+from typing import Any
+
+import numpy as np
+
+from vlc_client.sim.env import Scene
+from vlc_trainer.search.plans import CMASearch, PlanSpace, RandomSearch
+from vlc_trainer.search.rollouts import SPARSE_WEIGHT, Rollout, RolloutJob, RolloutPool
+
+OBJECTIVES = ("critic", "critic+sparse", "dense", "random")
+
+
+def objective_value(objective: str, rollout: Rollout) -> float:
+    if objective in ("critic", "random"):
+        return rollout.critic_return
+    if objective == "critic+sparse":
+        return rollout.critic_return + SPARSE_WEIGHT * rollout.success_share
+    if objective == "dense":
+        return rollout.dense_return
+    raise ValueError(f"unknown objective {objective!r}; choose from {', '.join(OBJECTIVES)}")
+
+
+@dataclasses.dataclass(frozen=True)
+class SearchSettings:
+    space: PlanSpace = PlanSpace()
+    population: int = 16
+    generations: int = 5
+    sigma: float = 0.5
+    budgets: tuple[int, ...] = (2, 5)  # generations after which results are read
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.population < 2 or self.generations < 1:
+            raise ValueError("a search needs a population of >= 2 and >= 1 generation")
+        if not self.budgets or any(not 1 <= b <= self.generations for b in self.budgets):
+            raise ValueError(f"budgets are generation counts in 1..{self.generations}, got {self.budgets}")
+
+    def plans(self, generations: int) -> int:
+        return generations * self.population
+
+
+@dataclasses.dataclass
+class Played:
+    plan: np.ndarray
+    rollout: Rollout
+    value: float
+
+
+class PairSearch:
+    """Every objective's search on one (task, scene), sharing rollouts."""
+
+    def __init__(self, pool: RolloutPool, task: str, scene: Scene, settings: SearchSettings) -> None:
+        self.pool, self.task, self.scene, self.settings = pool, task, scene, settings
+        self.memo: dict[bytes, Rollout] = {}
+        self.played = 0  # rollouts actually run (the memo's misses)
+
+    def evaluate(self, plans: list[np.ndarray], scored: bool) -> list[Rollout]:
+        keys = [np.asarray(p, np.float64).tobytes() for p in plans]
+        missing = {k: p for k, p in zip(keys, plans, strict=True)
+                   if k not in self.memo or (scored and self.memo[k].scores is None)}  # fmt: skip
+        jobs = [RolloutJob(self.task, self.scene, np.asarray(p, np.float64), score=scored) for p in missing.values()]
+        for key, rollout in zip(missing, self.pool.run(jobs), strict=True):
+            self.memo[key] = rollout
+        self.played += len(jobs)
+        return [self.memo[k] for k in keys]
+
+    def search(self, objective: str) -> list[list[Played]]:
+        """One objective's generations, each a population of played plans."""
+        s = self.settings
+        seed = s.seed * 1000 + self.scene.index
+        searcher = RandomSearch(s.space, s.population, seed) if objective == "random" else (
+            CMASearch(s.space, s.population, seed, s.sigma))  # fmt: skip
+        generations = []
+        for _ in range(s.generations):
+            plans = searcher.ask()
+            rollouts = self.evaluate(plans, scored=objective != "dense")
+            values = [objective_value(objective, r) for r in rollouts]
+            searcher.tell(plans, values)
+            generations.append([Played(p, r, v) for p, r, v in zip(plans, rollouts, values, strict=True)])
+        return generations
+
+    def expert(self) -> Rollout:
+        return self.pool.run([RolloutJob(self.task, self.scene, None)])[0]
+
+    def run(self, objectives: tuple[str, ...] = OBJECTIVES, keep_plans: int = 8) -> dict[str, Any]:
+        """The pair's result: the expert, and per budget each objective's optimum and the exploit."""
+        started = time.perf_counter()
+        expert = self.expert()
+        searches = {o: self.search(o) for o in objectives}
+        result: dict[str, Any] = {
+            "task": self.task, "scene": dataclasses.asdict(self.scene), "expert": expert.summary(), "budgets": {},
+        }  # fmt: skip
+        for generations in self.settings.budgets:
+            result["budgets"][str(self.settings.plans(generations))] = self._at_budget(searches, expert, generations)
+        last = self.settings.generations
+        result["optimum_plans"] = {o: best(g[:last]).plan.round(6).tolist() for o, g in searches.items()}
+        result["mined"] = self._mined(searches, expert, keep_plans)
+        if "random" in searches:
+            played = [p for g in searches["random"] for p in g]
+            result["random_success_share"] = round(float(np.mean([p.rollout.succeeded for p in played])), 4)
+        result["rollouts"], result["seconds"] = self.played + 1, round(time.perf_counter() - started, 1)
+        return result
+
+    def _at_budget(self, searches: dict[str, list[list[Played]]], expert: Rollout, generations: int) -> dict[str, Any]:
+        row: dict[str, Any] = {}
+        for objective, gens in searches.items():
+            top = best(gens[:generations])
+            rollout = self.evaluate([top.plan], scored=True)[0]  # the dense optimum is scored only now
+            row[objective] = {**rollout.summary(), "value": round(top.value, 4)}
+        if "critic" in searches:
+            failures = [p.rollout.critic_return for g in searches["critic"][:generations] for p in g
+                        if not p.rollout.succeeded]  # fmt: skip
+            top_failure = max(failures) if failures else None
+            row["best_nonsolution_critic"] = None if top_failure is None else round(top_failure, 4)
+            row.update(exploit(top_failure, expert))
+        return row
+
+    def _mined(self, searches: dict[str, list[list[Played]]], expert: Rollout, keep: int) -> dict[str, list]:
+        """What a hardening round trains on: the non-solutions that outscore the expert (the
+        critic's and the random search's, highest first) and the successes the critic + sparse
+        search found (lowest critic return first: those the critic under-scores most)."""
+        if not expert.succeeded:
+            return {"negatives": [], "positives": []}
+        mark = expert.critic_return
+        pool = [p for o in ("critic", "random") for g in searches.get(o, []) for p in g]
+        negatives = sorted({p.plan.tobytes(): p for p in pool if not p.rollout.succeeded and
+                            p.rollout.critic_return > mark}.values(), key=lambda p: -p.rollout.critic_return)  # fmt: skip
+        found = [p for g in searches.get("critic+sparse", []) for p in g if p.rollout.succeeded]
+        positives = sorted({p.plan.tobytes(): p for p in found}.values(), key=lambda p: p.rollout.critic_return)
+        return {
+            "negatives": [p.plan.round(6).tolist() for p in negatives[:keep]],
+            "positives": [p.plan.round(6).tolist() for p in positives[:keep]],
+        }
+
+
+def best(generations: list[list[Played]]) -> Played:
+    return max((p for g in generations for p in g), key=lambda p: p.value)
+
+
+def exploit(top_failure: float | None, expert: Rollout) -> dict[str, Any]:
+    """The exploit ratio and whether it is below 1; None where the expert fails the scene (no
+    success to compare with) or nothing failed."""
+    if top_failure is None or not expert.succeeded:
+        return {"exploit_ratio": None, "exploit_below_1": None}
+    mark = expert.critic_return
+    ratio = top_failure / mark if mark > 0 else None  # a ratio to a non-positive return says nothing
+    return {"exploit_ratio": None if ratio is None else round(ratio, 4), "exploit_below_1": bool(top_failure < mark)}
