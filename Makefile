@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install install-browser install-lerobot screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-tower bench-serve bench-actor serve model model-cards device-wheels clean
+.PHONY: install install-browser install-lerobot screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-tower bench-serve bench-actor bench-optimize serve model model-cards device-wheels clean
 
 install: $(STAMP)
 
@@ -74,6 +74,10 @@ bench-serve: install
 
 bench-actor: install
 	$(VENV)/bin/vlc-bench actor
+
+# What a planner makes of the shipped in-domain critic on the evaluation scenes (hours; docs/optimize.md).
+bench-optimize: install
+	$(VENV)/bin/vlc-bench optimize --checkpoint models/vlc-mw50 --summary docs/bench-optimize.json
 
 # The critic with its defaults (models/vlc-mw50, CPU, loopback); Ctrl-C stops it.
 serve: install

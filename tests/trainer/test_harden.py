@@ -11,11 +11,13 @@ from vlc_trainer.harden import main
 from vlc_trainer.harden_cli import Args
 from vlc_trainer.loop.archive import EpisodeArchive
 from vlc_trainer.loop.ring import OnPolicyEpisode
+from vlc_trainer.loop_cli import RoundSettings
 
 TINY = dict(
     tasks="reach-v3,drawer-open-v3", mine_tasks=("reach-v3",), segments=2, hold=6, population=4, generations=1,
-    frame_every=3, workers=0, steps_per_round=2, captions_per_batch=2, failures_per_batch=2, mined_failures=2,
-    val_fraction=0.3, keep_plans=2, gate_margin=1.0, progress=False,
+    frame_every=3, workers=0, keep_plans=2, progress=False,
+    round=RoundSettings(steps_per_round=2, captions_per_batch=2, failures_per_batch=2, on_policy_failures=2,
+                        val_fraction=0.3, gate_margin=1.0),
 )  # fmt: skip
 
 

@@ -40,15 +40,9 @@ MINED = "mined"
 
 
 def loop_args(args: Args) -> loop_cli.Args:
-    """The closed loop's settings for the same training: its round trainer reads them."""
-    return loop_cli.Args(
-        checkpoint=args.checkpoint, data=args.data, out=args.out, tasks=args.tasks, steps_per_round=args.steps_per_round,
-        lr=args.lr, weight_decay=args.weight_decay, captions_per_batch=args.captions_per_batch,
-        failures_per_batch=args.failures_per_batch, on_policy_failures=args.mined_failures,
-        p_on_policy=args.p_mined_positive, on_policy_weight=args.mined_weight, failure_rise=args.failure_rise,
-        alpha=args.alpha, negatives=args.negatives, gate_margin=args.gate_margin, val_fraction=args.val_fraction,
-        seed=args.seed, threads=args.threads, progress=args.progress,
-    )  # fmt: skip
+    """The closed loop's settings for the same training: its round trainer and offline data read them."""
+    return loop_cli.Args(checkpoint=args.checkpoint, data=args.data, out=args.out, tasks=args.tasks, seed=args.seed,
+                         threads=args.threads, progress=args.progress, **dataclasses.asdict(args.round))  # fmt: skip
 
 
 def search_settings(args: Args) -> SearchSettings:
@@ -140,9 +134,9 @@ def main(args: Args) -> dict[str, Any]:
         raise DatasetError(f"{args.checkpoint} has no frozen image tower: hardening trains on its cached features")
     settings = loop_args(args)
     _, sampler, store, val, captions = offline_part(settings, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=settings.lr, weight_decay=settings.weight_decay)
     for group in optimizer.param_groups:
-        group["lr"] = args.lr * group["lr_scale"]
+        group["lr"] = settings.lr * group["lr_scale"]
     spec = feature_spec(critic, config.render)
     archive = EpisodeArchive(args.out / MINED, config.render, spec, args.keep_mined, created_by="vlc-harden",
                              name=MINED, resume=True)  # fmt: skip

@@ -6,9 +6,9 @@ Meta-World's dense reward), and mines what the search found: the non-solutions t
 the scripted expert on their scene become negatives for their caption, the successes the
 critic + sparse search found (and the expert's) positives. They join the mined set (OUT/mined,
 the closed loop's on-disk episode format: records, scores and frozen tower features), and the
-closed loop's trainer (`vlc-loop`'s round: the offline batch beside a batch of the mined
-episodes, the mined failures held flat under their caption) fine-tunes the critic, gated on
-the offline validation split. A round that passes the gate is saved as OUT/published/round-N
+closed loop's trainer (`vlc-loop`'s round, `--round.*`: the offline batch beside a batch of
+the mined episodes, the mined failures held flat under their caption) fine-tunes the critic,
+gated on the offline validation split. A round that passes the gate is saved as OUT/published/round-N
 and served by the next round. Every round is a line of OUT/rounds.jsonl; rerunning the same
 command resumes after the last finished round.
 
@@ -30,6 +30,7 @@ from vlc_client.tasks import caption_of, resolve_tasks
 from vlc_service import checkpoint_files
 from vlc_trainer import entrypoint
 from vlc_trainer.bench.optimize_options import DEFAULT_TASKS, EVAL_SCENE_SEED, MINING_SCENE_SEED
+from vlc_trainer.loop_cli import RoundSettings
 
 
 @dataclasses.dataclass(frozen=True)
@@ -70,30 +71,8 @@ class Args:
     """Mined per pair at most: non-solutions above the expert (highest first) and successes (lowest critic return first)."""
     tasks: str = "mw50"
     """Offline tasks mixed into training: mw50, mw40, mw10 or a comma list."""
-    steps_per_round: int = 150
-    """Optimizer steps of a round (each: one offline batch and one batch of the mined episodes)."""
-    lr: float = 1e-4
-    """AdamW learning rate, constant."""
-    weight_decay: float = 0.01
-    captions_per_batch: int = 16
-    failures_per_batch: int = 16
-    """Offline batch, as vlc-train: captions (one success each) and failures."""
-    mined_failures: int = 16
-    """Mined non-solutions per mined batch."""
-    p_mined_positive: float = 0.5
-    """For a caption with mined successes and offline ones: how often its positive is a mined one."""
-    mined_weight: float = 1.0
-    """Weight of the mined batch's loss beside the offline batch's."""
-    failure_rise: float = 1.0
-    """Weight of the mined failures' rise under their own caption (their scores held flat)."""
-    alpha: float = 33.0
-    """The ranking term's weight (the paper's)."""
-    negatives: str = "noisy"
-    """Offline failures used as negatives: all, noisy or none (the shipped recipe: noisy)."""
-    gate_margin: float = 0.05
-    """Keep a round only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
-    val_fraction: float = 0.1
-    """Offline episodes held out for the gate (vlc-train's split)."""
+    round: RoundSettings = RoundSettings(steps_per_round=150)
+    """How each round trains on the offline batch and the mined batch, and its gate: the closed loop's round (docs/loop.md), with the mined non-solutions as its on-policy failures and the mined successes as its on-policy positives."""
     keep_mined: int = 512
     """Mined episodes kept per caption (the oldest go first)."""
     seed: int = 0
@@ -103,16 +82,11 @@ class Args:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("rounds", "scenes_per_round", "population", "generations", "steps_per_round",
-                     "captions_per_batch", "keep_mined", "threads", "frame_every"):  # fmt: skip
+        for name in ("rounds", "scenes_per_round", "population", "generations", "keep_mined", "threads", "frame_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.scene_seed == EVAL_SCENE_SEED:
             raise ValueError(f"--scene-seed {EVAL_SCENE_SEED} holds the optimizer's evaluation scenes: mine elsewhere")
-        if not 0 <= self.p_mined_positive <= 1 or not 0 < self.val_fraction < 1:
-            raise ValueError("--p-mined-positive must be in [0, 1] and --val-fraction in (0, 1)")
-        if self.negatives not in ("all", "noisy", "none"):
-            raise ValueError(f"--negatives must be all, noisy or none, got {self.negatives!r}")
         if "critic" not in self.objectives:
             raise ValueError("--objectives must include critic: its non-solutions are what a round mines")
         resolve_tasks(self.tasks)

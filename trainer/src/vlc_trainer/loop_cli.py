@@ -33,8 +33,53 @@ from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
 
 
-@dataclasses.dataclass(frozen=True)
-class Args:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class RoundSettings:
+    """How one round of the closed loop trains and gates: vlc-loop's and vlc-harden's (`--round.*`)."""
+
+    steps_per_round: int = 100
+    """Optimizer steps of a round (each: one offline batch and one on-policy batch)."""
+    lr: float = 1e-4
+    """AdamW learning rate, constant (the weights start trained)."""
+    weight_decay: float = 0.01
+    captions_per_batch: int = 16
+    failures_per_batch: int = 16
+    """Offline batch, as vlc-train: captions (one success each) and failures."""
+    on_policy_failures: int = 16
+    """On-policy failures per on-policy batch (vlc-harden: mined non-solutions)."""
+    p_on_policy: float = 0.5
+    """For a caption with on-policy successes and offline ones: how often its positive is on-policy."""
+    on_policy_weight: float = 1.0
+    """Weight of the on-policy batch's loss beside the offline batch's."""
+    failure_rise: float = 1.0
+    """Weight of the on-policy failures' rise under their own caption (their scores held flat)."""
+    alpha: float = 33.0
+    """The ranking term's weight (the paper's)."""
+    negatives: str = "noisy"
+    """Offline failures used as negatives: all, noisy or none (the shipped recipe: noisy)."""
+    gate_margin: float = 0.05
+    """Publish only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
+    val_fraction: float = 0.1
+    """Offline episodes held out for the gate (vlc-train's split: the same episodes for the same fraction)."""
+
+    def __post_init__(self) -> None:
+        for name in ("steps_per_round", "captions_per_batch"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        if self.lr <= 0:
+            raise ValueError(f"--lr must be > 0, got {self.lr}")
+        for name in ("failures_per_batch", "on_policy_failures", "on_policy_weight", "failure_rise", "alpha",
+                     "gate_margin"):  # fmt: skip
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+        if not 0 <= self.p_on_policy <= 1 or not 0 < self.val_fraction < 1:
+            raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
+        if self.negatives not in ("all", "noisy", "none"):
+            raise ValueError(f"--negatives must be all, noisy or none, got {self.negatives!r}")
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Args(RoundSettings):
     checkpoint: pathlib.Path
     """The checkpoint the servers start with (the loop fine-tunes from it)."""
     data: tuple[pathlib.Path, ...]
@@ -50,30 +95,6 @@ class Args:
     round_minutes: float = 10.0
     """... or this long after the last round, if at least --min-episodes arrived."""
     min_episodes: int = 2
-    steps_per_round: int = 100
-    """Optimizer steps of a round (each: one offline batch and one on-policy batch)."""
-    lr: float = 1e-4
-    """AdamW learning rate, constant (the weights start trained)."""
-    weight_decay: float = 0.01
-    captions_per_batch: int = 16
-    failures_per_batch: int = 16
-    """Offline batch, as vlc-train: captions (one success each) and failures."""
-    on_policy_failures: int = 16
-    """On-policy failures per on-policy batch."""
-    p_on_policy: float = 0.5
-    """For a caption with on-policy successes and offline ones: how often its positive is on-policy."""
-    on_policy_weight: float = 1.0
-    """Weight of the on-policy batch's loss beside the offline batch's."""
-    failure_rise: float = 1.0
-    """Weight of the on-policy failures' rise under their own caption (their scores held flat)."""
-    alpha: float = 33.0
-    """The ranking term's weight (the paper's)."""
-    negatives: str = "noisy"
-    """Offline failures used as negatives: all, noisy or none (the shipped recipe: noisy)."""
-    gate_margin: float = 0.05
-    """Publish only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
-    val_fraction: float = 0.1
-    """Offline episodes held out for the gate (vlc-train's split: the same episodes for the same fraction)."""
     max_rounds: int = 0
     """Stop after this many rounds (0: until Ctrl-C or --max-minutes)."""
     max_minutes: float = 0.0
@@ -99,21 +120,15 @@ class Args:
     progress: bool = True
 
     def __post_init__(self) -> None:
-        for name in ("ring", "episodes_per_round", "min_episodes", "steps_per_round", "captions_per_batch",
-                     "keep_published", "threads"):  # fmt: skip
+        super().__post_init__()
+        for name in ("ring", "episodes_per_round", "min_episodes", "keep_published", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        for name in ("lr", "round_minutes"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"--{name.replace('_', '-')} must be > 0, got {getattr(self, name)}")
-        for name in ("failures_per_batch", "on_policy_failures", "on_policy_weight", "failure_rise", "alpha",
-                     "gate_margin", "max_rounds", "max_minutes", "publish_hold_s"):  # fmt: skip
+        if self.round_minutes <= 0:
+            raise ValueError(f"--round-minutes must be > 0, got {self.round_minutes}")
+        for name in ("max_rounds", "max_minutes", "publish_hold_s"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
-        if not 0 <= self.p_on_policy <= 1 or not 0 < self.val_fraction < 1:
-            raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
-        if self.negatives not in ("all", "noisy", "none"):
-            raise ValueError(f"--negatives must be all, noisy or none, got {self.negatives!r}")
         if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
             raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
         resolve_tasks(self.tasks)
