@@ -52,6 +52,7 @@ def test_rounds_mine_train_gate_publish_and_a_rerun_resumes_after_the_last(tiny_
     if first["gate_passed"]:
         assert pairs[1]["model_version"] == first["version"]  # round 2 searched against round 1's critic
     assert main(Args(checkpoint=start, data=(data,), out=out, rounds=2, **TINY))["rounds"] == 2  # nothing left
+    assert (out / "rounds.png").stat().st_size > 1000  # the rounds' curve
 
 
 def _specs(out):

@@ -125,6 +125,43 @@ class HardenLog:
         return published[-1]["published"] if published else None
 
 
+def plot_rounds(entries: list[dict[str, Any]], path) -> None:
+    """OUT/rounds.png: each round's search on its fresh scenes, the mined counts and the gate's R@1."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    rounds = [e for e in entries if e["round"] >= 1]
+    if not rounds:
+        return
+    x = [e["round"] for e in rounds]
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.2))
+    for key, label in (("success_at_optimum", "success at the critic's optimum (dense succeeds)"),
+                       ("exploit_below_1", "exploit ratio < 1 (pairs)")):  # fmt: skip
+        axes[0].plot(x, [np.nan if e.get(key) is None else e[key] for e in rounds], "o-", label=label)
+    axes[0].set_ylim(-0.05, 1.05)
+    axes[0].set_title("the round's search, before its training", fontsize=9)
+    axes[0].legend(fontsize=7)
+    for key in ("mined_negatives", "mined_positives", "mined_experts"):
+        axes[1].plot(x, [e.get(key, 0) for e in rounds], "o-", label=key.removeprefix("mined_"))
+    axes[1].set_title("mined this round", fontsize=9)
+    axes[1].legend(fontsize=7)
+    axes[2].plot(x, [e.get("val_r1", np.nan) for e in rounds], "o-", label="offline validation R@1")
+    axes[2].axhline(entries[0]["val_r1"], color="gray", ls="--", label="the starting critic's")
+    kept = [e for e in rounds if e.get("gate_passed")]
+    axes[2].plot([e["round"] for e in kept], [e["val_r1"] for e in kept], "g^", label="kept (gate passed)")
+    axes[2].set_title("the gate", fontsize=9)
+    axes[2].legend(fontsize=7)
+    for ax in axes:
+        ax.set_xlabel("round")
+        ax.set_xticks(x)
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
 def main(args: Args) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -205,6 +242,7 @@ def main(args: Args) -> dict[str, Any]:
             serving = directory
         entry |= {"round_s": round(time.perf_counter() - started, 1), "time": time.time()}
         log.write(entry)
+        plot_rounds(log.entries, args.out / "rounds.png")
     summary = {"rounds": log.finished_rounds, "serving": str(serving), "out": str(args.out)}
     print(json.dumps(summary))
     return summary
