@@ -102,6 +102,19 @@ def after_training(critic, new: list[OnPolicyEpisode], roles: list[tuple[str, st
     return {"negatives_above_expert_after": statistics.mean(above) if above else None}
 
 
+def searched_pairs(path, round_: int, version: str) -> dict[tuple[str, int, int], dict[str, Any]]:
+    """The pairs round `round_` already searched against `version`, by (task, MT1 seed, index)."""
+    found = {}
+    for line in path.read_text().splitlines() if path.exists() else []:
+        try:
+            pair = json.loads(line)
+        except ValueError:  # a line torn by a stop
+            continue
+        if pair["round"] == round_ and pair["model_version"] == version:
+            found[(pair["task"], pair["scene"]["mt1_seed"], pair["scene"]["index"])] = pair
+    return found
+
+
 class HardenLog:
     """OUT/rounds.jsonl: read back on a rerun, appended to after each round."""
 
@@ -192,12 +205,17 @@ def main(args: Args) -> dict[str, Any]:
         numbers = range((round_ - 1) * args.scenes_per_round, round_ * args.scenes_per_round)
         scenes = [Scene.numbered(task, args.scene_seed, n) for task in args.mine_tasks for n in numbers]
         pairs, played = [], []
+        mark = f"vlc-harden:round-{round_}/"
+        archive.drop(lambda record, mark=mark: record.source.startswith(mark))  # a round cut short mines again
         with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
+            searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version)
             for scene in scenes:
-                pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
-                pair |= {"round": round_, "model_version": served.version}
-                with open(args.out / "pairs.jsonl", "a") as f:
-                    f.write(json.dumps(pair) + "\n")
+                pair = searched.get((scene.task, scene.mt1_seed, scene.index))
+                if pair is None:  # not searched yet against this critic (a round cut short keeps its searches)
+                    pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
+                    pair |= {"round": round_, "model_version": served.version}
+                    with open(args.out / "pairs.jsonl", "a") as f:
+                        f.write(json.dumps(pair) + "\n")
                 pairs.append(pair)
                 print(f"vlc-harden: round {round_}, {scene.task} scene {scene.mt1_seed}/{scene.index}: "
                       f"{len(pair['mined']['negatives'])} exploits, {len(pair['mined']['positives'])} successes", flush=True)  # fmt: skip
@@ -236,7 +254,7 @@ def main(args: Args) -> dict[str, Any]:
         if entry["gate_passed"]:
             directory = args.out / "published" / f"round-{round_:04d}"
             extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
-                     "harden": {"round": round_, "from": config.version}}  # fmt: skip
+                     "loop": {"round": round_, "from": config.version, "by": "vlc-harden"}}  # fmt: skip
             entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)
             entry["published"] = str(directory.relative_to(args.out))
             serving = directory

@@ -63,6 +63,17 @@ class EpisodeArchive:
                 self._remove(old)
         self._rewrite()
 
+    def drop(self, which) -> int:
+        """Remove every kept episode whose record `which(record)` is true (a resumed round's own); how many."""
+        gone = 0
+        for ring in self.kept.values():
+            for record in [r for r in ring if which(r)]:
+                ring.remove(record)
+                self._remove(record)
+                gone += 1
+        self._rewrite()
+        return gone
+
     def load(self) -> list[OnPolicyEpisode]:
         """The kept episodes as the trainer holds them (features and scores read back), oldest first."""
         out = []
