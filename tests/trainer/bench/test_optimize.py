@@ -50,3 +50,30 @@ def test_bad_options_are_refused_before_any_server_starts(tmp_path):
     assert OptimizeBench(checkpoint=shipped, tasks=("door-open-v3",)).task_set == "held-out"
     assert OptimizeBench(checkpoint=shipped, tasks=("door-close-v3",)).task_set == "in-domain"
     assert OptimizeBench(checkpoint=shipped, tasks=("door-close-v3", "door-open-v3")).task_set == "mixed"
+
+
+def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_them():
+    from vlc_trainer.bench.optimize import search_settings, summarise
+
+    bench = OptimizeBench(checkpoint=default_checkpoint(), tasks=("door-close-v3", "drawer-open-v3"), scenes=2,
+                          population=4, generations=2, budgets=(1, 2))  # fmt: skip
+
+    def pair(task, dense, critic, below, ratio):
+        row = {"critic": {"success": critic, "dense_return": 10.0}, "dense": {"success": dense, "dense_return": 400.0},
+               "exploit_below_1": below, "exploit_ratio": ratio}  # fmt: skip
+        return {"task": task, "budgets": {"4": row, "8": row}, "model_version": "vlc-x", "rollouts": 9, "seconds": 1.0}
+
+    pairs = [pair("door-close-v3", True, True, True, 0.8), pair("door-close-v3", True, False, False, 1.5),
+             pair("drawer-open-v3", True, False, False, 2.0), pair("drawer-open-v3", False, True, True, 0.5)]  # fmt: skip
+    summary = summarise(bench, search_settings(bench), pairs)
+    assert summary["pairs"] == 3 and summary["scenes_searched"] == 4  # the last pair's dense optimum failed
+    assert summary["success_at_optimum"] == pytest.approx(1 / 3, abs=1e-4) and summary[
+        "exploit_below_1"
+    ] == pytest.approx(1 / 3, abs=1e-4)
+    final = summary["by_budget"]["8"]
+    assert final["exploit_ratio"] == pytest.approx((0.8 + 1.5 + 2.0) / 3, abs=1e-4)
+    low, high = final["success_at_optimum_ci95"]
+    assert 0.0 <= low < 1 / 3 < high <= 1.0  # resampled over the three pairs
+    assert final["per_task"]["door-close-v3"] == {"success_at_optimum": 0.5, "exploit_below_1": 0.5, "exploit_ratio": 1.15,
+                                                 "dense_return_at_optimum": 10.0, "dense_return_of_dense_optimum": 400.0,
+                                                 "pairs": 2}  # fmt: skip

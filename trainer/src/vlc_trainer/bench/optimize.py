@@ -10,9 +10,9 @@ critic return, the scripted expert's critic return, and the exploit ratio (the b
 the critic's search found / the expert's return).
 
 The headline, per critic, over the pairs whose dense optimum succeeds (`pairs`):
-`success_at_optimum` (the critic's optimum succeeds too) and `exploit_below_1` (the expert
-outscores every failure the critic's search found), means over tasks with 95% bootstrap
-intervals over scenes. OUT/NAME/pairs.jsonl keeps every pair (a rerun resumes),
+`success_at_optimum` (the share whose critic optimum succeeds too) and `exploit_below_1` (the
+share where the expert outscores every failure the critic's search found), with 95% bootstrap
+intervals over those pairs. OUT/NAME/pairs.jsonl keeps every pair (a rerun resumes),
 OUT/summary.json (--summary) every critic's summary, OUT/NAME/contact-sheet.png the frames.
 """
 
@@ -134,8 +134,9 @@ def pair_figures(pair: dict[str, Any], plans: int) -> dict[str, Any] | None:
 
 
 def summarise(bench: OptimizeBench, settings, pairs: list[dict[str, Any]]) -> dict[str, Any]:
-    """The critic's summary: at each budget, over the pairs whose dense optimum succeeds, the means
-    over tasks of each figure with 95% bootstrap intervals over scenes."""
+    """The critic's summary: at each budget, over the pairs whose dense optimum succeeds, each
+    figure's mean over those pairs (a share, for the success and exploit flags) with a 95%
+    bootstrap interval over them (pairs resampled), and per task its mean over its pairs."""
     from vlc_trainer.metrics import bootstrap_ci
 
     by_budget = {}
@@ -149,13 +150,13 @@ def summarise(bench: OptimizeBench, settings, pairs: list[dict[str, Any]]) -> di
                     per_task.setdefault(pair["task"], {}).setdefault(key, []).append(value)
         row: dict[str, Any] = {"pairs": sum(len(f["dense_return_of_dense_optimum"]) for f in per_task.values()),
                                "tasks": len(per_task)}  # fmt: skip
-        keys = sorted({k for f in per_task.values() for k in f})
-        for key in keys:
-            groups = [f.get(key, []) for f in per_task.values()]
-            means = [np.nanmean(g) for g in groups if len(g) and not np.all(np.isnan(g))]
-            row[key] = round(float(np.mean(means)), 4) if means else None
-            low, high = bootstrap_ci(groups, np.random.default_rng(0))
+        for key in sorted({k for f in per_task.values() for k in f}):
+            values = np.asarray([v for f in per_task.values() for v in f.get(key, [])], float)
+            values = values[~np.isnan(values)]
+            row[key] = round(float(values.mean()), 4) if len(values) else None
+            low, high = bootstrap_ci([list(values)], np.random.default_rng(0))  # one group: the pairs resampled
             row[f"{key}_ci95"] = None if np.isnan(low) else [round(low, 4), round(high, 4)]
+            row[f"{key}_n"] = int(len(values))
         row["per_task"] = {task: {k: round(float(np.nanmean(v)), 4) if not np.all(np.isnan(v)) else None
                                   for k, v in f.items()} | {"pairs": len(f["dense_return_of_dense_optimum"])}
                            for task, f in per_task.items()}  # fmt: skip
