@@ -104,7 +104,8 @@ class Args:
 
 
 def cli() -> None:
-    entrypoint.run("vlc-harden", Args, deferred("vlc_trainer.harden:main"), __doc__)
+    # stop_on_sigterm: a vlc-harden stopped by `kill` still stops its server and rollout workers
+    entrypoint.run("vlc-harden", Args, deferred("vlc_trainer.harden:main"), __doc__, stop_on_sigterm=True)
 
 
 if __name__ == "__main__":

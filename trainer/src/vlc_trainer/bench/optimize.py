@@ -38,13 +38,16 @@ def search_settings(bench: OptimizeBench):
 
 
 # What makes two pairs comparable: a rerun with other values of these would mix searches.
-SEARCH_FIELDS = ("checkpoint", "scene_seed", "objectives", "segments", "hold", "population", "generations", "budgets",
+SEARCH_FIELDS = ("scene_seed", "objectives", "segments", "hold", "population", "generations", "budgets",
                  "sigma", "seed", "frame_every")  # fmt: skip
 
 
 def check_settings(path: pathlib.Path, bench: OptimizeBench) -> None:
     """Record the search's settings beside its pairs, or refuse a rerun whose settings differ."""
+    from vlc_service.checkpoint_files import read_config
+
     mine = {k: v for k, v in config_json(bench).items() if k in SEARCH_FIELDS}
+    mine["model_version"] = read_config(bench.checkpoint).version  # the critic itself, however its path is spelled
     if path.exists():
         theirs = json.loads(path.read_text())
         differ = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
@@ -258,6 +261,6 @@ def contact_sheet(bench: OptimizeBench, served, pairs: list[dict[str, Any]], pat
     fig.suptitle(f"{bench.critic_name}: each objective's best plan ({bench.population * bench.generations} plans) "
                  f"and the expert, scene 0 of seed {bench.scene_seed}; score_t - score_0 above, R = critic return",
                  fontsize=8)  # fmt: skip
-    fig.tight_layout()
+    fig.tight_layout(rect=(0, 0, 1, 0.985))  # room for the title above the first row
     fig.savefig(path, dpi=80)
     plt.close(fig)
