@@ -129,16 +129,20 @@ class RolloutWorker:
             act = lambda obs, t: actions[t]  # noqa: E731
         render = job.score or job.frames
         frames, states, success, dense = [], [], [False], []
-        if render:
+
+        def keep_frame() -> None:
             frames.append(camera())
-            states.append(SimState.capture(env.data)) if job.frames else None
+            if job.frames:
+                states.append(SimState.capture(env.data))
+
+        if render:
+            keep_frame()
         for t in range(space.steps):
             obs, reward, _, _, info = env.step(act(obs, t))
             success.append(bool(info["success"]))
             dense.append(float(reward))
             if render and (t + 1) % every == 0:
-                frames.append(camera())
-                states.append(SimState.capture(env.data)) if job.frames else None
+                keep_frame()
         rollout = Rollout(np.asarray(success), np.asarray(dense, np.float32),
                           np.arange(0, space.steps + 1, every) if render else np.zeros(0, int))  # fmt: skip
         if job.score:
