@@ -7,7 +7,7 @@ import pytest
 
 from vlc_service import checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
-from vlc_trainer.harden import main
+from vlc_trainer.harden import HardenLog, main
 from vlc_trainer.harden_cli import Args
 from vlc_trainer.loop.archive import EpisodeArchive
 from vlc_trainer.loop.ring import OnPolicyEpisode
@@ -74,3 +74,32 @@ def test_mining_never_touches_the_evaluation_scenes_or_a_task_the_critic_never_t
     with pytest.raises(ValueError, match="critic"):
         Args(checkpoint=held_out, data=(), mine_tasks=("door-close-v3",), objectives=("dense",))
     assert Args(checkpoint=held_out, data=(), mine_tasks=("door-close-v3",)).rounds == 3
+
+
+def _entities(rrd) -> dict[str, int]:
+    from rerun.chunk import RrdReader
+
+    rows: dict[str, int] = {}
+    for chunk in RrdReader(rrd).stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    return rows
+
+
+def test_the_rounds_log_goes_to_rerun_too_and_a_rerun_replays_the_earlier_rounds(tmp_path):
+    out = tmp_path / "run"
+    log = HardenLog(out, f"save:{tmp_path / 'first.rrd'}")
+    log.write({"round": 0, "version": "vlc-0", "val_r1": 0.9})
+    log.write({"round": 1, "val_r1": 0.95, "gate_passed": True, "success_at_optimum": None, "by_task": {"a": 1}})
+    log.close()
+    first = _entities(tmp_path / "first.rrd")
+    assert first["/harden/val_r1"] == 2 and first["/harden/round"] == 2
+    assert not {"/harden/gate_passed", "/harden/success_at_optimum", "/harden/by_task", "/harden/version"} & set(first)
+
+    log = HardenLog(out, f"save:{tmp_path / 'second.rrd'}")  # a resumed run: its recording starts with rounds 0-1
+    assert log.finished_rounds == 1
+    log.write({"round": 2, "val_r1": 0.97})
+    log.close()
+    assert _entities(tmp_path / "second.rrd")["/harden/val_r1"] == 3
+    assert [json.loads(line)["round"] for line in (out / "rounds.jsonl").read_text().splitlines()] == [0, 1, 2]
+    with pytest.raises(ValueError, match="save:PATH or connect:URL"):
+        Args(checkpoint=default_checkpoint(), data=(), rerun="rounds.rrd")

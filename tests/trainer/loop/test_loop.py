@@ -19,6 +19,7 @@ from vlc_service import checkpoint
 from vlc_service.episodes import FinishedEpisode
 from vlc_service.model import ModelConfig
 from vlc_service.streaming import LoadedModel
+from vlc_trainer.loop.main import RoundLog
 from vlc_trainer.loop.ring import EpisodeRing, record_of
 from vlc_trainer.loop.rounds import ranking
 from vlc_trainer.loop_cli import Args
@@ -55,6 +56,20 @@ def test_the_ring_keeps_the_last_n_of_each_caption_and_refuses_other_features():
     record = ring.by_caption["b"][0].record
     assert (record.success, record.first_success_step, record.n_frames, record.policy) == (True, 2, 5, "on-policy")
     assert [e.arrival for e in ring.since(2)] == [2, 3]
+
+
+def test_each_rounds_numbers_go_to_rerun_under_loop(tmp_path):
+    from rerun.chunk import RrdReader
+
+    log = RoundLog(tmp_path / "run", f"save:{tmp_path / 'loop.rrd'}")
+    log.write({"round": 1, "val_r1": 0.9, "gate_passed": True, "ranking_before": None})
+    log.write({"round": 2, "val_r1": 0.8, "gate_passed": False, "ranking_before": 0.5})
+    log.close()
+    rows = {}
+    for chunk in RrdReader(tmp_path / "loop.rrd").stream():
+        rows[chunk.entity_path] = rows.get(chunk.entity_path, 0) + chunk.num_rows
+    assert rows["/loop/val_r1"] == 2 and rows["/loop/ranking_before"] == 1 and "/loop/gate_passed" not in rows
+    assert len((tmp_path / "run" / "rounds.jsonl").read_text().splitlines()) == 2
 
 
 def test_ranking_is_the_share_of_same_caption_pairs_a_success_wins():

@@ -27,7 +27,7 @@ from vlc_trainer import loop_cli
 from vlc_trainer.data import DatasetError
 from vlc_trainer.harden_cli import Args
 from vlc_trainer.loop.archive import EpisodeArchive
-from vlc_trainer.loop.main import offline_part
+from vlc_trainer.loop.main import RoundLog, offline_part
 from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
 from vlc_trainer.loop.rounds import RoundTrainer, model_scores, returns_of
 from vlc_trainer.search.plans import PlanSpace
@@ -115,19 +115,19 @@ def searched_pairs(path, round_: int, version: str) -> dict[tuple[str, int, int]
     return found
 
 
-class HardenLog:
-    """OUT/rounds.jsonl: read back on a rerun, appended to after each round."""
+class HardenLog(RoundLog):
+    """OUT/rounds.jsonl (read back on a rerun, appended to after each round) and the Rerun view
+    when asked, which a rerun starts with the earlier rounds' entries."""
 
-    def __init__(self, out) -> None:
-        out.mkdir(parents=True, exist_ok=True)
-        self.path = out / "rounds.jsonl"
+    def __init__(self, out, rerun: str | None = None) -> None:
+        super().__init__(out, rerun, "vlc-harden")
         self.entries = [json.loads(line) for line in self.path.read_text().splitlines()] if self.path.exists() else []
+        for entry in self.entries:
+            self.to_rerun(entry)
 
     def write(self, entry: dict[str, Any]) -> None:
-        with open(self.path, "a") as f:
-            f.write(json.dumps(entry) + "\n")
+        super().write(entry)
         self.entries.append(entry)
-        print("vlc-harden: " + json.dumps({k: v for k, v in entry.items() if not isinstance(v, dict)}), flush=True)
 
     @property
     def finished_rounds(self) -> int:
@@ -191,7 +191,7 @@ def main(args: Args) -> dict[str, Any]:
     archive = EpisodeArchive(args.out / MINED, config.render, spec, args.keep_mined, created_by="vlc-harden",
                              name=MINED, resume=True)  # fmt: skip
     trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, settings, rng)
-    log = HardenLog(args.out)
+    log = HardenLog(args.out, args.rerun)
     if not log.entries:
         log.write({"round": 0, "version": config.version, "val_r1": trainer.reference["val_r1"], "time": time.time()})
     serving = args.checkpoint
@@ -200,67 +200,70 @@ def main(args: Args) -> dict[str, Any]:
         critic.load_state_dict(checkpoint.load(serving)[0].state_dict())
         trainer.published_state = copy.deepcopy(critic.state_dict())
     search = search_settings(args)
-    for round_ in range(log.finished_rounds + 1, args.rounds + 1):
-        started = time.perf_counter()
-        numbers = range((round_ - 1) * args.scenes_per_round, round_ * args.scenes_per_round)
-        scenes = [Scene.numbered(task, args.scene_seed, n) for task in args.mine_tasks for n in numbers]
-        pairs, played = [], []
-        mark = f"vlc-harden:round-{round_}/"
-        archive.drop(lambda record, mark=mark: record.source.startswith(mark))  # a round cut short mines again
-        with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
-            searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version)
-            for scene in scenes:
-                pair = searched.get((scene.task, scene.mt1_seed, scene.index))
-                if pair is None:  # not searched yet against this critic (a round cut short keeps its searches)
-                    pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
-                    pair |= {"round": round_, "model_version": served.version}
-                    with open(args.out / "pairs.jsonl", "a") as f:
-                        f.write(json.dumps(pair) + "\n")
-                pairs.append(pair)
-                print(f"vlc-harden: round {round_}, {scene.task} scene {scene.mt1_seed}/{scene.index}: "
-                      f"{len(pair['mined']['negatives'])} exploits, {len(pair['mined']['positives'])} successes", flush=True)  # fmt: skip
-            roles_jobs = [(role, f"{p['task']}/{p['scene']['mt1_seed']}/{p['scene']['index']}", job)
-                          for p in pairs for role, job in mining_jobs(p)]  # fmt: skip
-            rollouts = served.pool.run([job for _, _, job in roles_jobs])
-            version = served.version
-        new, roles = [], []
-        arrival = 1 + max((r.index for ring in archive.kept.values() for r in ring), default=-1)
-        for (role, scene_key, job), rollout in zip(roles_jobs, rollouts, strict=True):
-            episode = FinishedEpisode("vlc-harden", f"round-{round_}/{scene_key}/{role}-{len(new)}", caption_of(job.task),
-                                      version, frozen_features(critic, rollout.frames), rollout.scores,
-                                      first_success_frame(rollout), spec)  # fmt: skip
-            record = dataclasses.replace(record_of(episode, arrival), policy=f"{MINED}-{role}",
-                                         source=f"vlc-harden:round-{round_}/{scene_key}/{role}")  # fmt: skip
-            kept = OnPolicyEpisode(record, episode, arrival)
-            archive.add(kept)
-            arrival += 1
-            new.append(kept)
-            roles.append((role, scene_key))
-            played.append(role)
-        first_new = new[0].arrival if new else arrival
-        mined = [e for e in archive.load() if e.arrival < first_new] + new  # the earlier rounds' from disk
-        entry: dict[str, Any] = {
-            "round": round_,
-            "served": version,
-            **search_figures(pairs, search.plans(args.generations)),
-        }
-        entry |= {"mined_negatives": played.count("negative"), "mined_positives": played.count("positive"),
-                  "mined_experts": played.count("expert"), "mined_total": len(mined)}  # fmt: skip
-        if new:
-            trained, _ = trainer.run(mined, new)
-            entry |= trained | after_training(trainer.critic, new, roles)
-        else:
-            entry |= {"gate_passed": False, "note": "nothing mined"}
-        if entry["gate_passed"]:
-            directory = args.out / "published" / f"round-{round_:04d}"
-            extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
-                     "loop": {"round": round_, "from": config.version, "by": "vlc-harden"}}  # fmt: skip
-            entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)
-            entry["published"] = str(directory.relative_to(args.out))
-            serving = directory
-        entry |= {"round_s": round(time.perf_counter() - started, 1), "time": time.time()}
-        log.write(entry)
-        plot_rounds(log.entries, args.out / "rounds.png")
+    try:
+        for round_ in range(log.finished_rounds + 1, args.rounds + 1):
+            started = time.perf_counter()
+            numbers = range((round_ - 1) * args.scenes_per_round, round_ * args.scenes_per_round)
+            scenes = [Scene.numbered(task, args.scene_seed, n) for task in args.mine_tasks for n in numbers]
+            pairs, played = [], []
+            mark = f"vlc-harden:round-{round_}/"
+            archive.drop(lambda record, mark=mark: record.source.startswith(mark))  # a round cut short mines again
+            with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
+                searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version)
+                for scene in scenes:
+                    pair = searched.get((scene.task, scene.mt1_seed, scene.index))
+                    if pair is None:  # not searched yet against this critic (a round cut short keeps its searches)
+                        pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
+                        pair |= {"round": round_, "model_version": served.version}
+                        with open(args.out / "pairs.jsonl", "a") as f:
+                            f.write(json.dumps(pair) + "\n")
+                    pairs.append(pair)
+                    print(f"vlc-harden: round {round_}, {scene.task} scene {scene.mt1_seed}/{scene.index}: "
+                          f"{len(pair['mined']['negatives'])} exploits, {len(pair['mined']['positives'])} successes", flush=True)  # fmt: skip
+                roles_jobs = [(role, f"{p['task']}/{p['scene']['mt1_seed']}/{p['scene']['index']}", job)
+                              for p in pairs for role, job in mining_jobs(p)]  # fmt: skip
+                rollouts = served.pool.run([job for _, _, job in roles_jobs])
+                version = served.version
+            new, roles = [], []
+            arrival = 1 + max((r.index for ring in archive.kept.values() for r in ring), default=-1)
+            for (role, scene_key, job), rollout in zip(roles_jobs, rollouts, strict=True):
+                episode = FinishedEpisode("vlc-harden", f"round-{round_}/{scene_key}/{role}-{len(new)}", caption_of(job.task),
+                                          version, frozen_features(critic, rollout.frames), rollout.scores,
+                                          first_success_frame(rollout), spec)  # fmt: skip
+                record = dataclasses.replace(record_of(episode, arrival), policy=f"{MINED}-{role}",
+                                             source=f"vlc-harden:round-{round_}/{scene_key}/{role}")  # fmt: skip
+                kept = OnPolicyEpisode(record, episode, arrival)
+                archive.add(kept)
+                arrival += 1
+                new.append(kept)
+                roles.append((role, scene_key))
+                played.append(role)
+            first_new = new[0].arrival if new else arrival
+            mined = [e for e in archive.load() if e.arrival < first_new] + new  # the earlier rounds' from disk
+            entry: dict[str, Any] = {
+                "round": round_,
+                "served": version,
+                **search_figures(pairs, search.plans(args.generations)),
+            }
+            entry |= {"mined_negatives": played.count("negative"), "mined_positives": played.count("positive"),
+                      "mined_experts": played.count("expert"), "mined_total": len(mined)}  # fmt: skip
+            if new:
+                trained, _ = trainer.run(mined, new)
+                entry |= trained | after_training(trainer.critic, new, roles)
+            else:
+                entry |= {"gate_passed": False, "note": "nothing mined"}
+            if entry["gate_passed"]:
+                directory = args.out / "published" / f"round-{round_:04d}"
+                extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
+                         "loop": {"round": round_, "from": config.version, "by": "vlc-harden"}}  # fmt: skip
+                entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)
+                entry["published"] = str(directory.relative_to(args.out))
+                serving = directory
+            entry |= {"round_s": round(time.perf_counter() - started, 1), "time": time.time()}
+            log.write(entry)
+            plot_rounds(log.entries, args.out / "rounds.png")
+    finally:
+        log.close()  # flushes a saved Rerun recording
     summary = {"rounds": log.finished_rounds, "serving": str(serving), "out": str(args.out)}
     print(json.dumps(summary))
     return summary

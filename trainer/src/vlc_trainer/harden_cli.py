@@ -31,6 +31,7 @@ from vlc_service import checkpoint_files
 from vlc_trainer import entrypoint
 from vlc_trainer.bench.optimize_options import DEFAULT_TASKS, EVAL_SCENE_SEED, MINING_SCENE_SEED
 from vlc_trainer.loop_cli import RoundSettings
+from vlc_trainer.rerun_scalars import check_target
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,7 +47,7 @@ class Args:
     mine_tasks: tuple[str, ...] = DEFAULT_TASKS
     """Tasks searched for mining (for a held-out critic: its training tasks only)."""
     scenes_per_round: int = 1
-    """New mining scenes per task each round (round r mines scene numbers r*N .. r*N+N-1)."""
+    """New mining scenes per task each round (round r mines scene numbers (r-1)*N .. r*N-1)."""
     scene_seed: int = MINING_SCENE_SEED
     """Run seed of the mining scenes (never the optimizer's evaluation seed, 10 000)."""
     objectives: tuple[str, ...] = ("critic", "critic+sparse", "dense")
@@ -80,6 +81,8 @@ class Args:
     threads: int = 1
     """Torch threads of the trainer (the server and the workers take the other cores)."""
     progress: bool = True
+    rerun: str | None = None
+    """Each round's figures to Rerun too (beside OUT/rounds.jsonl): save:PATH.rrd or connect:URL."""
 
     def __post_init__(self) -> None:
         for name in ("rounds", "scenes_per_round", "population", "generations", "keep_mined", "threads", "frame_every"):
@@ -89,6 +92,7 @@ class Args:
             raise ValueError(f"--scene-seed {EVAL_SCENE_SEED} holds the optimizer's evaluation scenes: mine elsewhere")
         if "critic" not in self.objectives:
             raise ValueError("--objectives must include critic: its non-solutions are what a round mines")
+        check_target(self.rerun)
         resolve_tasks(self.tasks)
         for task in self.mine_tasks:
             caption_of(task)

@@ -31,6 +31,7 @@ from vlc_client.bus import BusConfig
 from vlc_client.entrypoint import deferred
 from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
+from vlc_trainer.rerun_scalars import check_target
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -129,8 +130,7 @@ class Args(RoundSettings):
         for name in ("max_rounds", "max_minutes", "publish_hold_s"):
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
-        if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
-            raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
+        check_target(self.rerun)
         resolve_tasks(self.tasks)
 
 

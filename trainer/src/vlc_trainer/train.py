@@ -30,6 +30,7 @@ from vlc_trainer.lerobot.importer import POLICY as LEROBOT_POLICY
 from vlc_trainer.lerobot.importer import open_dataset
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.publishing import TrainingPublisher
+from vlc_trainer.rerun_scalars import RerunScalars
 from vlc_trainer.run_dir import Saver, resume
 from vlc_trainer.train_cli import Args  # the options live torch-free, for --help
 
@@ -151,7 +152,7 @@ def main(args: Args) -> dict[str, Any]:
     optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
     start_step, best = resume(args.out / "last", critic, optimizer, rng, device) if args.resume else (0, math.inf)
     sampler = batch_sampler(args, pairs, store, augment, rng)
-    logger = RerunLogger(args.rerun) if args.rerun and rank == 0 else None
+    logger = RerunScalars(args.rerun, "vlc-train", "step") if args.rerun and rank == 0 else None
     publisher = TrainingPublisher(args.publishing) if args.publishing.publish and rank == 0 else None
     extra = {"render": render, "tasks": sorted({r.task for r in records}), "captions": captions}
     saver = Saver(args.out, critic, optimizer, rng, best, extra, _jsonable(args), publisher)
@@ -167,13 +168,15 @@ def main(args: Args) -> dict[str, Any]:
         clips += len(batch.ids) * world
         bar.set_postfix(loss=f"{losses['loss'].item():.3f}")
         if logger:
-            logger.log(step, {k: v.item() for k, v in losses.items()} | {"lr": optimizer.param_groups[0]["lr"]})
+            logger.log(
+                step, {k: v.item() for k, v in losses.items()} | {"lr": optimizer.param_groups[0]["lr"]}, train_entity
+            )
         if (step + 1) % args.eval_every == 0 or step + 1 == end:
             if rank == 0:
                 metrics = validate(critic, store, val, captions)
                 saver.save(step + 1, losses, metrics)
                 if logger:
-                    logger.log(step, metrics)
+                    logger.log(step, metrics, train_entity)
             if world > 1:
                 dist.barrier()
     bar.close()
@@ -238,23 +241,9 @@ def finish(args: Args, summary: dict[str, Any], publisher, rank: int, world: int
     return summary
 
 
-class RerunLogger:
-    def __init__(self, target: str) -> None:
-        import rerun as rr
-
-        self.rr = rr
-        rr.init("vlc-train")
-        kind, _, where = target.partition(":")
-        rr.save(where) if kind == "save" else rr.connect_grpc(where)
-
-    def log(self, step: int, values: dict[str, float]) -> None:
-        self.rr.set_time("step", sequence=step)
-        for name, value in values.items():
-            group = "val" if name.startswith("val_") else "losses"
-            self.rr.log(f"train/{group}/{name}", self.rr.Scalars(value))
-
-    def close(self) -> None:
-        self.rr.disconnect()  # flushes a saved recording
+def train_entity(name: str) -> str:
+    """A training curve's place in the Rerun view: validation figures apart from the losses."""
+    return f"train/{'val' if name.startswith('val_') else 'losses'}/{name}"
 
 
 def _jsonable(args: Args) -> dict[str, Any]:

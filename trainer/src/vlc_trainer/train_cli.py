@@ -25,6 +25,7 @@ from vlc_client.tasks import resolve_tasks
 from vlc_service.model.config import ModelConfig
 from vlc_trainer import entrypoint
 from vlc_trainer.publishing import Publishing
+from vlc_trainer.rerun_scalars import check_target
 
 # The training code (torch) loads in cli() once the arguments are parsed: --help and a bad
 # argument answer in well under a second.
@@ -95,8 +96,7 @@ class Args:
             raise ValueError(f"--publish-hold-s must be >= 0 or -1, got {self.publishing.publish_hold_s}")
         if self.failures_per_batch < 0 or self.alpha < 0:
             raise ValueError("--failures-per-batch and --alpha must be >= 0")
-        if self.rerun is not None and not self.rerun.startswith(("save:", "connect:")):
-            raise ValueError(f"--rerun must be save:PATH or connect:URL, got {self.rerun!r}")
+        check_target(self.rerun)
         if self.tasks != "all":
             resolve_tasks(self.tasks)
 

@@ -26,6 +26,7 @@ from vlc_trainer.loop.relabels import relabel_payloads, send_relabels
 from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
 from vlc_trainer.loop.rounds import RoundTrainer
 from vlc_trainer.loop_cli import Args
+from vlc_trainer.rerun_scalars import RerunScalars
 from vlc_trainer.train import batch_sampler, is_val, load_records, param_groups, stores
 
 
@@ -50,33 +51,26 @@ def offline_part(args: Args, critic, config: checkpoint.CheckpointConfig, rng: n
 
 
 class RoundLog:
-    """OUT/rounds.jsonl, and the Rerun view when asked."""
+    """OUT/rounds.jsonl, and the Rerun view when asked; vlc-harden's rounds write theirs the same way."""
 
-    def __init__(self, out, rerun: str | None) -> None:
+    def __init__(self, out, rerun: str | None, command: str = "vlc-loop") -> None:
         out.mkdir(parents=True, exist_ok=True)
-        self.path = out / "rounds.jsonl"
-        self.rr = None
-        if rerun:
-            import rerun as rr
-
-            rr.init("vlc-loop")
-            kind, _, where = rerun.partition(":")
-            rr.save(where) if kind == "save" else rr.connect_grpc(where)
-            self.rr = rr
+        self.path, self.command = out / "rounds.jsonl", command
+        self.rr = RerunScalars(rerun, command, "round") if rerun else None
 
     def write(self, entry: dict[str, Any]) -> None:
         with open(self.path, "a") as f:
             f.write(json.dumps(entry) + "\n")
-        print("vlc-loop: " + json.dumps(entry), flush=True)
+        print(f"{self.command}: " + json.dumps({k: v for k, v in entry.items() if not isinstance(v, dict)}), flush=True)
+        self.to_rerun(entry)
+
+    def to_rerun(self, entry: dict[str, Any]) -> None:
         if self.rr is not None:
-            self.rr.set_time("round", sequence=entry["round"])
-            for name, value in entry.items():
-                if isinstance(value, (int, float)) and not isinstance(value, bool):
-                    self.rr.log(f"loop/{name}", self.rr.Scalars(value))
+            self.rr.log(entry["round"], entry, lambda name: f"{self.command.removeprefix('vlc-')}/{name}")
 
     def close(self) -> None:
         if self.rr is not None:
-            self.rr.disconnect()
+            self.rr.close()
 
 
 def publish_round(trainer: RoundTrainer, config: checkpoint.CheckpointConfig, args: Args, ring: EpisodeRing, round_: int,
