@@ -175,6 +175,48 @@ def plot_rounds(entries: list[dict[str, Any]], path) -> None:
     plt.close(fig)
 
 
+def search_and_mine(args: Args, round_: int, serving, search: SearchSettings, critic, spec,
+                    archive: EpisodeArchive) -> tuple[list[dict[str, Any]], list[OnPolicyEpisode], list[tuple[str, str]], str]:  # fmt: skip
+    """One round's searches on its fresh mining scenes against the served critic (reusing those a
+    cut-short run already made), and what they mined, played again with frames and added to
+    `archive`: (the searched pairs, the new episodes, each one's (role, scene), the served version)."""
+    numbers = range((round_ - 1) * args.scenes_per_round, round_ * args.scenes_per_round)
+    scenes = [Scene.numbered(task, args.scene_seed, n) for task in args.mine_tasks for n in numbers]
+    mark = f"vlc-harden:round-{round_}/"
+    archive.drop(lambda record: record.source.startswith(mark))  # a round cut short mines again
+    pairs = []
+    with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
+        searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version)
+        for scene in scenes:
+            pair = searched.get((scene.task, scene.mt1_seed, scene.index))
+            if pair is None:  # not searched yet against this critic (a round cut short keeps its searches)
+                pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
+                pair |= {"round": round_, "model_version": served.version}
+                with open(args.out / "pairs.jsonl", "a") as f:
+                    f.write(json.dumps(pair) + "\n")
+            pairs.append(pair)
+            print(f"vlc-harden: round {round_}, {scene.task} scene {scene.mt1_seed}/{scene.index}: "
+                  f"{len(pair['mined']['negatives'])} exploits, {len(pair['mined']['positives'])} successes", flush=True)  # fmt: skip
+        roles_jobs = [(role, f"{p['task']}/{p['scene']['mt1_seed']}/{p['scene']['index']}", job)
+                      for p in pairs for role, job in mining_jobs(p)]  # fmt: skip
+        rollouts = served.pool.run([job for _, _, job in roles_jobs])
+        version = served.version
+    new, roles = [], []
+    arrival = 1 + max((r.index for ring in archive.kept.values() for r in ring), default=-1)
+    for (role, scene_key, job), rollout in zip(roles_jobs, rollouts, strict=True):
+        episode = FinishedEpisode("vlc-harden", f"round-{round_}/{scene_key}/{role}-{len(new)}", caption_of(job.task),
+                                  version, frozen_features(critic, rollout.frames), rollout.scores,
+                                  first_success_frame(rollout), spec)  # fmt: skip
+        record = dataclasses.replace(record_of(episode, arrival), policy=f"{MINED}-{role}",
+                                     source=f"vlc-harden:round-{round_}/{scene_key}/{role}")  # fmt: skip
+        kept = OnPolicyEpisode(record, episode, arrival)
+        archive.add(kept)
+        arrival += 1
+        new.append(kept)
+        roles.append((role, scene_key))
+    return pairs, new, roles, version
+
+
 def main(args: Args) -> dict[str, Any]:
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
@@ -203,43 +245,11 @@ def main(args: Args) -> dict[str, Any]:
     try:
         for round_ in range(log.finished_rounds + 1, args.rounds + 1):
             started = time.perf_counter()
-            numbers = range((round_ - 1) * args.scenes_per_round, round_ * args.scenes_per_round)
-            scenes = [Scene.numbered(task, args.scene_seed, n) for task in args.mine_tasks for n in numbers]
-            pairs, played = [], []
-            mark = f"vlc-harden:round-{round_}/"
-            archive.drop(lambda record, mark=mark: record.source.startswith(mark))  # a round cut short mines again
-            with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
-                searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version)
-                for scene in scenes:
-                    pair = searched.get((scene.task, scene.mt1_seed, scene.index))
-                    if pair is None:  # not searched yet against this critic (a round cut short keeps its searches)
-                        pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
-                        pair |= {"round": round_, "model_version": served.version}
-                        with open(args.out / "pairs.jsonl", "a") as f:
-                            f.write(json.dumps(pair) + "\n")
-                    pairs.append(pair)
-                    print(f"vlc-harden: round {round_}, {scene.task} scene {scene.mt1_seed}/{scene.index}: "
-                          f"{len(pair['mined']['negatives'])} exploits, {len(pair['mined']['positives'])} successes", flush=True)  # fmt: skip
-                roles_jobs = [(role, f"{p['task']}/{p['scene']['mt1_seed']}/{p['scene']['index']}", job)
-                              for p in pairs for role, job in mining_jobs(p)]  # fmt: skip
-                rollouts = served.pool.run([job for _, _, job in roles_jobs])
-                version = served.version
-            new, roles = [], []
-            arrival = 1 + max((r.index for ring in archive.kept.values() for r in ring), default=-1)
-            for (role, scene_key, job), rollout in zip(roles_jobs, rollouts, strict=True):
-                episode = FinishedEpisode("vlc-harden", f"round-{round_}/{scene_key}/{role}-{len(new)}", caption_of(job.task),
-                                          version, frozen_features(critic, rollout.frames), rollout.scores,
-                                          first_success_frame(rollout), spec)  # fmt: skip
-                record = dataclasses.replace(record_of(episode, arrival), policy=f"{MINED}-{role}",
-                                             source=f"vlc-harden:round-{round_}/{scene_key}/{role}")  # fmt: skip
-                kept = OnPolicyEpisode(record, episode, arrival)
-                archive.add(kept)
-                arrival += 1
-                new.append(kept)
-                roles.append((role, scene_key))
-                played.append(role)
-            first_new = new[0].arrival if new else arrival
-            mined = [e for e in archive.load() if e.arrival < first_new] + new  # the earlier rounds' from disk
+            pairs, new, roles, version = search_and_mine(args, round_, serving, search, critic, spec, archive)
+            played = [role for role, _ in roles]
+            # the earlier rounds' episodes, read back from disk
+            earlier = [e for e in archive.load() if not new or e.arrival < new[0].arrival]
+            mined = earlier + new
             entry: dict[str, Any] = {
                 "round": round_,
                 "served": version,
