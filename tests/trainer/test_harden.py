@@ -1,12 +1,16 @@
 """vlc-harden on the tiny tower critic: real searches against a real vlc-server subprocess, real
 Meta-World and rendering, the closed loop's trainer and gate, resumed from its own files."""
 
+import dataclasses
 import json
 
+import numpy as np
 import pytest
 
+from vlc_client.tasks import caption_of
 from vlc_service import checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
+from vlc_trainer.data import DatasetError
 from vlc_trainer.harden import HardenLog, main
 from vlc_trainer.harden_cli import Args
 from vlc_trainer.loop.archive import EpisodeArchive
@@ -103,3 +107,63 @@ def test_the_rounds_log_goes_to_rerun_too_and_a_rerun_replays_the_earlier_rounds
     assert [json.loads(line)["round"] for line in (out / "rounds.jsonl").read_text().splitlines()] == [0, 1, 2]
     with pytest.raises(ValueError, match="save:PATH or connect:URL"):
         Args(checkpoint=default_checkpoint(), data=(), rerun="rounds.rrd")
+
+
+def _mined_set(out, critic, config, outcomes):
+    """OUT/mined holding one episode per outcome (a success's first frame, or -1), random frames."""
+    from vlc_service.episodes import FinishedEpisode
+    from vlc_service.model.feature_spec import feature_spec
+    from vlc_trainer.harden import frozen_features
+    from vlc_trainer.loop.ring import record_of
+
+    spec = feature_spec(critic, config.render)
+    archive = EpisodeArchive(
+        out / "mined", config.render, spec, 512, created_by="vlc-harden", name="mined", resume=True
+    )
+    rng = np.random.default_rng(0)
+    for i, first in enumerate(outcomes):
+        frames = rng.integers(0, 256, (6, config.render.height, config.render.width, 3), dtype=np.uint8)
+        done = FinishedEpisode("vlc-harden", f"e{i}", caption_of("reach-v3"), config.version,
+                               frozen_features(critic, frames), np.zeros(6, np.float32), first, spec)  # fmt: skip
+        archive.add(OnPolicyEpisode(record_of(done, i), done, i))
+
+
+def test_retraining_trains_the_start_once_on_the_whole_mined_set_and_a_rerun_keeps_it(tiny_tower, tmp_path):
+    from vlc_trainer.harden import retrain
+
+    data, start = tiny_tower
+    critic, config = checkpoint.load(start)
+    out = tmp_path / "harden"
+    args = Args(checkpoint=start, data=(data,), out=out, retrain_steps=2, **TINY)
+    with pytest.raises(DatasetError, match="no mined episodes"):
+        retrain(args)
+    _mined_set(out, critic, config, [3, -1, -1])
+    entry = retrain(args)
+    assert entry["mined"] == 3 and entry["from"] == config.version and entry["gate_passed"]
+    assert entry["settings"]["steps_per_round"] == 2 and entry["reference"]["val_r1"] == entry["reference_val_r1"]
+    retrained, retrained_config = checkpoint.load(out / "retrained")
+    assert retrained_config.version == entry["version"] != config.version  # trained: new weights
+    assert json.loads((out / "retrained.json").read_text())["version"] == entry["version"]
+    assert retrain(args)["time"] == entry["time"]  # the same settings: the retraining is kept, not redone
+    assert retrain(dataclasses.replace(args, retrain_steps=3))["time"] != entry["time"]  # other settings: redone
+
+
+def test_retraining_that_fails_a_gate_saves_no_weights(tiny_tower, tmp_path, monkeypatch):
+    from vlc_trainer.harden import retrain
+    from vlc_trainer.loop.rounds import RoundTrainer
+
+    data, start = tiny_tower
+    critic, config = checkpoint.load(start)
+    out = tmp_path / "harden"
+    _mined_set(out, critic, config, [3, -1])
+    real, calls = RoundTrainer.validate, []
+
+    def validate(self):  # the starting checkpoint's R@1 made unreachable: the retrained critic falls short
+        calls.append(1)
+        return {**real(self), "val_r1": 2.0} if len(calls) == 1 else real(self)
+
+    monkeypatch.setattr(RoundTrainer, "validate", validate)
+    strict = dataclasses.replace(TINY["round"], gate_margin=0.05)
+    entry = retrain(Args(checkpoint=start, data=(data,), out=out, retrain_steps=2, **{**TINY, "round": strict}))
+    assert not entry["gate_passed"] and "version" not in entry and entry["reference_val_r1"] == 2.0
+    assert not (out / "retrained").exists() and (out / "retrained.json").exists()

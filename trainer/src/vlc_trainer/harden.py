@@ -37,6 +37,7 @@ from vlc_trainer.search.served import ServedSearch
 from vlc_trainer.train import param_groups
 
 MINED = "mined"
+RETRAINED = "retrained"
 
 
 def loop_args(args: Args) -> loop_cli.Args:
@@ -217,7 +218,9 @@ def search_and_mine(args: Args, round_: int, serving, search: SearchSettings, cr
     return pairs, new, roles, version
 
 
-def main(args: Args) -> dict[str, Any]:
+def round_trainer(args: Args) -> tuple[RoundTrainer, checkpoint.CheckpointConfig, EpisodeArchive]:
+    """The checkpoint's critic in the closed loop's round trainer (its offline data and gate read),
+    its config, and the run's mined set (OUT/mined, resumed)."""
     torch.set_num_threads(args.threads)
     torch.manual_seed(args.seed)
     rng = np.random.default_rng(args.seed)
@@ -229,13 +232,50 @@ def main(args: Args) -> dict[str, Any]:
     optimizer = torch.optim.AdamW(param_groups(critic), lr=settings.lr, weight_decay=settings.weight_decay)
     for group in optimizer.param_groups:
         group["lr"] = settings.lr * group["lr_scale"]
-    spec = feature_spec(critic, config.render)
-    archive = EpisodeArchive(args.out / MINED, config.render, spec, args.keep_mined, created_by="vlc-harden",
-                             name=MINED, resume=True)  # fmt: skip
+    archive = EpisodeArchive(args.out / MINED, config.render, feature_spec(critic, config.render), args.keep_mined,
+                             created_by="vlc-harden", name=MINED, resume=True)  # fmt: skip
     trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, settings, rng)
+    return trainer, config, archive
+
+
+def retrain(args: Args, out=None, record=None) -> dict[str, Any]:
+    """The starting checkpoint trained once on every episode OUT/mined holds, for --retrain-steps
+    with --round's recipe, gated like a round: saved to `out` (OUT/retrained) if it passes; its
+    entry to `record` (OUT/retrained.json) either way."""
+    out = out or args.out / RETRAINED
+    record = record or out.with_suffix(".json")
+    settings = json.loads(
+        json.dumps(dataclasses.asdict(args.round) | {"steps_per_round": args.retrain_steps}, default=str)
+    )
+    trainer, config, archive = round_trainer(
+        dataclasses.replace(args, round=dataclasses.replace(args.round, steps_per_round=args.retrain_steps)))  # fmt: skip
+    mined = archive.load()
+    if not mined:
+        raise DatasetError(f"{archive.root} holds no mined episodes: run the rounds first")
+    done = json.loads(record.read_text()) if record.exists() else {}
+    if (done.get("settings"), done.get("from"), done.get("mined")) == (settings, config.version, len(mined)):
+        return done  # this retraining is finished: same recipe, same start, same mined set
+    started = time.perf_counter()
+    entry, _ = trainer.run(mined, mined)
+    entry = {"from": config.version, "mined": len(mined), **entry, "reference": trainer.reference}
+    if entry["gate_passed"]:
+        extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
+                 "loop": {"from": config.version, "by": "vlc-harden --retrain-steps", "mined": len(mined)}}  # fmt: skip
+        entry["version"] = checkpoint.save(out, trainer.critic, extra=extra)
+    entry |= {"retrain_s": round(time.perf_counter() - started, 1), "settings": settings, "time": time.time()}
+    record.parent.mkdir(parents=True, exist_ok=True)
+    record.write_text(json.dumps(entry, indent=2, default=str) + "\n")
+    figures = {k: v for k, v in entry.items() if not isinstance(v, dict)}
+    print(f"vlc-harden: retrained: {json.dumps(figures)}", flush=True)
+    return entry
+
+
+def main(args: Args) -> dict[str, Any]:
+    trainer, config, archive = round_trainer(args)
+    critic, spec = trainer.critic, archive.spec
     log = HardenLog(args.out, args.rerun)
     if not log.entries:
-        log.write({"round": 0, "version": config.version, "val_r1": trainer.reference["val_r1"], "time": time.time()})
+        log.write({"round": 0, "version": config.version, **trainer.reference, "time": time.time()})
     serving = args.checkpoint
     if log.last_published():  # a rerun: go on from the last kept round's weights
         serving = args.out / log.last_published()
@@ -275,5 +315,8 @@ def main(args: Args) -> dict[str, Any]:
     finally:
         log.close()  # flushes a saved Rerun recording
     summary = {"rounds": log.finished_rounds, "serving": str(serving), "out": str(args.out)}
+    if args.retrain_steps:
+        retrained = retrain(args)
+        summary["retrained"] = str(args.out / RETRAINED) if retrained["gate_passed"] else None
     print(json.dumps(summary))
     return summary

@@ -16,6 +16,15 @@ command resumes after the last finished round.
     vlc-harden --checkpoint models/vlc-mw40 --data data/mw50-loop --tasks mw40 \\
         --mine-tasks door-close-v3 drawer-open-v3 ... --out runs/harden-mw40   # mine only on MW40 tasks
 
+The rounds' critics drift on the tasks no round mined (the mined batch moves every caption's
+scores); `--retrain-steps N` then trains the starting checkpoint once on the whole mined set,
+best with `--round.anchor` (the offline batch's scores held to the starting checkpoint's) and
+`--round.gate-data` (a selection gate on held-out shared-scene data), as `make model-hardened`
+does (docs/optimize.md):
+
+    vlc-harden --checkpoint models/vlc-mw50 --data data/mw50-loop --out runs/harden-mw50 --rounds 4 \
+        --retrain-steps 600 --round.anchor 1 --round.gate-data data/mw50-gate2
+
 Mining scenes come from run seed --scene-seed (20 000), never the optimizer's evaluation scenes
 (10 000); a mining task the checkpoint never trained on is refused (it would leak a held-out task).
 """
@@ -74,6 +83,8 @@ class Args:
     """Offline tasks mixed into training: mw50, mw40, mw10 or a comma list."""
     round: RoundSettings = RoundSettings(steps_per_round=150)
     """How each round trains on the offline batch and the mined batch, and its gate: the closed loop's round (docs/loop.md), with the mined non-solutions as its on-policy failures and the mined successes as its on-policy positives."""
+    retrain_steps: int = 0
+    """After the rounds: train the starting checkpoint once on everything OUT/mined holds (every round's finds) for this many steps with --round's recipe and gates, saved as OUT/retrained if it passes (OUT/retrained.json either way; rerun with the same settings: kept). 0: no retraining."""
     keep_mined: int = 512
     """Mined episodes kept per caption (the oldest go first)."""
     seed: int = 0
@@ -85,6 +96,8 @@ class Args:
     """Each round's figures to Rerun too (beside OUT/rounds.jsonl): save:PATH.rrd or connect:URL."""
 
     def __post_init__(self) -> None:
+        if self.retrain_steps < 0:
+            raise ValueError(f"--retrain-steps must be >= 0, got {self.retrain_steps}")
         for name in ("rounds", "scenes_per_round", "population", "generations", "keep_mined", "threads", "frame_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")

@@ -62,6 +62,14 @@ class RoundSettings:
     """Publish only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
     val_fraction: float = 0.1
     """Offline episodes held out for the gate (vlc-train's split: the same episodes for the same fraction)."""
+    gate_data: tuple[pathlib.Path, ...] = ()
+    """Shared-scene datasets (vlc-datagen --scenes, never trained on, never the set results are reported on) for a second gate: publish only if selection there (vlc-eval's: the success above every failure of its scene) falls by at most --gate-selection-margin from the starting checkpoint's."""
+    gate_selection_margin: float = 0.02
+    """How far selection on --gate-data may fall from the starting checkpoint's."""
+    anchor: float = 0.0
+    """Weight of holding the offline batch's scores to the starting checkpoint's (the mean squared difference of their logits, caption x clip x step): what it already ranks well is kept while the mined batch moves the rest. 0: off."""
+    anchor_on_policy_captions: bool = True
+    """The anchor holds the rows of the captions the on-policy (mined) episodes are of too; --round.no-anchor-on-policy-captions leaves those free and holds only the others'."""
 
     def __post_init__(self) -> None:
         for name in ("steps_per_round", "captions_per_batch"):
@@ -70,13 +78,16 @@ class RoundSettings:
         if self.lr <= 0:
             raise ValueError(f"--lr must be > 0, got {self.lr}")
         for name in ("failures_per_batch", "on_policy_failures", "on_policy_weight", "failure_rise", "alpha",
-                     "gate_margin"):  # fmt: skip
+                     "gate_margin", "gate_selection_margin", "anchor"):  # fmt: skip
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.p_on_policy <= 1 or not 0 < self.val_fraction < 1:
             raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
         if self.negatives not in ("all", "noisy", "none"):
             raise ValueError(f"--negatives must be all, noisy or none, got {self.negatives!r}")
+        for path in self.gate_data:
+            if not path.exists():
+                raise ValueError(f"--gate-data {path} does not exist")
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)

@@ -13,8 +13,16 @@ offline batch and one on-policy batch, `batches.py`), then measures:
 
 The gate: the new weights are published only if offline R@1 stays within `gate_margin` of
 the starting checkpoint's (a fixed reference, so small losses cannot pile up round after
-round); otherwise the round's weights are dropped and the next round starts again from the
+round) and, with `gate_data`, selection on that held-out shared-scene data within
+`gate_selection_margin` of the starting checkpoint's (`gate.py`: R@1 cannot see failures
+scored up); otherwise the round's weights are dropped and the next round starts again from the
 last published ones.
+
+With `anchor` > 0 every step also holds the offline batch's scores to the starting
+checkpoint's (a frozen copy scores the same batch): fine-tuning on a few tasks' mined episodes
+otherwise drifts the scores of the tasks no round mined. Without `anchor_on_policy_captions`
+only the rows of captions with no on-policy (mined) episode are held, so those captions' own
+scores move freely.
 """
 
 from __future__ import annotations
@@ -31,6 +39,7 @@ from vlc_service.model import Critic
 from vlc_service.model.scoring import clip_features, step_scores
 from vlc_trainer.clips import Batch
 from vlc_trainer.loop.batches import OnPolicyBatches
+from vlc_trainer.loop.gate import SelectionGate
 from vlc_trainer.loop.ring import OnPolicyEpisode
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.train import PairScorer, validate
@@ -92,15 +101,23 @@ class RoundTrainer:
         self.offline_positives, self.val, self.captions = offline_positives, val, captions
         self.scorer = PairScorer(critic)
         self.published_state = copy.deepcopy(critic.state_dict())
+        self.anchor_scorer = None
+        if settings.anchor > 0:  # the starting checkpoint, frozen: what the anchor holds the offline scores to
+            self.anchor_scorer = PairScorer(copy.deepcopy(critic).eval().requires_grad_(False))
+        self.free_captions: set[str] = set()  # the captions whose offline scores the anchor leaves free
+        self.gate = SelectionGate(critic, settings.gate_data, captions) if settings.gate_data else None
         self.reference = self.validate()  # the starting checkpoint's offline validation: the gate's fixed mark
 
     def validate(self) -> dict[str, float]:
-        return validate(self.critic, self.offline_store, self.val, self.captions)
+        figures = validate(self.critic, self.offline_store, self.val, self.captions)
+        if self.gate is not None:
+            figures["gate_selection"] = self.gate(self.critic)
+        return figures
 
     def _step(self, batches: OnPolicyBatches) -> dict[str, float]:
         s = self.settings
         offline = self.offline_sampler.sample()
-        loss, parts = self._batch_loss(offline, s.alpha)
+        loss, parts = self._batch_loss(offline, s.alpha, anchored=True)
         on, own = batches.sample()
         on_loss, on_parts = self._batch_loss(on, s.alpha) if on.captions else (torch.zeros(()), {})
         rise = own_caption_rise(self.critic, on, own)
@@ -111,16 +128,33 @@ class RoundTrainer:
         return {"loss": total.item(), "offline": loss.item(), "on_policy": float(on_loss.detach()), "own_rise": rise.item(),
                 **{f"on_{k}": v for k, v in on_parts.items()}, **{f"off_{k}": v for k, v in parts.items()}}  # fmt: skip
 
-    def _batch_loss(self, batch: Batch, alpha: float) -> tuple[torch.Tensor, dict[str, float]]:
+    def _batch_loss(self, batch: Batch, alpha: float, anchored: bool = False) -> tuple[torch.Tensor, dict[str, float]]:
         videos = torch.from_numpy(batch.videos).to(self.critic.device)
+        anchored = anchored and self.anchor_scorer is not None
+        # An anchored batch is scored without dropout: dropout alone moves the logits by about 2.5
+        # (a mean squared difference of 6 against the frozen copy's), which the anchor would fight.
+        self.critic.train(not anchored)
         pair_scores, scale = self.scorer(videos, batch.captions)  # (C, V, T), ()
+        self.critic.train()
         losses = vlc_loss(pair_scores, scale, alpha)
-        return losses["loss"], {k: round(losses[k].item(), 5) for k in ("contrastive", "ranking")}
+        parts = {k: round(losses[k].item(), 5) for k in ("contrastive", "ranking")}
+        loss = losses["loss"]
+        if anchored:
+            with torch.no_grad():
+                held, held_scale = self.anchor_scorer(videos, batch.captions)  # (C, V, T), ()
+            held_rows = torch.tensor([c not in self.free_captions for c in batch.captions])  # (C,)
+            if held_rows.any():  # in the starting checkpoint's logit units: the learnt scale stays free
+                anchor = F.mse_loss(pair_scores[held_rows] * held_scale, held[held_rows] * held_scale)  # ()
+                loss = loss + self.settings.anchor * anchor
+                parts["anchor"] = round(anchor.item(), 5)
+        return loss, parts
 
     def run(self, episodes: list[OnPolicyEpisode], new: list[OnPolicyEpisode]) -> tuple[dict[str, Any], list]:
         """One round on the ring's `episodes` (`new`: those that arrived since the last round):
         (its log entry, the per-step scores (T + 1,) of `episodes` under the round's weights)."""
         s, started = self.settings, time.perf_counter()
+        if not s.anchor_on_policy_captions:
+            self.free_captions = {e.record.caption for e in episodes}
         served = [returns_of(e.episode.scores) for e in new]
         before = [returns_of(x) for x in model_scores(self.critic, episodes)]
         batches = OnPolicyBatches(episodes, self.offline_positives, self.offline_store, self.rng,
@@ -133,6 +167,8 @@ class RoundTrainer:
         val = self.validate()
         drop = self.reference["val_r1"] - val["val_r1"]
         passed = not drop > s.gate_margin  # NaN (no validation successes) passes
+        if self.gate is not None:
+            passed = passed and not self.reference["gate_selection"] - val["gate_selection"] > s.gate_selection_margin
         if passed:
             self.published_state = copy.deepcopy(self.critic.state_dict())
         else:
@@ -146,6 +182,9 @@ class RoundTrainer:
             "served_failure_return_new": float(np.mean(failures_new)) if failures_new else None,
             "val_r1": val["val_r1"], "val_video_to_text": val["val_video_to_text"],
             "reference_val_r1": self.reference["val_r1"], "gate_passed": passed,
+            **({"gate_selection": val["gate_selection"], "reference_gate_selection": self.reference["gate_selection"]}
+               if self.gate is not None else {}),
+            "anchor_last": losses[-1].get("off_anchor") if losses else None,
             "loss_first": losses[0]["loss"] if losses else None, "loss_last": losses[-1]["loss"] if losses else None,
             "own_rise_last": losses[-1]["own_rise"] if losses else None,
             "train_s": round(time.perf_counter() - started, 2),

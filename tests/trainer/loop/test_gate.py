@@ -1,0 +1,106 @@
+"""The round's selection gate and its anchor: a tiny tower critic, the tiny real dataset for
+training and a shared-scene one (real Meta-World, real rendering at 32 px) for the gate."""
+
+import numpy as np
+import pytest
+import torch
+
+from vlc_service import checkpoint
+from vlc_trainer.data import DatasetError
+from vlc_trainer.datagen.cli import main as datagen
+from vlc_trainer.eval import Args as EvalArgs
+from vlc_trainer.eval import main as evaluate
+from vlc_trainer.loop.gate import SelectionGate
+from vlc_trainer.loop.main import offline_part
+from vlc_trainer.loop.rounds import RoundTrainer
+from vlc_trainer.loop_cli import Args
+from vlc_trainer.train import PairScorer, param_groups
+
+
+@pytest.fixture(scope="module")
+def gate_data(tiny_args, tmp_path_factory):
+    """Two tasks, two shared scenes each: an expert and a noisy episode per scene."""
+    out = tmp_path_factory.mktemp("gate") / "gate"
+    datagen(tiny_args(out, successes=2, failures=2, stopped=0, scenes=2, seed=3))
+    return out
+
+
+def trainer_for(tiny_tower, tmp_path, **settings) -> RoundTrainer:
+    data, ckpt = tiny_tower
+    critic, config = checkpoint.load(ckpt)
+    args = Args(checkpoint=ckpt, data=(data,), out=tmp_path, tasks="reach-v3,drawer-open-v3", captions_per_batch=2,
+                failures_per_batch=2, on_policy_failures=2, val_fraction=0.3, progress=False, **settings)  # fmt: skip
+    rng = np.random.default_rng(0)
+    _, sampler, store, val, captions = offline_part(args, critic, config, rng)
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr)
+    return RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
+
+
+def test_the_gate_measures_what_vlc_eval_calls_selection(tiny_tower, gate_data, tmp_path):
+    _, ckpt = tiny_tower
+    critic, config = checkpoint.load(ckpt)
+    critic.train()
+    gate = SelectionGate(critic, (gate_data,), list(config.captions))
+    summary = evaluate(EvalArgs(checkpoint=ckpt, data=gate_data, tasks="reach-v3,drawer-open-v3", progress=False))
+    assert gate.groups and 0 <= gate(critic) <= 1
+    assert gate(critic) == pytest.approx(summary["mean"]["selection"])
+    assert critic.training  # as it was: the gate scores without dropout, then puts it back
+
+
+def test_gate_data_without_an_expert_success_of_the_critics_captions_is_refused(tiny_tower, gate_data):
+    critic, _ = checkpoint.load(tiny_tower[1])
+    with pytest.raises(DatasetError, match="no expert success"):
+        SelectionGate(critic, (gate_data,), ["Some task no dataset holds"])
+
+
+def test_a_round_that_loses_selection_on_the_gate_data_is_dropped(tiny_tower, gate_data, tmp_path):
+    trainer = trainer_for(tiny_tower, tmp_path, gate_data=(gate_data,), steps_per_round=2, lr=0.05)
+    assert 0 <= trainer.reference["gate_selection"] <= 1
+    trainer.reference = {**trainer.reference, "gate_selection": 2.0}  # unreachable: the round falls short
+    before = {k: v.clone() for k, v in trainer.critic.state_dict().items()}
+    entry, _ = trainer.run([], [])
+    assert entry["val_r1"] >= entry["reference_val_r1"] - 0.05 or np.isnan(entry["val_r1"])  # R@1 alone would pass
+    assert not entry["gate_passed"] and entry["reference_gate_selection"] == 2.0
+    for key, value in trainer.critic.state_dict().items():
+        torch.testing.assert_close(value, before[key], msg=key)
+
+
+@torch.no_grad()
+def score_drift(trainer: RoundTrainer, start, batch) -> float:
+    """Mean squared difference of the offline batch's logits from the starting checkpoint's."""
+    videos = torch.from_numpy(batch.videos)
+    trainer.critic.eval()
+    now, _ = trainer.scorer(videos, batch.captions)  # (C, V, T)
+    then, scale = PairScorer(start)(videos, batch.captions)  # (C, V, T), ()
+    return float(((now - then) * scale).pow(2).mean())
+
+
+def test_the_anchor_holds_the_offline_scores_near_the_starting_checkpoints(tiny_tower, tmp_path):
+    free = trainer_for(tiny_tower, tmp_path / "free", steps_per_round=40, lr=1e-3, gate_margin=1.0)
+    held = trainer_for(tiny_tower, tmp_path / "held", steps_per_round=40, lr=1e-3, gate_margin=1.0, anchor=10.0)
+    start, _ = checkpoint.load(tiny_tower[1])
+    batch = free.offline_sampler.sample()
+    torch.manual_seed(0)
+    free_entry, _ = free.run([], [])
+    torch.manual_seed(0)
+    held_entry, _ = held.run([], [])
+    assert free_entry["anchor_last"] is None and held_entry["anchor_last"] > 0
+    assert score_drift(held, start, batch) < 0.5 * score_drift(free, start, batch)
+
+
+def test_the_anchor_compares_like_with_like_at_the_start(tiny_tower, tmp_path):
+    """Dropout off for the anchored batch: the frozen copy and the critic agree exactly before a step."""
+    trainer = trainer_for(tiny_tower, tmp_path, anchor=1.0)
+    loss, parts = trainer._batch_loss(trainer.offline_sampler.sample(), 33.0, anchored=True)
+    assert parts["anchor"] == 0.0 and trainer.critic.training
+
+
+def test_the_anchor_can_leave_the_on_policy_captions_free(tiny_tower, tmp_path):
+    trainer = trainer_for(tiny_tower, tmp_path, anchor=1.0, anchor_on_policy_captions=False)
+    batch = trainer.offline_sampler.sample()
+    trainer.free_captions = set(batch.captions)  # every row's caption mined: nothing is held
+    _, parts = trainer._batch_loss(batch, 33.0, anchored=True)
+    assert "anchor" not in parts
+    trainer.free_captions = set(batch.captions[1:])
+    _, parts = trainer._batch_loss(batch, 33.0, anchored=True)
+    assert parts["anchor"] == 0.0  # the first row held, at the start equal to the frozen copy's
