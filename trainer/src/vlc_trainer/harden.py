@@ -27,14 +27,14 @@ from vlc_trainer import loop_cli
 from vlc_trainer.data import DatasetError
 from vlc_trainer.harden_cli import Args
 from vlc_trainer.loop.archive import EpisodeArchive
-from vlc_trainer.loop.main import RoundLog, offline_part
+from vlc_trainer.loop.main import RoundLog
+from vlc_trainer.loop.main import round_trainer as loop_trainer
 from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
 from vlc_trainer.loop.rounds import RoundTrainer, model_scores, returns_of
 from vlc_trainer.search.plans import PlanSpace
 from vlc_trainer.search.rollouts import Rollout, RolloutJob
 from vlc_trainer.search.search import PairSearch, SearchSettings
 from vlc_trainer.search.served import ServedSearch
-from vlc_trainer.train import param_groups
 
 MINED = "mined"
 RETRAINED = "retrained"
@@ -221,20 +221,10 @@ def search_and_mine(args: Args, round_: int, serving, search: SearchSettings, cr
 def round_trainer(args: Args) -> tuple[RoundTrainer, checkpoint.CheckpointConfig, EpisodeArchive]:
     """The checkpoint's critic in the closed loop's round trainer (its offline data and gate read),
     its config, and the run's mined set (OUT/mined, resumed)."""
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
-    critic, config = checkpoint.load(args.checkpoint)
-    if critic.tower is None:
-        raise DatasetError(f"{args.checkpoint} has no frozen image tower: hardening trains on its cached features")
-    settings = loop_args(args)
-    _, sampler, store, val, captions = offline_part(settings, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic), lr=settings.lr, weight_decay=settings.weight_decay)
-    for group in optimizer.param_groups:
-        group["lr"] = settings.lr * group["lr_scale"]
-    archive = EpisodeArchive(args.out / MINED, config.render, feature_spec(critic, config.render), args.keep_mined,
-                             created_by="vlc-harden", name=MINED, resume=True)  # fmt: skip
-    trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, settings, rng)
+    trainer, config = loop_trainer(loop_args(args), "hardening")
+    spec = feature_spec(trainer.critic, config.render)
+    archive = EpisodeArchive(args.out / MINED, config.render, spec, args.keep_mined, created_by="vlc-harden",
+                             name=MINED, resume=True)  # fmt: skip
     return trainer, config, archive
 
 

@@ -50,6 +50,22 @@ def offline_part(args: Args, critic, config: checkpoint.CheckpointConfig, rng: n
     return train_args, sampler, store, val, sorted({r.caption for r in records})
 
 
+def round_trainer(args: Args, command: str = "the loop") -> tuple[RoundTrainer, checkpoint.CheckpointConfig]:
+    """The checkpoint's critic in a RoundTrainer on the offline data (its AdamW, its gate), and its config."""
+    torch.set_num_threads(args.threads)
+    torch.manual_seed(args.seed)
+    rng = np.random.default_rng(args.seed)
+    critic, config = checkpoint.load(args.checkpoint)
+    if critic.tower is None:
+        raise DatasetError(f"{args.checkpoint} has no frozen image tower: {command} trains on its cached features")
+    _, sampler, store, val, captions = offline_part(args, critic, config, rng)
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
+    for group in optimizer.param_groups:
+        group["lr"] = args.lr * group["lr_scale"]
+    trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
+    return trainer, config
+
+
 class RoundLog:
     """OUT/rounds.jsonl, and the Rerun view when asked; vlc-harden's rounds write theirs the same way."""
 
@@ -90,16 +106,8 @@ def publish_round(trainer: RoundTrainer, config: checkpoint.CheckpointConfig, ar
 
 
 def main(args: Args) -> dict[str, Any]:
-    torch.set_num_threads(args.threads)
-    torch.manual_seed(args.seed)
-    rng = np.random.default_rng(args.seed)
-    critic, config = checkpoint.load(args.checkpoint)
-    if critic.tower is None:
-        raise DatasetError(f"{args.checkpoint} has no frozen image tower: the loop trains on its cached features")
-    train_args, sampler, store, val, captions = offline_part(args, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
-    for group in optimizer.param_groups:
-        group["lr"] = args.lr * group["lr_scale"]
+    trainer, config = round_trainer(args)
+    critic = trainer.critic
     session = open_session(args.bus.or_default(connect=(DEFAULT_ENDPOINT,)))
     ring = EpisodeRing(args.ring, feature_spec(critic, config.render))
     collector = EpisodeCollector(session, args.namespace, ring)
@@ -113,7 +121,6 @@ def main(args: Args) -> dict[str, Any]:
         publisher = CheckpointPublisher(
             session, args.namespace, source=f"vlc-loop@{socket.gethostname()}:{os.getpid()}"
         )
-    trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
     log = RoundLog(args.out, args.rerun)
     log.write({"round": 0, "version": config.version, "val_r1": trainer.reference["val_r1"],
                "val_video_to_text": trainer.reference["val_video_to_text"], "time": time.time()})  # fmt: skip
