@@ -167,3 +167,26 @@ def test_retraining_that_fails_a_gate_saves_no_weights(tiny_tower, tmp_path, mon
     entry = retrain(Args(checkpoint=start, data=(data,), out=out, retrain_steps=2, **{**TINY, "round": strict}))
     assert not entry["gate_passed"] and "version" not in entry and entry["reference_val_r1"] == 2.0
     assert not (out / "retrained").exists() and (out / "retrained.json").exists()
+
+
+def test_a_rerun_reuses_only_the_searches_made_with_its_own_settings(tmp_path):
+    from vlc_trainer.harden import search_key, searched_pairs
+
+    held_out = default_checkpoint().with_name("vlc-mw40")
+    args = Args(checkpoint=held_out, data=(), mine_tasks=("door-close-v3",))
+    key = search_key(args)
+    assert key["objectives"] == ["critic", "critic+sparse", "dense"] and key["generations"] == 5
+    wider = search_key(dataclasses.replace(args, generations=2))
+    assert wider != key
+
+    def pair(index, **extra):
+        return {"task": "door-close-v3", "scene": {"mt1_seed": 7, "index": index}, "round": 1,
+                "model_version": "vlc-a", **extra}  # fmt: skip
+
+    lines = [pair(0, search=key), pair(1, search=wider), pair(2), pair(3, search=key, round=2)]
+    path = tmp_path / "pairs.jsonl"
+    path.write_text("".join(json.dumps(p) + "\n" for p in lines) + '{"torn')
+    found = searched_pairs(path, 1, "vlc-a", key)
+    # not the other settings' nor round 2's; pair 2 was written before pairs carried their settings
+    assert sorted(index for _, _, index in found) == [0, 2]
+    assert searched_pairs(path, 1, "vlc-b", key) == {}  # another critic's searches never count

@@ -103,15 +103,23 @@ def after_training(critic, new: list[OnPolicyEpisode], roles: list[tuple[str, st
     return {"negatives_above_expert_after": statistics.mean(above) if above else None}
 
 
-def searched_pairs(path, round_: int, version: str) -> dict[tuple[str, int, int], dict[str, Any]]:
-    """The pairs round `round_` already searched against `version`, by (task, MT1 seed, index)."""
+def search_key(args: Args) -> dict[str, Any]:
+    """The settings a pair's search depends on: a rerun reuses a searched pair only if they match."""
+    names = ("objectives", "segments", "hold", "population", "generations", "sigma", "seed", "frame_every",
+             "keep_plans")  # fmt: skip
+    return {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in names}
+
+
+def searched_pairs(path, round_: int, version: str, key: dict[str, Any]) -> dict[tuple[str, int, int], dict[str, Any]]:
+    """The pairs round `round_` already searched against `version` with the settings `key`, by
+    (task, MT1 seed, index); a line written before pairs carried their settings counts as matching."""
     found = {}
     for line in path.read_text().splitlines() if path.exists() else []:
         try:
             pair = json.loads(line)
         except ValueError:  # a line torn by a stop
             continue
-        if pair["round"] == round_ and pair["model_version"] == version:
+        if pair["round"] == round_ and pair["model_version"] == version and pair.get("search", key) == key:
             found[(pair["task"], pair["scene"]["mt1_seed"], pair["scene"]["index"])] = pair
     return found
 
@@ -187,12 +195,13 @@ def search_and_mine(args: Args, round_: int, serving, search: SearchSettings, cr
     archive.drop(lambda record: record.source.startswith(mark))  # a round cut short mines again
     pairs = []
     with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
-        searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version)
+        key = search_key(args)
+        searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version, key)
         for scene in scenes:
             pair = searched.get((scene.task, scene.mt1_seed, scene.index))
             if pair is None:  # not searched yet against this critic (a round cut short keeps its searches)
                 pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
-                pair |= {"round": round_, "model_version": served.version}
+                pair |= {"round": round_, "model_version": served.version, "search": key}
                 with open(args.out / "pairs.jsonl", "a") as f:
                     f.write(json.dumps(pair) + "\n")
             pairs.append(pair)

@@ -19,8 +19,7 @@ command resumes after the last finished round.
 The rounds' critics drift on the tasks no round mined (the mined batch moves every caption's
 scores); `--retrain-steps N` then trains the starting checkpoint once on the whole mined set,
 best with `--round.anchor` (the offline batch's scores held to the starting checkpoint's) and
-`--round.gate-data` (a selection gate on held-out shared-scene data), as `make model-hardened`
-does (docs/optimize.md):
+`--round.gate-data` (a selection gate on held-out shared-scene data; docs/optimize.md):
 
     vlc-harden --checkpoint models/vlc-mw50 --data data/mw50-loop --out runs/harden-mw50 --rounds 4 \
         --retrain-steps 600 --round.anchor 1 --round.gate-data data/mw50-gate2
