@@ -190,3 +190,29 @@ def test_a_rerun_reuses_only_the_searches_made_with_its_own_settings(tmp_path):
     # not the other settings' nor round 2's; pair 2 was written before pairs carried their settings
     assert sorted(index for _, _, index in found) == [0, 2]
     assert searched_pairs(path, 1, "vlc-b", key) == {}  # another critic's searches never count
+
+
+def test_caption_tuning_retrains_only_the_mined_captions_offset_and_scores_the_others_as_before(tiny_tower, tmp_path):
+    import torch
+
+    from vlc_trainer.harden import retrain
+
+    data, start = tiny_tower
+    critic, config = checkpoint.load(start)
+    out = tmp_path / "harden"
+    _mined_set(out, critic, config, [3, -1, -1])
+    tuned = dataclasses.replace(TINY["round"], tune="captions", caption_lr=0.1)
+    entry = retrain(Args(checkpoint=start, data=(data,), out=out, retrain_steps=3, **{**TINY, "round": tuned}))
+    assert entry["gate_passed"] and entry["settings"]["tune"] == "captions"
+    retrained, retrained_config = checkpoint.load(out / "retrained")
+    assert set(retrained_config.model.tuned_captions) == set(config.captions)
+    offsets = dict(zip(retrained_config.model.tuned_captions, retrained.caption_offsets, strict=True))
+    mined, other = caption_of("reach-v3"), caption_of("drawer-open-v3")
+    assert offsets[mined].abs().sum() > 0 and offsets[other].abs().sum() == 0
+    old = {k: v for k, v in critic.state_dict().items()}
+    new = {k: v for k, v in retrained.state_dict().items() if k != "caption_offsets"}
+    assert all(torch.equal(old[k], new[k]) for k in old)  # nothing else trained
+    videos, _ = critic.fake_batch(2, size=config.render.width)
+    with torch.no_grad():
+        torch.testing.assert_close(retrained(videos, [other] * 2), critic(videos, [other] * 2), rtol=0, atol=0)
+        assert not torch.equal(retrained(videos, [mined] * 2), critic(videos, [mined] * 2))

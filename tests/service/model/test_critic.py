@@ -99,3 +99,26 @@ def test_a_config_with_retired_fields_at_the_shipped_values_loads_and_other_valu
     for retired in ({"input_norm": True}, {"tower_grid": 3}):
         with pytest.raises(ValueError, match=f"{next(iter(retired))}=.* was retired after commit b0255f2"):
             ModelConfig.from_dict({**data, **retired})
+
+
+def test_a_tuned_caption_moves_only_its_own_token_and_an_untouched_offset_changes_nothing(model, tmp_path):
+    import dataclasses
+
+    from vlc_service import checkpoint
+
+    videos, captions = model.fake_batch(3)
+    tuned = Critic(dataclasses.replace(model.config, tuned_captions=(captions[0], captions[2]))).eval()
+    tuned.load_state_dict({**model.state_dict(), "caption_offsets": tuned.caption_offsets.detach()})
+    with torch.no_grad():
+        torch.testing.assert_close(tuned(videos, captions), model(videos, captions), rtol=0, atol=0)  # zero offsets
+        tuned.caption_offsets[0] = 1.0
+        before, after = model.encode_text(captions), tuned.encode_text(captions)
+    assert not torch.equal(after[0], before[0])
+    assert torch.equal(after[1], before[1]) and torch.equal(after[2], before[2])  # untuned, and tuned at zero
+    checkpoint.save(tmp_path / "ckpt", tuned, extra={"captions": captions, "render": {"width": 32, "height": 32}})
+    loaded, config = checkpoint.load(tmp_path / "ckpt")
+    assert config.model.tuned_captions == (captions[0], captions[2])
+    with torch.no_grad():
+        torch.testing.assert_close(loaded.encode_text(captions), after, rtol=0, atol=0)
+    with pytest.raises(ValueError, match="twice"):
+        dataclasses.replace(model.config, tuned_captions=("a", "a"))

@@ -57,6 +57,9 @@ class ModelConfig:
     """Initial log of the contrastive temperature's inverse (CLIP's ln(1/0.07))."""
     logit_scale_max: Annotated[float, tyro.conf.Suppress] = 4.6052
     """Clamp of the log scale (ln 100), as CLIP."""
+    tuned_captions: Annotated[tuple[str, ...], tyro.conf.Suppress] = ()
+    """Captions with a learned offset on their caption token (`vlc-harden --round.tune captions` sets
+    them): an offset left at zero scores its caption exactly as without, and no other caption has one."""
 
     def __post_init__(self) -> None:
         if self.image_encoder not in IMAGE_ENCODERS:
@@ -86,6 +89,8 @@ class ModelConfig:
             raise ValueError(f"width {self.width} must be divisible by heads {self.heads}")
         if self.max_frames < 1:
             raise ValueError(f"max_frames must be >= 1, got {self.max_frames}")
+        if len(set(self.tuned_captions)) != len(self.tuned_captions):
+            raise ValueError("tuned_captions names a caption twice")
 
     @classmethod
     def tiny(cls) -> ModelConfig:
@@ -113,8 +118,9 @@ class ModelConfig:
         unknown = sorted(set(data) - names)
         if unknown:
             raise ValueError(f"unknown model config field(s) {unknown}")
-        if "cnn_channels" in data:
-            data = {**data, "cnn_channels": tuple(data["cnn_channels"])}
+        for name in ("cnn_channels", "tuned_captions"):  # JSON lists
+            if name in data:
+                data = {**data, name: tuple(data[name])}
         return cls(**data)
 
     def to_json(self) -> str:

@@ -31,6 +31,12 @@ class Critic(nn.Module):
         self.text_top = TunedMiniLMTop(config.text_tune_layers) if tuned else None
         text_dim = self.tower.text_dim if config.text_encoder == "clip" else config.text_dim
         self.text_proj = nn.Linear(text_dim, config.width)
+        # Per-caption offsets on the caption token (prompt tuning, one token per caption): what
+        # `--round.tune captions` trains, so that fixing one task's scores cannot move another's.
+        self.caption_rows = {caption: row for row, caption in enumerate(config.tuned_captions)}
+        self.caption_offsets = (
+            nn.Parameter(torch.zeros(len(config.tuned_captions), config.width)) if self.caption_rows else None
+        )
         self.positions = nn.Parameter(torch.zeros(config.max_frames + 1, config.width))
         layer = nn.TransformerEncoderLayer(
             config.width,
@@ -78,7 +84,12 @@ class Critic(nn.Module):
             raw = self.text_top(captions)  # (B, text_dim), top layers trained
         else:
             raw = minilm()(captions).to(self.device)  # (B, text_dim), frozen and cached
-        return self.text_proj(raw)  # (B, width)
+        tokens = self.text_proj(raw)  # (B, width)
+        if self.caption_offsets is None:
+            return tokens
+        rows = torch.tensor([self.caption_rows.get(c, 0) for c in captions], device=self.device)  # (B,)
+        tuned = torch.tensor([c in self.caption_rows for c in captions], device=self.device)  # (B,)
+        return tokens + self.caption_offsets[rows] * tuned.unsqueeze(1)  # (B, width): untuned rows unchanged
 
     def score(self, text: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
         """Prefix scores: caption tokens (B, width), frame features (B, T, width) -> (B, T).

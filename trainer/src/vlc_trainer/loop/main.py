@@ -22,6 +22,7 @@ from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer import train_cli
 from vlc_trainer.data import DatasetError
 from vlc_trainer.loop.archive import EpisodeArchive
+from vlc_trainer.loop.caption_tuning import with_tuned_captions
 from vlc_trainer.loop.relabels import relabel_payloads, send_relabels
 from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
 from vlc_trainer.loop.rounds import RoundTrainer
@@ -58,10 +59,14 @@ def round_trainer(args: Args, command: str = "the loop") -> tuple[RoundTrainer, 
     critic, config = checkpoint.load(args.checkpoint)
     if critic.tower is None:
         raise DatasetError(f"{args.checkpoint} has no frozen image tower: {command} trains on its cached features")
+    if args.tune == "captions":  # one offset per caption, nothing else trained
+        critic = with_tuned_captions(critic, config.captions)
+        optimizer = torch.optim.AdamW([critic.caption_offsets], lr=args.caption_lr, weight_decay=0.0)
+    else:
+        optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
+        for group in optimizer.param_groups:
+            group["lr"] = args.lr * group["lr_scale"]
     _, sampler, store, val, captions = offline_part(args, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
-    for group in optimizer.param_groups:
-        group["lr"] = args.lr * group["lr_scale"]
     trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
     return trainer, config
 

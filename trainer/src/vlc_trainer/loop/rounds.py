@@ -23,6 +23,10 @@ checkpoint's (a frozen copy scores the same batch): fine-tuning on a few tasks' 
 otherwise drifts the scores of the tasks no round mined. Without `anchor_on_policy_captions`
 only the rows of captions with no on-policy (mined) episode are held, so those captions' own
 scores move freely.
+
+With `tune="captions"` a round trains only an offset on each caption token, and only the rows of
+the captions it has on-policy episodes of (`caption_tuning.py`): every other caption scores
+exactly as the starting checkpoint.
 """
 
 from __future__ import annotations
@@ -39,6 +43,7 @@ from vlc_service.model import Critic
 from vlc_service.model.scoring import clip_features, step_scores
 from vlc_trainer.clips import Batch
 from vlc_trainer.loop.batches import OnPolicyBatches
+from vlc_trainer.loop.caption_tuning import restore_untuned
 from vlc_trainer.loop.gate import SelectionGate
 from vlc_trainer.loop.ring import OnPolicyEpisode
 from vlc_trainer.losses import vlc_loss
@@ -105,6 +110,7 @@ class RoundTrainer:
         if settings.anchor > 0:  # the starting checkpoint, frozen: what the anchor holds the offline scores to
             self.anchor_scorer = PairScorer(copy.deepcopy(critic).eval().requires_grad_(False))
         self.free_captions: set[str] = set()  # the captions whose offline scores the anchor leaves free
+        self.round_captions: set[str] = set()  # the captions of the round's on-policy episodes
         self.gate = SelectionGate(critic, settings.gate_data, captions) if settings.gate_data else None
         self.reference = self.validate()  # the starting checkpoint's offline validation: the gate's fixed mark
 
@@ -124,7 +130,11 @@ class RoundTrainer:
         total = loss + s.on_policy_weight * (on_loss + s.failure_rise * rise)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
+        offsets = self.critic.caption_offsets
+        before = offsets.detach().clone() if offsets is not None else None  # (K, W)
         self.optimizer.step()
+        if before is not None:  # only the round's own captions' offsets move
+            restore_untuned(self.critic, before, self.round_captions)
         return {"loss": total.item(), "offline": loss.item(), "on_policy": float(on_loss.detach()), "own_rise": rise.item(),
                 **{f"on_{k}": v for k, v in on_parts.items()}, **{f"off_{k}": v for k, v in parts.items()}}  # fmt: skip
 
@@ -153,6 +163,7 @@ class RoundTrainer:
         """One round on the ring's `episodes` (`new`: those that arrived since the last round):
         (its log entry, the per-step scores (T + 1,) of `episodes` under the round's weights)."""
         s, started = self.settings, time.perf_counter()
+        self.round_captions = {e.record.caption for e in episodes}
         if not s.anchor_on_policy_captions:
             self.free_captions = {e.record.caption for e in episodes}
         served = [returns_of(e.episode.scores) for e in new]
