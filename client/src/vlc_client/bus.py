@@ -16,6 +16,7 @@ import json
 import os
 import pathlib
 import socket
+import threading
 from typing import Literal
 
 import zenoh
@@ -97,8 +98,51 @@ def open_session(bus: BusConfig) -> zenoh.Session:
     config = bus.to_zenoh()
     try:
         session = zenoh.open(config)
-        _opened_in_pid = os.getpid()
-        return session
     except Exception as err:  # e.g. the port is taken, or an endpoint does not parse
         where = ", ".join(bus.listen + bus.connect) or "the default endpoints"
         raise ValueError(f"cannot open a Zenoh {bus.mode} session on {where}: {err}") from None
+    _opened_in_pid = os.getpid()
+    _close_at_exit(session)
+    return session
+
+
+# Zenoh runs each Python callback (a subscriber's, a queryable's) on a non-daemon thread of its
+# own that ends only when its session closes, and the interpreter waits for non-daemon threads
+# before it runs `atexit`: a program that forgets `close()` (an env, a RewardClient, a session)
+# would never exit. Sessions opened here are closed when the program's own threads are done.
+_open_sessions: list[zenoh.Session] = []
+_sessions_lock = threading.Lock()
+_ZENOH_THREAD = "pyo3-closure"  # the name zenoh's callback threads carry (their target's)
+
+
+_exit_hook = False
+
+
+def _close_at_exit(session: zenoh.Session) -> None:
+    global _exit_hook
+    with _sessions_lock:
+        if not _exit_hook:
+            try:  # threading's own exit hooks run before it joins the non-daemon threads; atexit's after
+                threading._register_atexit(_close_open_sessions)
+                _exit_hook = True
+            except RuntimeError:  # a session opened while the interpreter shuts down: nothing left to wait for
+                pass
+        _open_sessions[:] = [s for s in _open_sessions if not s.is_closed()]  # those closed since: forgotten
+        _open_sessions.append(session)
+
+
+def _close_open_sessions() -> None:
+    """At interpreter exit: wait for the program's own non-daemon threads (they may still use a
+    session, and the interpreter would wait for them anyway), then close what is still open."""
+    main = threading.main_thread()
+    for thread in threading.enumerate():
+        if thread is not main and not thread.daemon and _ZENOH_THREAD not in thread.name:
+            thread.join()
+    with _sessions_lock:
+        sessions, _open_sessions[:] = list(_open_sessions), []
+    for session in sessions:
+        try:
+            if not session.is_closed():
+                session.close()
+        except Exception:  # noqa: BLE001 - at exit, nothing is left to tell
+            pass

@@ -7,6 +7,9 @@ training.
 
 from __future__ import annotations
 
+import atexit
+import weakref
+
 import mujoco
 import numpy as np
 
@@ -14,6 +17,18 @@ from vlc_client.render_spec import RECORDED, RenderSpec
 from vlc_client.sim.llvm_order import load_triton_first
 
 __all__ = ["FrameRenderer", "RenderSpec"]
+
+# Renderers not closed yet. A GL context freed while the interpreter tears its modules down
+# (a script that never closed its env) fails in EGL and prints tracebacks, so they are closed
+# at exit, by a hook registered after the first context exists: after mujoco.egl's own hook,
+# which terminates the EGL display and so must run after this one (atexit runs last-in first).
+_open_renderers: weakref.WeakSet = weakref.WeakSet()
+_exit_hook = False
+
+
+def _close_open_renderers() -> None:
+    for renderer in list(_open_renderers):
+        renderer.close()
 
 
 class FrameRenderer:
@@ -35,6 +50,11 @@ class FrameRenderer:
         self._renderer = mujoco.Renderer(model, height=spec.height, width=spec.width)
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_SHADOW] = spec.shadows
         self._renderer.scene.flags[mujoco.mjtRndFlag.mjRND_REFLECTION] = spec.reflections
+        global _exit_hook
+        _open_renderers.add(self)
+        if not _exit_hook:
+            atexit.register(_close_open_renderers)
+            _exit_hook = True
 
     def render(self, data: mujoco.MjData) -> np.ndarray:
         """The current frame of `data`, right side up."""
@@ -45,6 +65,7 @@ class FrameRenderer:
         return frame
 
     def close(self) -> None:
+        _open_renderers.discard(self)
         self._renderer.close()
 
     def __enter__(self) -> FrameRenderer:
