@@ -1,6 +1,7 @@
 """The VLC-rewarded env: reward arithmetic on known numbers, and a real Meta-World episode."""
 
 import threading
+import time
 
 import gymnasium as gym
 import numpy as np
@@ -165,3 +166,62 @@ def test_with_a_camera_thread_a_pipelined_step_returns_before_its_frame_and_the_
         release.set()
         assert np.isfinite(env.resolve(pending)[0]) and not inner.stepped_while_rendering
         env.close()
+
+
+def _reach_env(client, **options):
+    from vlc_client.sim.env import make_env
+    from vlc_client.sim.render import RenderSpec
+
+    raw = make_env("reach-v3")
+    camera = metaworld_camera(raw, RenderSpec(camera="corner", width=32, height=32))
+    return VLCRewardEnv(raw, client, "reach the goal", render=camera, normalize=False, closing=(camera,), **options)
+
+
+def test_a_server_gone_mid_episode_ends_it_and_the_next_reset_waits_for_a_new_server(sessions, serve, kit):
+    import logging
+
+    from vlc_client.reward_client import NoServerError
+
+    servers = [serve(kit.tiny_model())]
+    waiting = threading.Event()  # set when the env says it waits for a server
+
+    class Watch(logging.Handler):
+        def emit(self, record):
+            if "waiting up to" in record.getMessage():
+                waiting.set()
+
+    def restart():  # a new server half a second into the wait
+        waiting.wait(30)
+        time.sleep(0.5)
+        servers.append(serve(kit.tiny_model()))
+
+    logging.getLogger("vlc.env").addHandler(watch := Watch())
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        env = _reach_env(client)  # on_server_loss="wait" by default
+        env.reset(seed=0)
+        for _ in range(3):
+            _, _, _, truncated, info = env.step(env.action_space.sample())
+            assert not truncated
+        held, lost_episode = info["vlc_raw_reward"], env.episode_id
+        servers[0].close()
+        while client.servers():
+            time.sleep(0.01)
+        _, reward, _, truncated, info = env.step(env.action_space.sample())
+        assert truncated and info["vlc_server_lost"] and env.server_losses == 1
+        assert info["vlc_raw_reward"] == held and reward == pytest.approx(held + 50.0 * info["sparse_reward"])
+        threading.Thread(target=restart, daemon=True).start()
+        _, info = env.reset(seed=1)  # waits for the new server
+        assert waiting.is_set() and env.server_wait_total_s >= 0.4 and info["vlc_episode"] != lost_episode
+        assert info["vlc_score"] is not None  # its own step 0: the next rewards are offset by it
+        _, _, _, truncated, info = env.step(env.action_space.sample())
+        assert not truncated and info["model_version"] == "vlc-tiny000000"
+        env.close()
+
+        servers[1].close()  # no server again: "wait" gives up after server_wait_s, "raise" at once
+        while client.servers():
+            time.sleep(0.01)
+        with pytest.raises(NoServerError, match="no vlc-server came back.*within 0.3 s"):
+            _reach_env(client, server_wait_s=0.3).reset(seed=0)
+        with pytest.raises(NoServerError, match="liveliness token is gone"):
+            _reach_env(client, on_server_loss="raise").reset(seed=0)
+    logging.getLogger("vlc.env").removeHandler(watch)

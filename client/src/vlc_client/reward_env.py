@@ -27,17 +27,26 @@ import collections
 import concurrent.futures
 import dataclasses
 import itertools
+import logging
 import math
+import time
 import uuid
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
 
 from vlc_client.camera_thread import CameraThread, flatten
 from vlc_client.phase_clock import PhaseClock
-from vlc_client.reward_client import RewardClient
+from vlc_client.reward_client import NoServerError, RewardClient, RewardTimeout
+
+log = logging.getLogger("vlc.env")
+
+# What a lost critic looks like from a step: its last server's token went (or the replica that
+# served the episode), or nobody answered within the client's timeout (a killed server's token
+# outlives it by Zenoh's lease).
+LOST = (NoServerError, RewardTimeout)
 
 
 class RunningMeanStd:
@@ -114,6 +123,16 @@ class VLCRewardEnv(gym.Wrapper):
     time spent in each part of a step and `answer_seconds` the answers' time in the server and on the
     round trip (over `answers` answers), for profiling; `info` stays free of timings, so that
     a seeded episode's infos repeat (Gymnasium's check_env).
+
+    When the critic goes away (its server killed or restarted, a new checkpoint deployed) and
+    `on_server_loss="wait"` (the default): the step in flight returns with `truncated=True` and
+    `info["vlc_server_lost"]`, its critic term held at the episode's last answer (no server
+    knows the episode's earlier frames any more, so it cannot be scored, and is not answered
+    twice); the next `reset` waits for a server, at most `server_wait_s` (then NoServerError),
+    and starts a fresh episode whose rewards are offset by its own step 0 as always.
+    `server_losses` counts the episodes so ended and `server_wait_total_s` the seconds waited.
+    `on_server_loss="raise"` raises NoServerError or RewardTimeout from the step instead.
+    `step_pipelined` and `resolve` leave a loss to their caller (vlc-actor's --on-server-loss).
     """
 
     def __init__(
@@ -128,12 +147,25 @@ class VLCRewardEnv(gym.Wrapper):
         normalize: bool = True,
         gamma: float = 0.99,
         episode_prefix: str | None = None,
+        on_server_loss: Literal["wait", "raise"] = "wait",
+        server_wait_s: float = 600.0,
         closing: tuple = (),
     ) -> None:
-        """`closing`: what `close()` closes after the env (a camera, a client and session opened for it)."""
+        """`on_server_loss`: what `step` and `reset` do when the critic goes away ("wait" for a
+        server for up to `server_wait_s`, "raise" NoServerError or RewardTimeout at once; the
+        class docstring has the details). `closing`: what `close()` closes after the env (a
+        camera, a client and session opened for it)."""
         super().__init__(env)
         if not caption:
             raise ValueError("a VLC-rewarded env needs a caption: the task in words")
+        if on_server_loss not in ("wait", "raise"):
+            raise ValueError(f"on_server_loss must be 'wait' or 'raise', got {on_server_loss!r}")
+        if server_wait_s < 0:
+            raise ValueError(f"server_wait_s must be >= 0, got {server_wait_s}")
+        self.on_server_loss, self.server_wait_s = on_server_loss, server_wait_s
+        # Critic losses met (episodes ended at the lost step) and the seconds spent waiting for a server.
+        self.server_losses, self.server_wait_total_s = 0, 0.0
+        self._last_raw, self._last_score = 0.0, 0.0  # this episode's last critic answer, held over a loss
         self.client, self.caption = client, caption
         self.render_frame = render or env.render
         self.camera_thread = render if isinstance(render, CameraThread) else None
@@ -181,9 +213,17 @@ class VLCRewardEnv(gym.Wrapper):
     def reset(self, **kwargs) -> tuple[Any, dict[str, Any]]:
         self.finish_frames()
         obs, info = self.env.reset(**kwargs)
-        self.episode_id, self.t = f"{self._prefix}-{next(self._episodes)}", 0
-        answer = self.client.reward(self.episode_id, 0, self._frame(), self.caption)
+        frame, lost_since = self._frame(), None
+        while True:  # a lost critic: wait for a server, then this frame is step 0 of a fresh episode id
+            self.episode_id, self.t = f"{self._prefix}-{next(self._episodes)}", 0
+            try:
+                answer = self.client.reward(self.episode_id, 0, frame, self.caption)
+                break
+            except LOST as err:
+                lost_since = lost_since or time.monotonic()
+                self._wait_for_server(err, lost_since)
         self._count(answer)
+        self._last_raw, self._last_score = 0.0, answer.score
         info = {**info, "vlc_score": answer.score, "vlc_episode": self.episode_id}
         return obs, info
 
@@ -191,13 +231,43 @@ class VLCRewardEnv(gym.Wrapper):
         obs, env_reward, terminated, truncated, info = self._env_step(action)
         self.t += 1
         success = bool(info.get("success", False))
-        answer = self.client.reward(
-            self.episode_id, self.t, self._frame(), self.caption, last=terminated or truncated, success=success
-        )
+        try:
+            answer = self.client.reward(
+                self.episode_id, self.t, self._frame(), self.caption, last=terminated or truncated, success=success
+            )
+        except LOST as err:
+            if self.on_server_loss == "raise":
+                raise
+            # This step's score went with its server and no other knows the episode's frames:
+            # the episode ends here (truncated), its critic term held at the last answer's.
+            self.server_losses += 1
+            log.warning("vlc env: lost the critic at step %d of %s (%s); the episode ends here", self.t,
+                        self.episode_id, err)  # fmt: skip
+            reward, info = self.combine(self._last_raw, self._last_score, success, terminated, env_reward, info)
+            return obs, reward, terminated, True, {**info, "vlc_server_lost": True}
         reward, info = self.combine(answer.reward, answer.score, success, terminated, env_reward, info)
         info["model_version"] = answer.model_version
         self._count(answer)
+        self._last_raw, self._last_score = answer.reward, answer.score
         return obs, reward, terminated, truncated, info
+
+    def _wait_for_server(self, err: Exception, lost_since: float) -> None:
+        """on_server_loss="wait": until a server's token is seen, at most server_wait_s after
+        `lost_since` (a killed server's token outlives it, so the reset may try it again)."""
+        if self.on_server_loss == "raise":
+            raise err
+        started = time.monotonic()
+        log.warning("vlc env: lost the critic (%s); waiting up to %g s for a server", err, self.server_wait_s)
+        try:
+            while True:
+                if time.monotonic() - lost_since >= self.server_wait_s:
+                    raise NoServerError(f"no vlc-server came back on namespace {self.client.namespace!r} within "
+                                        f"{self.server_wait_s:g} s (on_server_loss='wait'): {err}") from err  # fmt: skip
+                if self.client.servers():
+                    return
+                time.sleep(0.1)
+        finally:
+            self.server_wait_total_s += time.monotonic() - started
 
     def step_pipelined(self, action) -> tuple[Any, PendingReward, bool, bool, dict[str, Any]]:
         """Step without waiting for the critic: the reward comes later, from `resolve`.
