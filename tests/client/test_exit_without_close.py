@@ -1,14 +1,20 @@
-"""A user's script that forgets `close()` still exits, quietly: each way to hold a connection,
-as a real subprocess against a real server on loopback (in this process), under a timeout.
+"""A user's script that forgets `close()` still exits, quietly, and Ctrl-C stops a training
+run at once: each way to hold a connection, and SB3's SAC and the single-file example, as real
+subprocesses against a real server on loopback (in this process), under a timeout.
 
 Zenoh runs Python callbacks on non-daemon threads that live as long as their session, and a
 GL context freed while the interpreter tears down prints EGL tracebacks (vlc_client.bus and
 vlc_client.sim.render close both at exit)."""
 
 import os
+import pathlib
+import queue
+import signal
 import subprocess
 import sys
 import textwrap
+import threading
+import time
 
 import pytest
 
@@ -76,3 +82,49 @@ def test_a_script_that_never_closes_exits_by_itself_without_tracebacks(way, serv
     assert done.returncode == 0, done.stderr[-3000:]
     assert done.stdout.strip() == "end of script"
     assert "Traceback" not in done.stderr and "Exception ignored" not in done.stderr, done.stderr[-3000:]
+
+
+SB3_LEARN = """
+import gymnasium, vlc_client.sim
+from stable_baselines3 import SAC
+
+env = gymnasium.make("vlc/reach-v3", connect={endpoint!r}, namespace={ns!r}, max_episode_steps=20)
+model = SAC("MlpPolicy", env, learning_starts=30, batch_size=32, verbose=1)
+model.learn(total_timesteps=100_000, log_interval=1)
+"""
+EXAMPLE = pathlib.Path(__file__).resolve().parents[2] / "examples" / "sac_single_file.py"
+
+
+@pytest.mark.slow  # each: a SAC run started, then interrupted (about 15 s here)
+@pytest.mark.parametrize("run", ["sb3", "single-file example"])
+def test_ctrl_c_stops_a_training_run_at_once_with_no_trace_of_the_bus_threads(run, serve, kit, endpoint, tmp_path):
+    serve(kit.tiny_model())
+    if run == "sb3":
+        script = tmp_path / "learn.py"
+        script.write_text(SB3_LEARN.format(endpoint=endpoint, ns=kit.NS))
+        argv = [sys.executable, str(script)]
+    else:
+        argv = [sys.executable, str(EXAMPLE), "--connect", endpoint, "--namespace", kit.NS, "--total-steps", "100000",
+                "--learning-starts", "30", "--episode-steps", "20", "--batch-size", "32"]  # fmt: skip
+    process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"})  # fmt: skip
+    lines, deadline = queue.Queue(), time.monotonic() + 120
+    threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()
+    episodes = 0
+    while episodes < 3:  # episodes finished (SB3's log table, or the example's lines): SAC is updating
+        assert time.monotonic() < deadline and process.poll() is None, process.stderr.read()[-3000:]
+        try:
+            episodes += lines.get(timeout=1).startswith(("| time/", "step "))
+        except queue.Empty:
+            pass
+    process.send_signal(signal.SIGINT)
+    sent = time.monotonic()
+    try:
+        _, err = process.communicate(timeout=30)
+    except subprocess.TimeoutExpired:
+        process.kill()
+        pytest.fail(f"{run}: still running 30 s after SIGINT")
+    print(f"{run}: exited {time.monotonic() - sent:.2f} s after SIGINT")
+    assert process.returncode != 0 and err.rstrip().endswith("KeyboardInterrupt"), err[-3000:]
+    assert err.count("Traceback") == 1, err[-3000:]  # the main thread's, nothing from a bus or camera thread
+    assert "Exception in thread" not in err and "Exception ignored" not in err, err[-3000:]
