@@ -95,3 +95,30 @@ def test_a_corrupt_file_a_missing_caption_and_a_missing_file_get_clear_errors(cl
 def test_no_server_is_a_clear_error(clip, endpoint):
     done = run_cli(clip, "--caption", CAPTION, "--connect", endpoint, "--timeout-s", "2")
     assert done.returncode == 2 and "no vlc-server answered" in done.stderr
+
+
+def test_a_vlc_datagen_dataset_is_annotated_whole_and_a_rerun_resumes(tiny_tower, tmp_path, capsys):
+    import shutil
+
+    data, start = tiny_tower
+    copy = tmp_path / "data"
+    shutil.copytree(data, copy)
+    summary = main(Args(video=copy, checkpoint=start, progress=False))
+    version = checkpoint.read_config(start).version
+    out = copy / "vlc" / version
+    rows = [json.loads(line) for line in (out / "scores.jsonl").read_text().splitlines()]
+    manifest = [json.loads(line) for line in (copy / "manifest.jsonl").read_text().splitlines()]
+    assert summary["episodes"] == len(rows) == len(manifest) and summary["scored_now"] == len(rows)
+    assert {r["id"] for r in rows} == {m["id"] for m in manifest}
+    for row in rows:
+        assert len(row["scores"]) == len(row["rewards"]) == len(row["frame_steps"]) and row["rewards"][0] == 0.0
+    assert set(summary["tasks"]) == {m["task"] for m in manifest}
+    assert json.loads((out / "summary.json").read_text())["tasks"] == summary["tasks"]
+    assert "| task |" in capsys.readouterr().out
+    # a stop mid-write: the torn line's episode is scored again, the others are kept
+    (out / "scores.jsonl").write_text("".join(json.dumps(r) + "\n" for r in rows[:-1]) + '{"id": "torn')
+    again = main(Args(video=copy, checkpoint=start, progress=False))
+    assert again["scored_now"] == 1 and again["tasks"] == summary["tasks"]
+    assert len((out / "scores.jsonl").read_text().splitlines()) == len(rows)
+    with pytest.raises(ValueError, match="own caption"):
+        main(Args(video=copy, checkpoint=start, caption=("open the drawer",)))

@@ -12,10 +12,11 @@ or a dataset episode (.npz). Its frames are centre-cropped and resized to the cr
 on. score[t] is the critic's score of the window of frames 0..t, as the server computes it at
 step t of a stream; reward[t] = score[t] - score[0], the reward an actor would get.
 
-VIDEO may also be a LeRobot dataset directory (format v3.0): then every episode is scored for
-its own task and the per-frame score and reward are written beside it, in DIR/vlc/<model
-version>/ (rewards.parquet keyed by LeRobot's `index`, `episode_index` and `frame_index`;
-resumable), with a summary per task of the final reward of successes vs failures.
+VIDEO may also be a dataset directory, a LeRobot one (format v3.0) or a vlc-datagen one: then
+every episode is scored for its own task and the per-frame score and reward are written beside
+it, in DIR/vlc/<model version>/ (LeRobot: rewards.parquet keyed by its `index`, `episode_index`
+and `frame_index`; vlc-datagen: scores.jsonl, one line per episode id; resumable), with a
+summary per task of the final reward of successes vs failures.
 """
 
 from __future__ import annotations
@@ -34,7 +35,7 @@ from vlc_service.checkpoint_files import default_checkpoint, read_config
 @dataclasses.dataclass(frozen=True)
 class Args:
     video: Annotated[pathlib.Path, tyro.conf.Positional, tyro.conf.arg(metavar="VIDEO")]
-    """An mp4/webm/mkv/mov/avi/gif file, a folder of images, one image, a dataset episode (.npz), or a LeRobot dataset directory (annotated whole)."""
+    """An mp4/webm/mkv/mov/avi/gif file, a folder of images, one image, a dataset episode (.npz), or a dataset directory, LeRobot's or vlc-datagen's (annotated whole)."""
     caption: Annotated[tuple[str, ...], tyro.conf.UseAppendAction] = ()
     """The task in words; repeat --caption to compare several. Required, except for a dataset episode (its own caption)."""
     checkpoint: pathlib.Path = default_checkpoint()
@@ -77,9 +78,12 @@ def main(args: Args) -> dict:
     if not args.connect:
         read_config(args.checkpoint)  # a wrong --checkpoint is named before torch loads (seconds)
     from vlc_trainer.lerobot.dataset import is_lerobot_dataset
+    from vlc_trainer.score.annotate_dataset import is_datagen_dataset
 
     if is_lerobot_dataset(args.video):
         return annotate_lerobot(args)
+    if is_datagen_dataset(args.video):
+        return annotate_datagen(args)
     if args.camera is not None:
         raise ValueError("--camera picks a LeRobot dataset's camera; VIDEO is not a LeRobot dataset")
     video = read_video(args.video)
@@ -125,6 +129,28 @@ def annotate_lerobot(args: Args) -> dict:
     critic = open_critic(args)
     try:
         summary = annotate(data, critic, args.camera, args.progress)
+    finally:
+        critic.close()
+    print_summary(summary)
+    if args.json_out:
+        args.json_out.parent.mkdir(parents=True, exist_ok=True)
+        args.json_out.write_text(json.dumps(summary, indent=1))
+    return summary
+
+
+def annotate_datagen(args: Args) -> dict:
+    from vlc_trainer.data import Dataset
+    from vlc_trainer.lerobot.annotate import print_summary
+    from vlc_trainer.score.annotate_dataset import annotate
+
+    if args.caption or args.plot or args.rerun or args.camera:
+        raise ValueError("a vlc-datagen dataset is scored for each episode's own caption, from the camera it was "
+                         "rendered with, and written beside it: --caption, --camera, --plot and --rerun are for "
+                         "one video (or pass one episode: DIR/episodes/<task>/<name>.npz)")  # fmt: skip
+    data = Dataset(args.video)  # a bad dataset is named before the critic loads
+    critic = open_critic(args)
+    try:
+        summary = annotate(data, critic, args.progress)
     finally:
         critic.close()
     print_summary(summary)
