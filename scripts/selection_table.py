@@ -5,7 +5,8 @@
 One JSON line per checkpoint: selection as `vlc-eval` and `--round.gate-data` measure it (the
 expert's success above every failure of its scene, the mean over tasks), its 95% bootstrap
 interval (scenes resampled within tasks), and the means over the tasks `vlc-harden` mines by
-default (`vlc-bench optimize`'s ten) and over the others. Seconds per checkpoint: it reads the
+default (`vlc-bench optimize`'s ten) and over the others, and each task's (`per_task`, for any
+other split). Seconds per checkpoint: it reads the
 dataset's cached tower features (`vlc-features`).
 """
 
@@ -43,7 +44,8 @@ def main(data: str, *checkpoints: str) -> None:
         low, high = bootstrap_ci(list(per_task.values()), np.random.default_rng(0))
         print(json.dumps({"checkpoint": path, "version": config.version, "selection": mean(per_task, per_task),
                           "ci95": [round(low, 4), round(high, 4)], "tasks": len(per_task), "mined_tasks": len(mined),
-                          "selection_mined": mean(per_task, mined), "selection_others": mean(per_task, others)}),
+                          "selection_mined": mean(per_task, mined), "selection_others": mean(per_task, others),
+                          "per_task": {t: mean(per_task, [t]) for t in sorted(per_task)}}),
               flush=True)  # fmt: skip
 
 

@@ -71,7 +71,7 @@ class RoundSettings:
     anchor_on_policy_captions: bool = True
     """The anchor holds the rows of the captions the on-policy (mined) episodes are of too; --round.no-anchor-on-policy-captions leaves those free and holds only the others'."""
     tune: str = "all"
-    """What a round trains: "all" (every weight vlc-train trains) or "captions" (only a learned offset on the caption token of each caption the round has on-policy or mined episodes of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed)."""
+    """What a round trains: "all" (every weight vlc-train trains) or "captions" (only a learned offset on the caption token of each caption the round has an on-policy or mined failure of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed)."""
     caption_lr: float = 1e-2
     """--tune captions: the offsets' AdamW learning rate (they start at zero, and one vector per caption moves far less per step than the weights do)."""
 

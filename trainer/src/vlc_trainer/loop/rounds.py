@@ -25,7 +25,7 @@ only the rows of captions with no on-policy (mined) episode are held, so those c
 scores move freely.
 
 With `tune="captions"` a round trains only an offset on each caption token, and only the rows of
-the captions it has on-policy episodes of (`caption_tuning.py`): every other caption scores
+the captions it has an on-policy failure of (`caption_tuning.py`): every other caption scores
 exactly as the starting checkpoint.
 """
 
@@ -163,7 +163,9 @@ class RoundTrainer:
         """One round on the ring's `episodes` (`new`: those that arrived since the last round):
         (its log entry, the per-step scores (T + 1,) of `episodes` under the round's weights)."""
         s, started = self.settings, time.perf_counter()
-        self.round_captions = {e.record.caption for e in episodes}
+        # the captions the round found something wrong with (an on-policy or mined failure): with
+        # --tune captions only their offsets move, not those of captions it saw only succeed
+        self.round_captions = {e.record.caption for e in episodes if not e.record.success}
         if not s.anchor_on_policy_captions:
             self.free_captions = {e.record.caption for e in episodes}
         served = [returns_of(e.episode.scores) for e in new]
