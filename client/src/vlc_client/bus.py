@@ -118,6 +118,16 @@ _ZENOH_THREAD = "pyo3-closure"  # the name zenoh's callback threads carry (their
 _exit_hook = False
 
 
+def _forget_parents_sessions() -> None:
+    """In a forked child: the parent's sessions are not this process's to close (Zenoh would hang)."""
+    global _sessions_lock
+    _open_sessions.clear()
+    _sessions_lock = threading.Lock()  # another thread may have held it at the fork
+
+
+os.register_at_fork(after_in_child=_forget_parents_sessions)
+
+
 def _close_at_exit(session: zenoh.Session) -> None:
     global _exit_hook
     with _sessions_lock:

@@ -103,7 +103,10 @@ class ModelConfig:
         return self.image_encoder in PRETRAINED_TOWERS
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        data = dataclasses.asdict(self)
+        if not self.tuned_captions:  # a config.json from before caption tuning reads and writes back the same
+            del data["tuned_captions"]
+        return data
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> ModelConfig:
