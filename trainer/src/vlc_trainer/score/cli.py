@@ -118,7 +118,7 @@ def main(args: Args) -> dict:
 
 
 def annotate_lerobot(args: Args) -> dict:
-    from vlc_trainer.lerobot.annotate import annotate, print_summary
+    from vlc_trainer.lerobot.annotate import annotate
     from vlc_trainer.lerobot.dataset import LeRobotDataset
 
     if args.caption or args.plot or args.rerun:
@@ -126,21 +126,11 @@ def annotate_lerobot(args: Args) -> dict:
                          "--caption, --plot and --rerun are for one video")  # fmt: skip
     data = LeRobotDataset(args.video)  # a bad dataset is named before the critic loads
     data.camera(args.camera)
-    critic = open_critic(args)
-    try:
-        summary = annotate(data, critic, args.camera, args.progress)
-    finally:
-        critic.close()
-    print_summary(summary)
-    if args.json_out:
-        args.json_out.parent.mkdir(parents=True, exist_ok=True)
-        args.json_out.write_text(json.dumps(summary, indent=1))
-    return summary
+    return annotate_whole(args, lambda critic: annotate(data, critic, args.camera, args.progress))
 
 
 def annotate_datagen(args: Args) -> dict:
     from vlc_trainer.data import Dataset
-    from vlc_trainer.lerobot.annotate import print_summary
     from vlc_trainer.score.annotate_dataset import annotate
 
     if args.caption or args.plot or args.rerun or args.camera:
@@ -148,9 +138,16 @@ def annotate_datagen(args: Args) -> dict:
                          "rendered with, and written beside it: --caption, --camera, --plot and --rerun are for "
                          "one video (or pass one episode: DIR/episodes/<task>/<name>.npz)")  # fmt: skip
     data = Dataset(args.video)  # a bad dataset is named before the critic loads
+    return annotate_whole(args, lambda critic: annotate(data, critic, args.progress))
+
+
+def annotate_whole(args: Args, annotate) -> dict:
+    """A dataset's annotation by the critic `args` name (`annotate(critic)` -> its summary), printed and saved."""
+    from vlc_trainer.lerobot.annotate import print_summary
+
     critic = open_critic(args)
     try:
-        summary = annotate(data, critic, args.progress)
+        summary = annotate(critic)
     finally:
         critic.close()
     print_summary(summary)
