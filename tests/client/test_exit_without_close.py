@@ -64,7 +64,11 @@ SCRIPTS = {
 }
 
 
-@pytest.mark.parametrize("way", sorted(SCRIPTS))
+# The vector envs start Meta-World twice (and the async one spawns two interpreters): slow tier.
+WAYS = [pytest.param(way, marks=pytest.mark.slow) if way.startswith("make_vec") else way for way in sorted(SCRIPTS)]
+
+
+@pytest.mark.parametrize("way", WAYS)
 def test_a_script_that_never_closes_exits_by_itself_without_tracebacks(way, serve, kit, endpoint, tmp_path):
     serve(kit.tiny_model())
     script = tmp_path / "user.py"
