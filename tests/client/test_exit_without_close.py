@@ -110,7 +110,10 @@ def test_ctrl_c_stops_a_training_run_at_once_with_no_trace_of_the_bus_threads(ru
     else:
         argv = [sys.executable, str(EXAMPLE), "--connect", endpoint, "--namespace", kit.NS, "--total-steps", "100000",
                 "--learning-starts", "30", "--episode-steps", "20", "--batch-size", "32"]  # fmt: skip
+    # SIGINT as a terminal's Ctrl-C finds it: a suite started in the background (nohup, `cmd &`)
+    # inherits SIGINT ignored, and Python then installs no KeyboardInterrupt handler at all.
     process = subprocess.Popen(argv, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                               preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
                                env={**os.environ, "MUJOCO_GL": os.environ.get("MUJOCO_GL", "egl"), "PYTHONUNBUFFERED": "1"})  # fmt: skip
     lines, deadline = queue.Queue(), time.monotonic() + 120
     threading.Thread(target=lambda: [lines.put(line) for line in process.stdout], daemon=True).start()
