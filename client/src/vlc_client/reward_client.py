@@ -44,6 +44,12 @@ class RewardTimeout(TimeoutError):
     """The server did not answer in time."""
 
 
+# What a lost critic looks like from a blocking call: its last server's token went (or the
+# replica that served the episode), or nobody answered within the timeout (a killed server's
+# token outlives it by Zenoh's lease).
+LOST = (NoServerError, RewardTimeout)
+
+
 class CriticError(RuntimeError):
     """The server answered an observation with an Error."""
 

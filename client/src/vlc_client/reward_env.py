@@ -39,14 +39,9 @@ import numpy as np
 
 from vlc_client.camera_thread import CameraThread, flatten
 from vlc_client.phase_clock import PhaseClock
-from vlc_client.reward_client import NoServerError, RewardClient, RewardTimeout
+from vlc_client.reward_client import LOST, NoServerError, RewardClient
 
 log = logging.getLogger("vlc.env")
-
-# What a lost critic looks like from a step: its last server's token went (or the replica that
-# served the episode), or nobody answered within the client's timeout (a killed server's token
-# outlives it by Zenoh's lease).
-LOST = (NoServerError, RewardTimeout)
 
 
 class RunningMeanStd:

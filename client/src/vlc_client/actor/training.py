@@ -17,11 +17,12 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import zenoh
 
+from vlc_client import reward_client
 from vlc_client.actor.sac import SAC, ReplayBuffer
 from vlc_client.bus import DEFAULT_ENDPOINT, open_session
 from vlc_client.phase_clock import PhaseClock
 from vlc_client.proto import ErrorCode
-from vlc_client.reward_client import CriticError, NoServerError, RewardClient, RewardTimeout
+from vlc_client.reward_client import CriticError, RewardClient
 
 if TYPE_CHECKING:  # the cli builds these
     from vlc_client.actor.metrics_log import MetricsLog
@@ -29,7 +30,7 @@ if TYPE_CHECKING:  # the cli builds these
     from vlc_client.actor.task_env import TaskEnv
 
 # What losing the critic looks like from here: nobody alive, or nobody answering in time.
-LOST = (NoServerError, RewardTimeout, concurrent.futures.TimeoutError)
+LOST = (*reward_client.LOST, concurrent.futures.TimeoutError)  # and a pipelined reward's future timing out
 
 
 class MovedEpisode(Exception):

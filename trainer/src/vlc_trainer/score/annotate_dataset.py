@@ -13,12 +13,12 @@ again; a line cut short by a stop is dropped and scored again.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import sys
 from typing import Any
 
 from vlc_trainer.data import Dataset
+from vlc_trainer.data.dataset import _write_atomic
 
 ANNOTATION_DIR = "vlc"
 SCORES_FILE = "scores.jsonl"
@@ -81,9 +81,3 @@ def annotate(data: Dataset, critic, progress: bool = True) -> dict[str, Any]:
                "out": str(out), "tasks": {task: summarise(f) for task, f in sorted(finals.items())}}  # fmt: skip
     _write_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
-
-
-def _write_atomic(path: pathlib.Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
