@@ -16,6 +16,7 @@ import json
 import pathlib
 import statistics
 
+from vlc_trainer.bench.options import run_name
 from vlc_trainer.bench.rl import curves, interval95, mean_curve, offline_alignment, steps_to_reach
 
 STEPS, EVAL_EPISODES = 20000, 10
@@ -39,7 +40,7 @@ def gather(recorded: dict[str, dict]) -> dict[str, dict]:
     for task in TASKS:
         for arm, (out, reward) in ARMS.items():
             for seed in SEEDS:
-                run_dir = pathlib.Path(out) / f"{task}-{reward}-{seed}"
+                run_dir = pathlib.Path(out) / run_name(task, reward, seed)
                 curve = curves(run_dir)
                 if curve and curve[-1][0] == STEPS:
                     runs[f"{task}/{arm}/{seed}"] = {

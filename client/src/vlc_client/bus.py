@@ -21,7 +21,8 @@ from typing import Literal
 
 import zenoh
 
-DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
+from vlc_client.keys import DEFAULT_ENDPOINT  # noqa: F401  (re-exported: the bus's default, read here by its users)
+
 # What a session listens on when nothing is given: loopback, a port of the OS's choosing.
 LOOPBACK_ANY_PORT = "tcp/127.0.0.1:0"
 

@@ -11,6 +11,8 @@ import re
 
 ROOT = "vlc"
 DEFAULT_NAMESPACE = "default"
+# Where a server listens and every other process connects when told nothing: loopback only.
+DEFAULT_ENDPOINT = "tcp/127.0.0.1:7447"
 
 # A literal chunk: no '/', no wildcard or verbatim characters, nothing that Zenoh reserves.
 _CHUNK = re.compile(r"^[A-Za-z0-9_.\-]{1,128}$")

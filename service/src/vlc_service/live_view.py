@@ -38,6 +38,7 @@ import time
 
 import numpy as np
 
+from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_client.rerun_target import RerunTarget, open_recording
 
 log = logging.getLogger("vlc.rerun")
@@ -104,7 +105,7 @@ class RewardLog:
     def __init__(
         self,
         target: RerunTarget,
-        namespace: str = "default",
+        namespace: str = DEFAULT_NAMESPACE,
         web_port: int | None = None,
         server_id: str = "server",
         limits: RerunLimits | None = None,

@@ -65,6 +65,23 @@ def test_the_report_gives_intervals_steps_to_sparse_final_and_the_offline_alignm
     assert "| reach-v3 (critic, 0.55) |" in capsys.readouterr().out
 
 
+def test_report_only_keeps_what_the_runs_recorded_and_rereads_only_their_metrics(tmp_path):
+    from vlc_trainer.bench.rl import run
+
+    out = tmp_path / "rl"
+    write_curve(out, "reach-v3-sparse-0", [0.0, 0.5])
+    recorded = {"config": {"steps": 2000, "sac": {"hidden": [256, 256]}}, "servers_cpu_s": [12.5],
+                "loops_cpu_s": {"reach-v3/vlc-loop/0": [3.0, 4.0]}, "wall_s": 99, "failed": [["reach-v3", "dense", 0]]}  # fmt: skip
+    (out / "results.json").write_text(json.dumps({**recorded, "summary": {"stale": True}}))
+    bench = RLBench(tasks=("reach-v3",), rewards=("sparse",), seeds=1, steps=2000, out=out, report_only=True,
+                    summary_out=tmp_path / "bench-rl.json")  # fmt: skip
+    results = run(bench)
+    written = json.loads((out / "results.json").read_text())
+    for key, value in recorded.items():  # the flags of this call are not the runs' settings
+        assert results[key] == value and written[key] == value, key
+    assert written["summary"]["tasks"]["reach-v3"]["rewards"]["sparse"]["final"] == 0.5  # from the metrics
+
+
 def test_first_seed_adds_seeds_to_an_earlier_comparison(tmp_path):
     """--first-seed 1 --seeds 2 reports seeds 1 and 2 only (the runs of seed 0 are another report's)."""
     from vlc_trainer.bench.rl import report

@@ -29,6 +29,7 @@ import tyro
 
 from vlc_client.bus import BusConfig
 from vlc_client.entrypoint import deferred
+from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
 from vlc_trainer.rerun_scalars import check_target
@@ -129,7 +130,7 @@ class Args(RoundSettings):
     """With each published checkpoint, send every actor the new critic's scores of its episodes in the ring, so it rewrites the rewards its replay buffer holds for them (vlc-actor --relabel)."""
     publish_hold_s: float = 30.0
     """When the loop stops (--max-rounds, --max-minutes, Ctrl-C), keep serving the last published model's bytes this long, for servers still fetching it."""
-    namespace: str = "default"
+    namespace: str = DEFAULT_NAMESPACE
     bus: Annotated[BusConfig, tyro.conf.OmitArgPrefixes] = BusConfig()
     """Where to join the bus (no --listen/--connect: connect to tcp/127.0.0.1:7447, where vlc-server listens)."""
     rerun: str | None = None

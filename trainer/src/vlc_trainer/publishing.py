@@ -15,6 +15,7 @@ import socket
 import time
 
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from vlc_client.keys import DEFAULT_NAMESPACE
 
 
 @dataclasses.dataclass(frozen=True)
@@ -23,7 +24,7 @@ class Publishing:
 
     publish: bool = False
     """Announce each newly selected checkpoint on the bus and serve its bytes, for vlc-server to hot-swap."""
-    namespace: str = "default"
+    namespace: str = DEFAULT_NAMESPACE
     """Bus namespace of the servers to hand models to (vlc/<ns>/model/...)."""
     publish_hold_s: float = 0.0
     """After training, keep serving the last model this long for late-joining servers (-1: until Ctrl-C)."""

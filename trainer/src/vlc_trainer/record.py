@@ -62,7 +62,7 @@ TASK_OF_CAPTION = {caption_of(task): task for task in MW50}
 class Args:
     out: pathlib.Path
     """Dataset directory to create or extend (vlc-datagen format)."""
-    namespace: str = "default"
+    namespace: str = keys.DEFAULT_NAMESPACE
     """Bus namespace to record (vlc/<ns>/obs/*)."""
     actors: str = "*"
     """Which actors: a Zenoh key-expression chunk, e.g. * (all) or reach-v3-$* (Zenoh's in-chunk wildcard)."""

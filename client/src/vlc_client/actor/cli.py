@@ -21,7 +21,7 @@ import time
 from vlc_client import entrypoint
 from vlc_client.actor.metrics_log import MetricsLog
 from vlc_client.actor.options import Args
-from vlc_client.actor.task_env import TaskEnv
+from vlc_client.actor.task_env import TaskEnv, evaluation_seed
 
 # torch, the simulator and the bus's client load in main(), after the arguments are parsed:
 # --help and a bad argument answer in well under a second.
@@ -38,7 +38,7 @@ def main(args: Args) -> dict:
     out = args.run_dir
     out.mkdir(parents=True, exist_ok=True)
     train = TaskEnv(args.task, args.seed, args.max_episode_steps)
-    evaluation = TaskEnv(args.task, args.seed + 10_000, args.max_episode_steps)
+    evaluation = TaskEnv(args.task, evaluation_seed(args.seed), args.max_episode_steps)
     agent, buffer = make_learner(args, train)
     actor_id = args.actor_id or f"{args.task}-{args.seed}-{socket.gethostname()}-{os.getpid()}"
     critic = CriticLink.open(args, train, actor_id) if args.reward == "vlc" else None

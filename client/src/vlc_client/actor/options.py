@@ -11,6 +11,7 @@ import tyro
 
 from vlc_client.actor.sac_config import SACConfig
 from vlc_client.bus import BusConfig
+from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_client.rerun_target import RerunTarget
 
 
@@ -50,7 +51,7 @@ class Args:
     """Seed of the policy, the replay sampling and the scene order."""
     out: pathlib.Path | None = None
     """Run directory (metrics.jsonl, policy.safetensors); default runs/actor-<task>-<reward>-<seed>."""
-    namespace: str = "default"
+    namespace: str = DEFAULT_NAMESPACE
     """Bus namespace of the server."""
     actor_id: str = ""
     """This actor's name on the bus; default <task>-<seed>-<host>-<pid>."""

@@ -2,6 +2,15 @@
 
 from __future__ import annotations
 
+# A run seeded `seed` is evaluated on the scenes of run seed `seed + 10 000`: a block that no
+# training run of a few thousand seeds, and no vlc-datagen default (seeds 0 and 1), ever draws.
+EVALUATION_SEED_OFFSET = 10_000
+
+
+def evaluation_seed(seed: int) -> int:
+    """The run seed of the scenes a run seeded `seed` is evaluated on."""
+    return seed + EVALUATION_SEED_OFFSET
+
 
 class TaskEnv:
     """One Meta-World task; each reset draws one of its 50 scenes."""

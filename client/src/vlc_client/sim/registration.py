@@ -14,6 +14,7 @@ import uuid
 
 import gymnasium as gym
 
+from vlc_client.keys import DEFAULT_ENDPOINT, DEFAULT_NAMESPACE
 from vlc_client.tasks import MW50, caption_of
 
 NAMESPACE = "vlc"
@@ -32,8 +33,8 @@ def make_vlc_env(
     task: str,
     *,
     client=None,
-    connect: str = "tcp/127.0.0.1:7447",
-    namespace: str = "default",
+    connect: str = DEFAULT_ENDPOINT,
+    namespace: str = DEFAULT_NAMESPACE,
     caption: str | None = None,
     seed: int = 0,
     actor_id: str | None = None,

@@ -24,6 +24,7 @@ from typing import TYPE_CHECKING, Annotated, Literal
 import tyro
 
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_client.rerun_target import RerunTarget
 from vlc_service import checkpoint_files as checkpoint
 from vlc_service import entrypoint
@@ -48,7 +49,7 @@ class Args:
     """A clip checkpoint's CLIP directory on this machine, if not where its config.json says (its weights' sha256 must be the recorded one); announced clip checkpoints are loaded with it too."""
     inference: Annotated[Inference, tyro.conf.OmitArgPrefixes] = Inference()
     """How the critic runs: the tower as a graph, bf16."""
-    namespace: str = "default"
+    namespace: str = DEFAULT_NAMESPACE
     """Bus namespace: keys live under vlc/<namespace>/."""
     server_id: str = ""
     """This server's name on the bus (liveliness token, status); default: <host>-<pid>."""

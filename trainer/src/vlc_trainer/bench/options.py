@@ -204,6 +204,11 @@ class SACBench:
             raise ValueError("--batch-size, --updates and --repeats must be >= 1")
 
 
+def run_name(task: str, reward: str, seed: int) -> str:
+    """The directory of one `vlc-bench rl` run inside its --out (read back by the probe and the reports)."""
+    return f"{task}-{reward}-{seed}"
+
+
 @dataclasses.dataclass(frozen=True)
 class RLBench:
     """Success-rate curves of SAC with VLC + sparse, sparse only and dense rewards."""
@@ -258,6 +263,9 @@ class RLBench:
     @property
     def seed_range(self) -> range:
         return range(self.first_seed, self.first_seed + self.seeds)
+
+    def run_dir(self, task: str, reward: str, seed: int) -> pathlib.Path:
+        return self.out / run_name(task, reward, seed)
 
     def __post_init__(self) -> None:
         if "vlc-loop" in self.rewards and not self.loop.data and not self.report_only:
@@ -329,7 +337,7 @@ class ProbeBench:
             raise ValueError(f"no policy.safetensors in {missing}: run vlc-bench rl --out {self.runs} first")
 
     def run_dir(self, task: str, policy: str) -> pathlib.Path:
-        return self.runs / f"{task}-{policy}-{self.seed}"
+        return self.runs / run_name(task, policy, self.seed)
 
     def rl_config(self) -> dict[str, Any]:
         """The settings of the `vlc-bench rl` run that made --runs (its results.json): the critics,

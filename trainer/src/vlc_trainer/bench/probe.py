@@ -68,7 +68,7 @@ def rollout(env, act, camera, steps: int) -> dict[str, Any]:
 def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
     import torch
 
-    from vlc_client.actor.task_env import TaskEnv
+    from vlc_client.actor.task_env import TaskEnv, evaluation_seed
     from vlc_client.reward_env import metaworld_camera
     from vlc_service.checkpoint import load
     from vlc_service.streaming import LoadedModel
@@ -78,7 +78,7 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
     model, config = load(path)
     critic = LoadedModel(model, config.version, config)
     steps = bench.rl_config()["episode_steps"]
-    env = TaskEnv(task, bench.seed + 10_000, steps)  # vlc-actor's evaluation env and scenes
+    env = TaskEnv(task, evaluation_seed(bench.seed), steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
     space.seed(bench.seed)
     agents = {p: load_policy(bench.run_dir(task, p), env.env) for p in bench.policies if p != "random"}

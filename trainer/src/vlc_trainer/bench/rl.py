@@ -35,7 +35,7 @@ from vlc_client.actor.sac import SACConfig
 from vlc_client.bus import free_loopback_endpoint
 from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
-from vlc_trainer.bench.options import RLBench
+from vlc_trainer.bench.options import RLBench, run_name
 from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.rl_loop import namespace_of, print_round_table, round_summary, start_loop
 
@@ -46,7 +46,7 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
     argv = [sys.executable, "-m", "vlc_client.actor.cli", "--task", task, "--reward", mode, "--seed", str(seed),
             "--total-steps", str(bench.steps), "--learning-starts", str(bench.learning_starts),
             "--max-episode-steps", str(bench.episode_steps), "--eval-every", str(bench.eval_every),
-            "--eval-episodes", str(bench.eval_episodes), "--out", str(bench.out / f"{task}-{reward}-{seed}"),
+            "--eval-episodes", str(bench.eval_episodes), "--out", str(bench.run_dir(task, reward, seed)),
             "--threads", "1", "--device", bench.device]  # fmt: skip
     argv += sac_flags(bench.sac)
     if mode == "vlc":
@@ -82,7 +82,7 @@ def sac_flags(config: SACConfig) -> list[str]:
 
 
 def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
-    curve = curves(bench.out / f"{task}-{reward}-{seed}")
+    curve = curves(bench.run_dir(task, reward, seed))
     return bool(curve) and curve[-1][0] == bench.steps
 
 
@@ -116,7 +116,7 @@ def start_servers(bench: RLBench, jobs: list[tuple[str, str, int]]) -> tuple[lis
 def run(bench: RLBench) -> dict[str, Any]:
     bench.out.mkdir(parents=True, exist_ok=True)
     if bench.report_only:
-        return report(bench, failed=[], wall_s=None)
+        return report(bench, failed=[], wall_s=None, recorded=recorded_results(bench.out / "results.json"))
     jobs = [(t, r, s) for s in bench.seed_range for t in bench.tasks for r in bench.rewards]
     if bench.resume:
         done = [j for j in jobs if finished(bench, *j)]
@@ -124,7 +124,7 @@ def run(bench: RLBench) -> dict[str, Any]:
             print(f"  kept {len(done)} finished run(s) in {bench.out}", flush=True)
         jobs = [j for j in jobs if j not in done]
     for job in jobs:  # a run that did not finish starts over: its metrics file is appended to
-        shutil.rmtree(bench.out / f"{job[0]}-{job[1]}-{job[2]}", ignore_errors=True)
+        shutil.rmtree(bench.run_dir(*job), ignore_errors=True)
     servers: list[subprocess.Popen] = []
     running: list[tuple[tuple[str, str, int], subprocess.Popen, Any]] = []
     loops: dict[tuple[str, str, int], list[subprocess.Popen]] = {}  # a vlc-loop run's server and trainer
@@ -137,10 +137,10 @@ def run(bench: RLBench) -> dict[str, Any]:
         while jobs or running:
             while jobs and len(running) < bench.parallel:
                 job = jobs.pop(0)
-                log = (bench.out / f"{job[0]}-{job[1]}-{job[2]}.log").open("w")
+                log = (bench.out / f"{run_name(*job)}.log").open("w")
                 endpoint = endpoints.get(bench.critic_of(job[0])[1], "")
                 if job[1] == "vlc-loop":
-                    loop_log = (bench.out / f"{job[0]}-{job[1]}-{job[2]}.loop.log").open("w")
+                    loop_log = (bench.out / f"{run_name(*job)}.loop.log").open("w")
                     endpoint, loops[job] = start_loop(bench, job[0], job[2], loop_log)
                 argv = actor_command(bench, *job, endpoint)
                 env = {**os.environ, "PYTHONUNBUFFERED": "1"}
@@ -185,15 +185,36 @@ def cpu_seconds(pid: int) -> float | None:
     return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
 
 
-def report(bench: RLBench, failed: list, wall_s: int | None, servers_cpu_s: list | None = None) -> dict[str, Any]:
-    """results.json, curves.png and the table from the runs' metrics; unfinished runs are listed apart."""
+# What only the runs themselves can record (the settings they ran with, what their processes cost,
+# how they ended): a report from their metrics alone (--report-only) keeps these as recorded.
+RECORDED_FIELDS = ("config", "servers_cpu_s", "loops_cpu_s", "wall_s", "failed")
+
+
+def recorded_results(path: pathlib.Path) -> dict[str, Any]:
+    """The fields of an earlier results.json that its runs recorded ({} when there is none)."""
+    try:
+        results = json.loads(path.read_text())
+    except (OSError, json.JSONDecodeError):
+        return {}
+    return {k: results[k] for k in RECORDED_FIELDS if k in results}
+
+
+def report(
+    bench: RLBench,
+    failed: list,
+    wall_s: int | None,
+    servers_cpu_s: list | None = None,
+    recorded: dict[str, Any] | None = None,
+) -> dict[str, Any]:
+    """results.json, curves.png and the table from the runs' metrics; unfinished runs are listed apart.
+    `recorded`: the fields an earlier results.json recorded, kept instead of this call's."""
     results: dict[str, Any] = {"config": config_json(bench), "runs": {}, "servers_cpu_s": servers_cpu_s or []}
     unfinished = []
     for t in bench.tasks:
         for r in bench.rewards:
             runs = []
             for s in bench.seed_range:
-                curve = curves(bench.out / f"{t}-{r}-{s}")
+                curve = curves(bench.run_dir(t, r, s))
                 if curve and curve[-1][0] == bench.steps:
                     runs.append(curve)
                 elif curve:
@@ -204,8 +225,9 @@ def report(bench: RLBench, failed: list, wall_s: int | None, servers_cpu_s: list
     results["failed"] = [list(j) for j in failed]
     results["wall_s"] = wall_s
     results["summary"] = summarise(bench, results["runs"])
-    results["loop_rounds"] = {f"{t}/vlc-loop/{s}": round_summary(bench.out / f"{t}-vlc-loop-{s}")
+    results["loop_rounds"] = {f"{t}/vlc-loop/{s}": round_summary(bench.run_dir(t, "vlc-loop", s))
                               for t in bench.tasks for s in bench.seed_range if "vlc-loop" in bench.rewards}  # fmt: skip
+    results |= recorded or {}
     write_json(bench.out / "results.json", results)
     write_json(bench.summary_out, results["summary"])
     plot(bench, results)

@@ -27,7 +27,7 @@ def loop_command(bench: RLBench, task: str, seed: int, endpoint: str) -> list[st
     loop = bench.loop
     return [sys.executable, "-m", "vlc_trainer.loop_cli", "--checkpoint", str(checkpoint),
             "--data", *map(str, loop.data), "--tasks", ",".join(tasks),
-            "--out", str(bench.out / f"{task}-vlc-loop-{seed}" / "loop"), "--namespace", namespace_of(task, seed),
+            "--out", str(bench.run_dir(task, "vlc-loop", seed) / "loop"), "--namespace", namespace_of(task, seed),
             "--connect", endpoint, "--ring", str(loop.ring), "--relabel" if loop.relabel else "--no-relabel",
             "--episodes-per-round", str(loop.episodes_per_round),
             "--steps-per-round", str(loop.steps_per_round), "--lr", str(loop.lr),

@@ -29,6 +29,7 @@ from typing import Annotated
 
 import tyro
 
+from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_service.checkpoint_files import default_checkpoint, read_config
 
 
@@ -42,7 +43,7 @@ class Args:
     """The critic to load in this process (default: the shipped models/vlc-mw50); ignored with --connect."""
     connect: str | None = None
     """Ask a running vlc-server at this endpoint (e.g. tcp/127.0.0.1:7447) instead of loading a checkpoint."""
-    namespace: str = "default"
+    namespace: str = DEFAULT_NAMESPACE
     """The server's bus namespace (with --connect)."""
     device: str = "cpu"
     """Torch device for the in-process critic."""
