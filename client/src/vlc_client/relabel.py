@@ -23,11 +23,10 @@ import zenoh
 
 from vlc_client import keys
 from vlc_client.inbox import BoundedInbox
-from vlc_client.proto import Relabel
+from vlc_client.proto import MAX_EPISODE_STEPS, Relabel
 
 MAX_RELABEL_BYTES = 32 * 1024 * 1024
 MAX_EPISODES = 4096
-MAX_STEPS = 100_000
 
 
 class RelabelDecodeError(ValueError):
@@ -71,8 +70,10 @@ def decode_relabel(payload: bytes, max_bytes: int = MAX_RELABEL_BYTES) -> Relabe
     episodes = []
     for e in message.episodes:
         scores = np.asarray(e.scores, np.float32)  # (T + 1,)
-        if not e.episode_id or not 1 <= len(scores) <= MAX_STEPS or not np.isfinite(scores).all():
-            raise RelabelDecodeError(f"episode {e.episode_id!r}: {len(scores)} scores, not 1..{MAX_STEPS} finite ones")
+        if not e.episode_id or not 1 <= len(scores) <= MAX_EPISODE_STEPS or not np.isfinite(scores).all():
+            raise RelabelDecodeError(
+                f"episode {e.episode_id!r}: {len(scores)} scores, not 1..{MAX_EPISODE_STEPS} finite ones"
+            )
         episodes.append(RelabelledScores(e.episode_id, scores, e.served_by))
     return RelabelBatch(message.model_version, episodes)
 

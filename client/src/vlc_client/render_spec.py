@@ -38,6 +38,7 @@ MIN_SIZE, MAX_SIZE = 16, 1024
 MULTISAMPLE = (0, 2, 4, 8, 16)
 # What a spec that names no multisampling means: MuJoCo's default, in every file written before the field.
 DEFAULT_MULTISAMPLE = 4
+DEFAULT_SIZE = 96  # pixels a side: the shipped critics' frames
 
 
 @dataclasses.dataclass(frozen=True)
@@ -46,9 +47,9 @@ class RenderSpec:
 
     camera: str = "corner"
     """Meta-World camera: corner, corner2, corner3, corner4, topview, behindGripper, gripperPOV (or "recorded": frames from outside Meta-World, which no actor can render)."""
-    width: int = 96
+    width: int = DEFAULT_SIZE
     """Frame width in pixels (16-1024)."""
-    height: int = 96
+    height: int = DEFAULT_SIZE
     """Frame height in pixels (16-1024)."""
     shadows: bool = False
     """MuJoCo shadows (about 5x slower on the CPU)."""

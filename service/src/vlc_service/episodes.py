@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from vlc_client.proto import EpisodeFeatures
+from vlc_client.proto import MAX_EPISODE_STEPS, EpisodeFeatures
 
 
 @dataclasses.dataclass
@@ -85,7 +85,7 @@ class EpisodeDecodeError(ValueError):
     """The bytes are not a consistent EpisodeFeatures message."""
 
 
-def decode_episode(payload: bytes, max_steps: int = 100_000) -> FinishedEpisode:
+def decode_episode(payload: bytes, max_steps: int = MAX_EPISODE_STEPS) -> FinishedEpisode:
     """EpisodeFeatures bytes -> FinishedEpisode; EpisodeDecodeError names what is wrong."""
     msg = EpisodeFeatures()
     try:

@@ -10,6 +10,8 @@ from __future__ import annotations
 import dataclasses
 from typing import Literal
 
+from vlc_client.proto import MAX_EPISODE_STEPS
+
 
 @dataclasses.dataclass(frozen=True)
 class Limits:
@@ -19,7 +21,7 @@ class Limits:
     """Live episodes at most; a new one beyond this gets TOO_MANY_EPISODES."""
     episode_ttl_s: float = 300.0
     """An episode idle this long is evicted (its state freed)."""
-    max_episode_steps: int = 100_000
+    max_episode_steps: int = MAX_EPISODE_STEPS
     """Steps per episode at most (bounds one episode's memory)."""
     max_caption_chars: int = 1000
     """Longest caption accepted."""

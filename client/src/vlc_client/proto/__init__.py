@@ -24,7 +24,12 @@ from vlc_client.proto.vlc.v1.critic_pb2 import (
     Status,
 )
 
+# The longest episode any message may describe (scores, features, relabelled steps): what bounds
+# the arrays a decoder allocates for one episode, on every side of the bus.
+MAX_EPISODE_STEPS = 100_000
+
 __all__ = [
+    "MAX_EPISODE_STEPS",
     "CheckpointAnnounce",
     "CheckpointFile",
     "Chunk",

@@ -10,6 +10,7 @@ import pathlib
 from typing import Any, Literal
 
 from vlc_client.actor.sac_config import SACConfig
+from vlc_client.render_spec import DEFAULT_SIZE
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files as checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
@@ -41,7 +42,7 @@ class DatagenBench:
     """Worker counts to compare."""
     repeats: int = 3
     """Repeats of each measurement (the median is reported)."""
-    resolution: int = 96
+    resolution: int = DEFAULT_SIZE
     """Frame size of the workload."""
     msaa_off: bool = True
     """Also run the workload with the largest worker count and multisampling off (--multisample 0)."""
@@ -85,7 +86,7 @@ class TowerBench:
     """Frames per call (1: one actor's step; 12: a window; 64: vlc-features' chunks)."""
     threads: tuple[int, ...] = (1, 2)
     """Torch thread counts to compare."""
-    frame_size: int = 96
+    frame_size: int = DEFAULT_SIZE
     """Frames' side in pixels, as rendered (CLIP resizes them to its own input size)."""
     repeats: int = 5
     """Timed calls per case, after one warm-up (the median is reported)."""

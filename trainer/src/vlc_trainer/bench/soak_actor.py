@@ -22,6 +22,7 @@ import zenoh
 from vlc_client import entrypoint, keys, server_process
 from vlc_client.bus import BusConfig, open_session
 from vlc_client.proto import Error, Reward
+from vlc_client.render_spec import DEFAULT_SIZE
 from vlc_client.reward_client import observation
 
 CAPTION = "open the drawer"
@@ -82,7 +83,7 @@ class Args:
     """Observations to publish."""
     episode_steps: int = 100
     """Steps per episode (the last one is sent with last=true)."""
-    size: int = 96
+    size: int = DEFAULT_SIZE
     """Frame size, the model's."""
     in_flight: int = 4
     """Steps that may await their answer at once."""

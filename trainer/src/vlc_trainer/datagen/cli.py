@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING, Any
 import tqdm
 
 import vlc_trainer
-from vlc_client.render_spec import DEFAULT_MULTISAMPLE, RenderSpec
+from vlc_client.render_spec import DEFAULT_MULTISAMPLE, DEFAULT_SIZE, RenderSpec
 from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
 from vlc_trainer.data import DatasetWriter
@@ -60,7 +60,7 @@ class Args:
     """Render every k-th step (and the last), but never fewer than 24 frames when possible."""
     camera: str = "corner"
     """Camera: corner, corner2, corner3, corner4, topview, behindGripper, gripperPOV."""
-    resolution: int = 96
+    resolution: int = DEFAULT_SIZE
     """Square frame size in pixels (16-1024)."""
     shadows: bool = False
     """Render shadows (about 5x slower on the CPU)."""

@@ -22,13 +22,12 @@ import sys
 
 import numpy as np
 
-from vlc_client.render_spec import RECORDED, RenderSpec
+from vlc_client.render_spec import DEFAULT_SIZE, RECORDED, RenderSpec
 from vlc_trainer.data import Dataset, DatasetError, DatasetWriter, EpisodeRecord, write_episode
 from vlc_trainer.lerobot.dataset import LeRobotDataset, LeRobotEpisode, is_lerobot_dataset
 
 IMPORTS = "vlc"
 COMPLETE = "import-complete.json"  # {"episodes": N}: every one of the source's N episodes was considered
-DEFAULT_SIZE = 96  # the shipped critics' frames
 POLICY = "lerobot"
 
 

@@ -21,6 +21,7 @@ import zenoh
 
 from vlc_client import keys
 from vlc_client.inbox import BoundedInbox
+from vlc_client.proto import MAX_EPISODE_STEPS
 from vlc_client.render_spec import RenderSpec
 from vlc_client.tasks import MW50, caption_of
 from vlc_service.episodes import EpisodeDecodeError, FinishedEpisode, decode_episode
@@ -107,7 +108,7 @@ class EpisodeCollector:
     """Subscribes to vlc/<ns>/loop/episode/*; `drain` decodes what arrived into the ring."""
 
     def __init__(self, session: zenoh.Session, namespace: str, ring: EpisodeRing, max_queued: int = 256,
-                 max_steps: int = 100_000) -> None:  # fmt: skip
+                 max_steps: int = MAX_EPISODE_STEPS) -> None:  # fmt: skip
         self.ring, self.max_steps = ring, max_steps
         self._inbox = BoundedInbox(session, keys.loop_episodes(namespace), max_queued)
         self.bytes_received = 0
