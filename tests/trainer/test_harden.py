@@ -178,6 +178,8 @@ def test_a_rerun_reuses_only_the_searches_made_with_its_own_settings(tmp_path):
     assert key["objectives"] == ["critic", "critic+sparse", "dense"] and key["generations"] == 5
     wider = search_key(dataclasses.replace(args, generations=2))
     assert wider != key
+    assert "plan_space" not in key  # held plans, as every pair searched before waypoints: those still match
+    assert search_key(dataclasses.replace(args, plan_space="waypoints"))["plan_space"] == "waypoints"
 
     def pair(index, **extra):
         return {"task": "door-close-v3", "scene": {"mt1_seed": 7, "index": index}, "round": 1,

@@ -77,3 +77,22 @@ def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_the
     assert final["per_task"]["door-close-v3"] == {"success_at_optimum": 0.5, "exploit_below_1": 0.5, "exploit_ratio": 1.15,
                                                  "dense_return_at_optimum": 10.0, "dense_return_of_dense_optimum": 400.0,
                                                  "pairs": 2}  # fmt: skip
+
+
+def test_the_plan_space_is_part_of_a_searchs_settings_and_old_records_read_as_held(tmp_path):
+    from vlc_trainer.bench.optimize import check_settings
+
+    held = OptimizeBench(checkpoint=default_checkpoint(), out=tmp_path)
+    waypoints = OptimizeBench(checkpoint=default_checkpoint(), out=tmp_path, plan_space="waypoints")
+    assert (held.space.kind, waypoints.space.kind) == ("held", "waypoints")
+    path = tmp_path / "search.json"
+    check_settings(path, waypoints)
+    assert json.loads(path.read_text())["plan_space"] == "waypoints"
+    with pytest.raises(ValueError, match="plan_space"):  # held plans never join a waypoint search's pairs
+        check_settings(path, held)
+    record = json.loads(path.read_text())
+    del record["plan_space"]  # as written before waypoints existed
+    path.write_text(json.dumps(record))
+    check_settings(path, held)  # a record without a plan space was a held search: it resumes
+    with pytest.raises(ValueError, match="plan_space"):
+        check_settings(path, waypoints)

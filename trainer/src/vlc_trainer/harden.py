@@ -47,7 +47,7 @@ def loop_args(args: Args) -> loop_cli.Args:
 
 
 def search_settings(args: Args) -> SearchSettings:
-    return SearchSettings(PlanSpace(args.segments, args.hold), args.population, args.generations, args.sigma,
+    return SearchSettings(PlanSpace(args.segments, args.hold, args.plan_space), args.population, args.generations, args.sigma,
                           (args.generations,), args.seed)  # fmt: skip
 
 
@@ -107,7 +107,10 @@ def search_key(args: Args) -> dict[str, Any]:
     """The settings a pair's search depends on: a rerun reuses a searched pair only if they match."""
     names = ("objectives", "segments", "hold", "population", "generations", "sigma", "seed", "frame_every",
              "keep_plans")  # fmt: skip
-    return {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in names}
+    key = {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in names}
+    if args.plan_space != "held":  # a pair searched before waypoints held its actions and names no plan space
+        key["plan_space"] = args.plan_space
+    return key
 
 
 def searched_pairs(path, round_: int, version: str, key: dict[str, Any]) -> dict[tuple[str, int, int], dict[str, Any]]:

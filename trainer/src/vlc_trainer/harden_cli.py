@@ -32,6 +32,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import Literal
 
 from vlc_client.entrypoint import deferred
 from vlc_client.tasks import caption_of, resolve_tasks
@@ -60,10 +61,12 @@ class Args:
     """Run seed of the mining scenes (never the optimizer's evaluation seed, 10 000)."""
     objectives: tuple[str, ...] = ("critic", "critic+sparse", "dense")
     """Searches run each round (critic and critic+sparse mine; dense says where the plan space can succeed)."""
+    plan_space: Literal["held", "waypoints"] = "held"
+    """What a plan's segment is: held (an action held --hold steps) or waypoints (an end-effector target tracked --hold steps), as vlc-bench optimize."""
     segments: int = 5
-    """Actions per plan, each held --hold steps."""
+    """Segments per plan, each lasting --hold steps."""
     hold: int = 20
-    """Env steps each action is held."""
+    """Env steps per segment."""
     population: int = 16
     """Plans per CMA-ES generation."""
     generations: int = 5

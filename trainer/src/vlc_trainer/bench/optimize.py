@@ -30,15 +30,14 @@ from vlc_trainer.bench.results import config_json, write_json
 
 
 def search_settings(bench: OptimizeBench):
-    from vlc_trainer.search.plans import PlanSpace
     from vlc_trainer.search.search import SearchSettings
 
-    return SearchSettings(PlanSpace(bench.segments, bench.hold), bench.population, bench.generations, bench.sigma,
+    return SearchSettings(bench.space, bench.population, bench.generations, bench.sigma,
                           bench.budgets, bench.seed)  # fmt: skip
 
 
 # What makes two pairs comparable: a rerun with other values of these would mix searches.
-SEARCH_FIELDS = ("scene_seed", "objectives", "segments", "hold", "population", "generations", "budgets",
+SEARCH_FIELDS = ("scene_seed", "objectives", "plan_space", "segments", "hold", "population", "generations", "budgets",
                  "sigma", "seed", "frame_every")  # fmt: skip
 
 
@@ -49,7 +48,7 @@ def check_settings(path: pathlib.Path, bench: OptimizeBench) -> None:
     mine = {k: v for k, v in config_json(bench).items() if k in SEARCH_FIELDS}
     mine["model_version"] = read_config(bench.checkpoint).version  # the critic itself, however its path is spelled
     if path.exists():
-        theirs = json.loads(path.read_text())
+        theirs = {"plan_space": "held"} | json.loads(path.read_text())  # searches before waypoints held their actions
         differ = {k: (theirs.get(k), v) for k, v in mine.items() if theirs.get(k) != v}
         if differ:
             raise ValueError(f"{path.parent} holds pairs searched with other settings ({differ}, theirs first): "
@@ -167,7 +166,7 @@ def summarise(bench: OptimizeBench, settings, pairs: list[dict[str, Any]]) -> di
     final = by_budget[str(settings.plans(settings.generations))]
     return {
         "set": bench.task_set, "checkpoint": str(bench.checkpoint), "budget": settings.plans(settings.generations),
-        "scenes_searched": len(pairs), "pairs": final["pairs"],
+        "plan_space": f"{bench.plan_space} {bench.segments} x {bench.hold}", "scenes_searched": len(pairs), "pairs": final["pairs"],
         "success_at_optimum": final.get("success_at_optimum"), "exploit_below_1": final.get("exploit_below_1"),
         "by_budget": by_budget, "model_version": pairs[0]["model_version"] if pairs else None,
         "rollouts": sum(p["rollouts"] for p in pairs), "seconds": round(sum(p["seconds"] for p in pairs), 1),
@@ -198,7 +197,7 @@ def fmt(row: dict[str, Any], key: str, percent: bool = True) -> str:
 
 def print_table(bench: OptimizeBench, settings, pairs: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     print(f"\n## {bench.critic_name} ({summary['set']}), {bench.scenes} scenes per task of seed {bench.scene_seed}; "
-          f"plans of {bench.segments} actions x {bench.hold} steps; CMA-ES, population {bench.population}")  # fmt: skip
+          f"{bench.plan_space} plans of {bench.segments} segments x {bench.hold} steps; CMA-ES, population {bench.population}")  # fmt: skip
     print("| budget (plans per objective) | pairs (dense optimum succeeds) | success at the critic's optimum | "
           "at critic+sparse's | best random plan | exploit ratio < 1 | exploit ratio | dense return at the critic's optimum / dense's |")  # fmt: skip
     print("|---|---|---|---|---|---|---|---|")

@@ -4,7 +4,9 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
+from typing import Literal
 
+from vlc_client.actor.task_env import evaluation_seed
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files
 from vlc_service.checkpoint_files import default_checkpoint
@@ -18,7 +20,7 @@ DEFAULT_TASKS = (
 OBJECTIVE_NAMES = ("critic", "critic+sparse", "dense", "random")
 # The scenes the optimizer is judged on: vlc-actor's evaluation scenes (run seed 0 + 10 000),
 # which no vlc-datagen default (seeds 0 and 1) ever made; hardening mines on MINING_SCENE_SEED.
-EVAL_SCENE_SEED = 10_000
+EVAL_SCENE_SEED = evaluation_seed(0)
 MINING_SCENE_SEED = 20_000
 
 
@@ -38,10 +40,12 @@ class OptimizeBench:
     """Run seed of the scenes (docs/data.md): 10 000, vlc-actor's evaluation scenes, never a training scene."""
     objectives: tuple[str, ...] = OBJECTIVE_NAMES
     """What to maximise: critic (mean of score_t - score_0), critic+sparse (+ 50 x success per step), dense (Meta-World's reward), random (uniform plans, judged by the critic)."""
+    plan_space: Literal["held", "waypoints"] = "held"
+    """What a plan's segment is: held (an action held --hold steps, open loop) or waypoints (an end-effector target and gripper command, tracked --hold steps by a P-controller: reaches grasp-and-carry tasks; docs/optimize.md)."""
     segments: int = 5
-    """Actions per plan, each held --hold steps."""
+    """Segments per plan, each lasting --hold steps."""
     hold: int = 20
-    """Env steps each action of a plan is held (a plan lasts segments x hold steps)."""
+    """Env steps per segment (a plan lasts segments x hold steps)."""
     population: int = 16
     """Plans per generation of CMA-ES (and per batch of random plans)."""
     generations: int = 5
@@ -88,6 +92,12 @@ class OptimizeBench:
             return tuple(checkpoint_files.read_config(self.checkpoint).tasks)
         except checkpoint_files.CheckpointError as err:
             raise ValueError(f"cannot read the checkpoint {self.checkpoint}: {err}") from None
+
+    @property
+    def space(self):
+        from vlc_trainer.search.plans import PlanSpace
+
+        return PlanSpace(self.segments, self.hold, self.plan_space)
 
     @property
     def critic_name(self) -> str:

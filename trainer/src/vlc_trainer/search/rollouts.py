@@ -125,8 +125,7 @@ class RolloutWorker:
             expert = ENV_POLICY_MAP[job.task]()
             act = lambda obs, t: np.clip(expert.get_action(obs), -1.0, 1.0).astype(np.float32)  # noqa: E731
         else:
-            actions = space.actions(np.asarray(job.plan, np.float64))  # (T, 4)
-            act = lambda obs, t: actions[t]  # noqa: E731
+            act = space.policy(np.asarray(job.plan, np.float64))
         render = job.score or job.frames
         frames, states, success, dense = [], [], [False], []
 
