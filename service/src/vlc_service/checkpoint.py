@@ -34,6 +34,7 @@ from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
 from vlc_client.render_spec import RenderSpec
+from vlc_service.atomic_files import replacing
 from vlc_service.checkpoint_files import (  # noqa: F401  (the torch-free part, re-exported)
     CAPTIONS_FILE,
     CONFIG_FILE,
@@ -66,10 +67,9 @@ def save(directory: str | os.PathLike[str], model: Critic, extra: dict[str, Any]
     config = CheckpointConfig.from_dict({**extra, "model": model.config.to_dict()}, where=f"{directory} (saving)")
     directory.mkdir(parents=True, exist_ok=True)
     tensors = {k: v.detach().cpu().contiguous() for k, v in model.state_dict().items()}
-    tmp = directory / f".{WEIGHTS_FILE}.tmp"
-    save_file(tensors, str(tmp))
-    version = version_of(tmp)
-    os.replace(tmp, directory / WEIGHTS_FILE)
+    with replacing(directory / WEIGHTS_FILE) as tmp:
+        save_file(tensors, str(tmp))
+        version = version_of(tmp)
     tower = model.tower.identity() if model.tower is not None else None
     config.replace(version=version, tower=tower).write(directory)
     if uses_frozen_minilm(model.config):
@@ -96,10 +96,9 @@ def write_caption_table(directory: str | os.PathLike[str], captions: list[str]) 
 
     everything = sorted(set(captions) | set(CAPTIONS.values()))
     embeddings = minilm()(everything)  # (N, 384)
-    tmp = pathlib.Path(directory) / f".{CAPTIONS_FILE}.tmp"
     metadata = {"captions": json.dumps(everything), "encoder": f"{MINILM_PACKAGE}=={minilm_version()}"}
-    save_file({"embeddings": embeddings.contiguous()}, str(tmp), metadata=metadata)
-    os.replace(tmp, pathlib.Path(directory) / CAPTIONS_FILE)
+    with replacing(pathlib.Path(directory) / CAPTIONS_FILE) as tmp:
+        save_file({"embeddings": embeddings.contiguous()}, str(tmp), metadata=metadata)
     return len(everything)
 
 

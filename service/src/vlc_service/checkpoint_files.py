@@ -13,6 +13,7 @@ import pathlib
 from typing import Any
 
 from vlc_client.render_spec import RenderSpec
+from vlc_service.atomic_files import write_text
 from vlc_service.model.config import ModelConfig
 
 CONFIG_FILE = "config.json"
@@ -102,9 +103,7 @@ class CheckpointConfig:
 
     def write(self, directory: str | os.PathLike[str]) -> None:
         """DIR/config.json, atomically."""
-        tmp = pathlib.Path(directory) / f".{CONFIG_FILE}.tmp"
-        tmp.write_text(self.to_json())
-        os.replace(tmp, pathlib.Path(directory) / CONFIG_FILE)
+        write_text(pathlib.Path(directory) / CONFIG_FILE, self.to_json())
 
     def replace(self, **changes: Any) -> CheckpointConfig:
         return dataclasses.replace(self, **changes)

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import pathlib
 import sys
 from typing import Any
@@ -35,6 +34,7 @@ import torch
 import tqdm
 
 from vlc_client.render_spec import RenderSpec
+from vlc_service.atomic_files import replacing
 from vlc_service.model import Critic
 from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer.data import Dataset, EpisodeRecord
@@ -99,10 +99,8 @@ class FeatureCache:
                 feats = encode(critic, frames)[None]  # (1, F, ...) float16: one view
                 path = self.path_of(record)
                 path.parent.mkdir(parents=True, exist_ok=True)
-                tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-                with open(tmp, "wb") as f:
-                    np.save(f, feats, allow_pickle=False)
-                os.replace(tmp, path)
+                with replacing(path) as tmp, open(tmp, "wb") as file:
+                    np.save(file, feats, allow_pickle=False)
                 index.write(json.dumps({"id": record.id, "sha256": record.sha256, "file": record.file}) + "\n")
                 index.flush()
                 self.index[record.id] = record.sha256

@@ -7,13 +7,14 @@ DIR/trainer_state.json          step, optimizer hyper-parameters, numpy RNG stat
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 from typing import Any
 
 import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
+
+from vlc_service.atomic_files import replacing, write_text
 
 TENSORS = "trainer_state.safetensors"
 META = "trainer_state.json"
@@ -29,13 +30,10 @@ def save_state(
         for name, value in entries.items()
     }
     tensors["torch_rng"] = torch.get_rng_state()
-    tmp = directory / f".{TENSORS}.tmp"
-    save_file(tensors, str(tmp))
-    os.replace(tmp, directory / TENSORS)
+    with replacing(directory / TENSORS) as tmp:
+        save_file(tensors, str(tmp))
     doc = {**meta, "param_groups": state["param_groups"], "numpy_rng": rng.bit_generator.state}
-    tmp = directory / f".{META}.tmp"
-    tmp.write_text(json.dumps(doc, indent=2, sort_keys=True) + "\n")
-    os.replace(tmp, directory / META)
+    write_text(directory / META, json.dumps(doc, indent=2, sort_keys=True) + "\n")
 
 
 def load_state(directory: pathlib.Path, optimizer: torch.optim.Optimizer, rng: np.random.Generator) -> dict[str, Any]:

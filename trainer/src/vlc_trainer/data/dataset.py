@@ -20,6 +20,7 @@ from collections.abc import Iterable, Iterator
 from typing import Any
 
 from vlc_client.render_spec import RenderSpec
+from vlc_service.atomic_files import write_text
 from vlc_trainer.data.episode import DatasetError, EpisodeArrays, EpisodeRecord, read_episode, sha256_of
 
 FORMAT = "vlc-episodes"
@@ -178,7 +179,7 @@ class DatasetWriter:
                 "refusing to write into it: choose an empty or new directory"
             )
         else:
-            _write_atomic(self.root / INFO_FILE, json.dumps(self.info, indent=2, sort_keys=True) + "\n")
+            write_text(self.root / INFO_FILE, json.dumps(self.info, indent=2, sort_keys=True) + "\n")
         self._mend_torn_tail()
         self.records = {r.id: r for r in read_manifest(self.root)}
         for stale in self.root.glob("episodes/**/.*.tmp-*"):  # half-written by an interrupted run
@@ -220,7 +221,7 @@ class DatasetWriter:
         except (ValueError, TypeError, DatasetError):
             fixed = head + "\n" if head else ""
             print(f"warning: dropped an interrupted last line of {path}; that episode will be redone")
-        _write_atomic(path, fixed)
+        write_text(path, fixed)
 
     def finished(self, episode_id: str) -> bool:
         """The episode is recorded and its file is intact. A damaged file is set aside as
@@ -248,9 +249,3 @@ class DatasetWriter:
 
 # Settings that may differ between a run and its resumption.
 RESUMABLE_INFO_KEYS = frozenset({"created_by"})
-
-
-def _write_atomic(path: pathlib.Path, text: str) -> None:
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text, "utf-8")
-    os.replace(tmp, path)

@@ -22,12 +22,13 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
 import pathlib
 import zipfile
 from typing import Any
 
 import numpy as np
+
+from vlc_service.atomic_files import write_bytes
 
 
 class DatasetError(Exception):
@@ -109,15 +110,10 @@ def write_episode(path: pathlib.Path, record: EpisodeRecord, arrays: dict[str, n
     """Write atomically (temp file + rename); returns the file's sha256."""
     _check_arrays(record, arrays, where=str(path))
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     buffer = io.BytesIO()
     np.savez_compressed(buffer, meta=np.array(record.to_json()), **{k: arrays[k] for k in ARRAY_KEYS})
     data = buffer.getvalue()
-    with open(tmp, "wb") as f:
-        f.write(data)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    write_bytes(path, data, fsync=True)
     return hashlib.sha256(data).hexdigest()
 
 

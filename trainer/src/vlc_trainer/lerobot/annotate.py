@@ -14,7 +14,6 @@ An episode whose file exists is not scored again, so a stopped run resumes where
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import statistics
 import sys
@@ -22,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from vlc_service.atomic_files import replacing, write_text
 from vlc_trainer.lerobot.dataset import LeRobotDataset, LeRobotEpisode
 
 ANNOTATION_DIR = "vlc"
@@ -60,9 +60,7 @@ def annotate(data: LeRobotDataset, critic, camera: str | None = None, progress: 
     summary = {"dataset": str(data.root), "camera": camera, "model_version": critic.version, "episodes": len(data),
                "scored_now": scored, "frames": sum(e.length for e in data.episodes), "out": str(out),
                "tasks": {task: summarise(f) for task, f in sorted(finals.items())}}  # fmt: skip
-    tmp = out / ".summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=1) + "\n")
-    os.replace(tmp, out / "summary.json")
+    write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
 
 
@@ -87,9 +85,8 @@ def summarise(finals: dict[str, list[float]]) -> dict[str, Any]:
 
 
 def write_atomic(pq, table, path: pathlib.Path) -> None:
-    tmp = path.with_name(f".{path.name}.tmp")
-    pq.write_table(table, tmp)
-    os.replace(tmp, path)
+    with replacing(path) as tmp:
+        pq.write_table(table, tmp)
 
 
 def print_summary(summary: dict[str, Any]) -> None:

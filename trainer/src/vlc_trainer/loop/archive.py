@@ -22,13 +22,13 @@ import dataclasses
 import hashlib
 import io
 import json
-import os
 import pathlib
 from typing import Any
 
 import numpy as np
 
 from vlc_client.render_spec import RenderSpec
+from vlc_service.atomic_files import write_bytes
 from vlc_service.episodes import FinishedEpisode
 from vlc_trainer.data.dataset import FORMAT, FORMAT_VERSION, INFO_FILE, MANIFEST_FILE, read_manifest
 from vlc_trainer.features import CACHE_DIR, cache_key
@@ -37,9 +37,7 @@ from vlc_trainer.loop.ring import POLICY, OnPolicyEpisode
 
 def _write_atomic(path: pathlib.Path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_bytes(data)
-    os.replace(tmp, path)
+    write_bytes(path, data)
 
 
 class EpisodeArchive:

@@ -17,8 +17,8 @@ import pathlib
 import sys
 from typing import Any
 
+from vlc_service.atomic_files import write_text
 from vlc_trainer.data import Dataset
-from vlc_trainer.data.dataset import _write_atomic
 
 ANNOTATION_DIR = "vlc"
 SCORES_FILE = "scores.jsonl"
@@ -54,7 +54,7 @@ def annotate(data: Dataset, critic, progress: bool = True) -> dict[str, Any]:
     path = out / SCORES_FILE
     done = read_done(path)
     if path.is_file():  # rewrite without a torn tail before appending
-        _write_atomic(path, "".join(json.dumps(row) + "\n" for row in done.values()))
+        write_text(path, "".join(json.dumps(row) + "\n" for row in done.values()))
     spec, warned, scored = critic.spec, set(), 0
     finals: dict[str, dict[str, list[float]]] = {}
     with open(path, "a") as lines:
@@ -79,5 +79,5 @@ def annotate(data: Dataset, critic, progress: bool = True) -> dict[str, Any]:
     summary = {"dataset": str(data.root), "camera": data.render.camera, "model_version": critic.version,
                "episodes": len(data), "scored_now": scored, "frames": sum(r.n_frames for r in data.records),
                "out": str(out), "tasks": {task: summarise(f) for task, f in sorted(finals.items())}}  # fmt: skip
-    _write_atomic(out / "summary.json", json.dumps(summary, indent=1) + "\n")
+    write_text(out / "summary.json", json.dumps(summary, indent=1) + "\n")
     return summary
