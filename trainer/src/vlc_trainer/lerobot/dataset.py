@@ -26,6 +26,10 @@ import numpy as np
 
 CODEBASE_VERSION = "v3.0"
 SUCCESS_COLUMN = "next.success"
+IMAGE_PREFIX = "observation.images."  # a camera's feature key: IMAGE_PREFIX + its name
+# Per-episode columns vlc-export adds beside LeRobot's own, so an import of an export gives back
+# the episodes' ids, policies and task names (LeRobot keeps only the caption).
+VLC_ID, VLC_POLICY, VLC_TASK = "vlc/id", "vlc/policy", "vlc/task"
 
 
 class LeRobotError(ValueError):

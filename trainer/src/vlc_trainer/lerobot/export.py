@@ -24,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from vlc_trainer.data import Dataset
-from vlc_trainer.lerobot.dataset import CODEBASE_VERSION
+from vlc_trainer.lerobot.dataset import CODEBASE_VERSION, IMAGE_PREFIX, SUCCESS_COLUMN, VLC_ID, VLC_POLICY, VLC_TASK
 
 METAWORLD_HZ = 80  # env steps per second: frame_skip 5 x 2.5 ms
 DATA_PATH = "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet"
@@ -49,7 +49,7 @@ def export(
         raise ValueError(f"{out} exists: the export writes a new directory (remove it to export again)")
     render, stride = data.render, int(data.info["frame_stride"])
     fps = METAWORLD_HZ / stride
-    camera = f"observation.images.{render.camera}"
+    camera = f"{IMAGE_PREFIX}{render.camera}"
     records = list(data)
     tasks = sorted({r.caption for r in records})
     tmp = out.with_name(f".{out.name}.tmp")
@@ -57,7 +57,7 @@ def export(
     video_path = tmp / VIDEO_PATH.format(video_key=camera, chunk_index=0, file_index=0)
     video_path.parent.mkdir(parents=True)
     image_stats = ImageStats()
-    rows: dict[str, list] = {k: [] for k in ("observation.state", "action", "next.reward", "next.success", "timestamp",
+    rows: dict[str, list] = {k: [] for k in ("observation.state", "action", "next.reward", SUCCESS_COLUMN, "timestamp",
                                              "frame_index", "episode_index", "index", "task_index")}  # fmt: skip
     episodes: list[dict[str, Any]] = []
     with av.open(str(video_path), "w") as container:
@@ -76,7 +76,7 @@ def export(
                 rows["observation.state"].append(episode.states["mocap_pos"][step].reshape(3).astype(np.float32))
                 rows["action"].append(episode.actions[act].astype(np.float32))
                 rows["next.reward"].append(float(episode.rewards[act]))
-                rows["next.success"].append(bool(episode.success[step]))
+                rows[SUCCESS_COLUMN].append(bool(episode.success[step]))
                 rows["timestamp"].append(i / fps)
                 rows["frame_index"].append(i)
                 rows["episode_index"].append(e)
@@ -88,7 +88,7 @@ def export(
                              f"videos/{camera}/chunk_index": 0, f"videos/{camera}/file_index": 0,
                              f"videos/{camera}/from_timestamp": start_s, f"videos/{camera}/to_timestamp": start_s + n / fps,
                              "meta/episodes/chunk_index": 0, "meta/episodes/file_index": 0,
-                             "vlc/id": record.id, "vlc/policy": record.policy, "vlc/task": record.task})  # fmt: skip
+                             VLC_ID: record.id, VLC_POLICY: record.policy, VLC_TASK: record.task})  # fmt: skip
         for packet in stream.encode():
             container.mux(packet)
     write(pq, data_table(pa, rows), tmp / DATA_PATH.format(chunk_index=0, file_index=0))
@@ -172,7 +172,7 @@ def features(camera: str, render, fps: float, codec: str) -> dict[str, Any]:
         "observation.state": {"dtype": "float32", "shape": [3], "names": ["x", "y", "z"]},
         "action": {"dtype": "float32", "shape": [4], "names": ["dx", "dy", "dz", "grip"]},
         "next.reward": scalar("float32"),
-        "next.success": scalar("bool"),
+        SUCCESS_COLUMN: scalar("bool"),
         "timestamp": scalar("float32"),
         "frame_index": scalar("int64"),
         "episode_index": scalar("int64"),
@@ -186,7 +186,7 @@ def data_table(pa, rows: dict[str, list]):
         "observation.state": pa.array(rows["observation.state"], type=pa.list_(pa.float32(), 3)),
         "action": pa.array(rows["action"], type=pa.list_(pa.float32(), 4)),
         "next.reward": pa.array(rows["next.reward"], type=pa.float32()),
-        "next.success": pa.array(rows["next.success"], type=pa.bool_()),
+        SUCCESS_COLUMN: pa.array(rows[SUCCESS_COLUMN], type=pa.bool_()),
         "timestamp": pa.array(rows["timestamp"], type=pa.float32()),
         **{k: pa.array(rows[k], type=pa.int64()) for k in ("frame_index", "episode_index", "index", "task_index")},
     }

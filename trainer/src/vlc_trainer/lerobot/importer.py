@@ -24,7 +24,15 @@ import numpy as np
 
 from vlc_client.render_spec import DEFAULT_SIZE, RECORDED, RenderSpec
 from vlc_trainer.data import Dataset, DatasetError, DatasetWriter, EpisodeRecord, write_episode
-from vlc_trainer.lerobot.dataset import LeRobotDataset, LeRobotEpisode, is_lerobot_dataset
+from vlc_trainer.lerobot.dataset import (
+    IMAGE_PREFIX,
+    VLC_ID,
+    VLC_POLICY,
+    VLC_TASK,
+    LeRobotDataset,
+    LeRobotEpisode,
+    is_lerobot_dataset,
+)
 
 IMPORTS = "vlc"
 COMPLETE = "import-complete.json"  # {"episodes": N}: every one of the source's N episodes was considered
@@ -100,8 +108,7 @@ def render_spec(data: LeRobotDataset, camera: str, size: int | None) -> RenderSp
 
 def camera_name(feature: str) -> str:
     """A camera feature key as a folder name: observation.images.front -> front, other keys dotted -> dashed."""
-    prefix = "observation.images."
-    return feature[len(prefix) :] if feature.startswith(prefix) else feature.replace(".", "-")
+    return feature.removeprefix(IMAGE_PREFIX) if feature.startswith(IMAGE_PREFIX) else feature.replace(".", "-")
 
 
 def slug(task: str) -> str:
@@ -110,15 +117,15 @@ def slug(task: str) -> str:
 
 
 def record_of(episode: LeRobotEpisode, camera: str, spec: RenderSpec, exported: dict) -> EpisodeRecord:
-    task = str(episode.row.get("vlc/task") or slug(episode.task))
-    policy = str(episode.row.get("vlc/policy") or POLICY)
+    task = str(episode.row.get(VLC_TASK) or slug(episode.task))
+    policy = str(episode.row.get(VLC_POLICY) or POLICY)
     T = episode.length - 1  # frame i shows step i: T steps between the first and the last
     return EpisodeRecord(
         id=f"{task}/{policy}-{episode.index:06d}", file=f"episodes/{task}/{policy}-{episode.index:06d}.npz",
         task=task, caption=episode.task, policy=policy, index=episode.index, success=bool(episode.success),
         length=T, first_success_step=None, n_frames=episode.length, frame_stride=1, camera=spec.camera,
         width=spec.width, height=spec.height, seed=0, scene_mt1_seed=0, scene_index=episode.index,
-        source=str(episode.row.get("vlc/id") or f"lerobot:{episode.index}"),
+        source=str(episode.row.get(VLC_ID) or f"lerobot:{episode.index}"),
     )  # fmt: skip
 
 
