@@ -171,15 +171,16 @@ def test_the_server_traces_the_frozen_clip_part_to_the_same_features(clip_dirs, 
                 torch.testing.assert_close(traced(x), critic.encode_frozen(x), rtol=0, atol=1e-5)
 
 
-def test_caption_embeddings_are_cached_on_the_cpu_and_bounded(clip_dirs, monkeypatch):
-    from vlc_service.model import clip as clip_module
+def test_caption_embeddings_are_cached_on_the_cpu_and_bounded(clip_dirs):
+    from vlc_service.model.caption_cache import CaptionCache
 
     clip = local_clip(clip_dirs["transformers"])
-    monkeypatch.setattr(clip_module, "TEXT_CACHE", 2)
-    clip._text_cache.clear()
-    assert clip.encode_text(CAPTIONS[:2]).device.type == "cpu" and len(clip._text_cache) == 2
-    again = clip.encode_text(CAPTIONS[2:])  # a third caption: the full cache starts over, never grows past 2
-    assert len(clip._text_cache) == 1 and again.shape == (1, 16)
+    clip._text_cache = CaptionCache(capacity=2)
+    first = clip.encode_text(CAPTIONS[:2])
+    assert first.device.type == "cpu" and len(clip._text_cache) == 2
+    again = clip.encode_text(CAPTIONS[2:])  # a third caption: the least recent goes, never more than 2 kept
+    assert len(clip._text_cache) == 2 and again.shape == (1, 16) and CAPTIONS[0] not in clip._text_cache
+    torch.testing.assert_close(clip.encode_text(CAPTIONS[1:2]), first[1:2], rtol=0, atol=0)  # kept, not recomputed
 
 
 def test_a_weights_file_the_libraries_do_not_read_is_no_weights(clip_dirs, tmp_path):

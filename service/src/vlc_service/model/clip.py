@@ -28,11 +28,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vlc_service.model.caption_cache import FROZEN_TEXT_CAPACITY, CaptionCache
 from vlc_service.model.config import ModelConfig
 
 LIBRARIES = ("open_clip", "transformers")
 WEIGHT_SUFFIXES = (".safetensors", ".bin", ".pth")  # what open_clip and transformers look for in a directory
-TEXT_CACHE = 4096  # captions whose embeddings are kept (the server bounds its own caption cache too)
 OPENAI_MEAN = (0.48145466, 0.4578275, 0.40821073)  # CLIP's pixel statistics, transformers' default
 OPENAI_STD = (0.26862954, 0.26130258, 0.27577711)
 
@@ -107,7 +107,7 @@ class LocalClip:
         else:
             self._load_transformers()
         self.model.eval().requires_grad_(False)
-        self._text_cache: dict[str, torch.Tensor] = {}
+        self._text_cache = CaptionCache(FROZEN_TEXT_CAPACITY)
 
     def _load_open_clip(self) -> None:
         try:
@@ -206,13 +206,11 @@ class LocalClip:
     def encode_text(self, captions: list[str]) -> torch.Tensor:
         """The library's own projected text embedding, unnormalised, cached per caption on the
         CPU (the model may sit on a GPU, moved there by the tower): (B, embed_dim) on the CPU."""
-        new = sorted({c for c in captions if c not in self._text_cache})
-        if new:
-            if len(self._text_cache) + len(new) > TEXT_CACHE:
-                self._text_cache.clear()  # bounded: a stream of new captions cannot grow it forever
-            with torch.no_grad():
-                self._text_cache.update(zip(new, self._embed_text(new).cpu(), strict=True))
-        return torch.stack([self._text_cache[c] for c in captions])  # (B, embed_dim)
+        return self._text_cache.get(captions, self._embed_text_cpu)  # (B, embed_dim)
+
+    @torch.no_grad()
+    def _embed_text_cpu(self, captions: list[str]) -> torch.Tensor:
+        return self._embed_text(captions).cpu()  # (N, embed_dim)
 
     def _embed_text(self, captions: list[str]) -> torch.Tensor:
         device = next(self.model.parameters()).device

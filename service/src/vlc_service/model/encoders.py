@@ -16,6 +16,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vlc_service.model.caption_cache import FROZEN_TEXT_CAPACITY, CaptionCache
 from vlc_service.model.config import ModelConfig
 from vlc_service.model.efficientnet import HEAD, EfficientNetLite, fold_batch_norms, pretrained, weights_sha256
 
@@ -162,7 +163,7 @@ class FrozenMiniLM:
 
     def __init__(self) -> None:
         self._tokenizer = self._model = None
-        self._cache: dict[str, torch.Tensor] = {}
+        self._cache = CaptionCache(FROZEN_TEXT_CAPACITY)
         self._hidden: dict[str, torch.Tensor] = {}
 
     @property
@@ -193,20 +194,18 @@ class FrozenMiniLM:
 
     def preload(self, embeddings: dict[str, torch.Tensor]) -> None:
         """Cache embeddings (384,) computed earlier by this same encoder (a checkpoint's caption table)."""
-        for caption, embedding in embeddings.items():
-            self._cache.setdefault(caption, embedding)
+        self._cache.pin(embeddings)
+
+    def __call__(self, captions: list[str]) -> torch.Tensor:
+        return self._cache.get(captions, self._embed)  # (B, 384)
 
     @torch.no_grad()
-    def __call__(self, captions: list[str]) -> torch.Tensor:
-        new = sorted({c for c in captions if c not in self._cache})
-        if new:
-            batch = self.tokenizer(new, padding=True, truncation=True, max_length=64, return_tensors="pt")
-            hidden = self.model(**batch).last_hidden_state  # (N, L, 384)
-            mask = batch["attention_mask"].unsqueeze(-1).float()  # (N, L, 1)
-            pooled = (hidden * mask).sum(1) / mask.sum(1).clamp(min=1)  # (N, 384): mean over tokens
-            pooled = F.normalize(pooled, dim=-1)  # (N, 384), as sentence-transformers does
-            self._cache.update(zip(new, pooled, strict=True))
-        return torch.stack([self._cache[c] for c in captions])  # (B, 384)
+    def _embed(self, captions: list[str]) -> torch.Tensor:
+        batch = self.tokenizer(captions, padding=True, truncation=True, max_length=64, return_tensors="pt")
+        hidden = self.model(**batch).last_hidden_state  # (N, L, 384)
+        mask = batch["attention_mask"].unsqueeze(-1).float()  # (N, L, 1)
+        pooled = (hidden * mask).sum(1) / mask.sum(1).clamp(min=1)  # (N, 384): mean over tokens
+        return F.normalize(pooled, dim=-1)  # (N, 384), as sentence-transformers does
 
     @torch.no_grad()
     def hidden_before(self, caption: str, layer: int) -> torch.Tensor:

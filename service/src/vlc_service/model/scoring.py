@@ -14,14 +14,13 @@ evaluation all do with a critic.
 
 from __future__ import annotations
 
-import collections
 import functools
-import threading
 from collections.abc import Callable, Sequence
 from typing import TypeVar
 
 import torch
 
+from vlc_service.model.caption_cache import CaptionCache
 from vlc_service.model.critic import Critic, window
 
 Clip = TypeVar("Clip")
@@ -91,18 +90,11 @@ class CaptionTokens:
 
     def __init__(self, critic: Critic, capacity: int = 1024) -> None:
         self.critic = critic
-        self.capacity = capacity
-        self._tokens: collections.OrderedDict[str, torch.Tensor] = collections.OrderedDict()
-        self._lock = threading.Lock()
+        self._cache = CaptionCache(capacity)
+
+    @property
+    def capacity(self) -> int:
+        return self._cache.capacity
 
     def __call__(self, captions: list[str]) -> torch.Tensor:
-        with self._lock:
-            new = sorted({c for c in captions if c not in self._tokens})
-            if new:  # one encoder call for all the captions not seen yet
-                self._tokens.update(zip(new, self.critic.encode_text(new), strict=True))  # (N, width)
-            for c in captions:
-                self._tokens.move_to_end(c)
-            tokens = torch.stack([self._tokens[c] for c in captions])  # (B, width)
-            while len(self._tokens) > self.capacity:
-                self._tokens.popitem(last=False)
-            return tokens
+        return self._cache.get(captions, self.critic.encode_text)  # (B, width)
