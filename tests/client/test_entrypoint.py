@@ -67,3 +67,29 @@ def test_a_bad_argument_is_refused_before_main_runs(monkeypatch):
     with pytest.raises(SystemExit) as stopped:
         run_with(["--count", "many"], lambda args: pytest.fail("main ran"), monkeypatch)
     assert stopped.value.code == 2
+
+
+@dataclasses.dataclass(frozen=True)
+class Inner:
+    hidden: tuple[int, ...] = (400, 400)
+    fused: bool = True
+
+
+@dataclasses.dataclass(frozen=True)
+class Outer:
+    steps: int = 10
+    name: str = "a"
+    inner: Inner = Inner()
+    quiet: bool = False
+
+
+def test_flags_of_a_config_parse_back_to_it_and_name_only_what_changed():
+    import tyro
+
+    changed = Outer(steps=3, inner=Inner(hidden=(8, 8, 8), fused=False), quiet=True)
+    flags = entrypoint.flags_of(changed)
+    assert flags == ["--steps", "3", "--inner.hidden", "8", "8", "8", "--inner.no-fused", "--quiet"]
+    assert tyro.cli(Outer, args=flags) == changed
+    assert entrypoint.flags_of(Outer()) == [] and entrypoint.flags_of(Inner(fused=False), "sac") == ["--sac.no-fused"]
+    every = entrypoint.flags_of(Outer(), changed_only=False)
+    assert "--steps" in every and "--inner.fused" in every and tyro.cli(Outer, args=every) == Outer()

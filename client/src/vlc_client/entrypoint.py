@@ -62,3 +62,43 @@ def run(
     except KeyboardInterrupt:
         print(f"{name}: {interrupted}", file=sys.stderr)
         raise SystemExit(130) from None
+
+
+def flags_of(config: Any, prefix: str = "", changed_only: bool = True) -> list[str]:
+    """The command-line flags that give a command's config dataclass `config`, as tyro parses
+    them: `--name value`, `--flag` / `--no-flag` for booleans, a tuple's items after its flag,
+    nested dataclasses as `--field.name` (or `--name` where the field is annotated with tyro's
+    OmitArgPrefixes). With `changed_only`, only the fields whose value is not their default: what
+    a parent process passes to a child so the child's defaults stay its own."""
+    import dataclasses
+    import typing
+
+    flags: list[str] = []
+    dotted = f"{prefix}." if prefix else ""
+    hints = typing.get_type_hints(type(config), include_extras=True)
+    for field in dataclasses.fields(config):
+        value = getattr(config, field.name)
+        default = field.default if field.default is not dataclasses.MISSING else (
+            field.default_factory() if field.default_factory is not dataclasses.MISSING else dataclasses.MISSING)  # fmt: skip
+        name = dotted + field.name.replace("_", "-")
+        if dataclasses.is_dataclass(value):
+            flat = any(_is_omit_prefixes(m) for m in getattr(hints[field.name], "__metadata__", ()))
+            flags += flags_of(value, prefix if flat else name, changed_only)
+            continue
+        if changed_only and value == default:
+            continue
+        if isinstance(value, bool):
+            flags.append(f"--{name}" if value else f"--{dotted}no-{field.name.replace('_', '-')}")
+        elif isinstance(value, tuple | list):
+            flags += [f"--{name}", *(str(v) for v in value)]
+        elif value is None:
+            flags += [f"--{name}", "None"]
+        else:
+            flags += [f"--{name}", str(value)]
+    return flags
+
+
+def _is_omit_prefixes(marker: Any) -> bool:
+    import tyro
+
+    return marker is tyro.conf.OmitArgPrefixes or getattr(marker, "__name__", "") == "OmitArgPrefixes"

@@ -172,3 +172,22 @@ def test_the_view_decimates_but_keeps_every_episode_s_first_and_last_step():
     from vlc_service.live_view import every_nth
 
     assert [t for t in range(10) if every_nth(t, last=t == 7, every=3)] == [0, 3, 6, 7, 9]
+
+
+def test_a_private_servers_flags_parse_back_to_its_settings_nested_ones_included():
+    import tyro
+
+    from vlc_service.server.cli import private_server_flags
+    from vlc_service.settings import Inference, Limits
+
+    flags = private_server_flags(pathlib.Path("models/vlc-mw40"), "tcp/127.0.0.1:7001", "bench", threads=1,
+                                 inference=Inference(graph="eager", bf16=True), limits=Limits(max_episodes=2048))  # fmt: skip
+    args = tyro.cli(Args, args=flags)
+    assert args.checkpoint == pathlib.Path("models/vlc-mw40") and args.bus.listen == ("tcp/127.0.0.1:7001",)
+    assert (args.namespace, args.threads, args.follow_models, args.log_level) == ("bench", 1, False, "warning")
+    assert args.inference == Inference(graph="eager", bf16=True) and args.limits.max_episodes == 2048
+    assert "--listen" in flags and not any(f.startswith("--bus.") for f in flags)  # tyro's flat names
+    follows = tyro.cli(
+        Args, args=private_server_flags(pathlib.Path("m"), "tcp/127.0.0.1:7002", "loop", follow_models=True)
+    )
+    assert follows.follow_models

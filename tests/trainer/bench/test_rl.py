@@ -1,5 +1,6 @@
 """`vlc-bench rl` hands its SAC settings to every vlc-actor it starts, as vlc-actor parses them."""
 
+import dataclasses
 import json
 import pathlib
 
@@ -8,7 +9,8 @@ import tyro
 
 from vlc_client.actor.cli import Args
 from vlc_client.actor.sac import SACConfig
-from vlc_trainer.bench.rl import RLBench, actor_command, sac_flags
+from vlc_client.entrypoint import flags_of
+from vlc_trainer.bench.rl import RLBench, actor_command
 
 
 def parsed(bench: RLBench, reward: str = "dense") -> Args:
@@ -19,7 +21,7 @@ def parsed(bench: RLBench, reward: str = "dense") -> Args:
 
 def test_the_default_sac_adds_no_flags_and_the_actor_gets_the_default():
     bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"))
-    assert sac_flags(bench.sac) == []
+    assert flags_of(bench.sac, "sac") == []
     assert parsed(bench).sac == SACConfig()
 
 
@@ -196,6 +198,8 @@ def test_a_vlc_loop_run_is_a_vlc_actor_on_its_own_loop_and_its_vlc_loop_parses(t
     assert command[1:3] == ["-m", "vlc_trainer.loop_cli"]
     parsed_loop = tyro.cli(LoopArgs, args=command[3:])
     assert parsed_loop.data == loop.data and parsed_loop.episodes_per_round == 5 and parsed_loop.lr == 3e-4
+    for field in dataclasses.fields(LoopBench):  # every bench field reaches vlc-loop, at its default too
+        assert getattr(parsed_loop, field.name) == getattr(loop, field.name), field.name
     assert parsed_loop.namespace == namespace_of("reach-v3", 1) and parsed_loop.bus.connect == ("tcp/127.0.0.1:7000",)
     assert parsed_loop.out == tmp_path / "reach-v3-vlc-loop-1" / "loop" and parsed_loop.tasks.count(",") == 49
     with pytest.raises(ValueError, match="loop.data"):

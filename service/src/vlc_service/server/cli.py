@@ -87,6 +87,17 @@ class Args:
             raise ValueError(f"--duration-s must be >= 0, got {self.duration_s}")
 
 
+def private_server_flags(checkpoint: pathlib.Path, endpoint: str, namespace: str, **fields) -> list[str]:
+    """vlc-server's flags for a server of a bench's, a search's or a test's own: on `endpoint` only,
+    following no announced model (it serves `checkpoint` throughout), logging warnings only (a
+    piped stderr then never fills up); `fields`: any other Args field."""
+    from vlc_client.entrypoint import flags_of
+
+    private = {"follow_models": False, "log_level": "warning"}
+    return flags_of(Args(**{"checkpoint": checkpoint, "bus": BusConfig(listen=(endpoint,)), "namespace": namespace,
+                            **private, **fields}))  # fmt: skip
+
+
 def build(args: Args, session) -> CriticServer:
     """The server for `args` on `session` (loads the checkpoint, opens Rerun); not started."""
     from vlc_service import checkpoint

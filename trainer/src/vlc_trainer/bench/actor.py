@@ -23,6 +23,7 @@ from vlc_client.bus import BusConfig, free_loopback_endpoint
 from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_service import checkpoint
+from vlc_service.server.cli import private_server_flags
 from vlc_trainer.bench.options import ActorBench
 from vlc_trainer.bench.results import write_json
 
@@ -45,8 +46,7 @@ def run(bench: ActorBench) -> dict[str, Any]:
 
     endpoint = free_loopback_endpoint()
     server = start_server(
-        ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--threads", "1",
-         "--no-follow-models", "--log-level", "warning"],
+        private_server_flags(bench.checkpoint, endpoint, NS, threads=1),
         stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
     )  # fmt: skip
     results: dict[str, Any] = {"task": bench.task, "steps": bench.steps, "rows": []}

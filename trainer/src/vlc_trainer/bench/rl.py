@@ -20,7 +20,6 @@ runs that finished.
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import pathlib
@@ -31,10 +30,11 @@ import sys
 import time
 from typing import Any
 
-from vlc_client.actor.sac import SACConfig
 from vlc_client.bus import free_loopback_endpoint
+from vlc_client.entrypoint import flags_of
 from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
+from vlc_service.server.cli import private_server_flags
 from vlc_trainer.bench.options import RLBench, run_name
 from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.rl_loop import namespace_of, print_round_table, round_summary, start_loop
@@ -48,7 +48,7 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
             "--max-episode-steps", str(bench.episode_steps), "--eval-every", str(bench.eval_every),
             "--eval-episodes", str(bench.eval_episodes), "--out", str(bench.run_dir(task, reward, seed)),
             "--threads", "1", "--device", bench.device]  # fmt: skip
-    argv += sac_flags(bench.sac)
+    argv += flags_of(bench.sac, "sac")  # vlc-actor's --sac.* for the fields not at their defaults
     if mode == "vlc":
         argv += [
             "--connect",
@@ -62,23 +62,6 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
         ]
         argv += [] if bench.camera_thread else ["--no-camera-thread"]
     return argv
-
-
-def sac_flags(config: SACConfig) -> list[str]:
-    """vlc-actor's --sac.* flags for the fields that differ from the defaults."""
-    flags = []
-    for field in dataclasses.fields(SACConfig):
-        value = getattr(config, field.name)
-        if value == field.default:
-            continue
-        name = field.name.replace("_", "-")
-        if isinstance(value, bool):
-            flags.append(f"--sac.{name}" if value else f"--sac.no-{name}")
-        elif isinstance(value, tuple):
-            flags += [f"--sac.{name}", *map(str, value)]
-        else:
-            flags += [f"--sac.{name}", str(value)]
-    return flags
 
 
 def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
@@ -101,8 +84,7 @@ def start_servers(bench: RLBench, jobs: list[tuple[str, str, int]]) -> tuple[lis
     try:
         for path, namespace in critics:
             servers.append(start_server(
-                ["--checkpoint", str(path), "--listen", endpoints[namespace], "--namespace", namespace,
-                 "--threads", "1", "--device", bench.device, "--no-follow-models", "--log-level", "warning"],
+                private_server_flags(path, endpoints[namespace], namespace, threads=1, device=bench.device),
                 stdout=subprocess.DEVNULL,
             ))  # fmt: skip
         for server, (_, namespace) in zip(servers, critics, strict=True):

@@ -11,9 +11,11 @@ import subprocess
 import sys
 
 from vlc_client.bus import free_loopback_endpoint
+from vlc_client.entrypoint import flags_of
 from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_service.checkpoint_files import read_config
+from vlc_service.server.cli import private_server_flags
 from vlc_trainer.bench.options import RLBench
 
 
@@ -24,22 +26,21 @@ def namespace_of(task: str, seed: int) -> str:
 def loop_command(bench: RLBench, task: str, seed: int, endpoint: str) -> list[str]:
     checkpoint = bench.critic_of(task)[0]
     tasks = list(read_config(checkpoint).tasks) or ["mw50"]
-    loop = bench.loop
+    # Every LoopBench field is the vlc-loop flag of its name, passed even at its default (the
+    # bench's defaults, not vlc-loop's, are the comparison's).
     return [sys.executable, "-m", "vlc_trainer.loop_cli", "--checkpoint", str(checkpoint),
-            "--data", *map(str, loop.data), "--tasks", ",".join(tasks),
+            *flags_of(bench.loop, changed_only=False), "--tasks", ",".join(tasks),
             "--out", str(bench.run_dir(task, "vlc-loop", seed) / "loop"), "--namespace", namespace_of(task, seed),
-            "--connect", endpoint, "--ring", str(loop.ring), "--relabel" if loop.relabel else "--no-relabel",
-            "--episodes-per-round", str(loop.episodes_per_round),
-            "--steps-per-round", str(loop.steps_per_round), "--lr", str(loop.lr),
-            "--gate-margin", str(loop.gate_margin), "--seed", str(seed), "--threads", "1", "--no-progress"]  # fmt: skip
+            "--connect", endpoint, "--seed", str(seed), "--threads", "1", "--no-progress"]  # fmt: skip
 
 
 def start_loop(bench: RLBench, task: str, seed: int, log) -> tuple[str, list[subprocess.Popen]]:
     """(the endpoint the run's actor connects to, [its server, its vlc-loop]), both up."""
     endpoint, namespace = free_loopback_endpoint(), namespace_of(task, seed)
     server = start_server(
-        ["--checkpoint", str(bench.critic_of(task)[0]), "--listen", endpoint, "--namespace", namespace,
-         "--threads", "1", "--device", bench.device, "--publish-episodes", "--log-level", "warning"],
+        # the loop's own server follows the models its vlc-loop announces, and publishes its episodes
+        private_server_flags(bench.critic_of(task)[0], endpoint, namespace, threads=1, device=bench.device,
+                             follow_models=True, publish_episodes=True),
         stdout=log, stderr=log,
     )  # fmt: skip
     processes = [server]

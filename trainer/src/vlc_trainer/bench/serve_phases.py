@@ -20,6 +20,8 @@ import zenoh
 from vlc_client import server_process
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.signals import stop_processes
+from vlc_service.server.cli import private_server_flags
+from vlc_service.settings import Batching, Inference, Limits
 from vlc_service.streaming import LoadedModel
 from vlc_trainer.bench.serve_actors import NS, SimActor, run_actors
 from vlc_trainer.bench.serve_baselines import in_process_floor, re_encode
@@ -40,12 +42,12 @@ def start_bench_server(bench: ServeBench, endpoint: str, rerun: str = "off") -> 
     Its stderr is piped so that a failed start is quoted; at --log-level warning it writes too
     little to fill the pipe.
     """
-    argv = ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--server-id", SERVER_ID,
-            "--threads", str(bench.threads), "--no-follow-models", "--log-level", "warning",
-            "--batch-delay-ms", str(bench.batch_delay_ms), "--max-episodes", str(max(1024, bench.memory_episodes + 64)),
-            "--episode-ttl-s", "86400",  # the memory phase's first episodes idle for minutes: none may be evicted
-            "--rerun", rerun, "--device", bench.device, "--graph", bench.graph,
-            "--bf16" if bench.bf16 else "--no-bf16"]  # fmt: skip
+    argv = private_server_flags(
+        bench.checkpoint, endpoint, NS, server_id=SERVER_ID, threads=bench.threads, rerun=rerun, device=bench.device,
+        batching=Batching(batch_delay_ms=bench.batch_delay_ms), inference=Inference(graph=bench.graph, bf16=bench.bf16),
+        # the memory phase's first episodes idle for minutes: none may be evicted
+        limits=Limits(max_episodes=max(1024, bench.memory_episodes + 64), episode_ttl_s=86400),
+    )  # fmt: skip
     return server_process.start_server(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
 
 

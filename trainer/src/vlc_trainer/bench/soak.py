@@ -24,6 +24,8 @@ import tqdm
 from vlc_client import server_process
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_service import checkpoint
+from vlc_service.server.cli import private_server_flags
+from vlc_service.settings import Limits
 from vlc_trainer.bench.options import SoakBench
 from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.serve_phases import pct, rss_bytes
@@ -34,8 +36,8 @@ NS = "soak"
 def run(bench: SoakBench) -> dict[str, Any]:
     size = checkpoint.read_config(bench.checkpoint).render.width
     endpoint = free_loopback_endpoint()
-    argv = ["--checkpoint", str(bench.checkpoint), "--listen", endpoint, "--namespace", NS, "--server-id", "soak",
-            "--no-follow-models", "--log-level", "warning", "--max-episodes", str(max(1024, 2 * bench.actors))]  # fmt: skip
+    argv = private_server_flags(bench.checkpoint, endpoint, NS, server_id="soak",
+                                limits=Limits(max_episodes=max(1024, 2 * bench.actors)))  # fmt: skip
     server = server_process.start_server(argv, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     session = open_session(BusConfig(connect=(endpoint,)))
     try:

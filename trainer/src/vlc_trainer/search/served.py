@@ -17,6 +17,7 @@ from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.render_spec import RenderSpec
 from vlc_client.server_process import query_status, start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
+from vlc_service.server.cli import private_server_flags
 from vlc_trainer.search.plans import PlanSpace
 from vlc_trainer.search.rollouts import RolloutPool, RolloutSettings
 
@@ -40,8 +41,7 @@ class ServedSearch:
                  server_threads: int = 1) -> None:  # fmt: skip
         self.endpoint = free_loopback_endpoint()
         self.server = start_server(
-            ["--checkpoint", str(checkpoint), "--listen", self.endpoint, "--namespace", NAMESPACE,
-             "--threads", str(server_threads), "--no-follow-models", "--log-level", "warning"],
+            private_server_flags(checkpoint, self.endpoint, NAMESPACE, threads=server_threads),
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         )  # fmt: skip
         self.pool = None
