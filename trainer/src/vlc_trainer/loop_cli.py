@@ -23,7 +23,7 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Annotated
+from typing import Annotated, Literal
 
 import tyro
 
@@ -33,6 +33,7 @@ from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
 from vlc_trainer.rerun_scalars import check_target
+from vlc_trainer.train_cli import Negatives
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -57,7 +58,7 @@ class RoundSettings:
     """Weight of the on-policy failures' rise under their own caption (their scores held flat)."""
     alpha: float = 33.0
     """The ranking term's weight (the paper's)."""
-    negatives: str = "noisy"
+    negatives: Negatives = "noisy"
     """Offline failures used as negatives: all, noisy or none (the shipped recipe: noisy)."""
     gate_margin: float = 0.05
     """Publish only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
@@ -71,7 +72,7 @@ class RoundSettings:
     """Weight of holding the offline batch's scores to the starting checkpoint's (the mean squared difference of their logits, caption x clip x step): what it already ranks well is kept while the mined batch moves the rest. 0: off."""
     anchor_on_policy_captions: bool = True
     """The anchor holds the rows of the captions the on-policy (mined) episodes are of too; --round.no-anchor-on-policy-captions leaves those free and holds only the others'."""
-    tune: str = "all"
+    tune: Literal["all", "captions"] = "all"
     """What a round trains: "all" (every weight vlc-train trains) or "captions" (only a learned offset on the caption token of each caption the round has an on-policy or mined failure of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed)."""
     caption_lr: float = 1e-2
     """--tune captions: the offsets' AdamW learning rate (they start at zero, and one vector per caption moves far less per step than the weights do)."""
@@ -88,12 +89,8 @@ class RoundSettings:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.p_on_policy <= 1 or not 0 < self.val_fraction < 1:
             raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
-        if self.tune not in ("all", "captions"):
-            raise ValueError(f"--tune must be all or captions, got {self.tune!r}")
         if self.caption_lr <= 0:
             raise ValueError(f"--caption-lr must be > 0, got {self.caption_lr}")
-        if self.negatives not in ("all", "noisy", "none"):
-            raise ValueError(f"--negatives must be all, noisy or none, got {self.negatives!r}")
         for path in self.gate_data:
             if not path.exists():
                 raise ValueError(f"--gate-data {path} does not exist")

@@ -37,6 +37,9 @@ from vlc_trainer.rerun_scalars import check_target
 RECIPE_MODEL = ModelConfig(image_encoder="efficientnet-lite0")
 
 
+Negatives = Literal["all", "noisy", "none"]  # which offline failures are extra negatives
+
+
 @dataclasses.dataclass(frozen=True)
 class Args:
     data: tuple[pathlib.Path, ...]
@@ -45,7 +48,7 @@ class Args:
     """Run directory: OUT/best (selected checkpoint), OUT/last (resumable), OUT/history.jsonl."""
     tasks: str = "mw50"
     """Tasks to train on: mw50, mw40 (holds out MW10), mw10, a comma-separated list, or all (every task of the data: a LeRobot dataset's task strings)."""
-    negatives: Literal["all", "noisy", "none"] = "noisy"
+    negatives: Negatives = "noisy"
     """Which failures are extra negatives: only the noisy policy's (the recipe: the expert-stopped ones cost 11 points of held-out selection, models/README.md), all, or none."""
     steps: int = 1200
     """Optimizer steps."""
