@@ -2,7 +2,8 @@
 
 Zenoh's callback runs on Zenoh's thread and must never block (docs/design.md), so it only
 copies the payload and queues it; when the queue is full the sample is dropped and counted.
-The closed loop's trainer (episodes) and actors (relabels) read theirs this way.
+The closed loop's trainer (episodes), the actors (relabels) and vlc-record (observations) read
+theirs this way: `payloads` drains what is queued, `get` waits for the next one.
 """
 
 from __future__ import annotations
@@ -24,6 +25,16 @@ class BoundedInbox:
             self._queue.put_nowait(sample.payload.to_bytes())
         except queue.Full:
             self.dropped += 1
+
+    def get(self, timeout: float) -> bytes | None:
+        """The oldest queued payload, waiting up to `timeout` seconds for one (None: none came)."""
+        try:
+            return self._queue.get(timeout=timeout)
+        except queue.Empty:
+            return None
+
+    def empty(self) -> bool:
+        return self._queue.empty()
 
     def payloads(self) -> Iterator[bytes]:
         """Every payload queued so far, oldest first."""

@@ -30,7 +30,6 @@ import dataclasses
 import json
 import logging
 import pathlib
-import queue
 import signal
 import sys
 import threading
@@ -43,6 +42,7 @@ import zenoh
 
 from vlc_client import codec, keys
 from vlc_client.bus import DEFAULT_ENDPOINT, BusConfig, open_session
+from vlc_client.inbox import BoundedInbox
 from vlc_client.proto import Observation
 from vlc_client.render_spec import RenderSpec
 from vlc_client.server_process import query_status
@@ -274,11 +274,10 @@ class Recorder:
         self.assembler = EpisodeAssembler(render, args.max_open_episodes, args.max_episode_steps,
                                           args.episode_timeout_s)  # fmt: skip
         self.sink = EpisodeSink(args.out, render, args.namespace, self.assembler.counts)
-        self._queue: queue.Queue[bytes] = queue.Queue(maxsize=args.max_queue)
-        self._dropped = 0
         self._stop = threading.Event()
         self._thread = threading.Thread(target=self._run, name="vlc-record", daemon=True)
-        self._sub = session.declare_subscriber(keys.obs_matching(args.namespace, args.actors), self._on_sample)
+        self._inbox = BoundedInbox(session, keys.obs_matching(args.namespace, args.actors), args.max_queue)
+        self._dropped_seen = 0
 
     @property
     def counts(self) -> Counts:
@@ -288,23 +287,15 @@ class Recorder:
         self._thread.start()
         return self
 
-    def _on_sample(self, sample: zenoh.Sample) -> None:
-        try:  # never block Zenoh's thread
-            self._queue.put_nowait(sample.payload.to_bytes())
-        except queue.Full:
-            self._dropped += 1
-
     def _run(self) -> None:
         last_expiry = time.monotonic()
-        while not self._stop.is_set() or not self._queue.empty():
-            try:
-                payload = self._queue.get(timeout=0.1)
-            except queue.Empty:
-                payload = None
+        while not self._stop.is_set() or not self._inbox.empty():
+            payload = self._inbox.get(timeout=0.1)
             now = time.monotonic()
-            if self._dropped:
-                self.counts.dropped_samples += self._dropped
-                self._dropped = 0
+            dropped = self._inbox.dropped - self._dropped_seen  # the inbox only ever adds to its count
+            if dropped:
+                self.counts.dropped_samples += dropped
+                self._dropped_seen += dropped
                 self._write(self.assembler.cut_by_drops())
             if payload is not None:
                 obs = Observation()
@@ -326,7 +317,7 @@ class Recorder:
                 log.error("could not write episode %s/%s: %s", episode.actor_id, episode.episode_id, err)
 
     def close(self) -> Counts:
-        self._sub.undeclare()
+        self._inbox.close()
         self._stop.set()
         self._thread.join()
         self._write(self.assembler.close())
