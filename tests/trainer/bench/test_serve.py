@@ -1,7 +1,5 @@
 """The parts of `vlc-bench serve` one by one (the whole bench runs in test_cli.py, slow)."""
 
-import os
-
 import numpy as np
 import pytest
 
@@ -23,13 +21,6 @@ def test_every_actor_process_shows_the_same_frames():
 
 def test_latency_percentiles_are_in_ms():
     assert serve_phases.pct([0.001, 0.002, 0.003], 50) == pytest.approx(2.0)
-
-
-def test_this_process_has_resident_memory_and_cpu_time():
-    assert serve_phases.rss_bytes(os.getpid()) > 2**20
-    before = serve_phases.cpu_seconds(os.getpid())
-    sum(i * i for i in range(200_000))
-    assert serve_phases.cpu_seconds(os.getpid()) > before
 
 
 def test_the_in_process_baselines_score_a_tiny_model(kit):

@@ -36,6 +36,7 @@ from vlc_client.server_process import start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_service.server.cli import private_server_flags
 from vlc_trainer.bench.options import RLBench, run_name
+from vlc_trainer.bench.proc import cpu_seconds
 from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.rl_loop import namespace_of, print_round_table, round_summary, start_loop
 
@@ -156,15 +157,6 @@ def run(bench: RLBench) -> dict[str, Any]:
     if interrupted:
         raise KeyboardInterrupt  # the CLI's exit status 130 says the bench was stopped
     return results
-
-
-def cpu_seconds(pid: int) -> float | None:
-    """User + system CPU seconds a live process has used (Linux /proc); None where unreadable."""
-    try:
-        fields = pathlib.Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
-    except (OSError, IndexError):
-        return None
-    return (int(fields[11]) + int(fields[12])) / os.sysconf("SC_CLK_TCK")  # utime, stime (fields 14, 15)
 
 
 # What only the runs themselves can record (the settings they ran with, what their processes cost,

@@ -7,7 +7,6 @@ spreads over all of them).
 
 from __future__ import annotations
 
-import pathlib
 import statistics
 import subprocess
 import time
@@ -23,6 +22,7 @@ from vlc_client.signals import stop_processes
 from vlc_service.server.cli import private_server_flags
 from vlc_service.settings import Batching, Inference, Limits
 from vlc_service.streaming import LoadedModel
+from vlc_trainer.bench.proc import cpu_seconds, rss_bytes
 from vlc_trainer.bench.serve_actors import NS, SimActor, run_actors
 from vlc_trainer.bench.serve_baselines import in_process_floor, re_encode
 
@@ -58,27 +58,6 @@ def wait_for_bench_server(session: zenoh.Session, server: subprocess.Popen) -> N
 def pct(data: list[float], q: float) -> float:
     """The q-th percentile of latencies in seconds, in ms."""
     return float(np.percentile(np.asarray(data) * 1000, q))
-
-
-def rss_bytes(pid: int) -> int:
-    for line in pathlib.Path(f"/proc/{pid}/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
-            return int(line.split()[1]) * 1024
-    raise RuntimeError(f"no VmRSS for pid {pid}")
-
-
-def cpu_seconds(pid: int) -> float:
-    """CPU time of a process's live threads (Rerun's included), to the nanosecond, from /proc.
-
-    Per-thread schedstat rather than /proc/PID/stat, whose 10 ms ticks read 0 over a short run.
-    """
-    total = 0
-    for task in pathlib.Path(f"/proc/{pid}/task").iterdir():
-        try:
-            total += int((task / "schedstat").read_text().split()[0])  # ns on the CPU
-        except (FileNotFoundError, ProcessLookupError):  # the thread ended meanwhile
-            pass
-    return total / 1e9
 
 
 def actors_row(bench: ServeBench, model: LoadedModel, frames: np.ndarray, n: int, actors_run: ActorsRun) -> dict:

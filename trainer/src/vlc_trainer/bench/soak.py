@@ -27,8 +27,9 @@ from vlc_service import checkpoint
 from vlc_service.server.cli import private_server_flags
 from vlc_service.settings import Limits
 from vlc_trainer.bench.options import SoakBench
+from vlc_trainer.bench.proc import rss_bytes
 from vlc_trainer.bench.results import config_json, write_json
-from vlc_trainer.bench.serve_phases import pct, rss_bytes
+from vlc_trainer.bench.serve_phases import pct
 
 NS = "soak"
 
