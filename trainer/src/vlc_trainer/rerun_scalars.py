@@ -12,24 +12,31 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-TARGETS = ("save:", "connect:")
+from vlc_client.rerun_target import RerunTarget
 
 
-def check_target(target: str | None) -> None:
-    """A clear error for a --rerun that is neither save:PATH nor connect:URL (None: off)."""
-    if target is not None and not (target.startswith(TARGETS) and target.partition(":")[2]):
+def check_target(target: str | None) -> RerunTarget | None:
+    """The parsed --rerun (None: off), or a clear error for one that is not save:PATH or connect:URL
+    (the trainer's curves are read afterwards or in a running viewer; it serves none itself)."""
+    if target is None:
+        return None
+    try:
+        parsed = RerunTarget.parse(target)
+    except ValueError:
+        parsed = None
+    if parsed is None or parsed.kind not in ("save", "connect"):
         raise ValueError(f"--rerun must be save:PATH or connect:URL, got {target!r}")
+    return parsed
 
 
 class RerunScalars:
     def __init__(self, target: str, application: str, timeline: str) -> None:
         import rerun as rr
 
-        check_target(target)
+        parsed = check_target(target)
         self.rr, self.timeline = rr, timeline
         rr.init(application)
-        kind, _, where = target.partition(":")
-        rr.save(where) if kind == "save" else rr.connect_grpc(where)
+        rr.save(parsed.where) if parsed.kind == "save" else rr.connect_grpc(parsed.where)
 
     def log(self, t: int, values: dict[str, Any], entity: Callable[[str], str]) -> None:
         """Each number of `values` (None, flags, text and nested entries skipped) at time `t`,
