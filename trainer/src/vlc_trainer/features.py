@@ -34,7 +34,7 @@ import torch
 import tqdm
 
 from vlc_client.render_spec import RenderSpec
-from vlc_service.atomic_files import replacing
+from vlc_service.atomic_files import replacing, write_text
 from vlc_service.model import Critic
 from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer.data import Dataset, EpisodeRecord
@@ -53,12 +53,43 @@ def cache_key(spec: dict[str, Any]) -> str:
     return f"{spec['tower']['name']}-{spec['image_size']}px-cut{spec['tune_blocks']}-v{spec['views']}-{digest}"
 
 
-class FeatureCache:
+class CacheLayout:
+    """Where one spec's cached features of a dataset live and how each file is written: the
+    layout above, shared by vlc-features and the loop's episode archive (which writes features
+    that arrived over the bus instead of computing them)."""
+
+    def __init__(self, dataset_root: pathlib.Path, spec: dict[str, Any]) -> None:
+        self.spec = spec
+        self.root = dataset_root / CACHE_DIR / cache_key(spec)
+
+    def path_of(self, record: EpisodeRecord | str) -> pathlib.Path:
+        """The features file of an episode (its record, or its dataset file name `episodes/...npz`)."""
+        file = record if isinstance(record, str) else record.file
+        return self.root / pathlib.Path(file).relative_to("episodes").with_suffix(".npy")
+
+    def write_spec(self) -> None:
+        self.root.mkdir(parents=True, exist_ok=True)
+        write_text(self.root / "cache.json", json.dumps(self.spec, indent=2, sort_keys=True) + "\n")
+
+    def write_features(self, record: EpisodeRecord | str, feats: np.ndarray) -> None:
+        """One episode's features, (1, F, ...) float16, whole or not at all."""
+        path = self.path_of(record)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        with replacing(path) as tmp, open(tmp, "wb") as file:
+            np.save(file, feats, allow_pickle=False)
+
+    @staticmethod
+    def index_line(record: EpisodeRecord) -> str:
+        """index.jsonl's line of a finished episode: a changed episode file (sha256) is recomputed."""
+        return json.dumps({"id": record.id, "sha256": record.sha256, "file": record.file}) + "\n"
+
+
+class FeatureCache(CacheLayout):
     """The cache directory of one dataset for one spec."""
 
     def __init__(self, data: Dataset, spec: dict[str, Any]) -> None:
-        self.data, self.spec = data, spec
-        self.root = data.root / CACHE_DIR / cache_key(spec)
+        super().__init__(data.root, spec)
+        self.data = data
         self.index = self._read_index()
 
     def _read_index(self) -> dict[str, str]:
@@ -74,9 +105,6 @@ class FeatureCache:
                 continue  # a torn last line: that episode is computed again
         return index
 
-    def path_of(self, record: EpisodeRecord) -> pathlib.Path:
-        return self.root / pathlib.Path(record.file).relative_to("episodes").with_suffix(".npy")
-
     def fresh(self, record: EpisodeRecord) -> bool:
         return self.index.get(record.id) == record.sha256 and self.path_of(record).is_file()
 
@@ -88,8 +116,7 @@ class FeatureCache:
         todo = self.missing(records)
         if not todo:
             return 0
-        self.root.mkdir(parents=True, exist_ok=True)
-        (self.root / "cache.json").write_text(json.dumps(self.spec, indent=2, sort_keys=True) + "\n")
+        self.write_spec()
         frames_total = sum(r.n_frames for r in todo)
         bar = tqdm.tqdm(total=frames_total, unit="frame", desc=f"features {self.data.root.name}",
                         disable=not progress, file=sys.stderr)  # fmt: skip
@@ -97,11 +124,8 @@ class FeatureCache:
             for record in todo:
                 frames = self.data.load(record).frames  # (F, H, W, 3) uint8
                 feats = encode(critic, frames)[None]  # (1, F, ...) float16: one view
-                path = self.path_of(record)
-                path.parent.mkdir(parents=True, exist_ok=True)
-                with replacing(path) as tmp, open(tmp, "wb") as file:
-                    np.save(file, feats, allow_pickle=False)
-                index.write(json.dumps({"id": record.id, "sha256": record.sha256, "file": record.file}) + "\n")
+                self.write_features(record, feats)
+                index.write(self.index_line(record))
                 index.flush()
                 self.index[record.id] = record.sha256
                 bar.update(feats.shape[0] * feats.shape[1])

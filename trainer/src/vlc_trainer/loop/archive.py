@@ -31,7 +31,7 @@ from vlc_client.render_spec import RenderSpec
 from vlc_service.atomic_files import write_bytes
 from vlc_service.episodes import FinishedEpisode
 from vlc_trainer.data.dataset import FORMAT, FORMAT_VERSION, INFO_FILE, MANIFEST_FILE, read_manifest
-from vlc_trainer.features import CACHE_DIR, cache_key
+from vlc_trainer.features import CacheLayout
 from vlc_trainer.loop.ring import POLICY, OnPolicyEpisode
 
 
@@ -48,11 +48,11 @@ class EpisodeArchive:
         """`name` starts each episode's file name; `resume` keeps the episodes already there (a
         resumed vlc-harden) instead of starting afresh (vlc-loop, whose ring starts empty)."""
         self.root, self.spec, self.per_caption, self.name = root, spec, per_caption, name
-        self.features = root / CACHE_DIR / cache_key(spec)
+        self.cache = CacheLayout(root, spec)
         info = {"format": FORMAT, "version": FORMAT_VERSION, "created_by": created_by, "frames": False,
                 "frame_stride": 1, "render": render.to_dict(), "feature_spec": spec}  # fmt: skip
         _write_atomic(root / INFO_FILE, (json.dumps(info, indent=2, sort_keys=True) + "\n").encode())
-        _write_atomic(self.features / "cache.json", (json.dumps(spec, indent=2, sort_keys=True) + "\n").encode())
+        self.cache.write_spec()
         self.kept: dict[str, collections.deque] = {}  # caption -> records, oldest first
         for old in read_manifest(root):
             if resume:
@@ -78,8 +78,7 @@ class EpisodeArchive:
         for record in sorted((r for ring in self.kept.values() for r in ring), key=lambda r: r.index):
             with np.load(self.root / record.file, allow_pickle=False) as f:
                 scores, served_by = f["scores"], str(f["served_by"])
-            frozen = np.load(self.features / pathlib.Path(record.file).relative_to("episodes").with_suffix(".npy"),
-                             allow_pickle=False)[0]  # (F, ...) float16  # fmt: skip
+            frozen = np.load(self.cache.path_of(record), allow_pickle=False)[0]  # (F, ...) float16
             first = -1 if record.first_success_step is None else record.first_success_step
             episode = FinishedEpisode(self.name, record.id, record.caption, served_by, frozen, scores, first, self.spec)
             out.append(OnPolicyEpisode(record, episode, record.index))
@@ -98,9 +97,7 @@ class EpisodeArchive:
         _write_atomic(self.root / f"{name}.npz", data)
         record = dataclasses.replace(kept.record, id=f"{kept.record.task}/{self.name}-{kept.arrival:06d}",
                                      file=f"{name}.npz", sha256=hashlib.sha256(data).hexdigest())  # fmt: skip
-        out = io.BytesIO()
-        np.save(out, episode.frozen[None], allow_pickle=False)  # (1, F, ...) float16: view 0, as served
-        _write_atomic(self.features / f"{pathlib.Path(name).relative_to('episodes')}.npy", out.getvalue())
+        self.cache.write_features(record, episode.frozen[None])  # (1, F, ...) float16: view 0, as served
         ring = self.kept.setdefault(record.caption, collections.deque())
         ring.append(record)
         while len(ring) > self.per_caption:
@@ -109,14 +106,14 @@ class EpisodeArchive:
 
     def _remove(self, record) -> None:
         (self.root / record.file).unlink(missing_ok=True)
-        (self.features / pathlib.Path(record.file).relative_to("episodes").with_suffix(".npy")).unlink(missing_ok=True)
+        self.cache.path_of(record).unlink(missing_ok=True)
 
     def _rewrite(self) -> None:
         records = [r for ring in self.kept.values() for r in ring]
         manifest = "".join(r.to_json() + "\n" for r in records)
-        index = "".join(json.dumps({"id": r.id, "sha256": r.sha256, "file": r.file}) + "\n" for r in records)
+        index = "".join(CacheLayout.index_line(r) for r in records)
         _write_atomic(self.root / MANIFEST_FILE, manifest.encode())
-        _write_atomic(self.features / "index.jsonl", index.encode())
+        _write_atomic(self.cache.root / "index.jsonl", index.encode())
 
     @property
     def episodes(self) -> int:
