@@ -34,7 +34,7 @@ def test_the_fused_update_equals_the_plain_two_critic_update():
 
 def test_the_bench_times_every_variant_and_writes_its_rows(tmp_path, capsys):
     out = tmp_path / "sac.json"
-    rows = run(SACBench(hidden=(16,), batch_size=8, threads=(1,), updates=2, repeats=1, out=str(out)))
+    rows = run(SACBench(sac=SACConfig(hidden=(16,), batch_size=8), threads=(1,), updates=2, repeats=1, out=str(out)))
     assert rows[0]["speedup"] == 1.0 and len(rows) == 5
     assert {r["update_every"] for r in rows} == {1, 2}
     assert all(r["ms_per_update"] > 0 for r in rows)
@@ -42,7 +42,18 @@ def test_the_bench_times_every_variant_and_writes_its_rows(tmp_path, capsys):
     assert "| fused, bf16 matmuls |" in capsys.readouterr().out
 
 
-@pytest.mark.parametrize("bad", [{"updates": 0}, {"repeats": 0}, {"threads": ()}, {"hidden": ()}, {"batch_size": 0}])
+@pytest.mark.parametrize(
+    "bad", [{"updates": 0}, {"repeats": 0}, {"threads": ()}, {"threads": (0,)}]
+)  # the SAC: its own checks
 def test_bad_settings_are_refused_before_anything_runs(bad):
     with pytest.raises(ValueError, match="must be >= 1|at least one value"):
         SACBench(**bad)
+
+
+def test_the_timed_sac_is_vlc_actors_own_config_under_its_flat_flags():
+    import tyro
+
+    bench = tyro.cli(
+        SACBench, args=["--hidden", "256", "256", "--batch-size", "128", "--q-lr", "5e-4", "--threads", "1"]
+    )
+    assert bench.sac == SACConfig(hidden=(256, 256), batch_size=128, q_lr=5e-4) and bench.threads == (1,)

@@ -7,7 +7,9 @@ from __future__ import annotations
 import dataclasses
 import json
 import pathlib
-from typing import Any, Literal
+from typing import Annotated, Any, Literal
+
+import tyro
 
 from vlc_client.actor.sac_config import SACConfig
 from vlc_client.render_spec import DEFAULT_SIZE
@@ -185,10 +187,8 @@ class ActorBench:
 class SACBench:
     """Milliseconds per SAC update: the plain form, the fused one, bf16, fewer updates, threads."""
 
-    hidden: tuple[int, ...] = (400, 400, 400)
-    """Hidden widths (the paper's 3 x 400)."""
-    batch_size: int = 256
-    """Transitions per update."""
+    sac: Annotated[SACConfig, tyro.conf.OmitArgPrefixes] = SACConfig()
+    """The SAC that is timed, vlc-actor's (--hidden, --batch-size, ...: the paper's 3 x 400, batch 256); each timed variant (bf16, update every 2 steps, threads) changes only its own field."""
     threads: tuple[int, ...] = (1, 2)
     """Torch thread counts (the fused float32 update is timed at each)."""
     updates: int = 20
@@ -199,10 +199,10 @@ class SACBench:
     """Also write the rows as JSON to this path."""
 
     def __post_init__(self) -> None:
-        if not self.hidden or not self.threads or min(*self.hidden, *self.threads) < 1:
-            raise ValueError("--hidden and --threads need at least one value each, all >= 1")
-        if min(self.batch_size, self.updates, self.repeats) < 1:
-            raise ValueError("--batch-size, --updates and --repeats must be >= 1")
+        if not self.threads or min(self.threads) < 1:  # the SAC's own fields: SACConfig checks them
+            raise ValueError("--threads needs at least one value, all >= 1")
+        if min(self.updates, self.repeats) < 1:
+            raise ValueError("--updates and --repeats must be >= 1")
 
 
 def run_name(task: str, reward: str, seed: int) -> str:

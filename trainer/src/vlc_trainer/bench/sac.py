@@ -10,6 +10,7 @@ CleanRL's form with two separate Q-networks and unfused Adam, the baseline the f
 
 from __future__ import annotations
 
+import dataclasses
 import statistics
 import time
 from collections.abc import Callable
@@ -20,7 +21,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from vlc_client.actor.sac import SAC, SACConfig, mlp
+from vlc_client.actor.sac import SAC, mlp
 from vlc_trainer.bench.options import SACBench
 from vlc_trainer.bench.results import write_json
 
@@ -104,12 +105,11 @@ def random_batch(n: int, seed: int = 0) -> dict[str, torch.Tensor]:
 
 
 def new_agent(bench: SACBench, **config: Any) -> SAC:
-    sac_config = SACConfig(hidden=bench.hidden, batch_size=bench.batch_size, **config)
-    return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT), sac_config, seed=0)
+    return SAC(OBS, ACT, -np.ones(ACT), np.ones(ACT), dataclasses.replace(bench.sac, **config), seed=0)
 
 
 def run(bench: SACBench) -> list[dict[str, Any]]:
-    batch = random_batch(bench.batch_size)
+    batch = random_batch(bench.sac.batch_size)
     # (name, threads, update_every, update function)
     variants: list[tuple[str, int, int, Callable[[dict[str, torch.Tensor]], Any]]] = [
         ("plain (CleanRL's form, two Q MLPs)", bench.threads[0], 1, PlainSAC(new_agent(bench)).update)
@@ -144,8 +144,8 @@ def run(bench: SACBench) -> list[dict[str, Any]]:
         ms = statistics.median(times[name])
         rows.append({"variant": name, "threads": threads, "update_every": every, "ms_per_update": round(ms, 2),
                      "ms_per_env_step": round(ms / every, 2), "speedup": round(base / (ms / every), 2)})  # fmt: skip
-    hidden = " x ".join(map(str, bench.hidden))
-    print(f"\n## One SAC update, batch {bench.batch_size}, hidden {hidden} (median of {bench.repeats} repeats "
+    hidden = " x ".join(map(str, bench.sac.hidden))
+    print(f"\n## One SAC update, batch {bench.sac.batch_size}, hidden {hidden} (median of {bench.repeats} repeats "
           f"of {bench.updates} updates)")  # fmt: skip
     print("| variant | threads | ms per update | ms per env step | speed-up per env step |")
     print("|---|---|---|---|---|")
