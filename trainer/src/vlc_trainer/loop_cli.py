@@ -76,6 +76,8 @@ class RoundSettings:
     """What a round trains: "all" (every weight vlc-train trains) or "captions" (only a learned offset on the caption token of each caption the round has an on-policy or mined failure of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed)."""
     caption_lr: float = 1e-2
     """--tune captions: the offsets' AdamW learning rate (they start at zero, and one vector per caption moves far less per step than the weights do)."""
+    caption_gate_margin: float | None = None
+    """--tune captions with --gate-data: after each round, put back the offset of every caption whose own figures on the gate data (success VOC: does its score rise over a success; selection on its scenes) fell by more than this from the starting checkpoint's, so one caption's bad offset cannot ship with the good ones. None: off."""
 
     def __post_init__(self) -> None:
         for name in ("steps_per_round", "captions_per_batch"):
@@ -91,6 +93,9 @@ class RoundSettings:
             raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
         if self.caption_lr <= 0:
             raise ValueError(f"--caption-lr must be > 0, got {self.caption_lr}")
+        if self.caption_gate_margin is not None and (self.caption_gate_margin < 0 or self.tune != "captions"
+                                                     or not self.gate_data):  # fmt: skip
+            raise ValueError("--caption-gate-margin needs --tune captions, --gate-data and a margin >= 0")
         for path in self.gate_data:
             if not path.exists():
                 raise ValueError(f"--gate-data {path} does not exist")

@@ -21,6 +21,7 @@ from vlc_trainer.data import DatasetError
 from vlc_trainer.eval import Scorer, scene_groups, selection
 from vlc_trainer.features import FeatureStore, build_caches
 from vlc_trainer.lerobot.importer import open_dataset
+from vlc_trainer.metrics import spearman
 
 
 class SelectionGate:
@@ -33,6 +34,26 @@ class SelectionGate:
             raise DatasetError(f"the gate data {[str(p) for p in paths]} has no expert success of these captions")
         self.frames = FrameStore(pairs)
         self.features = FeatureStore(pairs, build_caches(critic, pairs, progress=False)) if critic.tower else None
+
+    def per_caption(self, critic: Critic, captions: set[str]) -> dict[str, dict[str, float]]:
+        """Each of `captions`' own figures on the gate scenes: `selection` (the share of its scenes
+        where the expert's success outscores every failure) and `voc_success` (the mean Spearman
+        of step and score over its successes: does its score rise while the task gets done?)."""
+        was_training = critic.training
+        critic.eval()
+        scorer = Scorer(critic, self.frames, self.features)
+        groups = {k: g for k, g in self.groups.items() if g[0].caption in captions}
+        table = selection(scorer, groups, hard=False, cut=False)
+        out: dict[str, dict[str, float]] = {}
+        for (task, *_), group in groups.items():
+            caption = group[0].caption
+            vocs = [spearman(self.frames.steps(r), scorer.per_step(r)) for r in group if r.success]
+            entry = out.setdefault(caption, {"vocs": [], "selection": float(np.mean(table[task]["critic"]))
+                                             if table.get(task, {}).get("critic") else float("nan")})  # fmt: skip
+            entry["vocs"] += vocs
+        critic.train(was_training)
+        return {c: {"selection": e["selection"], "voc_success": float(np.nanmean(e["vocs"])) if e["vocs"] else float("nan")}
+                for c, e in out.items()}  # fmt: skip
 
     def __call__(self, critic: Critic) -> float:
         """The mean over tasks of the share of scenes where the success outscores every failure."""

@@ -113,6 +113,8 @@ class RoundTrainer:
         self.round_captions: set[str] = set()  # the captions of the round's on-policy episodes
         self.gate = SelectionGate(critic, settings.gate_data, captions) if settings.gate_data else None
         self.reference = self.validate()  # the starting checkpoint's offline validation: the gate's fixed mark
+        self.reference_captions = (  # each caption's own gate figures under the starting checkpoint
+            self.gate.per_caption(critic, set(captions)) if settings.caption_gate_margin is not None else None)  # fmt: skip
 
     def validate(self) -> dict[str, float]:
         figures = validate(self.critic, self.offline_store, self.val, self.captions)
@@ -175,6 +177,7 @@ class RoundTrainer:
                                   frames=self.critic.config.max_frames, p_on_policy=s.p_on_policy)  # fmt: skip
         self.critic.train()
         losses = [self._step(batches) for _ in range(s.steps_per_round)]
+        reverted = self._caption_gate()
         after_scores = model_scores(self.critic, episodes)
         after = [returns_of(x) for x in after_scores]
         val = self.validate()
@@ -200,6 +203,27 @@ class RoundTrainer:
             "anchor_last": losses[-1].get("off_anchor") if losses else None,
             "loss_first": losses[0]["loss"] if losses else None, "loss_last": losses[-1]["loss"] if losses else None,
             "own_rise_last": losses[-1]["own_rise"] if losses else None,
+            **({"captions_reverted": reverted} if reverted is not None else {}),
             "train_s": round(time.perf_counter() - started, 2),
         }  # fmt: skip
         return entry, after_scores
+
+    def _caption_gate(self) -> list[str] | None:
+        """--caption-gate-margin: put back the round's start offset of each caption it tuned whose
+        success VOC or selection on the gate data fell by more than the margin; those captions."""
+        margin = self.settings.caption_gate_margin
+        if self.reference_captions is None or not self.round_captions:
+            return None if self.reference_captions is None else []
+        now = self.gate.per_caption(self.critic, self.round_captions)
+        reverted = sorted(
+            c
+            for c, figures in now.items()
+            if c in self.reference_captions
+            and any(self.reference_captions[c][k] - figures[k] > margin for k in ("voc_success", "selection"))
+        )  # fmt: skip  (a NaN figure, a caption without successes or scenes there, never reverts)
+        if reverted:
+            rows = [self.critic.caption_rows[c] for c in reverted]
+            start = self.published_state["caption_offsets"].to(self.critic.device)  # (K, W): the round's start
+            with torch.no_grad():
+                self.critic.caption_offsets[rows] = start[rows]
+        return reverted
