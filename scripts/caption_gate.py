@@ -1,0 +1,50 @@
+"""The per-caption gate (`--round.caption-gate-margin`) applied to a caption-tuned checkpoint afterwards.
+
+For each tuned caption, its own figures on the gate data (success VOC, its scenes' selection)
+under the checkpoint and under the starting one; every caption whose figures fell by more than
+the margin gets its offset set back to zero (the starting checkpoint's), and the result is saved:
+
+    python scripts/caption_gate.py runs/harden-eval6/published/round-0002 --start models/vlc-mw50 \\
+        --gate-data data/mw50-gate2 --margin 0.1 --save runs/caption-gate/eval6
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import pathlib
+
+import torch
+
+from vlc_service import checkpoint
+from vlc_trainer.loop.gate import SelectionGate
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("tuned", type=pathlib.Path)
+    parser.add_argument("--start", type=pathlib.Path, required=True, help="the checkpoint the tuning started from")
+    parser.add_argument("--gate-data", type=pathlib.Path, nargs="+", required=True)
+    parser.add_argument("--margin", type=float, default=0.1)
+    parser.add_argument("--save", type=pathlib.Path, required=True)
+    args = parser.parse_args()
+    tuned, config = checkpoint.load(args.tuned)
+    start, _ = checkpoint.load(args.start)
+    moved = {c for c, row in tuned.caption_rows.items() if tuned.caption_offsets[row].abs().sum() > 0}
+    gate = SelectionGate(tuned, tuple(args.gate_data), list(config.captions))
+    before, after = gate.per_caption(start, moved), gate.per_caption(tuned, moved)
+    reverted = sorted(c for c in after if c in before
+                      and any(before[c][k] - after[c][k] > args.margin for k in ("voc_success", "selection")))  # fmt: skip
+    with torch.no_grad():
+        for caption in reverted:
+            tuned.caption_offsets[tuned.caption_rows[caption]] = 0.0
+    extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions)}
+    version = checkpoint.save(args.save, tuned, extra=extra)
+    report = {"tuned": str(args.tuned), "version": version, "margin": args.margin, "reverted": reverted,
+              "figures": {c: {"start": before.get(c), "tuned": after[c]} for c in sorted(after)}}  # fmt: skip
+    (args.save / "caption-gate.json").write_text(json.dumps(report, indent=1) + "\n")
+    print(json.dumps({k: report[k] for k in ("version", "reverted")}))
+
+
+if __name__ == "__main__":
+    main()
