@@ -17,7 +17,7 @@ import pathlib
 import torch
 
 from vlc_service import checkpoint
-from vlc_trainer.loop.gate import SelectionGate
+from vlc_trainer.loop.gate import SelectionGate, captions_that_fell
 
 
 def main() -> None:
@@ -28,13 +28,19 @@ def main() -> None:
     parser.add_argument("--margin", type=float, default=0.1)
     parser.add_argument("--save", type=pathlib.Path, required=True)
     args = parser.parse_args()
-    tuned, config = checkpoint.load(args.tuned)
-    start, _ = checkpoint.load(args.start)
+    try:
+        tuned, config = checkpoint.load(args.tuned)
+        start, _ = checkpoint.load(args.start)
+    except checkpoint.CheckpointError as err:
+        parser.error(str(err))
+    if tuned.caption_offsets is None:
+        parser.error(f"{args.tuned} tunes no caption (no caption_offsets): nothing to gate")
+    if args.save.resolve() in (args.tuned.resolve(), args.start.resolve()):
+        parser.error("--save must be a new directory, not one of the checkpoints read")
     moved = {c for c, row in tuned.caption_rows.items() if tuned.caption_offsets[row].abs().sum() > 0}
     gate = SelectionGate(tuned, tuple(args.gate_data), list(config.captions))
     before, after = gate.per_caption(start, moved), gate.per_caption(tuned, moved)
-    reverted = sorted(c for c in after if c in before
-                      and any(before[c][k] - after[c][k] > args.margin for k in ("voc_success", "selection")))  # fmt: skip
+    reverted = captions_that_fell(before, after, args.margin)
     with torch.no_grad():
         for caption in reverted:
             tuned.caption_offsets[tuned.caption_rows[caption]] = 0.0

@@ -39,8 +39,14 @@ def main() -> None:
     parser.add_argument("--scenes", type=int, default=2)
     parser.add_argument("--tasks", default=",".join(MW10), help="mw50, mw40, mw10 or a comma list")
     args = parser.parse_args()
-    space, bank, rows = PlanSpace(args.segments, args.hold, args.plan_space), SceneBank(), []
-    for task in resolve_tasks(args.tasks):
+    try:
+        space, tasks = PlanSpace(args.segments, args.hold, args.plan_space), resolve_tasks(args.tasks)
+    except ValueError as err:  # an unknown task, a plan of no segment: say so, run nothing
+        parser.error(str(err))
+    if min(args.population, args.generations, args.scenes) < 1:
+        parser.error("--population, --generations and --scenes must be >= 1")
+    bank, rows = SceneBank(), []
+    for task in tasks:
         env = bare_env(task)
         env.max_path_length = space.steps
         for number in range(args.scenes):

@@ -24,6 +24,14 @@ from vlc_trainer.lerobot.importer import open_dataset
 from vlc_trainer.metrics import spearman
 
 
+def captions_that_fell(reference: dict[str, dict[str, float]], now: dict[str, dict[str, float]],
+                       margin: float) -> list[str]:  # fmt: skip
+    """The captions of `now` whose success VOC or selection (`SelectionGate.per_caption`'s) fell by
+    more than `margin` from `reference`'s; a NaN figure (no successes or scenes there) never falls."""
+    return sorted(c for c, figures in now.items() if c in reference
+                  and any(reference[c][k] - figures[k] > margin for k in ("voc_success", "selection")))  # fmt: skip
+
+
 class SelectionGate:
     """Selection of a critic on the gate datasets' scenes of the captions it was trained on."""
 

@@ -44,7 +44,7 @@ from vlc_service.model.scoring import clip_features, step_scores
 from vlc_trainer.clips import Batch
 from vlc_trainer.loop.batches import OnPolicyBatches
 from vlc_trainer.loop.caption_tuning import restore_untuned
-from vlc_trainer.loop.gate import SelectionGate
+from vlc_trainer.loop.gate import SelectionGate, captions_that_fell
 from vlc_trainer.loop.ring import OnPolicyEpisode
 from vlc_trainer.losses import vlc_loss
 from vlc_trainer.train import PairScorer, validate
@@ -215,12 +215,7 @@ class RoundTrainer:
         if self.reference_captions is None or not self.round_captions:
             return None if self.reference_captions is None else []
         now = self.gate.per_caption(self.critic, self.round_captions)
-        reverted = sorted(
-            c
-            for c, figures in now.items()
-            if c in self.reference_captions
-            and any(self.reference_captions[c][k] - figures[k] > margin for k in ("voc_success", "selection"))
-        )  # fmt: skip  (a NaN figure, a caption without successes or scenes there, never reverts)
+        reverted = captions_that_fell(self.reference_captions, now, margin)
         if reverted:
             rows = [self.critic.caption_rows[c] for c in reverted]
             start = self.published_state["caption_offsets"].to(self.critic.device)  # (K, W): the round's start
