@@ -14,7 +14,7 @@ from vlc_client.render_spec import RenderSpec
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.data import Dataset
-from vlc_trainer.train import Args, main, param_groups
+from vlc_trainer.train import Args, main, optimizer_for, param_groups, scale_lr
 
 TASKS = "reach-v3,drawer-open-v3"
 
@@ -155,6 +155,11 @@ def test_tuned_tower_blocks_train_at_their_own_learning_rate(tiny_dataset, tmp_p
     tuned = {id(p) for p in [*critic.tower.top_blocks.parameters(), *critic.tower.top_head.parameters()]}
     assert {id(p) for p in groups[1]["params"]} == tuned  # the new projection stays at the full rate
     assert [g["lr_scale"] for g in param_groups(Critic(TOWER))] == [1.0]
+    optimizer = optimizer_for(critic, 5e-4, 0.01)  # the one optimizer of vlc-train, vlc-loop and the bench
+    assert [g["lr"] for g in optimizer.param_groups] == [5e-4, 5e-4 * 0.1]
+    assert [g["weight_decay"] for g in optimizer.param_groups] == [0.01, 0.01]
+    scale_lr(optimizer, 5e-4, 0.5)  # a step of the schedule: the groups keep their ratio
+    assert [g["lr"] for g in optimizer.param_groups] == [5e-4 * 1.0 * 0.5, 5e-4 * 0.1 * 0.5]
 
 
 RETIRED = ("--beta", "--gamma", "--rewinds-per-batch", "--paraphrases", "--same-task-failures", "--dense-rank",

@@ -44,7 +44,11 @@ def test_train_bench_prints_clips_per_second():
     done = subprocess.run([str(exe), *argv], capture_output=True, text=True, timeout=240)
     assert done.returncode == 0, done.stderr
     assert "| image encoder | trained parameters | torch threads | clips/s | steps/s |" in done.stdout
-    assert "| cnn | " in done.stdout and "| efficientnet-lite0 | " in done.stdout  # on cached tower features
+    rows = [
+        line.split("|") for line in done.stdout.splitlines() if line.startswith(("| cnn |", "| efficientnet-lite0 |"))
+    ]
+    assert [r[1].strip() for r in rows] == ["cnn", "efficientnet-lite0"]  # the second on cached tower features
+    assert all(float(r[4]) > 0 and int(r[2].replace(",", "")) > 0 for r in rows)  # clips/s, trained parameters
 
 
 @pytest.mark.slow

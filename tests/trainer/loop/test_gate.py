@@ -14,7 +14,7 @@ from vlc_trainer.loop.gate import SelectionGate
 from vlc_trainer.loop.main import offline_part
 from vlc_trainer.loop.rounds import RoundTrainer
 from vlc_trainer.loop_cli import Args
-from vlc_trainer.train import PairScorer, param_groups
+from vlc_trainer.train import PairScorer, optimizer_for
 
 
 @pytest.fixture(scope="module")
@@ -32,7 +32,7 @@ def trainer_for(tiny_tower, tmp_path, **settings) -> RoundTrainer:
                 failures_per_batch=2, on_policy_failures=2, val_fraction=0.3, progress=False, **settings)  # fmt: skip
     rng = np.random.default_rng(0)
     _, sampler, store, val, captions = offline_part(args, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr)
+    optimizer = optimizer_for(critic, args.lr, args.weight_decay)
     return RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
 
 

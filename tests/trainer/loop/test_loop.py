@@ -158,14 +158,14 @@ def test_a_gate_that_fails_publishes_nothing_and_the_next_round_starts_from_the_
 
     from vlc_trainer.loop.main import offline_part
     from vlc_trainer.loop.rounds import RoundTrainer
-    from vlc_trainer.train import param_groups
+    from vlc_trainer.train import optimizer_for
 
     data, ckpt = trained
     critic, config = checkpoint.load(ckpt)
     args = loop_args(data, ckpt, ckpt.parent.parent / "gate", "tcp/127.0.0.1:1", lr=0.05)
     rng = np.random.default_rng(0)
     train_args, sampler, store, val, captions = offline_part(args, critic, config, rng)
-    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr)
+    optimizer = optimizer_for(critic, args.lr, args.weight_decay)
     trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
     trainer.reference = {**trainer.reference, "val_r1": 2.0}  # unreachable: every round falls short of it
     width = store.clip(val[0], np.arange(1)).shape[1:]  # one frame's frozen feature

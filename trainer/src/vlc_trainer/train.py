@@ -65,6 +65,20 @@ def param_groups(critic: Critic) -> list[dict[str, Any]]:
     return groups
 
 
+def optimizer_for(critic: Critic, lr: float, weight_decay: float) -> torch.optim.AdamW:
+    """AdamW over `param_groups`, each group at `lr` times its scale: vlc-train's, vlc-loop's and
+    the training bench's optimizer."""
+    optimizer = torch.optim.AdamW(param_groups(critic), lr=lr, weight_decay=weight_decay)
+    scale_lr(optimizer, lr)
+    return optimizer
+
+
+def scale_lr(optimizer: torch.optim.Optimizer, lr: float, schedule: float = 1.0) -> None:
+    """Each group's learning rate: `lr` times its group's scale times the schedule's factor."""
+    for group in optimizer.param_groups:
+        group["lr"] = lr * group["lr_scale"] * schedule
+
+
 def is_noisy(policy: str) -> bool:
     """The failures --negatives noisy keeps: the noisy expert's, and a LeRobot dataset's (policy unknown)."""
     return policy.startswith("noisy") or policy == LEROBOT_POLICY
@@ -149,7 +163,7 @@ def main(args: Args) -> dict[str, Any]:
     store, augment = stores(critic, pairs, args, rank, world, size=render.width)
     scorer = PairScorer(critic)
     step_model = nn.parallel.DistributedDataParallel(scorer) if world > 1 else scorer
-    optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
+    optimizer = optimizer_for(critic, args.lr, args.weight_decay)
     start_step, best = resume(args.out / "last", critic, optimizer, rng, device) if args.resume else (0, math.inf)
     sampler = batch_sampler(args, pairs, store, augment, rng)
     logger = RerunScalars(args.rerun, "vlc-train", "step") if args.rerun and rank == 0 else None
@@ -215,8 +229,7 @@ def batch_sampler(args: Args, pairs, store, augment, rng: np.random.Generator) -
 
 def train_step(step_model, optimizer, batch, step: int, args: Args, device) -> dict[str, torch.Tensor]:
     """One optimizer step at this step's learning rate; the losses (scalars)."""
-    for group in optimizer.param_groups:
-        group["lr"] = args.lr * group["lr_scale"] * lr_at(step, args)
+    scale_lr(optimizer, args.lr, lr_at(step, args))
     pair_scores, scale = step_model(torch.from_numpy(batch.videos).to(device), batch.captions)  # (C, V, T), ()
     losses = vlc_loss(pair_scores, scale, args.alpha)
     optimizer.zero_grad(set_to_none=True)

@@ -1,7 +1,7 @@
 """`vlc-bench train`: training throughput (clips/s) of the critic on this machine (or a GPU: --device).
 
-Times full optimizer steps (frame encoder, pairwise transformer, VLC loss, AdamW) on random
-uint8 clips, so no dataset is needed; the median over repeats for each thread count. For a
+Times vlc-train's own optimizer step (`train.train_step`: frame encoder, pairwise transformer,
+VLC loss, AdamW over its parameter groups at its schedule) on random uint8 clips, so no dataset is needed; the median over repeats for each thread count. For a
 pretrained tower the step is what vlc-train runs: the temporal model on cached frozen features
 (random float16 of the cache's shape), so the tower's own cost is not in it (it is paid once
 per dataset, by `vlc-features`); `tower_frames_per_s` is that once-per-frame cost, measured in
@@ -10,8 +10,10 @@ the same run.
 
 from __future__ import annotations
 
+import pathlib
 import statistics
 import time
+import types
 from typing import Any
 
 import torch
@@ -21,7 +23,6 @@ from vlc_service.devices import torch_device
 from vlc_service.model import Critic, ModelConfig
 from vlc_trainer.bench.options import TrainBench
 from vlc_trainer.bench.results import write_json
-from vlc_trainer.losses import vlc_loss
 
 
 def run(bench: TrainBench) -> dict[str, Any]:
@@ -42,30 +43,32 @@ def run(bench: TrainBench) -> dict[str, Any]:
 
 def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
     """Median clips/s of full training steps with one image encoder, per thread count."""
-    from vlc_trainer.train import PairScorer  # here: its torchvision import costs every vlc-bench seconds
+    # here: their torchvision import costs every vlc-bench seconds
+    from vlc_trainer.train import PairScorer, optimizer_for, train_step
+    from vlc_trainer.train_cli import Args as TrainArgs
 
     torch.manual_seed(0)
     clips = bench.captions_per_batch + bench.failures_per_batch
     device = torch_device(bench.device)
     critic = Critic(ModelConfig(image_encoder=encoder, text_encoder=bench.text_encoder)).to(device).train()
-    scorer = PairScorer(critic)
-    optimizer = torch.optim.AdamW(critic.parameters(), lr=1e-4)
-    videos, captions = critic.fake_batch(
-        clips, size=RenderSpec().width
-    )  # (clips, 12, 96, 96, 3) uint8: the default frames
-    videos = videos.to(device)
+    # vlc-train's own step, optimizer and schedule at its defaults, on this bench's batch
+    recipe = TrainArgs(data=(), out=pathlib.Path("."), captions_per_batch=bench.captions_per_batch,
+                       failures_per_batch=bench.failures_per_batch, progress=False)  # fmt: skip
+    scorer, optimizer = PairScorer(critic), optimizer_for(critic, recipe.lr, recipe.weight_decay)
+    videos, captions = critic.fake_batch(clips, size=RenderSpec().width)  # (clips, 12, 96, 96, 3) uint8
     captions = captions[: bench.captions_per_batch]
-    inputs = videos
+    inputs = videos.numpy()  # (clips, 12, 96, 96, 3): what the batch sampler hands vlc-train
     if critic.tower is not None:  # what vlc-train feeds it: the cached frozen features
         with torch.no_grad():
-            inputs = critic.encode_frozen(videos.flatten(0, 1)).half().view(clips, videos.shape[1], -1)
+            features = critic.encode_frozen(videos.to(device).flatten(0, 1))  # (clips * 12, D)
+        inputs = features.half().view(clips, videos.shape[1], -1).cpu().numpy()  # (clips, 12, D) float16
+    batch = types.SimpleNamespace(videos=inputs, captions=captions)
+    done = 0
 
     def step() -> None:
-        pair_scores, scale = scorer(inputs, captions)
-        loss = vlc_loss(pair_scores, scale)["loss"]
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        nonlocal done
+        train_step(scorer, optimizer, batch, done, recipe, device)
+        done += 1
 
     def timed(work) -> float:
         """Seconds of `work()`, with the GPU's queue drained before and after."""
@@ -83,7 +86,7 @@ def measure(encoder: str, bench: TrainBench) -> list[dict[str, Any]]:
 
     def tower_pass() -> None:
         with torch.no_grad():
-            critic.encode_frozen(videos[:4].flatten(0, 1))  # 48 frames
+            critic.encode_frozen(videos[:4].to(device).flatten(0, 1))  # (48, D): 48 frames
 
     rows = []
     for threads in bench.threads:

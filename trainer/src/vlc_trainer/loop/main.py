@@ -28,7 +28,7 @@ from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
 from vlc_trainer.loop.rounds import RoundTrainer
 from vlc_trainer.loop_cli import Args
 from vlc_trainer.rerun_scalars import RerunScalars
-from vlc_trainer.train import batch_sampler, is_val, load_records, param_groups, stores
+from vlc_trainer.train import batch_sampler, is_val, load_records, optimizer_for, stores
 
 
 def offline_part(args: Args, critic, config: checkpoint.CheckpointConfig, rng: np.random.Generator):
@@ -63,9 +63,7 @@ def round_trainer(args: Args, command: str = "the loop") -> tuple[RoundTrainer, 
         critic = with_tuned_captions(critic, config.captions)
         optimizer = torch.optim.AdamW([critic.caption_offsets], lr=args.caption_lr, weight_decay=0.0)
     else:
-        optimizer = torch.optim.AdamW(param_groups(critic), lr=args.lr, weight_decay=args.weight_decay)
-        for group in optimizer.param_groups:
-            group["lr"] = args.lr * group["lr_scale"]
+        optimizer = optimizer_for(critic, args.lr, args.weight_decay)
     _, sampler, store, val, captions = offline_part(args, critic, config, rng)
     trainer = RoundTrainer(critic.train(), optimizer, sampler, store, sampler.by_caption, val, captions, args, rng)
     return trainer, config
