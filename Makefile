@@ -6,7 +6,7 @@ PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 export MUJOCO_GL ?= egl
 
-.PHONY: install install-browser install-lerobot screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-tower bench-serve bench-actor bench-optimize serve model model-cards device-wheels clean
+.PHONY: install install-browser install-lerobot screenshot demo demo-data test test-all lint proto lock bench-datagen bench-train bench-tower bench-serve bench-actor bench-optimize serve model model-hardened model-cards device-wheels clean
 
 install: $(STAMP)
 
@@ -112,10 +112,41 @@ model: install
 	  $(TRAIN) --tasks mw50 --out runs/train-mw50 || { kill $$mw40; exit 1; }; \
 	  wait $$mw40 || { echo "make model: the MW40 training failed: runs/train-mw40.log"; exit 1; }
 	for set in mw50 mw40; do \
-	  mkdir -p models/vlc-$$set && cp runs/train-$$set/best/{config.json,model.safetensors,captions.safetensors} models/vlc-$$set/; \
+	  mkdir -p models/vlc-$$set && rm -rf models/vlc-$$set/hardening; \
+	  cp runs/train-$$set/best/{config.json,model.safetensors,captions.safetensors} runs/train-$$set/train.json models/vlc-$$set/; \
 	  $(BIN)/vlc-eval $(call eval_args,$$set,$$set) || exit 1; \
 	done
 	$(BIN)/vlc-eval $(call eval_args,mw40,mw10)
+	$(MAKE) --no-print-directory model-cards
+
+# The shipped vlc-mw50, after make model: its critic hardened against its own optimum (docs/optimize.md).
+# Two caption-tuned rounds of vlc-harden on 3 fresh mining scenes per round of 6 tasks, then the
+# per-caption gate puts back every caption whose own gate-set figures fell by more than 0.1; the
+# evaluation and the card as make model's (BENCHMARKS.md: about 2 h of rounds on two cores).
+# The rounds' search is not bit-for-bit repeatable (spawned workers), so a rerun makes a critic of
+# this recipe, not necessarily the shipped version.
+HARDEN_START := runs/train-mw50/best
+LOOP_DATA := data/mw50-loop
+GATE_DATA := data/mw50-gate2
+LOOP_DATAGEN := --tasks mw50 --successes 4 --failures 4 --stopped 0 --seed 0 --out $(LOOP_DATA)
+GATE_DATAGEN := --tasks mw50 --scenes 2 --successes 2 --failures 10 --frame-stride 4 --seed 2 --out $(GATE_DATA)
+HARDEN_TASKS := door-close-v3 drawer-open-v3 drawer-close-v3 window-open-v3 handle-press-v3 coffee-button-v3
+HARDEN_ARGS := --checkpoint $(HARDEN_START) --data $(LOOP_DATA) --out runs/harden-ship --rounds 2 \
+  --scenes-per-round 3 --mine-tasks $(HARDEN_TASKS) --objectives critic critic+sparse --generations 5 --workers 2 \
+  --round.steps-per-round 300 --round.tune captions --round.caption-lr 0.01 \
+  --round.gate-data $(GATE_DATA) --round.gate-selection-margin 1.0
+CAPTION_GATE_ARGS := runs/harden-ship/published/round-0002 --start $(HARDEN_START) --gate-data $(GATE_DATA) \
+  --margin 0.1 --save runs/caption-gate/ship
+model-hardened: install
+	@test -f $(HARDEN_START)/model.safetensors || { echo "make model-hardened: run make model first (it needs $(HARDEN_START))"; exit 1; }
+	$(BIN)/vlc-datagen $(LOOP_DATAGEN)
+	$(BIN)/vlc-datagen $(GATE_DATAGEN)
+	for data in $(LOOP_DATA) $(GATE_DATA); do $(BIN)/vlc-features --data $$data --image-encoder $(TOWER) || exit 1; done
+	$(BIN)/vlc-harden $(HARDEN_ARGS)
+	rm -rf runs/caption-gate/ship && $(PY) scripts/caption_gate.py $(CAPTION_GATE_ARGS)
+	cp runs/caption-gate/ship/{config.json,model.safetensors,captions.safetensors} models/vlc-mw50/
+	mkdir -p models/vlc-mw50/hardening && cp runs/harden-ship/rounds.jsonl runs/caption-gate/ship/caption-gate.json models/vlc-mw50/hardening/
+	$(BIN)/vlc-eval $(call eval_args,mw50,mw50)
 	$(MAKE) --no-print-directory model-cards
 
 # The model cards from the checkpoints, evaluations and runs above (models/notes-*.md: the remarks).
@@ -123,6 +154,7 @@ model-cards: install
 	for set in mw50 mw40; do \
 	  recipe=$$(sed "s/SET/$$set/g" <<< "$$MODEL_RECIPE"); \
 	  [ $$set = mw40 ] && recipe+=$$'\n'"$$MW10_RECIPE"; \
+	  [ -d models/vlc-$$set/hardening ] && recipe+=$$'\n'"$$HARDEN_RECIPE"; \
 	  $(PY) -m vlc_trainer.model_card models/vlc-$$set --run runs/train-$$set --recipe "$$recipe" --notes models/notes-$$set.md; \
 	done
 
@@ -137,7 +169,17 @@ vlc-train $(TRAIN_ARGS) --tasks SET --out runs/train-SET
 vlc-eval $(call eval_args,SET,SET)
 endef
 MW10_RECIPE := vlc-eval $(call eval_args,mw40,mw10)
-export MODEL_RECIPE MW10_RECIPE
+define HARDEN_RECIPE
+# then make model-hardened (BENCHMARKS.md: its time here)
+vlc-datagen $(LOOP_DATAGEN)
+vlc-datagen $(GATE_DATAGEN)
+vlc-features --data $(LOOP_DATA) --image-encoder $(TOWER)
+vlc-features --data $(GATE_DATA) --image-encoder $(TOWER)
+vlc-harden $(HARDEN_ARGS)
+python scripts/caption_gate.py $(CAPTION_GATE_ARGS)
+vlc-eval $(call eval_args,mw50,mw50)
+endef
+export MODEL_RECIPE MW10_RECIPE HARDEN_RECIPE
 
 # The wheels and GL libraries scripts/device-rl.sh and device-serve.sh carry to a GPU machine (see those scripts).
 device-wheels: install

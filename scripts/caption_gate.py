@@ -44,7 +44,11 @@ def main() -> None:
     with torch.no_grad():
         for caption in reverted:
             tuned.caption_offsets[tuned.caption_rows[caption]] = 0.0
-    extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions)}
+    start_config = checkpoint.read_config(args.start)
+    loop = {**(config.loop or {}), "caption_gate": {"margin": args.margin, "reverted": reverted}}
+    # The weights other than the offsets are the start's, so its selected step still describes them.
+    extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
+             "selected": config.selected or start_config.selected, "loop": loop}  # fmt: skip
     version = checkpoint.save(args.save, tuned, extra=extra)
     report = {"tuned": str(args.tuned), "version": version, "margin": args.margin, "reverted": reverted,
               "figures": {c: {"start": before.get(c), "tuned": after[c]} for c in sorted(after)}}  # fmt: skip

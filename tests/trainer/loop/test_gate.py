@@ -136,3 +136,48 @@ def test_the_caption_gate_puts_back_the_offset_of_a_caption_whose_own_gate_figur
     assert torch.allclose(offsets[rows[drawer]], torch.full_like(offsets[rows[drawer]], 3.0))  # kept
     with pytest.raises(ValueError, match="caption-gate-margin"):
         Args(checkpoint=ckpt, data=(data,), caption_gate_margin=0.1)  # needs --tune captions and --gate-data
+
+
+@pytest.mark.slow  # two subprocesses, each loading torch and scoring the gate scenes
+def test_the_caption_gate_script_reverts_what_fell_and_keeps_the_start_s_selected_step(tiny_tower, gate_data, tmp_path):
+    """scripts/caption_gate.py as a real subprocess on a checkpoint with one moved caption: a
+    margin nothing can fall by keeps its offset, one everything falls by puts it back; both
+    record what they did in config.json and caption-gate.json; a bad --save is refused."""
+    import dataclasses
+    import json
+    import pathlib
+    import subprocess
+    import sys
+
+    from vlc_client.tasks import caption_of
+    from vlc_service.model import Critic
+
+    _, start = tiny_tower
+    critic, config = checkpoint.load(start)
+    reach = caption_of("reach-v3")
+    tuned = Critic(dataclasses.replace(critic.config, tuned_captions=(reach, caption_of("drawer-open-v3"))))
+    tuned.load_state_dict(critic.state_dict(), strict=False)
+    with torch.no_grad():
+        tuned.caption_offsets[tuned.caption_rows[reach]] += 3.0
+    extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
+             "loop": {"by": "vlc-harden", "from": config.version, "round": 1}}  # fmt: skip
+    checkpoint.save(tmp_path / "tuned", tuned, extra=extra)
+    script = pathlib.Path(__file__).parents[3] / "scripts" / "caption_gate.py"
+
+    def gate(margin: str, save: pathlib.Path) -> subprocess.CompletedProcess:
+        argv = [sys.executable, str(script), str(tmp_path / "tuned"), "--start", str(start), "--gate-data",
+                str(gate_data), "--margin", margin, "--save", str(save)]  # fmt: skip
+        return subprocess.run(argv, capture_output=True, text=True, timeout=300)
+
+    for margin, reverted in (("10", []), ("-10", [reach])):
+        run = gate(margin, tmp_path / f"gated{margin}")
+        assert run.returncode == 0, run.stderr[-2000:]
+        report = json.loads((tmp_path / f"gated{margin}" / "caption-gate.json").read_text())
+        assert report["reverted"] == reverted and set(report["figures"]) == {reach}  # only the moved caption
+        gated, gated_config = checkpoint.load(tmp_path / f"gated{margin}")
+        assert gated_config.version == report["version"] == json.loads(run.stdout)["version"]
+        assert gated_config.loop == {**extra["loop"], "caption_gate": {"margin": float(margin), "reverted": reverted}}
+        assert gated_config.selected == config.selected is not None  # the other weights are the start's
+        assert gated.caption_offsets[gated.caption_rows[reach]].abs().sum().item() == (0.0 if reverted else 3.0 * 32)
+    refused = gate("0.1", tmp_path / "tuned")
+    assert refused.returncode == 2 and "--save must be a new directory" in refused.stderr

@@ -280,14 +280,14 @@ def _nanmean(values) -> float:
     return float(np.mean(values)) if values else float("nan")
 
 
-def _pct(v: float) -> str:
-    return "n/a" if np.isnan(v) else f"{100 * v:.0f}%"
+def percent(v: float | None) -> str:
+    return "n/a" if v is None or np.isnan(v) else f"{100 * v:.0f}%"
 
 
 def _ci(s: dict[str, Any], key: str, pct: bool = True) -> str:
     value, (low, high) = s["mean"][key], s["ci95"].get(key, (float("nan"), float("nan")))
     if pct:
-        return f"{_pct(value)} [{_pct(low)}, {_pct(high)}]"
+        return f"{percent(value)} [{percent(low)}, {percent(high)}]"
     return f"{value:.2f} [{low:.2f}, {high:.2f}]"
 
 
@@ -304,7 +304,7 @@ def markdown(s: dict[str, Any]) -> str:
         f"| hard selection, noisy success vs noisy failures cut to its length | {_ci(s, 'hard')} | {_ci(s, 'hard_motion')} |",
         f"| selection, darker + noisy frames | {_ci(s, 'robust')} | |",
         f"| strict AUC success vs failure (per task) | {m['auc']:.2f} | |",
-        f"| video→text R@1 over {s['tasks']} captions | {_pct(s['video_to_text_r1'])} | |",
+        f"| video→text R@1 over {s['tasks']} captions | {percent(s['video_to_text_r1'])} | |",
         f"| VOC: Spearman(step, score), successes | {_ci(s, 'voc_success', pct=False)} | |",
         f"| VOC: Spearman(step, score), failures | {_ci(s, 'voc_failure', pct=False)} | |",
         f"| reward alignment: Spearman(score, Meta-World dense reward), noisy episodes | "
@@ -312,13 +312,13 @@ def markdown(s: dict[str, Any]) -> str:
     ]
     if s["confusable"]:
         lines += ["", "| confusable pair (successes ranked above the other caption) | accuracy |", "|---|---|"]
-        lines += [f"| {pair} | {_pct(acc)} |" for pair, acc in s["confusable"].items()]
+        lines += [f"| {pair} | {percent(acc)} |" for pair, acc in s["confusable"].items()]
     lines += ["", "| task | selection | motion | hard (scenes) | hard motion | AUC | R@1 | VOC s / f | alignment |",
               "|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for task, v in s["per_task"].items():
         lines.append(
-            f"| {task} | {_pct(v['selection'])} ({v['scenes']}) | {_pct(v['selection_motion'])} | "
-            f"{_pct(v['hard'])} ({v['hard_scenes']}) | {_pct(v['hard_motion'])} | {v['auc']:.2f} | {_pct(v['r1'])} | "
+            f"| {task} | {percent(v['selection'])} ({v['scenes']}) | {percent(v['selection_motion'])} | "
+            f"{percent(v['hard'])} ({v['hard_scenes']}) | {percent(v['hard_motion'])} | {v['auc']:.2f} | {percent(v['r1'])} | "
             f"{v['voc_success']:.2f} / {v['voc_failure']:.2f} | {v['reward_alignment']:.2f} |"
         )
     return "\n".join(lines)

@@ -3,7 +3,9 @@
     python -m vlc_trainer.model_card MODEL_DIR --run RUN_DIR --recipe "make model"
 
 Reads MODEL_DIR/config.json (the selected step), MODEL_DIR/model.safetensors (its size),
-MODEL_DIR/eval*.md (vlc-eval tables) and RUN_DIR/train.json (the vlc-train summary); writes
+MODEL_DIR/eval*.md (vlc-eval tables), RUN_DIR/train.json (the vlc-train summary; else
+MODEL_DIR/train.json, the copy shipped beside it) and, for a hardened critic, MODEL_DIR/hardening/
+(vlc-harden's rounds.jsonl and scripts/caption_gate.py's caption-gate.json); writes
 MODEL_DIR/README.md. Every figure in it comes from those files.
 """
 
@@ -20,6 +22,7 @@ from safetensors.torch import load_file
 from vlc_service import checkpoint
 from vlc_service.model.config import ModelConfig
 from vlc_trainer import entrypoint
+from vlc_trainer.eval import percent
 
 
 def text_encoder_phrase(model: ModelConfig) -> str:
@@ -41,10 +44,58 @@ def image_encoder_phrase(model: ModelConfig, config: checkpoint.CheckpointConfig
             f"{tower.get('sha256', '?')[:12]}, not stored here)")  # fmt: skip
 
 
+HARDENING_DIR = "hardening"
+
+
+def hardening_section(model_dir: pathlib.Path, config: checkpoint.CheckpointConfig) -> list[str]:
+    """The rounds that hardened the critic against its own optimum and the per-caption gate after them."""
+    loop = config.loop or {}
+    if loop.get("by") != "vlc-harden":
+        return []
+    lines = ["## Hardening", "",
+             f"Started from `{loop.get('from')}` (the training above); {loop.get('round')} rounds of `vlc-harden` "
+             "(search against the critic in the simulator, the non-solutions that beat the expert mined as "
+             "negatives, the successes as positives, retrain, gate), on mining scenes never evaluated on.", ""]  # fmt: skip
+    rounds_file = model_dir / HARDENING_DIR / "rounds.jsonl"
+    rounds = [json.loads(line) for line in rounds_file.read_text().splitlines()] if rounds_file.exists() else []
+    rounds = [r for r in rounds if r.get("round", 0) > 0]
+    if rounds:
+        lines += ["| round | critic searched | exploit ratio < 1 on its mining pairs (median ratio) | mined: "
+                  "non-solutions / successes / experts | gate selection (start's) | round time |",
+                  "|---|---|---|---|---|---|"]  # fmt: skip
+        for r in rounds:
+            lines.append(
+                f"| {r['round']} | `{r.get('served')}` | {percent(r.get('exploit_below_1'))} of {r.get('pairs')} "
+                f"({r.get('exploit_ratio_median', float('nan')):.2f}) | {r.get('mined_negatives')} / "
+                f"{r.get('mined_positives')} / {r.get('mined_experts')} | {percent(r.get('gate_selection'))} "
+                f"({percent(r.get('reference_gate_selection'))}) | {r.get('round_s')} s |"
+            )
+        lines.append("")
+    gate = loop.get("caption_gate")
+    report_file = model_dir / HARDENING_DIR / "caption-gate.json"
+    if gate is not None:
+        report = json.loads(report_file.read_text()) if report_file.exists() else {}
+        lines.append(f"Then the per-caption gate (`scripts/caption_gate.py`, margin {gate['margin']}): a caption "
+                     "keeps its tuned offset only where its own success VOC and selection on the gate scenes "
+                     "held.")  # fmt: skip
+        figures = report.get("figures", {})
+        if figures:
+            lines += ["", "| caption | success VOC: start / tuned | selection: start / tuned | offset |",
+                      "|---|---|---|---|"]  # fmt: skip
+            for caption, f in sorted(figures.items()):
+                start, tuned = f.get("start") or {}, f["tuned"]
+                kept = "put back" if caption in gate["reverted"] else "kept"
+                lines.append(f"| {caption} | {start.get('voc_success', float('nan')):.2f} / {tuned['voc_success']:.2f} "
+                             f"| {percent(start.get('selection'))} / {percent(tuned['selection'])} | {kept} |")  # fmt: skip
+        lines.append("")
+    return lines
+
+
 def card(model_dir: pathlib.Path, run_dir: pathlib.Path, recipe: str, notes: str) -> str:
     config = checkpoint.read_config(model_dir)
     selected = config.selected or {}
-    train = json.loads((run_dir / "train.json").read_text()) if (run_dir / "train.json").exists() else {}
+    summary = next((d / "train.json" for d in (run_dir, model_dir) if (d / "train.json").exists()), None)
+    train = json.loads(summary.read_text()) if summary else {}
     params = sum(v.numel() for v in load_file(str(model_dir / checkpoint.WEIGHTS_FILE)).values())
     size_mb = (model_dir / checkpoint.WEIGHTS_FILE).stat().st_size / 1e6
     m, r = config.model, config.render
@@ -70,6 +121,7 @@ def card(model_dir: pathlib.Path, run_dir: pathlib.Path, recipe: str, notes: str
         f"Training: {train.get('wall_s')} s, {train.get('clips_per_s')} clips/s.",
         "",
     ]
+    lines += hardening_section(model_dir, config)
     for table in sorted(model_dir.glob("eval*.md")):
         lines += [f"## Evaluation (`{table.name}`)", "", table.read_text().strip(), ""]
     if notes:
