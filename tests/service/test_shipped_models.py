@@ -33,10 +33,31 @@ def test_shipped_checkpoint_scores_as_recorded(name):
     recorded before the config owner and the retired flags): a refactor must not move them."""
     recorded = json.loads((pathlib.Path(__file__).parent / "data" / "shipped-scores.json").read_text())[name]
     critic, config = checkpoint.load(MODELS / name)
+    assert config.version == recorded["version"]  # a new shipped model is recorded anew, on purpose
+    np.testing.assert_allclose(fixed_scores(critic, config, recorded["captions"]), recorded["scores"], atol=1e-4)
+
+
+def fixed_scores(critic, config, captions: list[str]) -> np.ndarray:
+    """The scores of two fixed random videos, video i under caption i: (2, 12)."""
     spec = config.render
     frames = torch.from_numpy(
         np.random.default_rng(0).integers(0, 256, (2, 12, spec.height, spec.width, 3), dtype=np.uint8)
     )  # (2, 12, H, W, 3)
     with torch.no_grad():
-        scores = critic(frames, recorded["captions"])  # (2, 12): video i under caption i
-    np.testing.assert_allclose(scores.numpy(), np.array(recorded["scores"]), atol=1e-4)
+        return critic(frames, captions).numpy()  # (2, 12)
+
+
+def test_the_hardened_vlc_mw50_scores_every_untuned_caption_as_the_critic_it_started_from():
+    """Hardening tuned a few captions' offsets only (config.json's loop): the captions it did not
+    tune, or whose offset the per-caption gate put back, score as the start's recorded scores."""
+    recorded = json.loads((pathlib.Path(__file__).parent / "data" / "shipped-scores.json").read_text())["vlc-mw50"]
+    before = recorded["before_hardening"]
+    critic, config = checkpoint.load(MODELS / "vlc-mw50")
+    assert config.loop["from"] == before["version"] and set(before["untuned_captions"]) <= set(
+        config.loop["caption_gate"]["reverted"]
+    )
+    tuned = {c for c, row in critic.caption_rows.items() if critic.caption_offsets[row].abs().sum() > 0}
+    assert not tuned & set(before["untuned_captions"]) and set(before["captions"]) <= tuned
+    np.testing.assert_allclose(fixed_scores(critic, config, before["untuned_captions"]), before["untuned_scores"],
+                               atol=1e-5)  # fmt: skip
+    assert np.abs(fixed_scores(critic, config, before["captions"]) - np.array(before["scores"])).max() > 0.1

@@ -50,6 +50,7 @@ def test_a_hardened_critic_s_card_shows_its_rounds_and_caption_gate_and_the_ship
     (tmp_path / "m" / "hardening" / "caption-gate.json").write_text(json.dumps({"figures": figures}))
     text = card(tmp_path / "m", tmp_path / "no-run", "make model-hardened", "")
     assert "step 40 of 50" in text and "30.0 clips/s" in text  # train.json beside the model: the run is gone
+    assert "width 32, then hardened against its own optimum (Hardening, below)." in text
     assert "Started from `vlc-base`" in text and "2 rounds of `vlc-harden`" in text
     assert "| 1 | `vlc-base` | 6% of 18 (1.43) | 119 / 64 / 18 | 88% (89%) | 2533.0 s |" in text
     assert "| Press a handle down | 0.42 / -0.18 | n/a / n/a | put back |" in text

@@ -47,10 +47,14 @@ def image_encoder_phrase(model: ModelConfig, config: checkpoint.CheckpointConfig
 HARDENING_DIR = "hardening"
 
 
+def hardened(config: checkpoint.CheckpointConfig) -> bool:
+    return (config.loop or {}).get("by") == "vlc-harden"
+
+
 def hardening_section(model_dir: pathlib.Path, config: checkpoint.CheckpointConfig) -> list[str]:
     """The rounds that hardened the critic against its own optimum and the per-caption gate after them."""
     loop = config.loop or {}
-    if loop.get("by") != "vlc-harden":
+    if not hardened(config):
         return []
     lines = ["## Hardening", "",
              f"Started from `{loop.get('from')}` (the training above); {loop.get('round')} rounds of `vlc-harden` "
@@ -105,7 +109,8 @@ def card(model_dir: pathlib.Path, run_dir: pathlib.Path, recipe: str, notes: str
         f"A Video-Language Critic trained on the CPU for {len(config.tasks)} Meta-World v3 tasks. "
         f"{params:,} trained parameters ({size_mb:.1f} MB of safetensors): {image_encoder_phrase(m, config)} "
         f"on {r.width} px frames, {text_encoder_phrase(m)}, "
-        f"a {m.layers}-layer causal transformer of width {m.width}.",
+        f"a {m.layers}-layer causal transformer of width {m.width}"
+        + (", then hardened against its own optimum (Hardening, below)." if hardened(config) else "."),
         "",
         f"Frames: camera `{r.camera}`, {r.width}x{r.height}, shadows {'on' if r.shadows else 'off'} "
         "(the renderer must match: `vlc_client.sim.render.RenderSpec` from `config.json`).",
