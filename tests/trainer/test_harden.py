@@ -41,8 +41,10 @@ def test_rounds_mine_train_gate_publish_and_a_rerun_resumes_after_the_last(tiny_
     assert [(json.loads(p)["round"], json.loads(p)["scene"]["index"]) for p in pairs] == [(1, 0)]
     assert json.loads(pairs[0])["scene"]["mt1_seed"] == 20_000 * 100_000  # the mining seed's scenes
     assert (out / first["published"] / "model.safetensors").is_file() and first["version"].startswith("vlc-")
-    published, _ = checkpoint.load(out / first["published"])
+    published, published_config = checkpoint.load(out / first["published"])
     _, config = checkpoint.load(start)
+    assert published_config.loop == {"round": 1, "from": config.version, "by": "vlc-harden"}  # no caption gate asked
+    assert published_config.selected is None  # the round trained every weight: the start's step is not its
     episodes = _archive(out, config).load()
     assert len(episodes) == mined and all(isinstance(e, OnPolicyEpisode) for e in episodes)
     assert all(e.episode.frozen.shape[0] == len(e.episode.scores) == 5 for e in episodes)  # 100 steps, every 25th

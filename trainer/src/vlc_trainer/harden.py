@@ -306,8 +306,14 @@ def main(args: Args) -> dict[str, Any]:
                 entry |= {"gate_passed": False, "note": "nothing mined"}
             if entry["gate_passed"]:
                 directory = args.out / "published" / f"round-{round_:04d}"
+                loop = {"round": round_, "from": config.version, "by": "vlc-harden"}
+                if "captions_reverted" in entry:  # the round's per-caption gate, recorded as caption_gate.py does
+                    loop["caption_gate"] = {"margin": args.round.caption_gate_margin,
+                                            "reverted": entry["captions_reverted"]}  # fmt: skip
+                # Tuning only captions leaves the start's weights, whose selected step still describes them.
+                selected = config.selected if args.round.tune == "captions" else None
                 extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
-                         "loop": {"round": round_, "from": config.version, "by": "vlc-harden"}}  # fmt: skip
+                         "selected": selected, "loop": loop}  # fmt: skip
                 entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)
                 entry["published"] = str(directory.relative_to(args.out))
                 serving = directory
