@@ -11,9 +11,9 @@ import sys, threading, time
 hold = bytearray(300 * 2**20)           # 300 MiB, touched so that it is resident
 for i in range(0, len(hold), 4096):
     hold[i] = 1
-def burn(seconds):
-    end = time.process_time() + seconds
-    while time.process_time() < end:
+def burn(seconds):                        # this thread's own CPU time: the other's does not count
+    end = time.thread_time() + seconds
+    while time.thread_time() < end:
         pass
 worker = threading.Thread(target=burn, args=(0.4,))
 worker.start()
