@@ -196,7 +196,9 @@ def test_a_rerun_reuses_only_the_searches_made_with_its_own_settings(tmp_path):
     assert searched_pairs(path, 1, "vlc-b", key) == {}  # another critic's searches never count
 
 
-def test_caption_tuning_retrains_only_the_mined_captions_offset_and_scores_the_others_as_before(tiny_tower, tmp_path):
+@pytest.mark.parametrize("tune", ["captions", "captions-deep"])
+def test_caption_tuning_retrains_only_the_mined_captions_offset_and_scores_the_others_as_before(tiny_tower, tmp_path,
+                                                                                                tune):  # fmt: skip
     import torch
 
     from vlc_trainer.harden import retrain
@@ -205,16 +207,20 @@ def test_caption_tuning_retrains_only_the_mined_captions_offset_and_scores_the_o
     critic, config = checkpoint.load(start)
     out = tmp_path / "harden"
     _mined_set(out, critic, config, [3, -1, -1])
-    tuned = dataclasses.replace(TINY["round"], tune="captions", caption_lr=0.1)
+    tuned = dataclasses.replace(TINY["round"], tune=tune, caption_lr=0.1)
     entry = retrain(Args(checkpoint=start, data=(data,), out=out, retrain_steps=3, **{**TINY, "round": tuned}))
-    assert entry["gate_passed"] and entry["settings"]["tune"] == "captions"
+    assert entry["gate_passed"] and entry["settings"]["tune"] == tune
     retrained, retrained_config = checkpoint.load(out / "retrained")
     assert set(retrained_config.model.tuned_captions) == set(config.captions)
-    offsets = dict(zip(retrained_config.model.tuned_captions, retrained.caption_offsets, strict=True))
+    assert retrained_config.model.caption_adapter == ("deep" if tune == "captions-deep" else "token")
     mined, other = caption_of("reach-v3"), caption_of("drawer-open-v3")
-    assert offsets[mined].abs().sum() > 0 and offsets[other].abs().sum() == 0
+    own = retrained.caption_parameters()
+    assert len(own) == (3 if tune == "captions-deep" else 1)
+    for name, parameter in own.items():  # every part of the mined caption's adapter learnt, no other caption's
+        rows = dict(zip(retrained_config.model.tuned_captions, parameter, strict=True))
+        assert rows[mined].abs().sum() > 0 and rows[other].abs().sum() == 0, name
     old = {k: v for k, v in critic.state_dict().items()}
-    new = {k: v for k, v in retrained.state_dict().items() if k != "caption_offsets"}
+    new = {k: v for k, v in retrained.state_dict().items() if k not in own}
     assert all(torch.equal(old[k], new[k]) for k in old)  # nothing else trained
     videos, _ = critic.fake_batch(2, size=config.render.width)
     with torch.no_grad():

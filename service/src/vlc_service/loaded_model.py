@@ -83,7 +83,7 @@ class LoadedModel:
 
     @torch.inference_mode()
     def score_windows(self, tokens: torch.Tensor, windows: torch.Tensor) -> torch.Tensor:
-        """Caption tokens (B, width) and feature windows (B, F, width) -> float32 S at the last frame (B,)."""
+        """Caption codes (B, code_width) and feature windows (B, F, width) -> float32 S at the last frame (B,)."""
         with self._autocast():
             return self.model.score(tokens, windows)[:, -1].float()  # (B,)
 
@@ -97,13 +97,13 @@ class LoadedModel:
         size = self.frame_size
         for n in (1, 2):
             feats = self.encode_frames(torch.zeros(n, size, size, 3, dtype=torch.uint8))  # (n, width)
-        text = self.caption_tokens((list(self.config.captions) or ["warm up"])[:1])  # (1, width)
+        text = self.caption_tokens((list(self.config.captions) or ["warm up"])[:1])  # (1, code_width)
         self.score_windows(text, feats[:1].unsqueeze(1).expand(1, self.frames, -1))  # (1,)
 
     @torch.inference_mode()
     def caption_tokens(self, captions: list[str]) -> torch.Tensor:
-        """Caption tokens (B, width), each caption encoded once and kept (LRU-bounded)."""
-        return self._captions(captions)  # (B, width)
+        """Caption codes (B, code_width: Critic.encode_text), each caption encoded once and kept (LRU-bounded)."""
+        return self._captions(captions)  # (B, code_width)
 
     @torch.inference_mode()
     def score_video(self, frames: np.ndarray, caption: str, chunk: int = 64) -> np.ndarray:
@@ -111,6 +111,6 @@ class LoadedModel:
         feats = torch.cat(
             [self.encode_frames(torch.from_numpy(frames[i : i + chunk])) for i in range(0, len(frames), chunk)]
         )  # (T, width)
-        text = self.caption_tokens([caption])  # (1, width)
+        text = self.caption_tokens([caption])  # (1, code_width)
         with self._autocast():
             return step_scores(self.model, text, feats, chunk).float().cpu().numpy()  # (T,)

@@ -72,7 +72,7 @@ class LiveEpisode:
     model: LoadedModel
     """The model this episode started on; it finishes on it, whatever is swapped in meanwhile."""
     tokens: torch.Tensor
-    """The caption token (width,)."""
+    """The caption code (code_width,): its token, and its own offsets with the deep adapter."""
     feats: FeatureBuffer
     next_step: int = 0
     score0: float = 0.0
@@ -188,7 +188,7 @@ class StreamingScorer:
                 item.episode_id,
                 item.caption,
                 model,
-                model.caption_tokens([item.caption])[0],  # (width,)
+                model.caption_tokens([item.caption])[0],  # (code_width,)
                 FeatureBuffer(model.model.config.width, device=model.device),
                 trail=EpisodeTrail() if self.keep_episodes and model.feature_spec is not None else None,
             )

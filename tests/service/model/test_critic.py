@@ -122,3 +122,39 @@ def test_a_tuned_caption_moves_only_its_own_token_and_an_untouched_offset_change
         torch.testing.assert_close(loaded.encode_text(captions), after, rtol=0, atol=0)
     with pytest.raises(ValueError, match="twice"):
         dataclasses.replace(model.config, tuned_captions=("a", "a"))
+
+
+def test_the_deep_adapter_at_zero_scores_as_without_and_each_row_moves_only_its_own_caption(model, tmp_path):
+    """Deep caption tuning: a caption's code carries its token and its own layer and head offsets;
+    at zero the critic scores bit for bit as the untuned one (the manual layer loop is the
+    encoder's), a moved row changes its caption's scores alone, and the checkpoint keeps it."""
+    import dataclasses
+
+    from vlc_service import checkpoint
+
+    videos, captions = model.fake_batch(3)
+    deep = Critic(dataclasses.replace(model.config, tuned_captions=(captions[0], captions[2]), caption_adapter="deep"))
+    deep.load_state_dict({**model.state_dict(), **deep.caption_parameters()})
+    deep.eval()
+    assert set(deep.caption_parameters()) == {"caption_offsets", "caption_layer_offsets", "caption_head_offsets"}
+    W, L = model.config.width, model.config.layers
+    assert deep.code_width == W * (L + 1) and deep.encode_text(captions).shape == (3, W * (L + 1))
+    with torch.no_grad():
+        torch.testing.assert_close(deep(videos, captions), model(videos, captions), rtol=0, atol=0)
+        for name in ("caption_layer_offsets", "caption_head_offsets"):  # each part alone moves its caption
+            moved = deep.caption_parameters()[name]
+            moved[deep.caption_rows[captions[0]]] = 0.5
+            scores, before = deep(videos, captions), model(videos, captions)
+            assert not torch.equal(scores[0], before[0]), name
+            assert torch.equal(scores[1], before[1]) and torch.equal(scores[2], before[2])  # untuned, tuned at zero
+            moved.zero_()
+    with torch.no_grad():
+        deep.caption_head_offsets[deep.caption_rows[captions[0]]] = 0.5
+    checkpoint.save(tmp_path / "deep", deep, extra={"captions": captions, "render": {"width": 32, "height": 32}})
+    loaded, config = checkpoint.load(tmp_path / "deep")
+    assert config.model.caption_adapter == "deep"
+    with torch.no_grad():
+        torch.testing.assert_close(loaded(videos, captions), deep(videos, captions), rtol=0, atol=0)
+    assert "caption_adapter" not in model.config.to_dict()  # a token critic's config.json reads as before
+    with pytest.raises(ValueError, match="caption adapter"):
+        dataclasses.replace(model.config, caption_adapter="wide")

@@ -106,15 +106,16 @@ def test_the_anchor_can_leave_the_on_policy_captions_free(tiny_tower, tmp_path):
     assert parts["anchor"] == 0.0  # the first row held, at the start equal to the frozen copy's
 
 
+@pytest.mark.parametrize("tune", ["captions", "captions-deep"])
 def test_the_caption_gate_puts_back_the_offset_of_a_caption_whose_own_gate_figures_fell(
-    tiny_tower, gate_data, tmp_path
+    tiny_tower, gate_data, tmp_path, tune
 ):
     from vlc_client.tasks import caption_of
     from vlc_trainer.loop.main import round_trainer
 
     data, ckpt = tiny_tower
     args = Args(checkpoint=ckpt, data=(data,), out=tmp_path, tasks="reach-v3,drawer-open-v3", captions_per_batch=2,
-                failures_per_batch=2, on_policy_failures=2, val_fraction=0.3, progress=False, tune="captions",
+                failures_per_batch=2, on_policy_failures=2, val_fraction=0.3, progress=False, tune=tune,
                 gate_data=(gate_data,), caption_gate_margin=0.0, steps_per_round=1)  # fmt: skip
     trainer, _ = round_trainer(args)
     entry, _ = trainer.run([], [])  # a round without failures tunes no caption: none to put back
@@ -124,16 +125,20 @@ def test_the_caption_gate_puts_back_the_offset_of_a_caption_whose_own_gate_figur
         figures = trainer.reference_captions[caption]
         assert -1 <= figures["voc_success"] <= 1 and 0 <= figures["selection"] <= 1
     rows = {c: trainer.critic.caption_rows[c] for c in (reach, drawer)}
+    own = trainer.critic.caption_parameters()
+    assert len(own) == (3 if tune == "captions-deep" else 1)
     with torch.no_grad():
-        trainer.critic.caption_offsets[rows[reach]] += 3.0  # what a round's steps did to two captions
-        trainer.critic.caption_offsets[rows[drawer]] += 3.0
+        for parameter in own.values():  # what a round's steps did to two captions
+            parameter[rows[reach]] += 3.0
+            parameter[rows[drawer]] += 3.0
     trainer.round_captions = {reach, drawer}
     trainer.reference_captions = {reach: {"voc_success": 2.0, "selection": 2.0},  # unreachable: reach fell
                                   drawer: {"voc_success": -2.0, "selection": -2.0}}  # cannot fall: drawer held  # fmt: skip
     assert trainer._caption_gate() == [reach]
-    offsets = trainer.critic.caption_offsets.detach()
-    assert offsets[rows[reach]].abs().sum() == 0  # back to the round's start
-    assert torch.allclose(offsets[rows[drawer]], torch.full_like(offsets[rows[drawer]], 3.0))  # kept
+    for name, parameter in own.items():
+        offsets = parameter.detach()
+        assert offsets[rows[reach]].abs().sum() == 0, name  # back to the round's start
+        assert torch.allclose(offsets[rows[drawer]], torch.full_like(offsets[rows[drawer]], 3.0)), name  # kept
     with pytest.raises(ValueError, match="caption-gate-margin"):
         Args(checkpoint=ckpt, data=(data,), caption_gate_margin=0.1)  # needs --tune captions and --gate-data
 

@@ -27,6 +27,7 @@ from vlc_trainer import loop_cli
 from vlc_trainer.data import DatasetError
 from vlc_trainer.harden_cli import Args
 from vlc_trainer.loop.archive import EpisodeArchive
+from vlc_trainer.loop.caption_tuning import gate_record
 from vlc_trainer.loop.main import RoundLog
 from vlc_trainer.loop.main import round_trainer as loop_trainer
 from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
@@ -308,10 +309,9 @@ def main(args: Args) -> dict[str, Any]:
                 directory = args.out / "published" / f"round-{round_:04d}"
                 loop = {"round": round_, "from": config.version, "by": "vlc-harden"}
                 if "captions_reverted" in entry:  # the round's per-caption gate, recorded as caption_gate.py does
-                    loop["caption_gate"] = {"margin": args.round.caption_gate_margin,
-                                            "reverted": entry["captions_reverted"]}  # fmt: skip
+                    loop |= gate_record(args.round.caption_gate_margin, entry["captions_reverted"])
                 # Tuning only captions leaves the start's weights, whose selected step still describes them.
-                selected = config.selected if args.round.tune == "captions" else None
+                selected = config.selected if args.round.tune != "all" else None
                 extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
                          "selected": selected, "loop": loop}  # fmt: skip
                 entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)

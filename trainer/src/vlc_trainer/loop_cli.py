@@ -72,10 +72,10 @@ class RoundSettings:
     """Weight of holding the offline batch's scores to the starting checkpoint's (the mean squared difference of their logits, caption x clip x step): what it already ranks well is kept while the mined batch moves the rest. 0: off."""
     anchor_on_policy_captions: bool = True
     """The anchor holds the rows of the captions the on-policy (mined) episodes are of too; --round.no-anchor-on-policy-captions leaves those free and holds only the others'."""
-    tune: Literal["all", "captions"] = "all"
-    """What a round trains: "all" (every weight vlc-train trains) or "captions" (only a learned offset on the caption token of each caption the round has an on-policy or mined failure of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed)."""
+    tune: Literal["all", "captions", "captions-deep"] = "all"
+    """What a round trains: "all" (every weight vlc-train trains), "captions" (only a learned offset on the caption token of each caption the round has an on-policy or mined failure of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed) or "captions-deep" (the same captions, each with an offset on its token's input to every transformer layer and on the score head's weights: more room per caption, still nothing shared)."""
     caption_lr: float = 1e-2
-    """--tune captions: the offsets' AdamW learning rate (they start at zero, and one vector per caption moves far less per step than the weights do)."""
+    """--tune captions / captions-deep: the offsets' AdamW learning rate (they start at zero, and one vector per caption moves far less per step than the weights do)."""
     caption_gate_margin: float | None = None
     """--tune captions with --gate-data: after each round, put back the offset of every caption whose own figures on the gate data (success VOC: does its score rise over a success; selection on its scenes) fell by more than this from the starting checkpoint's, so one caption's bad offset cannot ship with the good ones. None: off."""
 
@@ -93,9 +93,11 @@ class RoundSettings:
             raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
         if self.caption_lr <= 0:
             raise ValueError(f"--caption-lr must be > 0, got {self.caption_lr}")
-        if self.caption_gate_margin is not None and (self.caption_gate_margin < 0 or self.tune != "captions"
+        if self.caption_gate_margin is not None and (self.caption_gate_margin < 0 or self.tune == "all"
                                                      or not self.gate_data):  # fmt: skip
-            raise ValueError("--caption-gate-margin needs --tune captions, --gate-data and a margin >= 0")
+            raise ValueError(
+                "--caption-gate-margin needs --tune captions or captions-deep, --gate-data and a margin >= 0"
+            )
         for path in self.gate_data:
             if not path.exists():
                 raise ValueError(f"--gate-data {path} does not exist")

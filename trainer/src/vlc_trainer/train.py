@@ -44,7 +44,7 @@ class PairScorer(nn.Module):
 
     def forward(self, videos: torch.Tensor, captions: list[str]) -> tuple[torch.Tensor, torch.Tensor]:
         feats = clip_features(self.critic, videos)  # (V, T, W)
-        text = self.critic.encode_text(captions)  # (C, W)
+        text = self.critic.encode_text(captions)  # (C, D): caption codes
         return self.critic.pairwise_scores(text, feats), self.critic.clamped_logit_scale()  # (C, V, T), ()
 
 
@@ -124,7 +124,7 @@ def validate(
         return clip_features(critic, torch.from_numpy(videos))  # (n, F, W)
 
     critic.eval()
-    text = critic.encode_text(captions)  # (K, W)
+    text = critic.encode_text(captions)  # (K, D): caption codes
     targets = torch.tensor([captions.index(r.caption) for r in successes], device=critic.device)  # (N,)
     logits = final_scores(critic, text, successes, features) * critic.clamped_logit_scale()  # (N, K)
     critic.train()

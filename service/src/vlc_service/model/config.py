@@ -18,6 +18,7 @@ PRETRAINED_TOWERS = (*EFFICIENTNETS, "clip")  # frozen (below a tuned top) and c
 IMAGE_ENCODERS = ("cnn", *PRETRAINED_TOWERS)
 TEXT_ENCODERS = ("minilm", "hashed", "clip")
 MINILM_DIM = 384  # all-MiniLM-L6-v2's embedding width
+CAPTION_ADAPTERS = ("token", "deep")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -60,6 +61,10 @@ class ModelConfig:
     tuned_captions: Annotated[tuple[str, ...], tyro.conf.Suppress] = ()
     """Captions with a learned offset on their caption token (`vlc-harden --round.tune captions` sets
     them): an offset left at zero scores its caption exactly as without, and no other caption has one."""
+    caption_adapter: Annotated[str, tyro.conf.Suppress] = "token"
+    """What each tuned caption owns: "token" (the offset on its caption token) or "deep" (that, an
+    offset on its token's input to each later layer, and one on the score head's weights: more room
+    per caption, still nothing shared; `--round.tune captions-deep`)."""
 
     def __post_init__(self) -> None:
         if self.image_encoder not in IMAGE_ENCODERS:
@@ -91,6 +96,8 @@ class ModelConfig:
             raise ValueError(f"max_frames must be >= 1, got {self.max_frames}")
         if len(set(self.tuned_captions)) != len(self.tuned_captions):
             raise ValueError("tuned_captions names a caption twice")
+        if self.caption_adapter not in CAPTION_ADAPTERS:
+            raise ValueError(f"unknown caption adapter {self.caption_adapter!r}; choose one of {CAPTION_ADAPTERS}")
 
     @classmethod
     def tiny(cls) -> ModelConfig:
@@ -106,6 +113,8 @@ class ModelConfig:
         data = dataclasses.asdict(self)
         if not self.tuned_captions:  # a config.json from before caption tuning reads and writes back the same
             del data["tuned_captions"]
+        if self.caption_adapter == "token":  # nor does one from before the deep adapter
+            del data["caption_adapter"]
         return data
 
     @classmethod

@@ -34,9 +34,15 @@ class Critic(nn.Module):
         # Per-caption offsets on the caption token (prompt tuning, one token per caption): what
         # `--round.tune captions` trains, so that fixing one task's scores cannot move another's.
         self.caption_rows = {caption: row for row, caption in enumerate(config.tuned_captions)}
-        self.caption_offsets = (
-            nn.Parameter(torch.zeros(len(config.tuned_captions), config.width)) if self.caption_rows else None
-        )
+        K = len(config.tuned_captions)
+        self.caption_offsets = nn.Parameter(torch.zeros(K, config.width)) if self.caption_rows else None
+        # The deep adapter (deep prompt tuning, cf. Liu et al. 2022, P-tuning v2) gives each tuned
+        # caption an offset on its token's input to every later layer too, and one on the score
+        # head's weights (its own read-out of the frames): more room than one token, still nothing
+        # shared with another caption. encode_text packs them after the token into the caption's code.
+        deep = bool(self.caption_rows) and config.caption_adapter == "deep"
+        self.caption_layer_offsets = nn.Parameter(torch.zeros(K, config.layers - 1, config.width)) if deep else None
+        self.caption_head_offsets = nn.Parameter(torch.zeros(K, config.width)) if deep else None
         self.positions = nn.Parameter(torch.zeros(config.max_frames + 1, config.width))
         layer = nn.TransformerEncoderLayer(
             config.width,
@@ -74,8 +80,20 @@ class Critic(nn.Module):
         """Cached frozen features (N, ...) -> frame features (N, width): equals encode_frames."""
         return self.tower(frozen)  # (N, width)
 
+    def caption_parameters(self) -> dict[str, nn.Parameter]:
+        """The per-caption tensors by state-dict name, each (K, ...) with a row per tuned caption."""
+        names = ("caption_offsets", "caption_layer_offsets", "caption_head_offsets")
+        return {name: getattr(self, name) for name in names if getattr(self, name) is not None}
+
+    @property
+    def code_width(self) -> int:
+        """The width of a caption's code, what encode_text gives and score takes: its token alone
+        (width), or with the deep adapter its token, its later layers' offsets and its head offset."""
+        return self.config.width * (1 if self.caption_head_offsets is None else self.config.layers + 1)
+
     def encode_text(self, captions: list[str]) -> torch.Tensor:
-        """Captions -> caption tokens (B, width)."""
+        """Captions -> caption codes (B, code_width): the caption token (B, width), or with the deep
+        adapter the token and the caption's own offsets, flattened."""
         if self.hashed_text is not None:
             raw = self.hashed_text(captions)  # (B, text_dim)
         elif self.config.text_encoder == "clip":
@@ -89,26 +107,43 @@ class Critic(nn.Module):
             return tokens
         rows = torch.tensor([self.caption_rows.get(c, 0) for c in captions], device=self.device)  # (B,)
         tuned = torch.tensor([c in self.caption_rows for c in captions], device=self.device)  # (B,)
-        return tokens + self.caption_offsets[rows] * tuned.unsqueeze(1)  # (B, width): untuned rows unchanged
+        tokens = tokens + self.caption_offsets[rows] * tuned.unsqueeze(1)  # (B, width): untuned rows unchanged
+        if self.caption_head_offsets is None:
+            return tokens
+        layers = self.caption_layer_offsets[rows] * tuned.view(-1, 1, 1)  # (B, layers - 1, width)
+        head = self.caption_head_offsets[rows] * tuned.unsqueeze(1)  # (B, width)
+        return torch.cat([tokens.unsqueeze(1), layers, head.unsqueeze(1)], dim=1).flatten(1)  # (B, code_width)
 
     def score(self, text: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
-        """Prefix scores: caption tokens (B, width), frame features (B, T, width) -> (B, T).
+        """Prefix scores: caption codes (B, code_width), frame features (B, T, width) -> (B, T).
 
         Output t is S(v_1..v_t, c): it sees the caption and frames 1..t only.
         """
         B, T, W = feats.shape  # batch, frames, width
         if T > self.config.max_frames:
             raise ValueError(f"{T} frames, but the model has positions for {self.config.max_frames}")
-        tokens = torch.cat([text.unsqueeze(1), feats], dim=1)  # (B, 1 + T, W): [caption, f_1..f_T]
+        code = text.view(B, -1, W)  # (B, 1, W), or (B, layers + 1, W) with the deep adapter
+        tokens = torch.cat([code[:, :1], feats], dim=1)  # (B, 1 + T, W): [caption, f_1..f_T]
         tokens = tokens + self.positions[: T + 1]  # (B, 1 + T, W)
         causal = nn.Transformer.generate_square_subsequent_mask(T + 1, device=feats.device)  # (1 + T, 1 + T)
-        hidden = self.temporal(tokens, mask=causal, is_causal=True)  # (B, 1 + T, W)
-        return self.head(self.norm(hidden[:, 1:])).squeeze(-1)  # (B, T): one score per prefix
+        if code.shape[1] == 1:
+            hidden = self.temporal(tokens, mask=causal, is_causal=True)  # (B, 1 + T, W)
+        else:  # the encoder's own loop, with each later layer's caption offset added to the caption's position
+            hidden = tokens  # (B, 1 + T, W)
+            for i, layer in enumerate(self.temporal.layers):
+                if i:
+                    hidden = torch.cat([hidden[:, :1] + code[:, i : i + 1], hidden[:, 1:]], dim=1)  # (B, 1 + T, W)
+                hidden = layer(hidden, src_mask=causal, is_causal=True)  # (B, 1 + T, W)
+        frames = self.norm(hidden[:, 1:])  # (B, T, W)
+        scores = self.head(frames).squeeze(-1)  # (B, T): one score per prefix
+        if code.shape[1] == 1:
+            return scores
+        return scores + (frames * code[:, -1:]).sum(-1)  # (B, T): the caption's own read-out added
 
     def pairwise_scores(self, text: torch.Tensor, feats: torch.Tensor) -> torch.Tensor:
-        """Every caption against every video: (C, W) x (V, T, W) -> (C, V, T)."""
+        """Every caption against every video: (C, code_width) x (V, T, W) -> (C, V, T)."""
         C, V = text.shape[0], feats.shape[0]
-        text_pairs = text.unsqueeze(1).expand(C, V, -1).reshape(C * V, -1)  # (C * V, W)
+        text_pairs = text.unsqueeze(1).expand(C, V, -1).reshape(C * V, -1)  # (C * V, D)
         feat_pairs = feats.unsqueeze(0).expand(C, V, *feats.shape[1:]).reshape(C * V, *feats.shape[1:])  # (C * V, T, W)
         return self.score(text_pairs, feat_pairs).view(C, V, -1)  # (C, V, T)
 

@@ -37,7 +37,7 @@ def window_of(t: int, frames: int) -> list[int]:
 
 
 def step_scores(critic: Critic, text: torch.Tensor, feats: torch.Tensor, chunk: int = 64) -> torch.Tensor:
-    """Per-step scores of one video: caption token (1, W), frame features (T, W) -> (T,).
+    """Per-step scores of one video: caption code (1, D), frame features (T, W) -> (T,).
 
     Step t is S over the frames at window(t) (the model's max_frames of them), read at the
     window's last position. `chunk` steps share an aggregator call, which bounds memory on a
@@ -67,7 +67,7 @@ def final_scores(
     features: Callable[[Sequence[Clip]], torch.Tensor],
     chunk: int = 32,
 ) -> torch.Tensor:
-    """Every caption against every clip after its last frame: caption tokens (K, W) -> (N, K).
+    """Every caption against every clip after its last frame: caption codes (K, D) -> (N, K).
 
     `features(some_clips)` gives the frame features (n, T, W) of a few clips, however the
     caller gets them (frames, cached tower features, perturbed pixels); `chunk` clips at a

@@ -17,28 +17,59 @@ import torch
 from vlc_service.model import Critic
 
 
-def with_tuned_captions(critic: Critic, captions: Iterable[str]) -> Critic:
-    """A copy of `critic` with an offset for each of `captions` (zero for new ones, kept for those it
-    already has), every other weight frozen."""
+def with_tuned_captions(critic: Critic, captions: Iterable[str], adapter: str | None = None) -> Critic:
+    """A copy of `critic` with its own tensors for each of `captions` (zero for new ones, kept for
+    those it already has), every other weight frozen; `adapter` ("token" or "deep",
+    `ModelConfig.caption_adapter`) by default the critic's own. A token critic made deep keeps its
+    token offsets, and its new layer and head offsets start at zero, so it scores as before."""
+    adapter = adapter or critic.config.caption_adapter
+    if critic.config.caption_adapter == "deep" and adapter == "token":
+        raise ValueError("a deep caption adapter cannot be tuned as a token one: its offsets would be dropped")
     names = tuple(sorted(set(critic.config.tuned_captions) | set(captions)))
-    tuned = Critic(dataclasses.replace(critic.config, tuned_captions=names)).to(critic.device)
-    state = {k: v for k, v in critic.state_dict().items() if k != "caption_offsets"}
+    tuned = Critic(dataclasses.replace(critic.config, tuned_captions=names, caption_adapter=adapter)).to(critic.device)
+    own = tuned.caption_parameters()
+    state = {k: v for k, v in critic.state_dict().items() if k not in own}
     missing, unexpected = tuned.load_state_dict(state, strict=False)
-    if missing != ["caption_offsets"] or unexpected:
+    if set(missing) != set(own) or unexpected:
         raise RuntimeError(f"caption tuning: unexpected state {missing=} {unexpected=}")
     with torch.no_grad():
-        for caption, row in critic.caption_rows.items():
-            tuned.caption_offsets[tuned.caption_rows[caption]] = critic.caption_offsets[row]
+        for name, before in critic.caption_parameters().items():
+            for caption, row in critic.caption_rows.items():
+                own[name][tuned.caption_rows[caption]] = before[row]
     tuned.requires_grad_(False)
-    tuned.caption_offsets.requires_grad_(True)
+    for parameter in own.values():
+        parameter.requires_grad_(True)
     return tuned.train(critic.training)
 
 
-def restore_untuned(critic: Critic, before: torch.Tensor, captions: set[str]) -> None:
-    """Put back the offsets (rows of `before`, the table before an optimizer step) of every
-    caption not in `captions`: AdamW's momentum would otherwise keep moving a row tuned earlier."""
-    if critic.caption_offsets is None:
+def caption_state(critic: Critic) -> dict[str, torch.Tensor]:
+    """A copy of the critic's per-caption tensors, by name: what `restore_untuned` puts back."""
+    return {name: p.detach().clone() for name, p in critic.caption_parameters().items()}
+
+
+def restore_untuned(critic: Critic, before: dict[str, torch.Tensor], captions: set[str]) -> None:
+    """Put back the rows of `before` (`caption_state` before an optimizer step) of every caption not
+    in `captions`: AdamW's momentum would otherwise keep moving a row tuned earlier."""
+    if not before:
         return
     keep = torch.tensor([c not in captions for c in critic.config.tuned_captions], device=critic.device)  # (K,)
     with torch.no_grad():
-        critic.caption_offsets[keep] = before[keep]
+        for name, parameter in critic.caption_parameters().items():
+            parameter[keep] = before[name][keep]
+
+
+def set_caption_rows(critic: Critic, captions: Iterable[str], state: dict[str, torch.Tensor] | None = None) -> None:
+    """Set every per-caption tensor's row of each of `captions` to `state`'s (a state dict or
+    `caption_state`), or to zero without one: that caption then scores as `state`'s critic did."""
+    rows = [critic.caption_rows[c] for c in captions]
+    if not rows:
+        return
+    with torch.no_grad():
+        for name, parameter in critic.caption_parameters().items():
+            parameter[rows] = 0.0 if state is None else state[name][rows].to(parameter.device)
+
+
+def gate_record(margin: float, reverted: list[str]) -> dict[str, dict]:
+    """What a checkpoint's `loop` records of the per-caption gate that made it (the rounds' own or
+    scripts/caption_gate.py's): the margin and the captions it put back."""
+    return {"caption_gate": {"margin": margin, "reverted": list(reverted)}}

@@ -59,9 +59,9 @@ def round_trainer(args: Args, command: str = "the loop") -> tuple[RoundTrainer, 
     critic, config = checkpoint.load(args.checkpoint)
     if critic.tower is None:
         raise DatasetError(f"{args.checkpoint} has no frozen image tower: {command} trains on its cached features")
-    if args.tune == "captions":  # one offset per caption, nothing else trained
-        critic = with_tuned_captions(critic, config.captions)
-        optimizer = torch.optim.AdamW([critic.caption_offsets], lr=args.caption_lr, weight_decay=0.0)
+    if args.tune != "all":  # each caption's own tensors, nothing else trained
+        critic = with_tuned_captions(critic, config.captions, "deep" if args.tune == "captions-deep" else None)
+        optimizer = torch.optim.AdamW(list(critic.caption_parameters().values()), lr=args.caption_lr, weight_decay=0.0)
     else:
         optimizer = optimizer_for(critic, args.lr, args.weight_decay)
     _, sampler, store, val, captions = offline_part(args, critic, config, rng)

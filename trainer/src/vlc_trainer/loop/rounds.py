@@ -26,7 +26,8 @@ scores move freely.
 
 With `tune="captions"` a round trains only an offset on each caption token, and only the rows of
 the captions it has an on-policy failure of (`caption_tuning.py`): every other caption scores
-exactly as the starting checkpoint.
+exactly as the starting checkpoint. `tune="captions-deep"` trains the deep adapter's rows the
+same way (an offset on each later layer's caption token and on the score head, per caption).
 """
 
 from __future__ import annotations
@@ -43,7 +44,7 @@ from vlc_service.model import Critic
 from vlc_service.model.scoring import clip_features, step_scores
 from vlc_trainer.clips import Batch
 from vlc_trainer.loop.batches import OnPolicyBatches
-from vlc_trainer.loop.caption_tuning import restore_untuned
+from vlc_trainer.loop.caption_tuning import caption_state, restore_untuned, set_caption_rows
 from vlc_trainer.loop.gate import SelectionGate, captions_that_fell
 from vlc_trainer.loop.ring import OnPolicyEpisode
 from vlc_trainer.losses import vlc_loss
@@ -76,7 +77,7 @@ def model_scores(critic: Critic, episodes: list[OnPolicyEpisode]) -> list[np.nda
     was_training = critic.training
     critic.eval()
     captions = sorted({e.record.caption for e in episodes})
-    texts = dict(zip(captions, critic.encode_text(captions).split(1), strict=True)) if captions else {}  # each (1, W)
+    texts = dict(zip(captions, critic.encode_text(captions).split(1), strict=True)) if captions else {}  # each (1, D)
     out = []
     for e in episodes:
         feats = critic.frames_from_frozen(torch.from_numpy(e.episode.frozen).to(critic.device))  # (T + 1, W)
@@ -91,7 +92,7 @@ def own_caption_rise(critic: Critic, batch: Batch, captions: list[str]) -> torch
     if V == C:
         return torch.zeros((), device=critic.device)
     feats = clip_features(critic, torch.from_numpy(batch.videos[C:]))  # (n, T, W)
-    text = critic.encode_text(captions[C:])  # (n, W)
+    text = critic.encode_text(captions[C:])  # (n, D)
     scores = critic.score(text, feats)  # (n, T)
     return F.relu(scores[:, 1:] - scores[:, :-1]).mean()  # ()
 
@@ -132,11 +133,9 @@ class RoundTrainer:
         total = loss + s.on_policy_weight * (on_loss + s.failure_rise * rise)
         self.optimizer.zero_grad(set_to_none=True)
         total.backward()
-        offsets = self.critic.caption_offsets
-        before = offsets.detach().clone() if offsets is not None else None  # (K, W)
+        before = caption_state(self.critic)  # each (K, ...)
         self.optimizer.step()
-        if before is not None:  # only the round's own captions' offsets move
-            restore_untuned(self.critic, before, self.round_captions)
+        restore_untuned(self.critic, before, self.round_captions)  # only the round's own captions' rows move
         return {"loss": total.item(), "offline": loss.item(), "on_policy": float(on_loss.detach()), "own_rise": rise.item(),
                 **{f"on_{k}": v for k, v in on_parts.items()}, **{f"off_{k}": v for k, v in parts.items()}}  # fmt: skip
 
@@ -216,9 +215,5 @@ class RoundTrainer:
             return None if self.reference_captions is None else []
         now = self.gate.per_caption(self.critic, self.round_captions)
         reverted = captions_that_fell(self.reference_captions, now, margin)
-        if reverted:
-            rows = [self.critic.caption_rows[c] for c in reverted]
-            start = self.published_state["caption_offsets"].to(self.critic.device)  # (K, W): the round's start
-            with torch.no_grad():
-                self.critic.caption_offsets[rows] = start[rows]
+        set_caption_rows(self.critic, reverted, self.published_state)  # the round's start
         return reverted
