@@ -61,6 +61,28 @@ def test_a_batch_mixing_episodes_and_consecutive_steps_equals_one_by_one():
     assert [together[("b", t)] for t in range(14)] == pytest.approx(alone[14:], abs=1e-5)
 
 
+def test_a_deep_caption_adapter_streams_as_it_scores_offline_beside_an_untuned_caption():
+    """The deep adapter's caption code (token + its own layer and head offsets) through the
+    server's caption cache and batched windows gives the offline scores, for its caption and for
+    an untuned one in the same batch."""
+    import dataclasses
+
+    torch.manual_seed(0)
+    config = dataclasses.replace(ModelConfig.tiny(), tuned_captions=(CAPTION,), caption_adapter="deep")
+    critic = Critic(config).eval()
+    with torch.no_grad():
+        for parameter in critic.caption_parameters().values():
+            parameter.normal_()
+    model = LoadedModel(critic, "vlc-deep", dataclasses.replace(TINY, model=config))
+    a, b = video(14, seed=1), video(14, seed=2)
+    items = [x for pair in zip(steps(a, "a"), steps(b, "b", caption="push the button"), strict=True) for x in pair]
+    scored = {
+        (i.episode_id, i.step): o.score for i, o in zip(items, StreamingScorer(model).process(items), strict=True)
+    }
+    np.testing.assert_allclose([scored[("a", t)] for t in range(14)], offline(model, a, CAPTION), atol=1e-5)
+    np.testing.assert_allclose([scored[("b", t)] for t in range(14)], offline(model, b, "push the button"), atol=1e-5)
+
+
 def test_each_step_costs_one_image_encoder_pass():
     model, frames = tiny(), video(20)
     calls = []
