@@ -150,6 +150,32 @@ def test_retraining_trains_the_start_once_on_the_whole_mined_set_and_a_rerun_kee
     assert retrain(dataclasses.replace(args, retrain_steps=3))["time"] != entry["time"]  # other settings: redone
 
 
+def test_a_rerun_with_every_round_done_retrains_with_another_recipe_without_loading_the_rounds_weights(tiny_tower,
+                                                                                                         tmp_path):  # fmt: skip
+    """Rounds tuned the caption token; a rerun with --round.tune captions-deep only retrains (deep)
+    on their finds: the rounds' token checkpoint is not loaded into the deep critic."""
+    from vlc_trainer.loop.caption_tuning import with_tuned_captions
+
+    data, start = tiny_tower
+    critic, config = checkpoint.load(start)
+    out = tmp_path / "harden"
+    _mined_set(out, critic, config, [3, -1, -1])
+    token = with_tuned_captions(critic, config.captions)
+    extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions)}
+    checkpoint.save(out / "published" / "round-0001", token, extra=extra)
+    log = [
+        {"round": 0, "version": config.version},
+        {"round": 1, "gate_passed": True, "published": "published/round-0001"},
+    ]
+    (out / "rounds.jsonl").write_text("".join(json.dumps(e) + "\n" for e in log))
+    deep = dataclasses.replace(TINY["round"], tune="captions-deep", caption_lr=0.1)
+    summary = main(Args(checkpoint=start, data=(data,), out=out, rounds=1, retrain_steps=2, **{**TINY, "round": deep}))
+    assert summary["rounds"] == 1 and summary["serving"] == str(out / "published" / "round-0001")
+    retrained, retrained_config = checkpoint.load(out / "retrained")
+    assert retrained_config.model.caption_adapter == "deep" and len(retrained.caption_parameters()) == 3
+    assert retrained_config.selected == config.selected  # only captions tuned: the start's step describes the rest
+
+
 def test_retraining_that_fails_a_gate_saves_no_weights(tiny_tower, tmp_path, monkeypatch):
     from vlc_trainer.harden import retrain
     from vlc_trainer.loop.rounds import RoundTrainer

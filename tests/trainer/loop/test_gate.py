@@ -186,3 +186,48 @@ def test_the_caption_gate_script_reverts_what_fell_and_keeps_the_start_s_selecte
         assert gated.caption_offsets[gated.caption_rows[reach]].abs().sum().item() == (0.0 if reverted else 3.0 * 32)
     refused = gate("0.1", tmp_path / "tuned")
     assert refused.returncode == 2 and "--save must be a new directory" in refused.stderr
+
+
+def test_a_caption_that_falls_takes_the_first_fallback_that_holds_for_it_else_the_start_s_rows():
+    """gate_captions on tiny in-memory critics and a gate whose figures are set per critic: a
+    caption that holds keeps its rows, one that falls takes a fallback's rows where that fallback
+    moved it and holds, else the start's (zero); a figure that rises never counts as a fall, and
+    others_kept falls like the others (a caption claiming another task's videos)."""
+    import dataclasses
+
+    from vlc_service.model import Critic, ModelConfig
+    from vlc_trainer.loop.caption_tuning import with_tuned_captions
+    from vlc_trainer.loop.gate import captions_that_fell, gate_captions
+
+    captions = ["kept", "from fallback", "put back", "claims others"]
+    start = with_tuned_captions(Critic(ModelConfig.tiny()), captions, "deep")
+    tuned, fallback = (with_tuned_captions(start, captions) for _ in range(2))
+    with torch.no_grad():
+        for parameter in tuned.caption_parameters().values():
+            parameter[:] = 1.0  # every caption moved
+        for parameter in fallback.caption_parameters().values():
+            parameter[fallback.caption_rows["from fallback"]] = 2.0
+    held = {"voc_success": 0.9, "selection": 1.0, "others_kept": 1.0}
+    fell = {"kept": held, "from fallback": {**held, "selection": 0.5}, "put back": {**held, "voc_success": 0.5},
+            "claims others": {**held, "others_kept": 0.0}}  # fmt: skip
+
+    class Gate:
+        def per_caption(self, critic, asked):
+            figures = fell if critic is tuned else {c: held for c in captions}
+            return {c: figures[c] for c in asked}
+
+    put_back, taken, figures = gate_captions(Gate(), tuned, start, [fallback], margin=0.1)
+    assert put_back == ["claims others", "put back"] and taken == {"from fallback": 0}
+    rows = {name: dict(zip(tuned.config.tuned_captions, p.detach(), strict=True))
+            for name, p in tuned.caption_parameters().items()}  # fmt: skip
+    for name, row in rows.items():
+        assert torch.all(row["kept"] == 1.0) and torch.all(row["from fallback"] == 2.0), name
+        assert torch.all(row["put back"] == 0.0) and torch.all(row["claims others"] == 0.0), name
+    assert figures["from fallback"]["tuned"] == held and figures["kept"]["start"] == held
+    assert captions_that_fell({"a": held}, {"a": {**held, "selection": 2.0}}, 0.1) == []  # a rise is no fall
+    assert (
+        captions_that_fell({"a": {"selection": 1.0}}, {"a": held | {"others_kept": 0.0}}, 0.1) == []
+    )  # not measured before
+    with pytest.raises(ValueError, match="cannot be tuned as a token"):
+        with_tuned_captions(start, captions, "token")
+    assert dataclasses.replace(tuned.config, caption_adapter="deep") == tuned.config

@@ -262,8 +262,11 @@ def retrain(args: Args, out=None, record=None) -> dict[str, Any]:
     entry, _ = trainer.run(mined, mined)
     entry = {"from": config.version, "mined": len(mined), **entry, "reference": trainer.reference}
     if entry["gate_passed"]:
+        loop = {"from": config.version, "by": "vlc-harden --retrain-steps", "mined": len(mined)}
+        if "captions_reverted" in entry:
+            loop |= gate_record(args.round.caption_gate_margin, entry["captions_reverted"])
         extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
-                 "loop": {"from": config.version, "by": "vlc-harden --retrain-steps", "mined": len(mined)}}  # fmt: skip
+                 "selected": config.selected if args.round.tune != "all" else None, "loop": loop}  # fmt: skip
         entry["version"] = checkpoint.save(out, trainer.critic, extra=extra)
     entry |= {"retrain_s": round(time.perf_counter() - started, 1), "settings": settings, "time": time.time()}
     record.parent.mkdir(parents=True, exist_ok=True)
@@ -280,10 +283,13 @@ def main(args: Args) -> dict[str, Any]:
     if not log.entries:
         log.write({"round": 0, "version": config.version, **trainer.reference, "time": time.time()})
     serving = args.checkpoint
-    if log.last_published():  # a rerun: go on from the last kept round's weights
+    # A rerun goes on from the last kept round's weights; one with every round done only retrains,
+    # which starts from the checkpoint (and may tune otherwise: --retrain-steps with another --round.tune).
+    if log.last_published():
         serving = args.out / log.last_published()
-        critic.load_state_dict(checkpoint.load(serving)[0].state_dict())
-        trainer.published_state = copy.deepcopy(critic.state_dict())
+        if log.finished_rounds < args.rounds:
+            critic.load_state_dict(checkpoint.load(serving)[0].state_dict())
+            trainer.published_state = copy.deepcopy(critic.state_dict())
     search = search_settings(args)
     try:
         for round_ in range(log.finished_rounds + 1, args.rounds + 1):

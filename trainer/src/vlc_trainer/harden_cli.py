@@ -86,7 +86,7 @@ class Args:
     round: RoundSettings = RoundSettings(steps_per_round=150)
     """How each round trains on the offline batch and the mined batch, and its gate: the closed loop's round (docs/loop.md), with the mined non-solutions as its on-policy failures and the mined successes as its on-policy positives."""
     retrain_steps: int = 0
-    """After the rounds: train the starting checkpoint once on everything OUT/mined holds (every round's finds) for this many steps with --round's recipe and gates, saved as OUT/retrained if it passes (OUT/retrained.json either way; rerun with the same settings: kept). 0: no retraining."""
+    """After the rounds: train the starting checkpoint once on everything OUT/mined holds (every round's finds) for this many steps with --round's recipe and gates, saved as OUT/retrained if it passes (OUT/retrained.json either way; rerun with the same settings: kept). Rerun with every round done and another --round recipe (e.g. --round.tune captions-deep) to retrain that way on the same finds. 0: no retraining."""
     keep_mined: int = 512
     """Mined episodes kept per caption (the oldest go first)."""
     seed: int = 0

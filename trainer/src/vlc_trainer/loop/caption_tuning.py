@@ -42,6 +42,12 @@ def with_tuned_captions(critic: Critic, captions: Iterable[str], adapter: str | 
     return tuned.train(critic.training)
 
 
+def moved_captions(critic: Critic) -> set[str]:
+    """The captions with a row that is not zero in any of the critic's per-caption tensors."""
+    own = critic.caption_parameters()
+    return {c for c, row in critic.caption_rows.items() if any(p[row].abs().sum() > 0 for p in own.values())}
+
+
 def caption_state(critic: Critic) -> dict[str, torch.Tensor]:
     """A copy of the critic's per-caption tensors, by name: what `restore_untuned` puts back."""
     return {name: p.detach().clone() for name, p in critic.caption_parameters().items()}
