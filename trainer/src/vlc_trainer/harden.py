@@ -277,55 +277,15 @@ def retrain(args: Args, out=None, record=None) -> dict[str, Any]:
 
 
 def main(args: Args) -> dict[str, Any]:
-    trainer, config, archive = round_trainer(args)
-    critic, spec = trainer.critic, archive.spec
     log = HardenLog(args.out, args.rerun)
-    if not log.entries:
-        log.write({"round": 0, "version": config.version, **trainer.reference, "time": time.time()})
-    serving = args.checkpoint
-    # A rerun goes on from the last kept round's weights; one with every round done only retrains,
-    # which starts from the checkpoint (and may tune otherwise: --retrain-steps with another --round.tune).
-    if log.last_published():
-        serving = args.out / log.last_published()
-        if log.finished_rounds < args.rounds:
-            critic.load_state_dict(checkpoint.load(serving)[0].state_dict())
-            trainer.published_state = copy.deepcopy(critic.state_dict())
-    search = search_settings(args)
     try:
-        for round_ in range(log.finished_rounds + 1, args.rounds + 1):
-            started = time.perf_counter()
-            pairs, new, roles, version = search_and_mine(args, round_, serving, search, critic, spec, archive)
-            played = [role for role, _ in roles]
-            # the earlier rounds' episodes, read back from disk
-            earlier = [e for e in archive.load() if not new or e.arrival < new[0].arrival]
-            mined = earlier + new
-            entry: dict[str, Any] = {
-                "round": round_,
-                "served": version,
-                **search_figures(pairs, search.plans(args.generations)),
-            }
-            entry |= {"mined_negatives": played.count("negative"), "mined_positives": played.count("positive"),
-                      "mined_experts": played.count("expert"), "mined_total": len(mined)}  # fmt: skip
-            if new:
-                trained, _ = trainer.run(mined, new)
-                entry |= trained | after_training(trainer.critic, new, roles)
-            else:
-                entry |= {"gate_passed": False, "note": "nothing mined"}
-            if entry["gate_passed"]:
-                directory = args.out / "published" / f"round-{round_:04d}"
-                loop = {"round": round_, "from": config.version, "by": "vlc-harden"}
-                if "captions_reverted" in entry:  # the round's per-caption gate, recorded as caption_gate.py does
-                    loop |= gate_record(args.round.caption_gate_margin, entry["captions_reverted"])
-                # Tuning only captions leaves the start's weights, whose selected step still describes them.
-                selected = config.selected if args.round.tune != "all" else None
-                extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
-                         "selected": selected, "loop": loop}  # fmt: skip
-                entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)
-                entry["published"] = str(directory.relative_to(args.out))
-                serving = directory
-            entry |= {"round_s": round(time.perf_counter() - started, 1), "time": time.time()}
-            log.write(entry)
-            plot_rounds(log.entries, args.out / "rounds.png")
+        if log.entries and log.finished_rounds >= args.rounds:
+            # Every round is done: only the retraining runs (it may tune otherwise: --retrain-steps with
+            # another --round.tune), with nothing loaded before it, so that it trains as it would alone
+            # (a first load of the text encoder draws from torch's generator, a later one does not).
+            serving = args.out / log.last_published() if log.last_published() else args.checkpoint
+        else:
+            serving = run_rounds(args, log)
     finally:
         log.close()  # flushes a saved Rerun recording
     summary = {"rounds": log.finished_rounds, "serving": str(serving), "out": str(args.out)}
@@ -334,3 +294,52 @@ def main(args: Args) -> dict[str, Any]:
         summary["retrained"] = str(args.out / RETRAINED) if retrained["gate_passed"] else None
     print(json.dumps(summary))
     return summary
+
+
+def run_rounds(args: Args, log: HardenLog):
+    """The rounds not yet in `log`, from the last kept round's weights; the checkpoint served last."""
+    trainer, config, archive = round_trainer(args)
+    critic, spec = trainer.critic, archive.spec
+    if not log.entries:
+        log.write({"round": 0, "version": config.version, **trainer.reference, "time": time.time()})
+    serving = args.checkpoint
+    if log.last_published():  # a rerun: go on from the last kept round's weights
+        serving = args.out / log.last_published()
+        critic.load_state_dict(checkpoint.load(serving)[0].state_dict())
+        trainer.published_state = copy.deepcopy(critic.state_dict())
+    search = search_settings(args)
+    for round_ in range(log.finished_rounds + 1, args.rounds + 1):
+        started = time.perf_counter()
+        pairs, new, roles, version = search_and_mine(args, round_, serving, search, critic, spec, archive)
+        played = [role for role, _ in roles]
+        # the earlier rounds' episodes, read back from disk
+        earlier = [e for e in archive.load() if not new or e.arrival < new[0].arrival]
+        mined = earlier + new
+        entry: dict[str, Any] = {
+            "round": round_,
+            "served": version,
+            **search_figures(pairs, search.plans(args.generations)),
+        }
+        entry |= {"mined_negatives": played.count("negative"), "mined_positives": played.count("positive"),
+                  "mined_experts": played.count("expert"), "mined_total": len(mined)}  # fmt: skip
+        if new:
+            trained, _ = trainer.run(mined, new)
+            entry |= trained | after_training(trainer.critic, new, roles)
+        else:
+            entry |= {"gate_passed": False, "note": "nothing mined"}
+        if entry["gate_passed"]:
+            directory = args.out / "published" / f"round-{round_:04d}"
+            loop = {"round": round_, "from": config.version, "by": "vlc-harden"}
+            if "captions_reverted" in entry:  # the round's per-caption gate, recorded as caption_gate.py does
+                loop |= gate_record(args.round.caption_gate_margin, entry["captions_reverted"])
+            # Tuning only captions leaves the start's weights, whose selected step still describes them.
+            selected = config.selected if args.round.tune != "all" else None
+            extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions),
+                     "selected": selected, "loop": loop}  # fmt: skip
+            entry["version"] = checkpoint.save(directory, trainer.critic, extra=extra)
+            entry["published"] = str(directory.relative_to(args.out))
+            serving = directory
+        entry |= {"round_s": round(time.perf_counter() - started, 1), "time": time.time()}
+        log.write(entry)
+        plot_rounds(log.entries, args.out / "rounds.png")
+    return serving
