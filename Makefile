@@ -120,9 +120,12 @@ model: install
 	$(MAKE) --no-print-directory model-cards
 
 # The shipped vlc-mw50, after make model: its critic hardened against its own optimum (docs/optimize.md).
-# Two caption-tuned rounds of vlc-harden on 3 fresh mining scenes per round of 6 tasks, then the
-# per-caption gate puts back every caption whose own gate-set figures fell by more than 0.1; the
-# evaluation and the card as make model's (BENCHMARKS.md: about 2 h of rounds on two cores).
+# Two caption-tuned rounds of vlc-harden on 3 fresh mining scenes per round of 6 tasks, each round's
+# per-caption gate putting back every caption whose own gate-set figures fell by more than 0.1; then
+# the start retrained once on everything the rounds mined with the deep caption adapter (more room per
+# caption), and scripts/caption_gate.py keeps each caption's deep rows where they hold on the gate
+# set, else the rounds' token offset where that holds, else none; the evaluation and the card as
+# make model's (BENCHMARKS.md: about 1.5 h of rounds on two cores).
 # The rounds' search is not bit-for-bit repeatable (spawned workers), so a rerun makes a critic of
 # this recipe, not necessarily the shipped version.
 HARDEN_START := runs/train-mw50/best
@@ -134,18 +137,20 @@ HARDEN_TASKS := door-close-v3 drawer-open-v3 drawer-close-v3 window-open-v3 hand
 HARDEN_ARGS := --checkpoint $(HARDEN_START) --data $(LOOP_DATA) --out runs/harden-ship --rounds 2 \
   --scenes-per-round 3 --mine-tasks $(HARDEN_TASKS) --objectives critic critic+sparse --generations 5 --workers 2 \
   --round.steps-per-round 300 --round.tune captions --round.caption-lr 0.01 \
-  --round.gate-data $(GATE_DATA) --round.gate-selection-margin 1.0
-CAPTION_GATE_ARGS := runs/harden-ship/published/round-0002 --start $(HARDEN_START) --gate-data $(GATE_DATA) \
-  --margin 0.1 --save runs/caption-gate/ship
+  --round.gate-data $(GATE_DATA) --round.gate-selection-margin 1.0 --round.caption-gate-margin 0.1
+DEEP_RETRAIN_ARGS := --retrain-steps 600 --round.tune captions-deep --round.caption-gate-margin None
+CAPTION_GATE_ARGS := runs/harden-ship/retrained --start $(HARDEN_START) --gate-data $(GATE_DATA) \
+  --margin 0.1 --fallback runs/harden-ship/published/round-0002 --save runs/caption-gate/ship
 model-hardened: install
 	@test -f $(HARDEN_START)/model.safetensors || { echo "make model-hardened: run make model first (it needs $(HARDEN_START))"; exit 1; }
 	$(BIN)/vlc-datagen $(LOOP_DATAGEN)
 	$(BIN)/vlc-datagen $(GATE_DATAGEN)
 	for data in $(LOOP_DATA) $(GATE_DATA); do $(BIN)/vlc-features --data $$data --image-encoder $(TOWER) || exit 1; done
 	$(BIN)/vlc-harden $(HARDEN_ARGS)
+	$(BIN)/vlc-harden $(HARDEN_ARGS) $(DEEP_RETRAIN_ARGS)
 	rm -rf runs/caption-gate/ship && $(PY) scripts/caption_gate.py $(CAPTION_GATE_ARGS)
 	cp runs/caption-gate/ship/{config.json,model.safetensors,captions.safetensors} models/vlc-mw50/
-	mkdir -p models/vlc-mw50/hardening && cp runs/harden-ship/rounds.jsonl runs/caption-gate/ship/caption-gate.json models/vlc-mw50/hardening/
+	mkdir -p models/vlc-mw50/hardening && cp runs/harden-ship/rounds.jsonl runs/harden-ship/retrained.json runs/caption-gate/ship/caption-gate.json models/vlc-mw50/hardening/
 	$(BIN)/vlc-eval $(call eval_args,mw50,mw50)
 	$(MAKE) --no-print-directory model-cards
 
@@ -176,6 +181,7 @@ vlc-datagen $(GATE_DATAGEN)
 vlc-features --data $(LOOP_DATA) --image-encoder $(TOWER)
 vlc-features --data $(GATE_DATA) --image-encoder $(TOWER)
 vlc-harden $(HARDEN_ARGS)
+vlc-harden $(HARDEN_ARGS) $(DEEP_RETRAIN_ARGS)
 python scripts/caption_gate.py $(CAPTION_GATE_ARGS)
 vlc-eval $(call eval_args,mw50,mw50)
 endef

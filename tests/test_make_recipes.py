@@ -34,7 +34,7 @@ def test_each_vlc_command_of_the_target_parses(target, tmp_path):
 
     options = {"vlc-datagen": DatagenArgs, "vlc-eval": EvalArgs, "vlc-harden": HardenArgs}
     parsed = set()
-    for argv in commands_of(target, tmp_path):
+    for argv in commands_of(target, tmp_path):  # a later repeat of an option wins, as on the command line
         name = pathlib.Path(argv[0]).name
         if name in options:
             tyro.cli(options[name], args=argv[1:])  # exits 2 on an option the command lacks
@@ -43,10 +43,16 @@ def test_each_vlc_command_of_the_target_parses(target, tmp_path):
                       else {"vlc-datagen", "vlc-eval"})  # fmt: skip
 
 
-def test_model_hardened_gates_the_last_round_it_makes(tmp_path):
+def test_model_hardened_gates_the_deep_retraining_of_its_rounds_with_their_last_round_to_fall_back_on(tmp_path):
+    from vlc_trainer.harden_cli import Args as HardenArgs
+
     argvs = commands_of("model-hardened", tmp_path)
-    harden = next(a for a in argvs if a[0].endswith("vlc-harden"))
+    rounds, retrain = (tyro.cli(HardenArgs, args=a[1:]) for a in argvs if a[0].endswith("vlc-harden"))
+    assert (rounds.round.tune, rounds.retrain_steps, rounds.round.caption_gate_margin) == ("captions", 0, 0.1)
+    # the same rounds, then only the retraining: deep, ungated per caption (the script gates it with a fallback)
+    assert (retrain.out, retrain.rounds, retrain.checkpoint) == (rounds.out, rounds.rounds, rounds.checkpoint)
+    assert (retrain.round.tune, retrain.round.caption_gate_margin) == ("captions-deep", None) and retrain.retrain_steps
     gate = next(a for a in argvs if any(part.endswith("scripts/caption_gate.py") for part in a))
-    rounds, out = harden[harden.index("--rounds") + 1], harden[harden.index("--out") + 1]
-    assert gate[2] == f"{out}/published/round-{int(rounds):04d}"
-    assert gate[gate.index("--start") + 1] == harden[harden.index("--checkpoint") + 1]
+    assert gate[2] == f"{rounds.out}/retrained"
+    assert gate[gate.index("--fallback") + 1] == f"{rounds.out}/published/round-{rounds.rounds:04d}"
+    assert gate[gate.index("--start") + 1] == str(rounds.checkpoint)

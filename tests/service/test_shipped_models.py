@@ -48,16 +48,16 @@ def fixed_scores(critic, config, captions: list[str]) -> np.ndarray:
 
 
 def test_the_hardened_vlc_mw50_scores_every_untuned_caption_as_the_critic_it_started_from():
-    """Hardening tuned a few captions' offsets only (config.json's loop): the captions it did not
-    tune, or whose offset the per-caption gate put back, score as the start's recorded scores."""
+    """Hardening tuned a few captions' own tensors only (config.json's loop): the captions it did
+    not tune, or whose tensors the per-caption gate put back, score as the start's recorded scores."""
     recorded = json.loads((pathlib.Path(__file__).parent / "data" / "shipped-scores.json").read_text())["vlc-mw50"]
     before = recorded["before_hardening"]
     critic, config = checkpoint.load(MODELS / "vlc-mw50")
-    assert config.loop["from"] == before["version"] and set(before["untuned_captions"]) <= set(
-        config.loop["caption_gate"]["reverted"]
-    )
-    tuned = {c for c, row in critic.caption_rows.items() if critic.caption_offsets[row].abs().sum() > 0}
-    assert not tuned & set(before["untuned_captions"]) and set(before["captions"]) <= tuned
+    own = critic.caption_parameters().values()
+    tuned = {c for c, row in critic.caption_rows.items() if any(p[row].abs().sum() > 0 for p in own)}
+    put_back = set(config.loop["caption_gate"]["reverted"])
+    assert config.loop["from"] == before["version"] and put_back & set(before["untuned_captions"])
+    assert not tuned & (set(before["untuned_captions"]) | put_back) and set(before["captions"]) <= tuned
     np.testing.assert_allclose(fixed_scores(critic, config, before["untuned_captions"]), before["untuned_scores"],
                                atol=1e-5)  # fmt: skip
     assert np.abs(fixed_scores(critic, config, before["captions"]) - np.array(before["scores"])).max() > 0.1

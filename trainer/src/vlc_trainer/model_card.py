@@ -48,7 +48,8 @@ HARDENING_DIR = "hardening"
 
 
 def hardened(config: checkpoint.CheckpointConfig) -> bool:
-    return (config.loop or {}).get("by") == "vlc-harden"
+    """Made by vlc-harden's rounds or by its retraining on what they mined (--retrain-steps)."""
+    return str((config.loop or {}).get("by", "")).startswith("vlc-harden")
 
 
 def hardening_section(model_dir: pathlib.Path, config: checkpoint.CheckpointConfig) -> list[str]:
@@ -56,13 +57,21 @@ def hardening_section(model_dir: pathlib.Path, config: checkpoint.CheckpointConf
     loop = config.loop or {}
     if not hardened(config):
         return []
-    lines = ["## Hardening", "",
-             f"Started from `{loop.get('from')}` (the training above); {loop.get('round')} rounds of `vlc-harden` "
-             "(search against the critic in the simulator, the non-solutions that beat the expert mined as "
-             "negatives, the successes as positives, retrain, gate), on mining scenes never evaluated on.", ""]  # fmt: skip
     rounds_file = model_dir / HARDENING_DIR / "rounds.jsonl"
     rounds = [json.loads(line) for line in rounds_file.read_text().splitlines()] if rounds_file.exists() else []
     rounds = [r for r in rounds if r.get("round", 0) > 0]
+    how = ("(search against the critic in the simulator, the non-solutions that beat the expert mined as negatives, "
+           "the successes as positives, retrain, gate), on mining scenes never evaluated on")  # fmt: skip
+    lines = ["## Hardening", "", f"Started from `{loop.get('from')}` (the training above); "
+             f"{loop.get('round', len(rounds))} rounds of `vlc-harden` {how}."]  # fmt: skip
+    if "mined" in loop:  # vlc-harden --retrain-steps: the start trained once on every round's finds
+        retrained_file = model_dir / HARDENING_DIR / "retrained.json"
+        retrained = json.loads(retrained_file.read_text()) if retrained_file.exists() else {}
+        tune = retrained.get("settings", {}).get("tune", "")
+        lines.append(f"Then the start was trained once on all {loop['mined']} mined episodes "
+                     f"({retrained.get('settings', {}).get('steps_per_round', '?')} steps, `--round.tune {tune}`"
+                     + (": each mined caption's deep adapter" if tune == "captions-deep" else "") + ").")  # fmt: skip
+    lines.append("")
     if rounds:
         lines += ["| round | critic searched | exploit ratio < 1 on its mining pairs (median ratio) | mined: "
                   "non-solutions / successes / experts | gate selection (start's) | round time |",
@@ -79,20 +88,33 @@ def hardening_section(model_dir: pathlib.Path, config: checkpoint.CheckpointConf
     report_file = model_dir / HARDENING_DIR / "caption-gate.json"
     if gate is not None:
         report = json.loads(report_file.read_text()) if report_file.exists() else {}
+        fallback = gate.get("from_fallback", {})
         lines.append(f"Then the per-caption gate (`scripts/caption_gate.py`, margin {gate['margin']}): a caption "
-                     "keeps its tuned offset only where its own success VOC and selection on the gate scenes "
-                     "held.")  # fmt: skip
+                     "keeps its tuned offsets only where its own success VOC and selection on the gate scenes "
+                     "held" + (" and it claimed no other task's successes" if _measured(report, "others_kept") else "")
+                     + (", else takes the rounds' own token offset where that held" if fallback else "") + ".")  # fmt: skip
         figures = report.get("figures", {})
         if figures:
-            lines += ["", "| caption | success VOC: start / tuned | selection: start / tuned | offset |",
-                      "|---|---|---|---|"]  # fmt: skip
+            others = _measured(report, "others_kept")
+            lines += ["", "| caption | success VOC: start / tuned | selection: start / tuned |"
+                      + (" others' successes kept: start / tuned |" if others else "") + " offsets |",
+                      "|---|---|---|" + ("---|" if others else "") + "---|"]  # fmt: skip
             for caption, f in sorted(figures.items()):
                 start, tuned = f.get("start") or {}, f["tuned"]
-                kept = "put back" if caption in gate["reverted"] else "kept"
+                kept = ("put back" if caption in gate["reverted"]
+                        else "the rounds' token offset" if caption in fallback
+                        else "its deep rows kept" if config.model.caption_adapter == "deep" else "kept")  # fmt: skip
+                kept_others = (f" {percent(start.get('others_kept'))} / {percent(tuned.get('others_kept'))} |"
+                               if others else "")  # fmt: skip
                 lines.append(f"| {caption} | {start.get('voc_success', float('nan')):.2f} / {tuned['voc_success']:.2f} "
-                             f"| {percent(start.get('selection'))} / {percent(tuned['selection'])} | {kept} |")  # fmt: skip
+                             f"| {percent(start.get('selection'))} / {percent(tuned['selection'])} |{kept_others} {kept} |")  # fmt: skip
         lines.append("")
     return lines
+
+
+def _measured(report: dict, figure: str) -> bool:
+    """Whether the gate report holds `figure` (reports from before it was measured do not)."""
+    return any(figure in (f.get("tuned") or {}) for f in report.get("figures", {}).values())
 
 
 def card(model_dir: pathlib.Path, run_dir: pathlib.Path, recipe: str, notes: str) -> str:
