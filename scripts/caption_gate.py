@@ -47,8 +47,11 @@ def main() -> None:
         parser.error("--save must be a new directory, not one of the checkpoints read")
     layout = (config.model.tuned_captions, config.model.caption_adapter)
     # the start and each fallback in the tuned critic's layout (their own rows where they have them, zero elsewhere)
-    laid_out = with_tuned_captions(start, *layout)
-    fallbacks = [with_tuned_captions(f, *layout) for f in fallbacks]
+    try:
+        laid_out = with_tuned_captions(start, *layout)
+        fallbacks = [with_tuned_captions(f, *layout) for f in fallbacks]
+    except ValueError as err:  # a deep --start or --fallback for a token-tuned checkpoint
+        parser.error(f"{args.tuned} tunes caption tokens only: {err}")
     for path, fallback in zip(args.fallback, fallbacks, strict=True):
         if not same_shared_weights(fallback, laid_out):
             parser.error(f"--fallback {path} has other weights than --start's: only its captions' rows may differ")
