@@ -14,6 +14,7 @@ import argparse
 import json
 
 from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
+from vlc_client.sim.rollout import play as play_policy
 from vlc_client.tasks import MW10, resolve_tasks
 from vlc_trainer.bench.optimize_options import EVAL_SCENE_SEED
 from vlc_trainer.search.plans import PLAN_KINDS, CMASearch, PlanSpace
@@ -21,12 +22,8 @@ from vlc_trainer.search.plans import PLAN_KINDS, CMASearch, PlanSpace
 
 def play(env, bank: SceneBank, scene: Scene, space: PlanSpace, plan) -> tuple[float, bool]:
     """One plan from `scene`: its dense return and whether any step succeeded."""
-    obs, act = reset_to_scene(env, bank, scene), space.policy(plan)
-    dense, success = 0.0, False
-    for t in range(space.steps):
-        obs, reward, _, _, info = env.step(act(obs, t))
-        dense, success = dense + float(reward), success or bool(info["success"])
-    return dense, success
+    episode = play_policy(env, reset_to_scene(env, bank, scene), space.policy(plan), space.steps)
+    return float(episode.rewards.sum()), bool(episode.success.any())
 
 
 def main() -> None:

@@ -44,16 +44,15 @@ def lost_or_moved(err: CriticError) -> Exception:
 
 def evaluate(agent: SAC, env: TaskEnv, episodes: int) -> float:
     """Success rate of the deterministic policy on scenes 0..episodes-1 (success at any step)."""
+    from vlc_client.sim.rollout import play
+
     wins = 0
     for number in range(episodes):
         env.set_scene(number)
         obs, _ = env.env.reset()
-        done, success = False, False
-        while not done:
-            obs, _, terminated, truncated, info = env.env.step(agent.act(obs, deterministic=True))
-            success |= bool(info.get("success", False))
-            done = terminated or truncated
-        wins += success
+        episode = play(env.env, obs, lambda obs, t: agent.act(obs, deterministic=True), env.env.max_path_length,
+                       stop_on_end=True)  # fmt: skip
+        wins += bool(episode.success.any())
     return wins / max(1, episodes)
 
 

@@ -53,16 +53,11 @@ def load_policy(run_dir: pathlib.Path, env) -> Any:
 
 def rollout(env, act, camera, steps: int) -> dict[str, Any]:
     """One episode from the env's current scene: frames (T + 1, H, W, 3), dense rewards (T,), success."""
+    from vlc_client.sim.rollout import play
+
     obs, _ = env.reset()
-    frames, rewards, success = [camera()], [], False
-    for _ in range(steps):
-        obs, reward, terminated, truncated, info = env.step(act(obs))
-        frames.append(camera())
-        rewards.append(float(reward))
-        success |= bool(info.get("success", False))
-        if terminated or truncated:
-            break
-    return {"frames": np.stack(frames), "rewards": np.asarray(rewards, np.float32), "success": success}
+    episode = play(env, obs, lambda obs, t: act(obs), steps, keep=camera, stop_on_end=True)
+    return {"frames": np.stack(episode.kept), "rewards": episode.rewards, "success": bool(episode.success.any())}
 
 
 def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:

@@ -66,31 +66,15 @@ def rollout(
     max_steps: int,
     stop_on_success: bool,
 ) -> Rollout:
-    """Run one episode from the env's current (just reset) state, physics only."""
-    from metaworld.policies import ENV_POLICY_MAP
-
+    """Run one episode from the env's current (just reset) state, physics only, keeping every step's state."""
     from vlc_client.sim.env import SimState
+    from vlc_client.sim.rollout import expert_policy, noisy, play
 
-    expert = ENV_POLICY_MAP[task]()
-    states = [SimState.capture(env.data)]
-    actions, rewards, success = [], [], [False]
-    for _ in range(max_steps):
-        action = np.clip(expert.get_action(obs), -1.0, 1.0).astype(np.float32)
-        if policy.kind == "noisy" and rng.random() < policy.noise_prob:
-            action = rng.uniform(-1.0, 1.0, size=4).astype(np.float32)
-        obs, reward, _, _, info = env.step(action)
-        states.append(SimState.capture(env.data))
-        actions.append(action)
-        rewards.append(float(reward))
-        success.append(bool(info["success"]))
-        if stop_on_success and success[-1]:
-            break
-    run = Rollout(
-        states,
-        np.asarray(actions, np.float32).reshape(-1, 4),
-        np.asarray(rewards, np.float32),
-        np.asarray(success, bool),
-    )
+    act = expert_policy(task)
+    if policy.kind == "noisy":
+        act = noisy(act, policy.noise_prob, rng)
+    episode = play(env, obs, act, max_steps, keep=lambda: SimState.capture(env.data), stop_on_success=stop_on_success)
+    run = Rollout(episode.kept, episode.actions, episode.rewards, episode.success)
     if policy.kind == "expert-stopped":
         # Where the expert first succeeds (or where it gave up), cut well before that.
         done = int(np.argmax(run.success)) if run.success.any() else run.length

@@ -28,9 +28,10 @@ objectives that agree until some plan succeeds (critic, critic + sparse) share t
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
 
 import numpy as np
+
+from vlc_client.sim.rollout import Policy
 
 ACTION_DIM = 4  # Meta-World: dx, dy, dz, gripper
 PLAN_KINDS = ("held", "waypoints")
@@ -43,8 +44,6 @@ WORKSPACE_HIGH = np.array([0.45, 0.95, 0.33])
 WAYPOINT_GAIN = (
     25.0  # action units per metre of error, the scripted policies' p for a free move (an action of 1 moves 1 cm)
 )
-
-Policy = Callable[[np.ndarray, int], np.ndarray]  # (observation, step) -> action (4,) float32
 
 
 @dataclasses.dataclass(frozen=True)

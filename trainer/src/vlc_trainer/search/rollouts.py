@@ -114,43 +114,29 @@ class RolloutWorker:
     def run(self, job: RolloutJob) -> Rollout:
         from vlc_client.score_query import score_video
         from vlc_client.sim.env import SimState, reset_to_scene
+        from vlc_client.sim.rollout import expert_policy, play
         from vlc_client.tasks import caption_of
 
-        space, every = self.settings.space, self.settings.frame_every
+        space = self.settings.space
         env, camera = self._env(job.task)
         obs = reset_to_scene(env, self.bank, job.scene)
-        if job.plan is None:
-            from metaworld.policies import ENV_POLICY_MAP
+        act = expert_policy(job.task) if job.plan is None else space.policy(np.asarray(job.plan, np.float64))
 
-            expert = ENV_POLICY_MAP[job.task]()
-            act = lambda obs, t: np.clip(expert.get_action(obs), -1.0, 1.0).astype(np.float32)  # noqa: E731
-        else:
-            act = space.policy(np.asarray(job.plan, np.float64))
+        def frame_and_state() -> tuple[np.ndarray, Any]:
+            return camera(), SimState.capture(env.data) if job.frames else None
+
         render = job.score or job.frames
-        frames, states, success, dense = [], [], [False], []
-
-        def keep_frame() -> None:
-            frames.append(camera())
-            if job.frames:
-                states.append(SimState.capture(env.data))
-
-        if render:
-            keep_frame()
-        for t in range(space.steps):
-            obs, reward, _, _, info = env.step(act(obs, t))
-            success.append(bool(info["success"]))
-            dense.append(float(reward))
-            if render and (t + 1) % every == 0:
-                keep_frame()
-        rollout = Rollout(np.asarray(success), np.asarray(dense, np.float32),
-                          np.arange(0, space.steps + 1, every) if render else np.zeros(0, int))  # fmt: skip
+        episode = play(env, obs, act, space.steps, keep=frame_and_state if render else None,
+                       keep_every=self.settings.frame_every)  # fmt: skip
+        rollout = Rollout(episode.success, episode.rewards, episode.kept_steps)
+        frames = [frame for frame, _ in episode.kept]
         if job.score:
             caption = job.caption or caption_of(job.task)
             reply = score_video(self.session, self.settings.namespace, np.stack(frames), caption,
                                 timeout=self.settings.timeout_s)  # fmt: skip
             rollout.scores = np.asarray(reply.scores, np.float32)  # (F,)
         if job.frames:
-            rollout.frames, rollout.states = np.stack(frames), states  # (F, H, W, 3)
+            rollout.frames, rollout.states = np.stack(frames), [state for _, state in episode.kept]  # (F, H, W, 3)
         return rollout
 
     def close(self) -> None:
