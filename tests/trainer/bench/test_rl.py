@@ -188,7 +188,7 @@ def test_a_vlc_loop_run_is_a_vlc_actor_on_its_own_loop_and_its_vlc_loop_parses(t
     from vlc_trainer.bench.rl_loop import loop_command, namespace_of
     from vlc_trainer.loop_cli import Args as LoopArgs
 
-    loop = LoopBench(data=(tmp_path / "offline",), episodes_per_round=5, lr=3e-4)
+    loop = LoopBench(data=(tmp_path / "offline",), episodes_per_round=5, lr=3e-4, anchor=0.5)  # anchor: a round setting
     bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), rewards=("vlc-loop",), loop=loop, out=tmp_path)
     args = parsed(bench, reward="vlc-loop")
     assert args.reward == "vlc" and args.namespace == namespace_of("reach-v3", 1)
@@ -198,6 +198,7 @@ def test_a_vlc_loop_run_is_a_vlc_actor_on_its_own_loop_and_its_vlc_loop_parses(t
     assert command[1:3] == ["-m", "vlc_trainer.loop_cli"]
     parsed_loop = tyro.cli(LoopArgs, args=command[3:])
     assert parsed_loop.data == loop.data and parsed_loop.episodes_per_round == 5 and parsed_loop.lr == 3e-4
+    assert parsed_loop.anchor == 0.5
     for field in dataclasses.fields(LoopBench):  # every bench field reaches vlc-loop, at its default too
         assert getattr(parsed_loop, field.name) == getattr(loop, field.name), field.name
     assert parsed_loop.namespace == namespace_of("reach-v3", 1) and parsed_loop.bus.connect == ("tcp/127.0.0.1:7000",)

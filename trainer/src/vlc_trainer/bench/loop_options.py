@@ -5,10 +5,13 @@ from __future__ import annotations
 import dataclasses
 import pathlib
 
+from vlc_trainer.loop_cli import RoundSettings
 
-@dataclasses.dataclass(frozen=True)
-class LoopBench:
-    """The closed loop of each vlc-loop run: its own vlc-server (--publish-episodes) and vlc-loop."""
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class LoopBench(RoundSettings):
+    """The closed loop of each vlc-loop run: its own vlc-server (--publish-episodes) and vlc-loop, whose round
+    (every --loop.* of vlc-loop's round settings: --loop.steps-per-round, --loop.lr, --loop.gate-margin, ...) it holds."""
 
     data: tuple[pathlib.Path, ...] = ()
     """Offline data for vlc-loop, rendered as the critics' frames (required with --rewards vlc-loop); only each critic's own training tasks are read from it."""
@@ -18,14 +21,8 @@ class LoopBench:
     """vlc-loop --relabel: rewrite the actor's stored rewards with each published critic."""
     episodes_per_round: int = 10
     """vlc-loop --episodes-per-round."""
-    steps_per_round: int = 100
-    """vlc-loop --steps-per-round."""
-    lr: float = 1e-4
-    """vlc-loop --lr."""
-    gate_margin: float = 0.05
-    """vlc-loop --gate-margin."""
 
     def __post_init__(self) -> None:
-        if min(self.ring, self.episodes_per_round, self.steps_per_round) < 1 or self.lr <= 0 or self.gate_margin < 0:
-            raise ValueError("--loop.ring, --loop.episodes-per-round, --loop.steps-per-round >= 1, --loop.lr > 0, "
-                             "--loop.gate-margin >= 0")  # fmt: skip
+        super().__post_init__()
+        if min(self.ring, self.episodes_per_round) < 1:
+            raise ValueError("--loop.ring and --loop.episodes-per-round must be >= 1")
