@@ -33,21 +33,18 @@ from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_client.tasks import resolve_tasks
 from vlc_trainer import entrypoint
 from vlc_trainer.rerun_scalars import check_target
-from vlc_trainer.train_cli import Negatives
+from vlc_trainer.train_cli import BatchRecipe
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
-class RoundSettings:
-    """How one round of the closed loop trains and gates: vlc-loop's and vlc-harden's (`--round.*`)."""
+class RoundSettings(BatchRecipe):
+    """How one round of the closed loop trains and gates: vlc-loop's and vlc-harden's (`--round.*`); its offline
+    batch is vlc-train's (the BatchRecipe: negatives, batch sizes, weight decay, alpha, validation split)."""
 
     steps_per_round: int = 100
     """Optimizer steps of a round (each: one offline batch and one on-policy batch)."""
     lr: float = 1e-4
     """AdamW learning rate, constant (the weights start trained)."""
-    weight_decay: float = 0.01
-    captions_per_batch: int = 16
-    failures_per_batch: int = 16
-    """Offline batch, as vlc-train: captions (one success each) and failures."""
     on_policy_failures: int = 16
     """On-policy failures per on-policy batch (vlc-harden: mined non-solutions)."""
     p_on_policy: float = 0.5
@@ -56,14 +53,8 @@ class RoundSettings:
     """Weight of the on-policy batch's loss beside the offline batch's."""
     failure_rise: float = 1.0
     """Weight of the on-policy failures' rise under their own caption (their scores held flat)."""
-    alpha: float = 33.0
-    """The ranking term's weight (the paper's)."""
-    negatives: Negatives = "noisy"
-    """Offline failures used as negatives: all, noisy or none (the shipped recipe: noisy)."""
     gate_margin: float = 0.05
     """Publish only if offline validation R@1 falls by at most this much from the starting checkpoint's."""
-    val_fraction: float = 0.1
-    """Offline episodes held out for the gate (vlc-train's split: the same episodes for the same fraction)."""
     gate_data: tuple[pathlib.Path, ...] = ()
     """Shared-scene datasets (vlc-datagen --scenes, never trained on, never the set results are reported on) for a second gate: publish only if selection there (vlc-eval's: the success above every failure of its scene) falls by at most --gate-selection-margin from the starting checkpoint's."""
     gate_selection_margin: float = 0.02
@@ -80,17 +71,17 @@ class RoundSettings:
     """--tune captions with --gate-data: after each round, put back the offset of every caption whose own figures on the gate data (success VOC: does its score rise over a success; selection on its scenes) fell by more than this from the starting checkpoint's, so one caption's bad offset cannot ship with the good ones. None: off."""
 
     def __post_init__(self) -> None:
-        for name in ("steps_per_round", "captions_per_batch"):
-            if getattr(self, name) < 1:
-                raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
+        super().__post_init__()
+        if self.steps_per_round < 1:
+            raise ValueError(f"--steps-per-round must be >= 1, got {self.steps_per_round}")
         if self.lr <= 0:
             raise ValueError(f"--lr must be > 0, got {self.lr}")
-        for name in ("failures_per_batch", "on_policy_failures", "on_policy_weight", "failure_rise", "alpha",
-                     "gate_margin", "gate_selection_margin", "anchor"):  # fmt: skip
+        for name in ("on_policy_failures", "on_policy_weight", "failure_rise", "gate_margin", "gate_selection_margin",
+                     "anchor"):  # fmt: skip
             if getattr(self, name) < 0:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
-        if not 0 <= self.p_on_policy <= 1 or not 0 < self.val_fraction < 1:
-            raise ValueError("--p-on-policy must be in [0, 1] and --val-fraction in (0, 1)")
+        if not 0 <= self.p_on_policy <= 1:
+            raise ValueError("--p-on-policy must be in [0, 1]")
         if self.caption_lr <= 0:
             raise ValueError(f"--caption-lr must be > 0, got {self.caption_lr}")
         if self.caption_gate_margin is not None and (self.caption_gate_margin < 0 or self.tune == "all"

@@ -40,34 +40,54 @@ RECIPE_MODEL = ModelConfig(image_encoder="efficientnet-lite0")
 Negatives = Literal["all", "noisy", "none"]  # which offline failures are extra negatives
 
 
-@dataclasses.dataclass(frozen=True)
-class Args:
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class BatchRecipe:
+    """What a training batch holds and how its loss weighs it: vlc-train's, and the closed loop's rounds' offline
+    batch (vlc-loop, vlc-harden --round.*), one definition for both."""
+
+    negatives: Negatives = "noisy"
+    """Which failures are extra negatives: only the noisy policy's (the recipe: the expert-stopped ones cost 11 points of held-out selection, models/README.md), all, or none."""
+    captions_per_batch: int = 16
+    """Distinct captions per batch, one successful clip each."""
+    failures_per_batch: int = 16
+    """Failure clips per batch (negative columns), of any task at random."""
+    weight_decay: float = 0.01
+    """AdamW weight decay."""
+    alpha: float = 33.0
+    """Weight of the ranking term (paper: 33)."""
+    val_fraction: float = 0.1
+    """Share of episodes held out (by id) for checkpoint selection and the loop's gate (the same episodes for the same fraction)."""
+
+    def __post_init__(self) -> None:
+        if self.captions_per_batch < 1:
+            raise ValueError(f"--captions-per-batch must be >= 1, got {self.captions_per_batch}")
+        if not 0 < self.val_fraction < 1:
+            raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
+        for name in ("failures_per_batch", "weight_decay", "alpha"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"--{name.replace('_', '-')} must be >= 0, got {getattr(self, name)}")
+
+    def batch_recipe(self) -> dict[str, object]:
+        """This recipe's fields by name (to build another command's options from them)."""
+        return {f.name: getattr(self, f.name) for f in dataclasses.fields(BatchRecipe)}
+
+
+@dataclasses.dataclass(frozen=True, kw_only=True)
+class Args(BatchRecipe):
     data: tuple[pathlib.Path, ...]
     """One or more dataset directories: vlc-datagen's, or LeRobot datasets (imported once beside them, 96 px; vlc-features --lerobot-camera/--lerobot-size picks another import). The model takes their frame size."""
     out: pathlib.Path
     """Run directory: OUT/best (selected checkpoint), OUT/last (resumable), OUT/history.jsonl."""
     tasks: str = "mw50"
     """Tasks to train on: mw50, mw40 (holds out MW10), mw10, a comma-separated list, or all (every task of the data: a LeRobot dataset's task strings)."""
-    negatives: Negatives = "noisy"
-    """Which failures are extra negatives: only the noisy policy's (the recipe: the expert-stopped ones cost 11 points of held-out selection, models/README.md), all, or none."""
     steps: int = 1200
     """Optimizer steps."""
-    captions_per_batch: int = 16
-    """Distinct captions per batch, one successful clip each."""
-    failures_per_batch: int = 16
-    """Failure clips per batch (negative columns), of any task at random."""
     lr: float = 5e-4
     """Peak learning rate (AdamW); what starts pretrained (tuned MiniLM layers or tower blocks) learns at a tenth of it."""
-    weight_decay: float = 0.01
-    """AdamW weight decay."""
     warmup: int = 60
     """Linear warm-up steps, then cosine decay to zero."""
-    alpha: float = 33.0
-    """Weight of the ranking term (paper: 33)."""
     augment: bool = True
     """Per-clip crop and colour augmentation of the frames (towers trained on pixels: the CNN and CLIP; cached tower features are not augmented)."""
-    val_fraction: float = 0.1
-    """Share of episodes held out (by id) for checkpoint selection."""
     eval_every: int = 200
     """Validate, save OUT/last and maybe OUT/best every this many steps (and at the end)."""
     seed: int = 0
@@ -90,15 +110,12 @@ class Args:
     """Handing checkpoints to running servers over the bus."""
 
     def __post_init__(self) -> None:
-        for name in ("steps", "captions_per_batch", "eval_every"):
+        super().__post_init__()
+        for name in ("steps", "eval_every"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
-        if not 0 < self.val_fraction < 1:
-            raise ValueError(f"--val-fraction must be in (0, 1), got {self.val_fraction}")
         if self.publishing.publish_hold_s < 0 and self.publishing.publish_hold_s != -1:
             raise ValueError(f"--publish-hold-s must be >= 0 or -1, got {self.publishing.publish_hold_s}")
-        if self.failures_per_batch < 0 or self.alpha < 0:
-            raise ValueError("--failures-per-batch and --alpha must be >= 0")
         check_target(self.rerun)
         if self.tasks != "all":
             resolve_tasks(self.tasks)

@@ -33,11 +33,8 @@ from vlc_trainer.train import batch_sampler, is_val, load_records, optimizer_for
 
 def offline_part(args: Args, critic, config: checkpoint.CheckpointConfig, rng: np.random.Generator):
     """The offline data as vlc-train reads it: sampler (training split), store, validation records, captions."""
-    train_args = train_cli.Args(
-        data=args.data, out=args.out, tasks=args.tasks, model=critic.config, negatives=args.negatives,
-        captions_per_batch=args.captions_per_batch, failures_per_batch=args.failures_per_batch,
-        val_fraction=args.val_fraction, seed=args.seed, progress=args.progress,
-    )  # fmt: skip
+    train_args = train_cli.Args(data=args.data, out=args.out, tasks=args.tasks, model=critic.config, seed=args.seed,
+                                progress=args.progress, **args.batch_recipe())  # fmt: skip
     render, pairs = load_records(train_args)
     if render != config.render:
         raise DatasetError(
