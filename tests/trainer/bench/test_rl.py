@@ -124,10 +124,17 @@ def test_two_runs_rate_is_all_their_steps_over_the_longest_loop():
 
 
 def test_rl_speed_refuses_a_budget_without_updates():
+    from vlc_trainer.bench import rl_speed
     from vlc_trainer.bench.options import RLSpeedBench
+    from vlc_trainer.bench.rl_protocol import RLProtocol
 
     with pytest.raises(ValueError, match="learning-starts"):
-        RLSpeedBench(steps=100, learning_starts=100)
+        RLSpeedBench(protocol=RLProtocol(steps=100, learning_starts=100))
+    # its runs' budget is vlc-bench rl's protocol, set by the same flags as there
+    config = tyro.cli(RLSpeedBench, args=["--steps", "800", "--learning-starts", "80", "--eval-episodes", "2"])
+    assert config.protocol == RLProtocol(steps=800, learning_starts=80, eval_every=1500, eval_episodes=2)
+    run = rl_speed.rl_bench(config, "after", 1, 0)
+    assert (run.steps, run.learning_starts, run.eval_every, run.eval_episodes) == (800, 80, 1500, 2)
 
 
 @pytest.mark.slow
@@ -159,6 +166,7 @@ def test_rl_speed_runs_real_actors_both_ways_and_writes_the_four_rates(tmp_path)
 def test_rl_speed_keeps_the_repeats_it_has_and_refuses_a_report_of_other_settings(tmp_path, monkeypatch):
     from vlc_trainer.bench import rl_speed
     from vlc_trainer.bench.options import RLSpeedBench
+    from vlc_trainer.bench.rl_protocol import RLProtocol
 
     config = RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, runs=(1,), repeats=2)
     done = {"steps_per_s": 10.0, "profiles": {}, "server_cpu_ms_per_step": 5.0}
@@ -172,7 +180,9 @@ def test_rl_speed_keeps_the_repeats_it_has_and_refuses_a_report_of_other_setting
     assert measured == [("before", 1), ("after", 1)]  # only the second repeat of each
     assert report["medians"] == {"1": {"before": 15.0, "after": 15.0}}
     with pytest.raises(ValueError, match="other settings"):
-        rl_speed.kept_cases(RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, steps=6000))
+        rl_speed.kept_cases(
+            RLSpeedBench(checkpoint=pathlib.Path("models/vlc-mw50"), out=tmp_path, protocol=RLProtocol(steps=6000))
+        )
 
 
 def test_rl_speed_report_only_without_a_report_is_a_clear_error(tmp_path):

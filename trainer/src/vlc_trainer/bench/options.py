@@ -17,6 +17,7 @@ from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files as checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
 from vlc_trainer.bench.loop_options import LoopBench
+from vlc_trainer.bench.rl_protocol import RLProtocol
 from vlc_trainer.bench.rl_speed_options import RLSpeedBench  # noqa: F401  (re-exported: vlc-bench's options)
 
 Policy = Literal["random", "sparse", "dense", "vlc", "vlc-loop"]  # vlc-bench probe's policies
@@ -211,7 +212,7 @@ def run_name(task: str, reward: str, seed: int) -> str:
 
 
 @dataclasses.dataclass(frozen=True)
-class RLBench:
+class RLBench(RLProtocol):
     """Success-rate curves of SAC with VLC + sparse, sparse only and dense rewards."""
 
     tasks: tuple[str, ...] = ("reach-v3", "button-press-topdown-v3")
@@ -222,16 +223,6 @@ class RLBench:
     """Seeds per task and reward."""
     first_seed: int = 0
     """The first seed: runs seeds FIRST-SEED .. FIRST-SEED + SEEDS - 1 (adds seeds to an earlier comparison)."""
-    steps: int = 20_000
-    """Environment steps per run."""
-    episode_steps: int = 200
-    """Episode length."""
-    learning_starts: int = 2000
-    """Random steps before SAC's first update."""
-    eval_every: int = 2000
-    """Evaluate every this many steps."""
-    eval_episodes: int = 10
-    """Evaluation episodes (fixed scenes)."""
     parallel: int = 2
     """Runs at a time (one per core)."""
     pipeline: int = 4
@@ -269,20 +260,15 @@ class RLBench:
         return self.out / run_name(task, reward, seed)
 
     def __post_init__(self) -> None:
+        super().__post_init__()
         if "vlc-loop" in self.rewards and not self.loop.data and not self.report_only:
             raise ValueError("--rewards vlc-loop needs --loop.data: offline data rendered as the critic's frames")
         for task in self.tasks:
             caption_of(task)  # an unknown task: ValueError naming close matches
         if not self.tasks or not self.rewards:
             raise ValueError("--tasks and --rewards need at least one name each")
-        if (
-            min(self.seeds, self.steps, self.episode_steps, self.parallel, self.eval_episodes) < 1
-            or min(self.eval_every, self.first_seed) < 0
-        ):
-            raise ValueError(
-                "--seeds, --steps, --episode-steps, --parallel, --eval-episodes must be >= 1, "
-                "--eval-every and --first-seed >= 0"
-            )
+        if min(self.seeds, self.parallel) < 1 or self.first_seed < 0:
+            raise ValueError("--seeds and --parallel must be >= 1, --first-seed >= 0")
         stray = sorted(set(self.held_out_tasks) - set(self.tasks))
         if stray:
             raise ValueError(f"--held-out-tasks {stray} are not among --tasks")

@@ -15,6 +15,7 @@ and, with --json-out, {"one_run": {"before": r, "after": r}, "two_runs": {...}} 
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import statistics
 from typing import Any
@@ -29,11 +30,16 @@ CASE_NAMES = {1: "one_run", 2: "two_runs"}
 
 def rl_bench(config: RLSpeedBench, setting: str, runs: int, repeat: int) -> RLBench:
     return RLBench(
-        tasks=(config.task,), rewards=("vlc",), seeds=runs, parallel=runs, steps=config.steps,
-        episode_steps=config.episode_steps, learning_starts=config.learning_starts, eval_every=config.eval_every,
-        eval_episodes=config.eval_episodes, checkpoint=config.checkpoint, sac=config.sac, resume=False,
-        out=config.out / f"{setting}-{runs}-run-{repeat}", **SETTINGS[setting],
+        tasks=(config.task,), rewards=("vlc",), seeds=runs, parallel=runs, checkpoint=config.checkpoint, sac=config.sac,
+        resume=False, out=config.out / f"{setting}-{runs}-run-{repeat}", **dataclasses.asdict(config.protocol),
+        **SETTINGS[setting],
     )  # fmt: skip
+
+
+def settings_json(config: RLSpeedBench) -> dict[str, Any]:
+    """The bench's settings as report.json records them: the protocol's fields beside the others."""
+    nested = config_json(config)
+    return {**{k: v for k, v in nested.items() if k != "protocol"}, **nested["protocol"]}
 
 
 def summed_rate(profiles: dict[str, Any]) -> float:
@@ -48,7 +54,7 @@ def kept_cases(config: RLSpeedBench) -> dict[str, dict[str, list]]:
         return {}
     earlier = json.loads(path.read_text())
     ignored = {"repeats", "settings", "runs", "json_out", "report_only", "resume"}
-    mine = {k: v for k, v in config_json(config).items() if k not in ignored}
+    mine = {k: v for k, v in settings_json(config).items() if k not in ignored}
     if {k: v for k, v in earlier["config"].items() if k not in ignored} != mine or earlier["settings"] != SETTINGS:
         raise ValueError(f"{path} was measured with other settings: use another --out, or --no-resume")
     return earlier["cases"]
@@ -60,7 +66,7 @@ def write_report(config: RLSpeedBench, cases: dict[str, dict[str, list]]) -> dic
         runs: {setting: statistics.median(r["steps_per_s"] for r in repeats) for setting, repeats in by_setting.items()}
         for runs, by_setting in cases.items()
     }
-    report = {"config": config_json(config), "settings": SETTINGS, "cases": cases, "medians": medians}
+    report = {"config": settings_json(config), "settings": SETTINGS, "cases": cases, "medians": medians}
     write_json(config.out / "report.json", report)
     return report
 
@@ -124,7 +130,7 @@ def profile_rows(profile: dict[str, Any]) -> dict[str, float | None]:
 
 
 def print_tables(config: RLSpeedBench, cases: dict, medians: dict) -> None:
-    print(f"\n## Env steps per second, VLC + sparse on {config.task}, {config.steps} steps per run "
+    print(f"\n## Env steps per second, VLC + sparse on {config.task}, {config.protocol.steps} steps per run "
           f"(median of {config.repeats})")  # fmt: skip
     print("| runs at a time | " + " | ".join(config.settings) + " | after / before |")
     print("|---|" + "---|" * (len(config.settings) + 1))

@@ -4,11 +4,14 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 from vlc_client.actor.sac_config import SACConfig
 from vlc_client.tasks import caption_of
 from vlc_service.checkpoint_files import default_checkpoint
+from vlc_trainer.bench.rl_protocol import RLProtocol
 
 
 @dataclasses.dataclass(frozen=True)
@@ -17,17 +20,11 @@ class RLSpeedBench:
 
     task: str = "door-close-v3"
     """Meta-World task of every run."""
-    steps: int = 3000
-    """Environment steps per run: the rl protocol's proportions at a smaller budget (below)."""
-    learning_starts: int = 300
-    """Random steps before the first update (10%, as 2000 of the protocol's 20 000)."""
-    eval_every: int = 1500
-    """Evaluate every this many steps (10 episodes of 200 steps per 2000, as in the protocol: one
+    protocol: Annotated[RLProtocol, tyro.conf.OmitArgPrefixes] = RLProtocol(steps=3000, learning_starts=300,
+                                                                             eval_every=1500)  # fmt: skip
+    """Every run's budget (--steps, --learning-starts, --eval-every, --eval-episodes, --episode-steps): the rl protocol's
+    proportions at a smaller budget (10% random steps, as 2000 of its 20 000; 10 episodes of 200 steps per 1500, one
     evaluation step per training step)."""
-    eval_episodes: int = 10
-    """Episodes per evaluation; with --eval-every and --episode-steps, as many eval steps as training steps."""
-    episode_steps: int = 200
-    """Episode length."""
     settings: tuple[Literal["before", "after"], ...] = ("before", "after")
     """Which settings to run: before (the frame rendered in the actor's loop, between env step and
     update) and after (the current defaults of vlc-bench rl)."""
@@ -50,9 +47,9 @@ class RLSpeedBench:
 
     def __post_init__(self) -> None:
         caption_of(self.task)
-        if min(self.steps, self.episode_steps, self.eval_episodes, self.repeats, *self.runs) < 1:
-            raise ValueError("--steps, --episode-steps, --eval-episodes, --repeats and --runs must be >= 1")
-        if not 0 < self.learning_starts < self.steps:
+        if min(self.repeats, *self.runs) < 1:
+            raise ValueError("--repeats and --runs must be >= 1")
+        if not 0 < self.protocol.learning_starts < self.protocol.steps:
             raise ValueError("--learning-starts must be in 1..--steps - 1")
         if not self.settings or not self.runs:
             raise ValueError("--settings and --runs need at least one value each")
