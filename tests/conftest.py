@@ -225,3 +225,13 @@ def kit():
         tiny_model=tiny_model,
         wait_for_server=wait_for_server,
     )
+
+
+@pytest.fixture(scope="module")
+def reach_start():
+    """reach-v3 reset to one scene, afresh at each call: () -> (env, first observation). Real Meta-World."""
+    from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
+
+    bank, env = SceneBank(), bare_env("reach-v3")
+    scene = Scene.numbered("reach-v3", 0, 2)
+    return lambda: (env, reset_to_scene(env, bank, scene))

@@ -3,17 +3,15 @@
 import numpy as np
 import pytest
 
-from vlc_client.sim.env import Scene, SceneBank, SimState, bare_env, reset_to_scene
+from vlc_client.sim.env import SimState
 from vlc_client.sim.rollout import expert_policy, noisy, play
 
 TASK = "reach-v3"
 
 
 @pytest.fixture(scope="module")
-def start():
-    bank, env = SceneBank(), bare_env(TASK)
-    scene = Scene.numbered(TASK, 0, 2)
-    return lambda: (env, reset_to_scene(env, bank, scene))
+def start(reach_start):
+    return reach_start  # reach-v3 on scene 2 of seed 0 (tests/conftest.py)
 
 
 def test_the_expert_succeeds_and_the_episode_stops_there(start):

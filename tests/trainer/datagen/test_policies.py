@@ -1,17 +1,14 @@
 import numpy as np
 import pytest
 
-from vlc_client.sim.env import Scene, SceneBank, bare_env, reset_to_scene
 from vlc_trainer.datagen.policies import PolicySpec, rollout
 
 TASK = "reach-v3"
 
 
 @pytest.fixture(scope="module")
-def start():
-    bank, env = SceneBank(), bare_env(TASK)
-    scene = Scene.numbered(TASK, 0, 2)
-    return lambda: (env, reset_to_scene(env, bank, scene))
+def start(reach_start):
+    return reach_start  # reach-v3 on scene 2 of seed 0 (tests/conftest.py)
 
 
 def run(start, policy, seed=0, max_steps=200):
