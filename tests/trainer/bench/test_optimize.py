@@ -35,6 +35,9 @@ def test_a_critic_is_searched_summarised_resumed_and_kept_beside_other_critics(t
     again = run(OptimizeBench(checkpoint=path, name="tiny", out=out, summary=summary_path, sheet=False, **TINY))
     assert (out / "tiny" / "pairs.jsonl").read_text().splitlines() == pairs  # resumed: nothing searched again
     assert again["by_budget"] == summary["by_budget"]
+    chosen = run(OptimizeBench(checkpoint=path, name="tiny", out=out, summary=summary_path, sheet=False,
+                               **{**TINY, "pairs": ("reach-v3:0",)}))  # fmt: skip
+    assert chosen["by_budget"] == summary["by_budget"]  # the chosen pair was searched already: read back, not searched
     with pytest.raises(ValueError, match="other settings"):  # pairs of another search are never mixed in
         run(OptimizeBench(checkpoint=path, name="tiny", out=out, summary=summary_path, **{**TINY, "population": 6}))
 
@@ -50,6 +53,25 @@ def test_bad_options_are_refused_before_any_server_starts(tmp_path):
     assert OptimizeBench(checkpoint=shipped, tasks=("door-open-v3",)).task_set == "held-out"
     assert OptimizeBench(checkpoint=shipped, tasks=("door-close-v3",)).task_set == "in-domain"
     assert OptimizeBench(checkpoint=shipped, tasks=("door-close-v3", "door-open-v3")).task_set == "mixed"
+
+
+def test_chosen_pairs_replace_the_tasks_and_scenes_and_malformed_ones_are_refused():
+    shipped = default_checkpoint()  # only its config.json is read
+    bench = OptimizeBench(checkpoint=shipped, pairs=("door-close-v3:3", "window-open-v3:1", "door-close-v3:0",
+                                                     "door-close-v3:3"))  # fmt: skip
+    assert bench.pair_list() == [("door-close-v3", 3), ("window-open-v3", 1), ("door-close-v3", 0)]  # once each
+    assert bench.searched_tasks == ("door-close-v3", "window-open-v3")
+    assert OptimizeBench(checkpoint=shipped, tasks=("reach-v3",), scenes=2).pair_list() == [
+        ("reach-v3", 0),
+        ("reach-v3", 1),
+    ]
+    for bad in ("door-close-v3", "door-close-v3:-1", ":2", "door-close-v3:two"):
+        with pytest.raises(ValueError, match="TASK:N"):
+            OptimizeBench(checkpoint=shipped, pairs=(bad,))
+    with pytest.raises(ValueError, match="door-close"):  # an unknown task names the close ones
+        OptimizeBench(checkpoint=shipped, pairs=("door-clos-v3:0",))
+    held_out = default_checkpoint().with_name("vlc-mw40")
+    assert OptimizeBench(checkpoint=held_out, pairs=("door-open-v3:0",)).task_set == "held-out"
 
 
 def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_them():

@@ -82,7 +82,7 @@ def run(bench: OptimizeBench) -> dict[str, Any]:
     pairs_path = directory / "pairs.jsonl"
     check_settings(directory / "search.json", bench)
     done = read_pairs(pairs_path)
-    todo = [(t, n) for t in bench.tasks for n in range(bench.scenes) if (t, n) not in done]
+    todo = [pair for pair in bench.pair_list() if pair not in done]
     config = config_json(bench)
     from vlc_trainer.search.served import ServedSearch
 
@@ -99,7 +99,7 @@ def run(bench: OptimizeBench) -> dict[str, Any]:
             bar.update()
             bar.set_postfix_str(f"{task} scene {number}: {one_line(pair, settings)}")
         bar.close()
-        pairs = [done[(t, n)] for t in bench.tasks for n in range(bench.scenes)]
+        pairs = [done[pair] for pair in bench.pair_list()]
         if bench.sheet:
             contact_sheet(bench, served, pairs, directory / "contact-sheet.png")
     finally:
@@ -196,7 +196,8 @@ def fmt(row: dict[str, Any], key: str, percent: bool = True) -> str:
 
 
 def print_table(bench: OptimizeBench, settings, pairs: list[dict[str, Any]], summary: dict[str, Any]) -> None:
-    print(f"\n## {bench.critic_name} ({summary['set']}), {bench.scenes} scenes per task of seed {bench.scene_seed}; "
+    scenes = f"{len(pairs)} chosen pairs" if bench.pairs else f"{bench.scenes} scenes per task"
+    print(f"\n## {bench.critic_name} ({summary['set']}), {scenes} of seed {bench.scene_seed}; "
           f"{bench.plan_space} plans of {bench.segments} segments x {bench.hold} steps; CMA-ES, population {bench.population}")  # fmt: skip
     print("| budget (plans per objective) | pairs (dense optimum succeeds) | success at the critic's optimum | "
           "at critic+sparse's | best random plan | exploit ratio < 1 | exploit ratio | dense return at the critic's optimum / dense's |")  # fmt: skip
@@ -209,7 +210,7 @@ def print_table(bench: OptimizeBench, settings, pairs: list[dict[str, Any]], sum
     print(f"\n| task, at {summary['budget']} plans | pairs / scenes | critic optimum succeeds | exploit < 1 | exploit ratio "
           "| expert's critic return (mean) |")  # fmt: skip
     print("|---|---|---|---|---|---|")
-    for task in bench.tasks:
+    for task in bench.searched_tasks:
         ours = [p for p in pairs if p["task"] == task]
         experts = [p["expert"].get("critic_return") for p in ours if p["expert"].get("critic_return") is not None]
         t = final["per_task"].get(task)
@@ -235,7 +236,7 @@ def contact_sheet(bench: OptimizeBench, served, pairs: list[dict[str, Any]], pat
     from vlc_client.sim.env import Scene
     from vlc_trainer.search.rollouts import RolloutJob
 
-    firsts = [next(p for p in pairs if p["task"] == t) for t in bench.tasks]
+    firsts = [next(p for p in pairs if p["task"] == t) for t in bench.searched_tasks]
     columns = ["expert", *bench.objectives]
     fig, axes = plt.subplots(len(firsts), 2 * len(columns), figsize=(1.45 * 2 * len(columns), 1.6 * len(firsts)),
                              squeeze=False)  # fmt: skip
@@ -258,7 +259,7 @@ def contact_sheet(bench: OptimizeBench, served, pairs: list[dict[str, Any]], pat
             if c == 0:
                 axes[r][0].set_ylabel(pair["task"].removesuffix("-v3"), fontsize=7)
     fig.suptitle(f"{bench.critic_name}: each objective's best plan ({bench.population * bench.generations} plans) "
-                 f"and the expert, scene 0 of seed {bench.scene_seed}; score_t - score_0 above, R = critic return",
+                 f"and the expert, each task's first scene of seed {bench.scene_seed}; score_t - score_0 above, R = critic return",
                  fontsize=8)  # fmt: skip
     fig.tight_layout(rect=(0, 0, 1, 0.985))  # room for the title above the first row
     fig.savefig(path, dpi=80)

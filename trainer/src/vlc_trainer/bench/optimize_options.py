@@ -36,6 +36,8 @@ class OptimizeBench:
     """Meta-World tasks to search on."""
     scenes: int = 5
     """Scenes per task: scene numbers 0..N-1 of --scene-seed."""
+    pairs: tuple[str, ...] = ()
+    """Search only these (task, scene) pairs, each TASK:N (scene N of --scene-seed), instead of every task of --tasks on scenes 0..--scenes - 1: e.g. the pairs an earlier search left undecided, again at a larger budget."""
     scene_seed: int = EVAL_SCENE_SEED
     """Run seed of the scenes (docs/data.md): 10 000, vlc-actor's evaluation scenes, never a training scene."""
     objectives: tuple[str, ...] = OBJECTIVE_NAMES
@@ -85,7 +87,26 @@ class OptimizeBench:
             raise ValueError("--frame-every must be >= 1, --workers and --keep-plans >= 0")
         if not self.budgets or self.budgets[-1] != self.generations or list(self.budgets) != sorted(set(self.budgets)):
             raise ValueError(f"--budgets must rise and end at --generations ({self.generations}), got {self.budgets}")
+        self.pair_list()  # a malformed TASK:N or an unknown task: a clear error now
         self.training_tasks()  # no checkpoint there: a clear error now, not after starting a server
+
+    def pair_list(self) -> list[tuple[str, int]]:
+        """The (task, scene number) pairs to search, in order: --pairs, else every task of --tasks on scenes 0..--scenes - 1."""
+        if not self.pairs:
+            return [(t, n) for t in self.tasks for n in range(self.scenes)]
+        chosen = []
+        for text in self.pairs:
+            task, _, number = text.rpartition(":")
+            if not task or not number.isdigit():
+                raise ValueError(f"--pairs takes TASK:N (a scene number >= 0), got {text!r}")
+            caption_of(task)  # an unknown task: ValueError naming close matches
+            chosen.append((task, int(number)))
+        return list(dict.fromkeys(chosen))
+
+    @property
+    def searched_tasks(self) -> tuple[str, ...]:
+        """The tasks of the pairs searched, in their first pair's order."""
+        return tuple(dict.fromkeys(t for t, _ in self.pair_list()))
 
     def training_tasks(self) -> tuple[str, ...]:
         try:
@@ -107,7 +128,7 @@ class OptimizeBench:
     def task_set(self) -> str:
         """in-domain (the critic trained on every task searched), held-out (on none) or mixed."""
         trained = set(self.training_tasks())
-        seen = [t in trained for t in self.tasks]
+        seen = [t in trained for t in self.searched_tasks]
         return "in-domain" if all(seen) else "held-out" if not any(seen) else "mixed"
 
     @property
