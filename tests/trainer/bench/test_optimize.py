@@ -98,7 +98,36 @@ def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_the
     assert 0.0 <= low < 1 / 3 < high <= 1.0  # resampled over the three pairs
     assert final["per_task"]["door-close-v3"] == {"success_at_optimum": 0.5, "exploit_below_1": 0.5, "exploit_ratio": 1.15,
                                                  "dense_return_at_optimum": 10.0, "dense_return_of_dense_optimum": 400.0,
-                                                 "pairs": 2}  # fmt: skip
+                                                 "fails_exploited": 0.5, "fails_unexploited": 0.0, "pairs": 2}  # fmt: skip
+    # of the three pairs, two optima fail, each with a failure above the expert; none fails short of it
+    assert final["fails_exploited"] == pytest.approx(2 / 3, abs=1e-4) and final["fails_unexploited"] == 0.0
+    unreached = summarise(bench, search_settings(bench), [pair("door-close-v3", True, False, True, 0.7)])["by_budget"][
+        "8"
+    ]
+    assert (unreached["fails_exploited"], unreached["fails_unexploited"]) == (0.0, 1.0)
+
+
+def test_a_run_whose_pairs_are_all_recorded_is_summarised_again_without_a_server(tmp_path, monkeypatch, capsys):
+    import vlc_trainer.search.served
+    from vlc_trainer.bench.optimize import check_settings
+
+    bench = OptimizeBench(checkpoint=default_checkpoint(), name="recorded", tasks=("door-close-v3",), scenes=2,
+                          population=4, generations=2, budgets=(1, 2), out=tmp_path, sheet=False)  # fmt: skip
+    (tmp_path / "recorded").mkdir()
+    check_settings(tmp_path / "recorded" / "search.json", bench)
+    row = {"critic": {"success": False, "dense_return": 10.0}, "dense": {"success": True, "dense_return": 400.0},
+           "exploit_below_1": True, "exploit_ratio": 0.9}  # fmt: skip
+    lines = [{"task": "door-close-v3", "scene_number": n, "budgets": {"4": row, "8": row}, "expert": {"critic_return": 0.5},
+              "model_version": "vlc-x", "rollouts": 9, "seconds": 1.0} for n in (0, 1)]  # fmt: skip
+    (tmp_path / "recorded" / "pairs.jsonl").write_text("".join(json.dumps(line) + "\n" for line in lines))
+
+    def no_server(*args, **kwargs):
+        raise AssertionError("a server was started with nothing to search or draw")
+
+    monkeypatch.setattr(vlc_trainer.search.served, "ServedSearch", no_server)
+    summary = run(bench)
+    assert summary["pairs"] == 2 and summary["by_budget"]["8"]["fails_unexploited"] == 1.0
+    assert "| 8 | 2 | 0% [0%, 0%] | n/a | n/a | 100% [100%, 100%] |" in capsys.readouterr().out
 
 
 def test_the_plan_space_is_part_of_a_searchs_settings_and_old_records_read_as_held(tmp_path):

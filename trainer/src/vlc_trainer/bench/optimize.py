@@ -71,11 +71,6 @@ def read_pairs(path: pathlib.Path) -> dict[tuple[str, int], dict[str, Any]]:
 
 
 def run(bench: OptimizeBench) -> dict[str, Any]:
-    from tqdm import tqdm
-
-    from vlc_client.sim.env import Scene
-    from vlc_trainer.search.search import PairSearch
-
     settings = search_settings(bench)
     directory = bench.out / bench.critic_name
     directory.mkdir(parents=True, exist_ok=True)
@@ -84,6 +79,25 @@ def run(bench: OptimizeBench) -> dict[str, Any]:
     done = read_pairs(pairs_path)
     todo = [pair for pair in bench.pair_list() if pair not in done]
     config = config_json(bench)
+    if todo or bench.sheet:  # else every pair is recorded and nothing is drawn: summarised again, no server started
+        search_pairs(bench, settings, todo, done, pairs_path)
+    pairs = [done[pair] for pair in bench.pair_list()]
+    summary = summarise(bench, settings, pairs)
+    summary["config"] = config
+    write_summary(bench.summary_path, bench.critic_name, summary)
+    print_table(bench, settings, pairs, summary)
+    return summary
+
+
+def search_pairs(
+    bench: OptimizeBench, settings, todo: list[tuple[str, int]], done: dict, pairs_path: pathlib.Path
+) -> None:
+    """Search the pairs not yet recorded against a server of the checkpoint (appending each to pairs.jsonl as it
+    ends), then draw the contact sheet."""
+    from tqdm import tqdm
+
+    from vlc_client.sim.env import Scene
+    from vlc_trainer.search.search import PairSearch
     from vlc_trainer.search.served import ServedSearch
 
     served = ServedSearch(bench.checkpoint, settings.space, bench.frame_every, bench.workers, bench.server_threads)
@@ -99,16 +113,12 @@ def run(bench: OptimizeBench) -> dict[str, Any]:
             bar.update()
             bar.set_postfix_str(f"{task} scene {number}: {one_line(pair, settings)}")
         bar.close()
-        pairs = [done[pair] for pair in bench.pair_list()]
         if bench.sheet:
-            contact_sheet(bench, served, pairs, directory / "contact-sheet.png")
+            contact_sheet(
+                bench, served, [done[pair] for pair in bench.pair_list()], pairs_path.parent / "contact-sheet.png"
+            )
     finally:
         served.close()
-    summary = summarise(bench, settings, pairs)
-    summary["config"] = config
-    write_summary(bench.summary_path, bench.critic_name, summary)
-    print_table(bench, settings, pairs, summary)
-    return summary
 
 
 def one_line(pair: dict[str, Any], settings) -> str:
@@ -131,6 +141,13 @@ def pair_figures(pair: dict[str, Any], plans: int) -> dict[str, Any] | None:
             figures[f"{objective}_success"] = float(row[objective]["success"])
     if "critic" in row:
         figures["dense_return_at_optimum"] = row["critic"]["dense_return"]
+        # Where the optimum fails, which part failed: the critic (a failure the search found outscores the
+        # expert's success: an exploit) or the search (nothing it found reached the expert's return, success
+        # or not: the critic's landscape did not lead it there at this budget).
+        below = row.get("exploit_below_1")
+        failed = not row["critic"]["success"]
+        figures["fails_exploited"] = float("nan") if below is None else float(failed and not below)
+        figures["fails_unexploited"] = float("nan") if below is None else float(failed and below)
     figures["dense_return_of_dense_optimum"] = row["dense"]["dense_return"]
     return figures
 
@@ -200,12 +217,15 @@ def print_table(bench: OptimizeBench, settings, pairs: list[dict[str, Any]], sum
     print(f"\n## {bench.critic_name} ({summary['set']}), {scenes} of seed {bench.scene_seed}; "
           f"{bench.plan_space} plans of {bench.segments} segments x {bench.hold} steps; CMA-ES, population {bench.population}")  # fmt: skip
     print("| budget (plans per objective) | pairs (dense optimum succeeds) | success at the critic's optimum | "
-          "at critic+sparse's | best random plan | exploit ratio < 1 | exploit ratio | dense return at the critic's optimum / dense's |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|")
+          "at critic+sparse's | best random plan | exploit ratio < 1 | exploit ratio | dense return at the critic's optimum / dense's "
+          "| optimum fails: a failure above the expert / nothing found reaches it |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|---|")
     for plans, row in summary["by_budget"].items():
         dense = f"{fmt(row, 'dense_return_at_optimum', False)} / {fmt(row, 'dense_return_of_dense_optimum', False)}"
+        fails = f"{fmt(row, 'fails_exploited')} / {fmt(row, 'fails_unexploited')}"
         print(f"| {plans} | {row['pairs']} | {fmt(row, 'success_at_optimum')} | {fmt(row, 'critic+sparse_success')} | "
-              f"{fmt(row, 'random_success')} | {fmt(row, 'exploit_below_1')} | {fmt(row, 'exploit_ratio', False)} | {dense} |")  # fmt: skip
+              f"{fmt(row, 'random_success')} | {fmt(row, 'exploit_below_1')} | {fmt(row, 'exploit_ratio', False)} | {dense} "
+              f"| {fails} |")  # fmt: skip
     final = summary["by_budget"][str(summary["budget"])]
     print(f"\n| task, at {summary['budget']} plans | pairs / scenes | critic optimum succeeds | exploit < 1 | exploit ratio "
           "| expert's critic return (mean) |")  # fmt: skip
