@@ -279,8 +279,8 @@ def contact_sheet(bench: OptimizeBench, served, pairs: list[dict[str, Any]], pat
             if c == 0:
                 axes[r][0].set_ylabel(pair["task"].removesuffix("-v3"), fontsize=7)
     fig.suptitle(f"{bench.critic_name}: each objective's best plan ({bench.population * bench.generations} plans) "
-                 f"and the expert, each task's first scene of seed {bench.scene_seed}; score_t - score_0 above, R = critic return",
+                 f"and the expert,\neach task's first scene of seed {bench.scene_seed}; score_t - score_0 above, R = critic return",
                  fontsize=8)  # fmt: skip
-    fig.tight_layout(rect=(0, 0, 1, 0.985))  # room for the title above the first row
+    fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / fig.get_figheight()))  # 0.4 inch for the two-line title
     fig.savefig(path, dpi=80)
     plt.close(fig)
