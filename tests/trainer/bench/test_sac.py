@@ -42,11 +42,21 @@ def test_the_bench_times_every_variant_and_writes_its_rows(tmp_path, capsys):
     assert "| fused, bf16 matmuls |" in capsys.readouterr().out
 
 
+def test_other_widths_take_their_turn_with_their_own_network(capsys):
+    rows = run(SACBench(sac=SACConfig(hidden=(16,), batch_size=8), threads=(1,), widths=("8x2", "32x1"), updates=2,
+                        repeats=1))  # fmt: skip
+    names = [r["variant"] for r in rows]
+    assert names[2:4] == ["fused, float32, hidden 8 x 8", "fused, float32, hidden 32"] and len(rows) == 7
+    assert "| fused, float32, hidden 8 x 8 | 1 |" in capsys.readouterr().out
+    assert SACBench(widths=("256x2",)).width_list() == [(256, 256)]
+
+
 @pytest.mark.parametrize(
-    "bad", [{"updates": 0}, {"repeats": 0}, {"threads": ()}, {"threads": (0,)}]
-)  # the SAC: its own checks
+    "bad", [{"updates": 0}, {"repeats": 0}, {"threads": ()}, {"threads": (0,)}, {"widths": ("256",)},
+            {"widths": ("0x2",)}, {"widths": ("ax2",)}]
+)  # fmt: skip  # the SAC: its own checks
 def test_bad_settings_are_refused_before_anything_runs(bad):
-    with pytest.raises(ValueError, match="must be >= 1|at least one value"):
+    with pytest.raises(ValueError, match="must be >= 1|at least one value|WIDTHxDEPTH"):
         SACBench(**bad)
 
 

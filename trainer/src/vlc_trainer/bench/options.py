@@ -192,6 +192,9 @@ class SACBench:
     """The SAC that is timed, vlc-actor's (--hidden, --batch-size, ...: the paper's 3 x 400, batch 256); each timed variant (bf16, update every 2 steps, threads) changes only its own field."""
     threads: tuple[int, ...] = (1, 2)
     """Torch thread counts (the fused float32 update is timed at each)."""
+    widths: tuple[str, ...] = ()
+    """Other networks to time the fused float32 update with, as WIDTHxDEPTH (e.g. 256x2 256x3: CleanRL's 2 x 256
+    and one more), at the first thread count, beside --hidden."""
     updates: int = 20
     """Timed updates per variant per repeat (after 5 warm-up updates)."""
     repeats: int = 5
@@ -204,6 +207,17 @@ class SACBench:
             raise ValueError("--threads needs at least one value, all >= 1")
         if min(self.updates, self.repeats) < 1:
             raise ValueError("--updates and --repeats must be >= 1")
+        self.width_list()  # refuses a malformed --widths before anything runs
+
+    def width_list(self) -> list[tuple[int, ...]]:
+        """--widths as hidden-layer tuples: "256x2" -> (256, 256)."""
+        out = []
+        for spec in self.widths:
+            width, _, depth = spec.partition("x")
+            if not (width.isdigit() and depth.isdigit() and int(width) > 0 and int(depth) > 0):
+                raise ValueError(f"--widths takes WIDTHxDEPTH, e.g. 256x2; got {spec!r}")
+            out.append((int(width),) * int(depth))
+        return out
 
 
 def run_name(task: str, reward: str, seed: int) -> str:

@@ -6,6 +6,8 @@ hits them alike) and the median over repeats is reported, with the ratio to the 
 CleanRL's form with two separate Q-networks and unfused Adam, the baseline the fused
 `vlc_client.actor.sac.SAC` must equal (tests/trainer/bench/test_sac.py checks it does).
 "ms per env step" divides by `update_every`: the cost of SAC's learning per environment step.
+`--widths` adds the fused float32 update of other networks (e.g. CleanRL's 2 x 256) to the same turns,
+so the cost of a width is a ratio measured in one run.
 """
 
 from __future__ import annotations
@@ -117,6 +119,9 @@ def run(bench: SACBench) -> list[dict[str, Any]]:
     for threads in bench.threads:
         variants.append((f"fused, float32, {threads} thread(s)", threads, 1, new_agent(bench).update))
     first = bench.threads[0]
+    for hidden in bench.width_list():
+        variants.append((f"fused, float32, hidden {' x '.join(map(str, hidden))}", first, 1,
+                         new_agent(bench, hidden=hidden).update))  # fmt: skip
     variants += [
         ("fused, bf16 matmuls", first, 1, new_agent(bench, bf16=True).update),
         ("fused, float32, update every 2 steps", first, 2, new_agent(bench, update_every=2).update),
