@@ -1,5 +1,5 @@
-"""The round's selection gate and its anchor: a tiny tower critic, the tiny real dataset for
-training and a shared-scene one (real Meta-World, real rendering at 32 px) for the gate."""
+"""One round of the loop on on-policy episodes, its selection gate and its anchor: a tiny tower
+critic, the tiny real dataset for training and a shared-scene one (real Meta-World, real rendering at 32 px) for the gate."""
 
 import numpy as np
 import pytest
@@ -231,3 +231,41 @@ def test_a_caption_that_falls_takes_the_first_fallback_that_holds_for_it_else_th
     with pytest.raises(ValueError, match="cannot be tuned as a token"):
         with_tuned_captions(start, captions, "token")
     assert dataclasses.replace(tuned.config, caption_adapter="deep") == tuned.config
+
+
+def on_policy_episodes(critic, render, caption: str, outcomes: list[int], steps: int = 9) -> list:
+    """Finished episodes of `caption` as the server would publish them (random frozen features of
+    the critic's own width), kept by a ring: `outcomes` their first success steps (-1: failed)."""
+    from vlc_service.episodes import FinishedEpisode
+    from vlc_service.model.feature_spec import feature_spec
+    from vlc_trainer.loop.ring import EpisodeRing
+
+    spec = feature_spec(critic, render)
+    ring = EpisodeRing(8, spec)
+    width = critic.encode_frozen(torch.zeros(1, 32, 32, 3, dtype=torch.uint8)).shape[1:]  # one frame's feature
+    for i, success_at in enumerate(outcomes):
+        frozen = np.random.default_rng(i).standard_normal((steps, *width)).astype(np.float16)  # (T + 1, ...)
+        ring.add(FinishedEpisode("a0", f"e{i}", caption, "vlc-x", frozen, np.zeros(steps, np.float32), success_at,
+                                 spec))  # fmt: skip
+    return ring.episodes()
+
+
+def test_one_round_on_on_policy_episodes_trains_measures_and_publishes(tiny_tower, tmp_path):
+    """The loop's round in the quick tier: on-policy batches beside offline ones, the rankings before
+    and after, the gate, and the published weights that the next round starts from."""
+    from vlc_client.tasks import caption_of
+
+    trainer = trainer_for(tiny_tower, tmp_path, steps_per_round=3, lr=1e-3, gate_margin=1.0)
+    render = checkpoint.load(tiny_tower[1])[1].render
+    episodes = on_policy_episodes(trainer.critic, render, caption_of("reach-v3"), [4, -1, -1])
+    before = {k: v.clone() for k, v in trainer.critic.state_dict().items()}
+    entry, scores = trainer.run(episodes, episodes)
+    assert (entry["episodes"], entry["new_episodes"], entry["new_successes"]) == (3, 3, 1)
+    assert 0 <= entry["ranking_before"] <= 1 and 0 <= entry["ranking_after"] <= 1
+    assert entry["served_ranking_new"] == 0.5  # the server's scores were all zero: every pair a tie
+    assert entry["gate_passed"] and np.isfinite(entry["loss_first"]) and np.isfinite(entry["own_rise_last"])
+    assert [s.shape for s in scores] == [(9,)] * 3
+    moved = [k for k, v in trainer.critic.state_dict().items() if not torch.equal(v, before[k])]
+    assert moved, "the round trained nothing"
+    for key, value in trainer.published_state.items():  # what the next round starts from: this round's weights
+        torch.testing.assert_close(value, trainer.critic.state_dict()[key], msg=key)
