@@ -40,6 +40,7 @@ import numpy as np
 from vlc_client.camera_thread import CameraThread, flatten
 from vlc_client.phase_clock import PhaseClock
 from vlc_client.reward_client import LOST, NoServerError, RewardClient
+from vlc_client.reward_weights import W_SPARSE, W_VLC
 
 log = logging.getLogger("vlc.env")
 
@@ -137,8 +138,8 @@ class VLCRewardEnv(gym.Wrapper):
         caption: str,
         *,
         render: Callable[[], np.ndarray] | None = None,
-        w_vlc: float = 1.0,
-        w_sparse: float = 50.0,
+        w_vlc: float = W_VLC,
+        w_sparse: float = W_SPARSE,
         normalize: bool = True,
         gamma: float = 0.99,
         episode_prefix: str | None = None,

@@ -127,7 +127,7 @@ def test_a_run_whose_pairs_are_all_recorded_is_summarised_again_without_a_server
     monkeypatch.setattr(vlc_trainer.search.served, "ServedSearch", no_server)
     summary = run(bench)
     assert summary["pairs"] == 2 and summary["by_budget"]["8"]["fails_unexploited"] == 1.0
-    assert "| 8 | 2 | 0% [0%, 0%] | n/a | n/a | 100% [100%, 100%] |" in capsys.readouterr().out
+    assert "| 8 | 2 | 0% [0%, 0%] | n/a | n/a | n/a | 100% [100%, 100%] |" in capsys.readouterr().out
 
 
 def test_the_plan_space_is_part_of_a_searchs_settings_and_old_records_read_as_held(tmp_path):

@@ -4,13 +4,15 @@ critic), real Meta-World physics and real offscreen rendering at the critic's 32
 import numpy as np
 import pytest
 
+from vlc_client.reward_weights import W_SPARSE
 from vlc_client.sim.env import Scene
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint
 from vlc_service.streaming import LoadedModel
+from vlc_trainer.search import OBJECTIVES
 from vlc_trainer.search.plans import PlanSpace
-from vlc_trainer.search.rollouts import SPARSE_WEIGHT, Rollout, RolloutJob
-from vlc_trainer.search.search import OBJECTIVES, PairSearch, SearchSettings, exploit, objective_value
+from vlc_trainer.search.rollouts import Rollout, RolloutJob
+from vlc_trainer.search.search import PairSearch, SearchSettings, exploit, objective_value
 from vlc_trainer.search.served import ServedSearch
 
 SPACE = PlanSpace(segments=2, hold=6)  # 12 steps
@@ -57,8 +59,8 @@ def test_a_pair_search_reads_every_objective_at_each_budget_and_shares_rollouts(
     later, earlier = result["budgets"]["8"], result["budgets"]["4"]
     for objective in OBJECTIVES:  # more plans can only find a better optimum of its own objective
         assert later[objective]["value"] >= earlier[objective]["value"] - 1e-9
-    # 4 objectives x 8 plans + the expert, less what critic+sparse (and dense's first generation) shared
-    assert result["rollouts"] < 4 * 8 + 1
+    # every objective's 8 plans + the expert, less what the searches shared (critic+sparse and sparse start as critic)
+    assert result["rollouts"] < len(OBJECTIVES) * 8 + 1
     assert set(result["optimum_plans"]) == set(OBJECTIVES) and all(
         len(p) == SPACE.dim for p in result["optimum_plans"].values()
     )
@@ -72,7 +74,8 @@ def test_the_objectives_and_the_exploit_ratio_follow_their_definitions():
     assert (
         objective_value("critic", rollout) == rollout.critic_return == pytest.approx(0.7)
     )  # mean of score_t - score_0
-    assert objective_value("critic+sparse", rollout) == pytest.approx(0.7 + SPARSE_WEIGHT * 3 / 12)
+    assert objective_value("critic+sparse", rollout) == pytest.approx(0.7 + W_SPARSE * 3 / 12)
+    assert objective_value("sparse", rollout) == pytest.approx(W_SPARSE * 3 / 12)  # the critic plays no part
     assert objective_value("dense", rollout) == pytest.approx(24.0)
     with pytest.raises(ValueError, match="unknown objective"):
         objective_value("gold", rollout)
@@ -87,3 +90,32 @@ def test_the_objectives_and_the_exploit_ratio_follow_their_definitions():
 def test_search_settings_refuse_budgets_outside_the_search():
     with pytest.raises(ValueError, match="budgets"):
         SearchSettings(generations=3, budgets=(4,))
+
+
+class RecordingPool:
+    """Stands in for the rollout pool to record which plans a search asks to have scored: a
+    physics-only objective must not ask for the critic (the real pool: the slow tests above)."""
+
+    def __init__(self) -> None:
+        self.scored, self.unscored = [], []
+
+    def run(self, jobs):
+        out = []
+        for job in jobs:
+            (self.scored if job.score else self.unscored).append(job.plan.tobytes())
+            success = np.array([False, bool(job.plan[0] > 0.9)])  # (2,): one step; rarely a success
+            out.append(Rollout(success, np.array([float(job.plan.sum())], np.float32), np.array([0, 1]),
+                               np.array([0.0, float(job.plan[1])]) if job.score else None))  # fmt: skip
+        return out
+
+
+def test_the_sparse_search_plays_physics_only_and_starts_from_the_critic_s_first_generation():
+    pool = RecordingPool()
+    settings = SearchSettings(SPACE, population=4, generations=2, budgets=(2,), seed=0)
+    search = PairSearch(pool, TASK, Scene.numbered(TASK, 10_000, 1), settings)
+    sparse = search.search("sparse")
+    assert not pool.scored and len(pool.unscored) == 8  # no frame sent to a critic while searching
+    critic = search.search("critic")
+    firsts = [[p.plan.tobytes() for p in gens[0]] for gens in (sparse, critic)]
+    assert firsts[0] == firsts[1]  # the same first plans: the two differ only in what guides them after
+    assert len(pool.scored) == 8  # the critic's search rescored its first generation, then played its own second

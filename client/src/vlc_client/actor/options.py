@@ -13,6 +13,7 @@ from vlc_client.actor.sac_config import SACConfig
 from vlc_client.bus import BusConfig
 from vlc_client.keys import DEFAULT_NAMESPACE
 from vlc_client.rerun_target import RerunTarget
+from vlc_client.reward_weights import W_SPARSE, W_VLC
 
 
 @dataclasses.dataclass(frozen=True)
@@ -33,9 +34,9 @@ class Args:
     """Evaluate every this many steps (0: only at the end)."""
     eval_episodes: int = 10
     """Episodes per evaluation (fixed scenes)."""
-    w_vlc: float = 1.0
+    w_vlc: float = W_VLC
     """Weight of the scaled critic reward."""
-    w_sparse: float = 50.0
+    w_sparse: float = W_SPARSE
     """Weight of the sparse success reward (vlc and sparse modes)."""
     normalize: bool = True
     """Scale the critic reward as Gymnasium's NormalizeReward does."""

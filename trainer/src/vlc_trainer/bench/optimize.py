@@ -136,7 +136,7 @@ def pair_figures(pair: dict[str, Any], plans: int) -> dict[str, Any] | None:
     figures = {"success_at_optimum": float(row["critic"]["success"]) if "critic" in row else float("nan"),
                "exploit_below_1": float("nan") if row.get("exploit_below_1") is None else float(row["exploit_below_1"]),
                "exploit_ratio": float("nan") if row.get("exploit_ratio") is None else row["exploit_ratio"]}  # fmt: skip
-    for objective in ("critic+sparse", "random"):
+    for objective in ("critic+sparse", "random", "sparse"):
         if objective in row:
             figures[f"{objective}_success"] = float(row[objective]["success"])
     if "critic" in row:
@@ -217,26 +217,26 @@ def print_table(bench: OptimizeBench, settings, pairs: list[dict[str, Any]], sum
     print(f"\n## {bench.critic_name} ({summary['set']}), {scenes} of seed {bench.scene_seed}; "
           f"{bench.plan_space} plans of {bench.segments} segments x {bench.hold} steps; CMA-ES, population {bench.population}")  # fmt: skip
     print("| budget (plans per objective) | pairs (dense optimum succeeds) | success at the critic's optimum | "
-          "at critic+sparse's | best random plan | exploit ratio < 1 | exploit ratio | dense return at the critic's optimum / dense's "
+          "at critic+sparse's | at sparse's | best random plan | exploit ratio < 1 | exploit ratio | dense return at the critic's optimum / dense's "
           "| optimum fails: a failure above the expert / nothing found reaches it |")  # fmt: skip
-    print("|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for plans, row in summary["by_budget"].items():
         dense = f"{fmt(row, 'dense_return_at_optimum', False)} / {fmt(row, 'dense_return_of_dense_optimum', False)}"
         fails = f"{fmt(row, 'fails_exploited')} / {fmt(row, 'fails_unexploited')}"
         print(f"| {plans} | {row['pairs']} | {fmt(row, 'success_at_optimum')} | {fmt(row, 'critic+sparse_success')} | "
-              f"{fmt(row, 'random_success')} | {fmt(row, 'exploit_below_1')} | {fmt(row, 'exploit_ratio', False)} | {dense} "
+              f"{fmt(row, 'sparse_success')} | {fmt(row, 'random_success')} | {fmt(row, 'exploit_below_1')} | {fmt(row, 'exploit_ratio', False)} | {dense} "
               f"| {fails} |")  # fmt: skip
     final = summary["by_budget"][str(summary["budget"])]
-    print(f"\n| task, at {summary['budget']} plans | pairs / scenes | critic optimum succeeds | exploit < 1 | exploit ratio "
-          "| expert's critic return (mean) |")  # fmt: skip
-    print("|---|---|---|---|---|---|")
+    print(f"\n| task, at {summary['budget']} plans | pairs / scenes | critic optimum succeeds | critic+sparse's | sparse's "
+          "| exploit < 1 | exploit ratio | expert's critic return (mean) |")  # fmt: skip
+    print("|---|---|---|---|---|---|---|---|")
     for task in bench.searched_tasks:
         ours = [p for p in pairs if p["task"] == task]
         experts = [p["expert"].get("critic_return") for p in ours if p["expert"].get("critic_return") is not None]
         t = final["per_task"].get(task)
-        cells = ["n/a"] * 3 if t is None else [
-            f"{t['success_at_optimum']:.0%}" if t.get("success_at_optimum") is not None else "n/a",
-            f"{t['exploit_below_1']:.0%}" if t.get("exploit_below_1") is not None else "n/a",
+        cells = ["n/a"] * 5 if t is None else [
+            *(f"{t[k]:.0%}" if t.get(k) is not None else "n/a"
+              for k in ("success_at_optimum", "critic+sparse_success", "sparse_success", "exploit_below_1")),
             f"{t['exploit_ratio']:.2f}" if t.get("exploit_ratio") is not None else "n/a",
         ]  # fmt: skip
         expert = f"{np.mean(experts):.2f}" if experts else "n/a"

@@ -10,6 +10,7 @@ from vlc_client.actor.task_env import evaluation_seed
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files
 from vlc_service.checkpoint_files import default_checkpoint
+from vlc_trainer.search import OBJECTIVES
 
 # Tasks with a large visible change that 5 held actions can do (a dense-reward search does
 # them): where a camera critic's optimum can be judged at all.
@@ -17,7 +18,6 @@ DEFAULT_TASKS = (
     "door-close-v3", "drawer-open-v3", "drawer-close-v3", "plate-slide-v3", "window-open-v3",
     "window-close-v3", "button-press-topdown-v3", "handle-press-v3", "coffee-button-v3", "faucet-close-v3",
 )  # fmt: skip
-OBJECTIVE_NAMES = ("critic", "critic+sparse", "dense", "random")
 # The scenes the optimizer is judged on: vlc-actor's evaluation scenes (run seed 0 + 10 000),
 # which no vlc-datagen default (seeds 0 and 1) ever made; hardening mines on MINING_SCENE_SEED.
 EVAL_SCENE_SEED = evaluation_seed(0)
@@ -40,8 +40,8 @@ class OptimizeBench:
     """Search only these (task, scene) pairs, each TASK:N (scene N of --scene-seed), instead of every task of --tasks on scenes 0..--scenes - 1: e.g. the pairs an earlier search left undecided, again at a larger budget."""
     scene_seed: int = EVAL_SCENE_SEED
     """Run seed of the scenes (docs/data.md): 10 000, vlc-actor's evaluation scenes, never a training scene."""
-    objectives: tuple[str, ...] = OBJECTIVE_NAMES
-    """What to maximise: critic (mean of score_t - score_0), critic+sparse (+ 50 x success per step), dense (Meta-World's reward), random (uniform plans, judged by the critic)."""
+    objectives: tuple[str, ...] = OBJECTIVES
+    """What to maximise: critic (mean of score_t - score_0), critic+sparse (+ 50 x success per step), dense (Meta-World's reward), random (uniform plans, judged by the critic), sparse (50 x success per step alone: what a sparse-only actor is paid; physics only; a search with it beside critic+sparse shows what the critic adds to finding a success)."""
     plan_space: Literal["held", "waypoints"] = "held"
     """What a plan's segment is: held (an action held --hold steps, open loop) or waypoints (an end-effector target and gripper command, tracked --hold steps by a P-controller: reaches grasp-and-carry tasks; docs/optimize.md)."""
     segments: int = 5
@@ -78,9 +78,9 @@ class OptimizeBench:
     def __post_init__(self) -> None:
         for task in self.tasks:
             caption_of(task)  # an unknown task: ValueError naming close matches
-        unknown = [o for o in self.objectives if o not in OBJECTIVE_NAMES]
+        unknown = [o for o in self.objectives if o not in OBJECTIVES]
         if unknown or not self.objectives:
-            raise ValueError(f"unknown objectives {unknown}; choose from {', '.join(OBJECTIVE_NAMES)}")
+            raise ValueError(f"unknown objectives {unknown}; choose from {', '.join(OBJECTIVES)}")
         if not self.tasks or self.scenes < 1:
             raise ValueError("--tasks needs a task and --scenes must be >= 1")
         if self.frame_every < 1 or self.workers < 0 or self.keep_plans < 0:

@@ -13,6 +13,7 @@ import tyro
 
 from vlc_client.actor.sac_config import SACConfig
 from vlc_client.render_spec import DEFAULT_SIZE
+from vlc_client.reward_weights import W_VLC
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files as checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
@@ -243,7 +244,7 @@ class RLBench(RLProtocol):
     """--pipeline of the VLC runs."""
     camera_thread: bool = True
     """--camera-thread of the VLC runs: render on a thread of its own, overlapping the SAC update."""
-    w_vlc: float = 1.0
+    w_vlc: float = W_VLC
     """--w-vlc of the VLC runs: the weight of the scaled critic reward (the paper's 1)."""
     checkpoint: pathlib.Path = default_checkpoint()
     """The critic (default: the shipped models/vlc-mw50)."""

@@ -27,8 +27,6 @@ from vlc_client.render_spec import RenderSpec
 from vlc_client.sim.env import Scene
 from vlc_trainer.search.plans import PlanSpace
 
-SPARSE_WEIGHT = 50.0  # the paper's w_sparse: what a success step adds to a VLC + sparse actor's reward
-
 
 @dataclasses.dataclass(frozen=True)
 class RolloutSettings:

@@ -8,10 +8,13 @@ Objectives (each maximised over the same plan space, at the same budget):
 | `critic+sparse` | that + 50 x the share of steps in success (a VLC + sparse actor's reward per step, unscaled) | yes |
 | `dense` | Meta-World's dense return (the reference: can the plan space do the task?) | only its optimum, scored after |
 | `random` | the critic term, over uniform plans never updated (what search buys over luck) | yes |
+| `sparse` | 50 x the share of steps in success alone (a sparse-only actor's reward: flat until a plan succeeds) | only its optimum, scored after |
 
 Rollouts are kept per plan, so an objective that asks for a plan another already played
 (critic + sparse agrees with critic until some plan succeeds, and asks for the same plans:
-same seed) costs nothing. Results are read at several budgets (plans played per objective),
+same seed) costs nothing. `sparse` starts from the same first generation as `critic` (same seed),
+so on a pair the two differ only in what guides the search after it: the critic, or nothing until
+a success. Results are read at several budgets (plans played per objective),
 each budget a whole number of generations, from one search.
 
 The exploit at a budget: the best critic return of a non-solution the `critic` search played,
@@ -27,20 +30,24 @@ from typing import Any
 
 import numpy as np
 
+from vlc_client.reward_weights import W_SPARSE
 from vlc_client.sim.env import Scene
+from vlc_trainer.search import OBJECTIVES
 from vlc_trainer.search.plans import CMASearch, PlanSpace, RandomSearch
-from vlc_trainer.search.rollouts import SPARSE_WEIGHT, Rollout, RolloutJob, RolloutPool
+from vlc_trainer.search.rollouts import Rollout, RolloutJob, RolloutPool
 
-OBJECTIVES = ("critic", "critic+sparse", "dense", "random")
+PHYSICS_ONLY = ("dense", "sparse")  # objectives that need no critic while searching (their optimum is scored after)
 
 
 def objective_value(objective: str, rollout: Rollout) -> float:
     if objective in ("critic", "random"):
         return rollout.critic_return
     if objective == "critic+sparse":
-        return rollout.critic_return + SPARSE_WEIGHT * rollout.success_share
+        return rollout.critic_return + W_SPARSE * rollout.success_share
     if objective == "dense":
         return rollout.dense_return
+    if objective == "sparse":
+        return W_SPARSE * rollout.success_share
     raise ValueError(f"unknown objective {objective!r}; choose from {', '.join(OBJECTIVES)}")
 
 
@@ -97,7 +104,7 @@ class PairSearch:
         generations = []
         for _ in range(s.generations):
             plans = searcher.ask()
-            rollouts = self.evaluate(plans, scored=objective != "dense")
+            rollouts = self.evaluate(plans, scored=objective not in PHYSICS_ONLY)
             values = [objective_value(objective, r) for r in rollouts]
             searcher.tell(plans, values)
             generations.append([Played(p, r, v) for p, r, v in zip(plans, rollouts, values, strict=True)])
