@@ -63,8 +63,37 @@ def test_the_report_gives_intervals_steps_to_sparse_final_and_the_offline_alignm
     assert 0.3 < low < 0.8 < high == 1.0  # t-interval over 3 seeds (sd 0.2: 0.8 ± 0.50), clipped at 1
     assert vlc["steps_to_sparse_final"] == 2000  # its mean curve: 0.2, 0.6, 0.8 against sparse's final 0.3
     assert row["rewards"]["sparse"]["steps_to_sparse_final"] == 3000
+    assert vlc["steps_to_half"] == 2000 and row["rewards"]["sparse"]["steps_to_half"] is None
+    assert vlc["first_success_steps"] == [1000, 1000, 2000] and row["rewards"]["sparse"]["first_success_steps"] == [
+        2000, 3000, 2000]  # fmt: skip
+    assert summary["sac"] == "float32" and summary["sac_hidden"] == [400, 400, 400]  # the width is named
     assert json.loads((tmp_path / "docs" / "bench-rl.json").read_text()) == summary
-    assert "| reach-v3 (critic, 0.55) |" in capsys.readouterr().out
+    out = capsys.readouterr().out
+    assert "## SAC (400 x 400 x 400, float32)" in out
+    assert "| reach-v3 (critic, 0.55) | 80% [30%, 100%] / 80% / 2000 / 2000 / 1000 (3) |" in out
+
+
+def test_the_planner_s_figures_of_each_task_go_beside_it(tmp_path, capsys):
+    from vlc_trainer.bench.rl import report
+
+    def optimized(per_task):
+        return {"budget": 80, "by_budget": {"80": {"per_task": per_task}}}
+
+    found = tmp_path / "bench-optimize.json"
+    found.write_text(json.dumps({"critics": {
+        "ours": optimized({"reach-v3": {"success_at_optimum": 0.25, "critic+sparse_success": 0.75, "pairs": 4}}),
+        "sparse": optimized({"reach-v3": {"sparse_success": 0.5, "success_at_optimum": None, "pairs": 4}})}}))  # fmt: skip
+    out = tmp_path / "rl"
+    write_curve(out, "reach-v3-sparse-0", [0.0, 0.5])
+    bench = RLBench(tasks=("reach-v3",), rewards=("sparse",), seeds=1, steps=2000, out=out, report_only=True,
+                    optimum=("ours", "sparse"), optimum_from=found)  # fmt: skip
+    row = report(bench, failed=[], wall_s=None)["summary"]["tasks"]["reach-v3"]["optimum"]
+    assert {k: row[k] for k in ("success_at_optimum", "critic+sparse_success", "sparse_success", "pairs")} == {
+        "success_at_optimum": 0.25, "critic+sparse_success": 0.75, "sparse_success": 0.5, "pairs": 4}  # fmt: skip
+    assert row["from"]["sparse_success"] == "sparse at 80 plans"
+    assert "| 25% / 75% / 50% (4) |" in capsys.readouterr().out
+    with pytest.raises(ValueError, match=r"--optimum \['gone'\] are not in"):
+        report(dataclasses.replace(bench, optimum=("gone",)), failed=[], wall_s=None)
 
 
 def test_report_only_keeps_what_the_runs_recorded_and_rereads_only_their_metrics(tmp_path):

@@ -264,6 +264,10 @@ class RLBench(RLProtocol):
     """The critic for --held-out-tasks (default: the shipped models/vlc-mw40, MW10 held out)."""
     summary_out: pathlib.Path | None = None
     """Also write the summary table (per task and reward) as JSON here, e.g. docs/bench-rl.json."""
+    optimum: tuple[str, ...] = ()
+    """Critics of --optimum-from (vlc-bench optimize's names, e.g. cascade-t10x5 sparse-t10x5) whose per-task figures at their largest budget go beside each task: does the critic's optimum succeed, does critic+sparse's, does sparse's (the planner's view of the same task)."""
+    optimum_from: pathlib.Path = pathlib.Path("docs/bench-optimize.json")
+    """vlc-bench optimize's summary file that --optimum reads."""
     loop: LoopBench = LoopBench()
     """The closed loop of the vlc-loop runs."""
 

@@ -97,6 +97,7 @@ def start_servers(bench: RLBench, jobs: list[tuple[str, str, int]]) -> tuple[lis
 
 
 def run(bench: RLBench) -> dict[str, Any]:
+    optimum_figures(bench)  # a bad --optimum fails now, not after the runs
     bench.out.mkdir(parents=True, exist_ok=True)
     if bench.report_only:
         return report(bench, failed=[], wall_s=None, recorded=recorded_results(bench.out / "results.json"))
@@ -253,13 +254,49 @@ def offline_alignment(path: pathlib.Path, task: str) -> float | None:
     return None
 
 
+OPTIMUM_FIGURES = ("success_at_optimum", "critic+sparse_success", "sparse_success", "pairs")
+
+
+def optimum_figures(bench: RLBench) -> dict[str, dict[str, Any]]:
+    """Per task, the figures of the --optimum critics in --optimum-from at their largest budget
+    (the first critic naming a figure gives it), each with the critic it came from."""
+    if not bench.optimum:
+        return {}
+    critics = json.loads(bench.optimum_from.read_text()).get("critics", {})
+    missing = [name for name in bench.optimum if name not in critics]
+    if missing:
+        raise ValueError(f"--optimum {missing} are not in {bench.optimum_from} (it has {', '.join(critics)})")
+    out: dict[str, dict[str, Any]] = {}
+    for name in bench.optimum:
+        summary = critics[name]
+        per_task = summary["by_budget"][str(summary["budget"])]["per_task"]
+        for task, figures in per_task.items():
+            row = out.setdefault(task, {})
+            for key in OPTIMUM_FIGURES:
+                if figures.get(key) is not None and key not in row:
+                    row[key] = figures[key]
+                    row.setdefault("from", {})[key] = f"{name} at {summary['budget']} plans"
+    return out
+
+
+def first_success(curve: list[tuple[int, float]]) -> int | None:
+    """The first evaluation step at which a run's policy succeeds at all; None if it never does."""
+    return steps_to_reach(curve, 1e-9)
+
+
 def summarise(bench: RLBench, runs: dict[str, list]) -> dict[str, Any]:
     """Per task and reward: final and best success (mean over seeds, 95% interval), the seeds, the
-    steps its mean curve needs to reach sparse's final success, and the critic's offline alignment."""
-    summary: dict[str, Any] = {"steps": bench.steps, "eval_episodes": bench.eval_episodes, "tasks": {}}
+    steps its mean curve needs to reach sparse's final success and 50%, each seed's first success,
+    and the critic's offline alignment (and, with --optimum, what a planner makes of the critic)."""
+    summary: dict[str, Any] = {"steps": bench.steps, "eval_episodes": bench.eval_episodes,
+                               "sac": "bf16" if bench.sac.bf16 else "float32", "sac_hidden": list(bench.sac.hidden),
+                               "tasks": {}}  # fmt: skip
+    optimum = optimum_figures(bench)
     for task in bench.tasks:
         path, _ = bench.critic_of(task)
         rows: dict[str, Any] = {"critic": path.name, "alignment": offline_alignment(path, task), "rewards": {}}
+        if bench.optimum:
+            rows["optimum"] = optimum.get(task)
         sparse = [run for run in runs.get(f"{task}/sparse", []) if run]
         sparse_final = statistics.mean(run[-1][1] for run in sparse) if sparse else None
         rows["sparse_final"] = sparse_final
@@ -275,6 +312,8 @@ def summarise(bench: RLBench, runs: dict[str, list]) -> dict[str, Any]:
                 "final": round(statistics.mean(finals), 3), "final_ci95": [round(low, 3), round(high, 3)],
                 "best": round(statistics.mean(max(rate for _, rate in run) for run in finished_runs), 3),
                 "seeds": len(finished_runs), "steps_to_sparse_final": reach,
+                "steps_to_half": steps_to_reach(mean_curve(finished_runs), 0.5),
+                "first_success_steps": [first_success(run) for run in finished_runs],
             }  # fmt: skip
         summary["tasks"][task] = rows
     return summary
@@ -322,10 +361,13 @@ def plot(bench: RLBench, results: dict[str, Any]) -> None:
 
 
 def print_table(bench: RLBench, results: dict[str, Any]) -> None:
-    print(f"\n## SAC success rate after {bench.steps} env steps ({bench.eval_episodes} eval episodes each): final, "
-          f"mean over finished seeds [95% t-interval] / best / steps to sparse's final success (seeds)")  # fmt: skip
-    print("| task (critic, offline alignment) | " + " | ".join(bench.rewards) + " |")
-    print("|---|" + "---|" * len(bench.rewards))
+    sac = results["summary"]
+    print(f"\n## SAC ({' x '.join(map(str, sac['sac_hidden']))}, {sac['sac']}) success rate after {bench.steps} env steps "
+          f"({bench.eval_episodes} eval episodes each): final, mean over finished seeds [95% t-interval] / best / "
+          f"steps to sparse's final success / to 50% / median first success (seeds)")  # fmt: skip
+    planner = " | the critic's optimum / critic+sparse's / sparse's succeeds (pairs)" if bench.optimum else ""
+    print("| task (critic, offline alignment) | " + " | ".join(bench.rewards) + planner + " |")
+    print("|---|" + "---|" * (len(bench.rewards) + bool(bench.optimum)))
     for task, rows in results["summary"]["tasks"].items():
         cells = []
         for reward in bench.rewards:
@@ -334,9 +376,17 @@ def print_table(bench: RLBench, results: dict[str, Any]) -> None:
                 cells.append("n/a")
                 continue
             low, high = row["final_ci95"]
-            reach = row["steps_to_sparse_final"]
-            reach = "-" if reach is None else f"{reach}"
-            cells.append(f"{row['final']:.0%} [{low:.0%}, {high:.0%}] / {row['best']:.0%} / {reach} ({row['seeds']})")
+            reach, half = (
+                ("-" if row.get(k) is None else f"{row[k]}") for k in ("steps_to_sparse_final", "steps_to_half")
+            )
+            firsts = [s for s in row.get("first_success_steps", []) if s is not None]
+            first = f"{statistics.median(firsts):g}" if len(firsts) * 2 > row["seeds"] else "-"  # most seeds: a median
+            cells.append(f"{row['final']:.0%} [{low:.0%}, {high:.0%}] / {row['best']:.0%} / {reach} / {half} / {first} "
+                         f"({row['seeds']})")  # fmt: skip
+        if bench.optimum:
+            o = rows.get("optimum") or {}
+            shares = [f"{o[k]:.0%}" if o.get(k) is not None else "n/a" for k in OPTIMUM_FIGURES[:3]]
+            cells.append(" / ".join(shares) + f" ({o.get('pairs', 0)})")
         alignment = "n/a" if rows["alignment"] is None else f"{rows['alignment']:.2f}"
         print(f"| {task} ({rows['critic']}, {alignment}) | " + " | ".join(cells) + " |")
     rates = ", ".join(f"{name} {p['steps_per_s']:.1f}" for name, p in results["profiles"].items()) or "none"
