@@ -73,6 +73,26 @@ def test_the_report_gives_intervals_steps_to_sparse_final_and_the_offline_alignm
     assert "| reach-v3 (critic, 0.55) | 80% [30%, 100%] / 80% / 2000 / 2000 / 1000 (3) |" in out
 
 
+def test_a_recorded_run_counts_as_finished_when_its_run_directory_is_gone(tmp_path):
+    from vlc_trainer.bench.rl import finished, report
+
+    out, record = tmp_path / "rl", tmp_path / "docs" / "rl-runs"
+    write_curve(out, "reach-v3-sparse-0", [0.0, 0.5])
+    (out / "reach-v3-sparse-0" / "policy.json").write_text(json.dumps({"profile": {"steps_per_s": 9.5}}))
+    (out / "reach-v3-sparse-0" / "policy.safetensors").write_bytes(b"weights")
+    bench = RLBench(tasks=("reach-v3",), rewards=("sparse",), seeds=1, steps=2000, out=out, record=record)
+    report(dataclasses.replace(bench, report_only=True), failed=[], wall_s=None)  # records what finished before
+    assert sorted(p.name for p in (record / "reach-v3-sparse-0").iterdir()) == ["metrics.jsonl", "policy.json"]
+    import shutil
+
+    shutil.rmtree(out)  # the machine that ran it is gone; the record was committed
+    assert finished(bench, "reach-v3", "sparse", 0)  # --resume would keep it
+    results = report(bench, failed=[], wall_s=None)
+    assert results["runs"]["reach-v3/sparse"] == [[(1000, 0.0), (2000, 0.5)]]
+    assert results["profiles"] == {"reach-v3-sparse-0": {"steps_per_s": 9.5}}
+    assert not finished(dataclasses.replace(bench, record=None), "reach-v3", "sparse", 0)
+
+
 def test_the_planner_s_figures_of_each_task_go_beside_it(tmp_path, capsys):
     from vlc_trainer.bench.rl import report
 

@@ -264,6 +264,8 @@ class RLBench(RLProtocol):
     """The critic for --held-out-tasks (default: the shipped models/vlc-mw40, MW10 held out)."""
     summary_out: pathlib.Path | None = None
     """Also write the summary table (per task and reward) as JSON here, e.g. docs/bench-rl.json."""
+    record: pathlib.Path | None = None
+    """Also copy each run's curve (metrics.jsonl) and its settings and profile (policy.json) here as it finishes, e.g. docs/rl-runs/NAME to commit: --resume and the report count a run recorded here as finished, so runs that span sessions lose nothing recorded when --out is gone (the probe still needs --out's policies)."""
     optimum: tuple[str, ...] = ()
     """Critics of --optimum-from (vlc-bench optimize's names, e.g. cascade-t10x5 sparse-t10x5) whose per-task figures at their largest budget go beside each task: does the critic's optimum succeed, does critic+sparse's, does sparse's (the planner's view of the same task)."""
     optimum_from: pathlib.Path = pathlib.Path("docs/bench-optimize.json")
@@ -277,6 +279,10 @@ class RLBench(RLProtocol):
 
     def run_dir(self, task: str, reward: str, seed: int) -> pathlib.Path:
         return self.out / run_name(task, reward, seed)
+
+    def recorded_dir(self, task: str, reward: str, seed: int) -> pathlib.Path | None:
+        """Where --record keeps the run's curve and settings (None without --record)."""
+        return None if self.record is None else self.record / run_name(task, reward, seed)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -66,8 +66,35 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
 
 
 def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
-    curve = curves(bench.run_dir(task, reward, seed))
+    curve = run_curve(bench, task, reward, seed)
     return bool(curve) and curve[-1][0] == bench.steps
+
+
+def run_curve(bench: RLBench, task: str, reward: str, seed: int) -> list[tuple[int, float]]:
+    """The run's curve from --out, or from --record when --out lacks the finished run."""
+    curve = curves(bench.run_dir(task, reward, seed))
+    recorded = bench.recorded_dir(task, reward, seed)
+    if recorded is not None and not (curve and curve[-1][0] == bench.steps):
+        curve = curves(recorded) or curve
+    return curve
+
+
+RECORDED_RUN_FILES = ("metrics.jsonl", "policy.json")  # the curve; the settings, summary and profile
+
+
+def record_run(bench: RLBench, task: str, reward: str, seed: int) -> None:
+    """--record: copy a finished run's curve and settings beside the others (atomically: a
+    reader sees the old copy or the new, never half)."""
+    from vlc_service.atomic_files import write_bytes
+
+    target = bench.recorded_dir(task, reward, seed)
+    if target is None:
+        return
+    source = bench.run_dir(task, reward, seed)
+    target.mkdir(parents=True, exist_ok=True)
+    for name in RECORDED_RUN_FILES:
+        if (source / name).is_file():
+            write_bytes(target / name, (source / name).read_bytes())
 
 
 def curves(run_dir: pathlib.Path) -> list[tuple[int, float]]:
@@ -141,6 +168,8 @@ def run(bench: RLBench) -> dict[str, Any]:
                         stop_processes(loops.pop(job))
                     if process.returncode != 0:
                         failed.append(job)
+                    elif finished(bench, *job):
+                        record_run(bench, *job)
                     print(f"  done {job[0]} / {job[1]} / seed {job[2]}: exit {process.returncode} "
                           f"({time.monotonic() - started:.0f} s)", flush=True)  # fmt: skip
     except KeyboardInterrupt:  # SIGTERM or Ctrl-C: stop everything, then still report what finished
@@ -189,9 +218,11 @@ def report(
         for r in bench.rewards:
             runs = []
             for s in bench.seed_range:
-                curve = curves(bench.run_dir(t, r, s))
+                curve = run_curve(bench, t, r, s)
                 if curve and curve[-1][0] == bench.steps:
                     runs.append(curve)
+                    if curves(bench.run_dir(t, r, s)) == curve:  # --record: runs finished before it was asked for
+                        record_run(bench, t, r, s)
                 elif curve:
                     unfinished.append({"run": f"{t}/{r}/{s}", "curve": curve})
             results["runs"][f"{t}/{r}"] = runs
@@ -214,7 +245,8 @@ def report(
 def profiles(bench: RLBench) -> dict[str, Any]:
     """Each finished run's profile (vlc-actor's policy.json: steps/s, where each step's time went)."""
     out = {}
-    for path in sorted(bench.out.glob("*/policy.json")):
+    recorded = sorted(bench.record.glob("*/policy.json")) if bench.record is not None else []
+    for path in [*recorded, *sorted(bench.out.glob("*/policy.json"))]:  # --out's own copy wins
         try:
             profile = json.loads(path.read_text()).get("profile")
         except (OSError, json.JSONDecodeError):
