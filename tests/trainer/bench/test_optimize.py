@@ -98,13 +98,22 @@ def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_the
     assert 0.0 <= low < 1 / 3 < high <= 1.0  # resampled over the three pairs
     assert final["per_task"]["door-close-v3"] == {"success_at_optimum": 0.5, "exploit_below_1": 0.5, "exploit_ratio": 1.15,
                                                  "dense_return_at_optimum": 10.0, "dense_return_of_dense_optimum": 400.0,
-                                                 "fails_exploited": 0.5, "fails_unexploited": 0.0, "pairs": 2}  # fmt: skip
+                                                 "fails_exploited": 0.5, "fails_unexploited": 0.0,
+                                                 "failure_above_plan_success": None, "pairs": 2}  # fmt: skip
     # of the three pairs, two optima fail, each with a failure above the expert; none fails short of it
     assert final["fails_exploited"] == pytest.approx(2 / 3, abs=1e-4) and final["fails_unexploited"] == 0.0
     unreached = summarise(bench, search_settings(bench), [pair("door-close-v3", True, False, True, 0.7)])["by_budget"][
         "8"
     ]
     assert (unreached["fails_exploited"], unreached["fails_unexploited"]) == (0.0, 1.0)
+    # below the expert, yet above the plan space's own success (dense's optimum, scored after its search)
+    ranked = pair("door-close-v3", True, False, True, 0.7)
+    for plans, (failure, success) in zip(("4", "8"), [(0.3, 0.2), (0.3, 0.4)], strict=True):
+        row = ranked["budgets"][plans]
+        ranked["budgets"][plans] = {**row, "best_nonsolution_critic": failure,
+                                    "dense": {**row["dense"], "critic_return": success}}  # fmt: skip
+    by_budget = summarise(bench, search_settings(bench), [ranked])["by_budget"]
+    assert (by_budget["4"]["failure_above_plan_success"], by_budget["8"]["failure_above_plan_success"]) == (1.0, 0.0)
 
 
 def test_a_run_whose_pairs_are_all_recorded_is_summarised_again_without_a_server(tmp_path, monkeypatch, capsys):

@@ -119,3 +119,25 @@ def test_the_sparse_search_plays_physics_only_and_starts_from_the_critic_s_first
     firsts = [[p.plan.tobytes() for p in gens[0]] for gens in (sparse, critic)]
     assert firsts[0] == firsts[1]  # the same first plans: the two differ only in what guides them after
     assert len(pool.scored) == 8  # the critic's search rescored its first generation, then played its own second
+
+
+def test_a_round_mines_the_successes_of_every_search_in_turn_and_the_failures_above_the_expert():
+    from vlc_trainer.search.search import Played
+
+    def played(x: float, success: bool, critic: float | None, dense: float = 1.0) -> Played:
+        rollout = Rollout(np.array([False, success]), np.array([dense], np.float32), np.array([0, 1]),
+                          None if critic is None else np.array([0.0, critic]))  # fmt: skip
+        return Played(np.array([x, 0.0]), rollout, 0.0)
+
+    expert = played(9.0, True, 0.5).rollout
+    searches = {
+        "critic": [[played(1.0, False, 0.9), played(2.0, False, 0.2), played(3.0, False, 0.7)]],
+        "critic+sparse": [[played(4.0, True, 0.6), played(5.0, True, 0.1)]],
+        "dense": [[played(6.0, True, None, dense=3.0), played(7.0, True, None, dense=8.0), played(8.0, False, None)]],
+    }
+    search = PairSearch(RecordingPool(), TASK, Scene.numbered(TASK, 10_000, 0), SearchSettings(SPACE, 2, 1, budgets=(1,)))
+    mined = search._mined(searches, expert, keep=3)
+    assert [p[0] for p in mined["negatives"]] == [1.0, 3.0]  # above the expert's 0.5, highest first
+    # in turn: critic+sparse's most under-scored, dense's clearest, then critic+sparse's next (cut at 3)
+    assert [p[0] for p in mined["positives"]] == [5.0, 7.0, 4.0]
+    assert search._mined(searches, played(9.0, False, 0.5).rollout, keep=3) == {"negatives": [], "positives": []}

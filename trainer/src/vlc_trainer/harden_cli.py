@@ -4,7 +4,7 @@ Each round serves the current critic, searches plans against it on fresh mining 
 (`vlc-bench optimize`'s search: CMA-ES against the critic, the critic + sparse success and
 Meta-World's dense reward), and mines what the search found: the non-solutions that outscore
 the scripted expert on their scene become negatives for their caption, the successes the
-critic + sparse search found (and the expert's) positives. They join the mined set (OUT/mined,
+critic + sparse, dense and sparse searches found (and the expert's) positives. They join the mined set (OUT/mined,
 the closed loop's on-disk episode format: records, scores and frozen tower features), and the
 closed loop's trainer (`vlc-loop`'s round, `--round.*`: the offline batch beside a batch of
 the mined episodes, the mined failures held flat under their caption) fine-tunes the critic,

@@ -148,6 +148,12 @@ def pair_figures(pair: dict[str, Any], plans: int) -> dict[str, Any] | None:
         failed = not row["critic"]["success"]
         figures["fails_exploited"] = float("nan") if below is None else float(failed and not below)
         figures["fails_unexploited"] = float("nan") if below is None else float(failed and below)
+        # The expert is one way to do the task; dense's optimum (a success here, scored after its search)
+        # is another, found in the plan space itself: a failure the critic's search found above it is a
+        # ranking error the expert's ratio cannot show.
+        top = row.get("best_nonsolution_critic")
+        figures["failure_above_plan_success"] = (
+            float("nan") if top is None else float(top > row["dense"]["critic_return"]))  # fmt: skip
     figures["dense_return_of_dense_optimum"] = row["dense"]["dense_return"]
     return figures
 
@@ -241,6 +247,10 @@ def print_table(bench: OptimizeBench, settings, pairs: list[dict[str, Any]], sum
         ]  # fmt: skip
         expert = f"{np.mean(experts):.2f}" if experts else "n/a"
         print(f"| {task} | {0 if t is None else t['pairs']} / {len(ours)} | " + " | ".join(cells) + f" | {expert} |")
+    print(
+        f"\nAt {summary['budget']} plans a failure the critic's search found outscores dense's successful optimum "
+        f"(the plan space's own way of doing the task) on {fmt(final, 'failure_above_plan_success')} of the pairs."
+    )
     print(f"\n{summary['rollouts']} rollouts in {summary['seconds']:.0f} s; pairs: {bench.out / bench.critic_name}/pairs.jsonl; "
           f"summary: {bench.summary_path}")  # fmt: skip
 

@@ -25,6 +25,7 @@ divided by the scripted expert's return on the same scene when the expert succee
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from typing import Any
 
@@ -37,6 +38,7 @@ from vlc_trainer.search.plans import CMASearch, PlanSpace, RandomSearch
 from vlc_trainer.search.rollouts import Rollout, RolloutJob, RolloutPool
 
 PHYSICS_ONLY = ("dense", "sparse")  # objectives that need no critic while searching (their optimum is scored after)
+SUCCESS_SOURCES = ("critic+sparse", "dense", "sparse")  # the searches whose successes a hardening round mines
 
 
 def objective_value(objective: str, rollout: Rollout) -> float:
@@ -148,19 +150,31 @@ class PairSearch:
 
     def _mined(self, searches: dict[str, list[list[Played]]], expert: Rollout, keep: int) -> dict[str, list]:
         """What a hardening round trains on: the non-solutions that outscore the expert (the
-        critic's and the random search's, highest first) and the successes the critic + sparse
-        search found (lowest critic return first: those the critic under-scores most)."""
+        critic's and the random search's, highest first) and the successes the other searches
+        found, taken in turn from each: critic + sparse's lowest critic return first (those the
+        critic under-scores most), dense's and sparse's (played unscored) highest dense return
+        first. Dense's are often the only successes on a task the critic does not lead to: done
+        another way than the expert's, and scored below the critic's own failures."""
         if not expert.succeeded:
             return {"negatives": [], "positives": []}
         mark = expert.critic_return
         pool = [p for o in ("critic", "random") for g in searches.get(o, []) for p in g]
         negatives = sorted({p.plan.tobytes(): p for p in pool if not p.rollout.succeeded and
                             p.rollout.critic_return > mark}.values(), key=lambda p: -p.rollout.critic_return)  # fmt: skip
-        found = [p for g in searches.get("critic+sparse", []) for p in g if p.rollout.succeeded]
-        positives = sorted({p.plan.tobytes(): p for p in found}.values(), key=lambda p: p.rollout.critic_return)
+        ranked = []
+        for objective in SUCCESS_SOURCES:
+            found = {p.plan.tobytes(): p for g in searches.get(objective, []) for p in g if p.rollout.succeeded}
+            order = (lambda p: p.rollout.critic_return) if objective == "critic+sparse" else (
+                lambda p: -p.rollout.dense_return)  # fmt: skip
+            ranked.append(sorted(found.values(), key=order))
+        positives, seen = [], set()
+        for played in (p for turn in itertools.zip_longest(*ranked) for p in turn if p is not None):
+            if played.plan.tobytes() not in seen and len(positives) < keep:
+                seen.add(played.plan.tobytes())
+                positives.append(played)
         return {
             "negatives": [p.plan.round(6).tolist() for p in negatives[:keep]],
-            "positives": [p.plan.round(6).tolist() for p in positives[:keep]],
+            "positives": [p.plan.round(6).tolist() for p in positives],
         }
 
 
