@@ -135,7 +135,9 @@ def test_a_round_mines_the_successes_of_every_search_in_turn_and_the_failures_ab
         "critic+sparse": [[played(4.0, True, 0.6), played(5.0, True, 0.1)]],
         "dense": [[played(6.0, True, None, dense=3.0), played(7.0, True, None, dense=8.0), played(8.0, False, None)]],
     }
-    search = PairSearch(RecordingPool(), TASK, Scene.numbered(TASK, 10_000, 0), SearchSettings(SPACE, 2, 1, budgets=(1,)))
+    search = PairSearch(
+        RecordingPool(), TASK, Scene.numbered(TASK, 10_000, 0), SearchSettings(SPACE, 2, 1, budgets=(1,))
+    )
     mined = search._mined(searches, expert, keep=3)
     assert [p[0] for p in mined["negatives"]] == [1.0, 3.0]  # above the expert's 0.5, highest first
     # in turn: critic+sparse's most under-scored, dense's clearest, then critic+sparse's next (cut at 3)
