@@ -421,8 +421,9 @@ def print_table(bench: RLBench, results: dict[str, Any]) -> None:
             cells.append(" / ".join(shares) + f" ({o.get('pairs', 0)})")
         alignment = "n/a" if rows["alignment"] is None else f"{rows['alignment']:.2f}"
         print(f"| {task} ({rows['critic']}, {alignment}) | " + " | ".join(cells) + " |")
-    rates = ", ".join(f"{name} {p['steps_per_s']:.1f}" for name, p in results["profiles"].items()) or "none"
-    print(f"env steps/s per run (vlc-actor's loop; profiles in results.json): {rates}")
+    rates = ", ".join(f"{name} {p['steps_per_s']:.1f}" + (f" ({p['ms_per_step']['update']:.1f})" if "update" in p.get(
+        "ms_per_step", {}) else "") for name, p in results["profiles"].items()) or "none"  # fmt: skip
+    print(f"env steps/s per run (SAC update ms per step; vlc-actor's loop, profiles in results.json): {rates}")
     unfinished = ", ".join(f"{u['run']} (to step {u['curve'][-1][0]})" for u in results["unfinished"]) or "none"
     print(f"curves: {bench.out / 'curves.png'}; wall {results['wall_s']} s; failed runs: {results['failed'] or 'none'}; "
           f"unfinished (left out): {unfinished}")  # fmt: skip
