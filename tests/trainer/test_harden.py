@@ -111,8 +111,9 @@ def test_the_rounds_log_goes_to_rerun_too_and_a_rerun_replays_the_earlier_rounds
         Args(checkpoint=default_checkpoint(), data=(), rerun="rounds.rrd")
 
 
-def _mined_set(out, critic, config, outcomes):
-    """OUT/mined holding one episode per outcome (a success's first frame, or -1), random frames."""
+def _mined_set(out, critic, config, outcomes, policy=None):
+    """OUT/mined holding one episode per outcome (a success's first frame, or -1), random frames
+    (`policy`: the records' policy, e.g. mined-positive as vlc-harden writes its finds)."""
     from vlc_service.episodes import FinishedEpisode
     from vlc_service.model.feature_spec import feature_spec
     from vlc_trainer.harden import frozen_features
@@ -127,7 +128,8 @@ def _mined_set(out, critic, config, outcomes):
         frames = rng.integers(0, 256, (6, config.render.height, config.render.width, 3), dtype=np.uint8)
         done = FinishedEpisode("vlc-harden", f"e{i}", caption_of("reach-v3"), config.version,
                                frozen_features(critic, frames), np.zeros(6, np.float32), first, spec)  # fmt: skip
-        archive.add(OnPolicyEpisode(record_of(done, i), done, i))
+        record = record_of(done, i) if policy is None else dataclasses.replace(record_of(done, i), policy=policy)
+        archive.add(OnPolicyEpisode(record, done, i))
 
 
 def test_retraining_trains_the_start_once_on_the_whole_mined_set_and_a_rerun_keeps_it(tiny_tower, tmp_path):
@@ -252,3 +254,22 @@ def test_caption_tuning_retrains_only_the_mined_captions_offset_and_scores_the_o
     with torch.no_grad():
         torch.testing.assert_close(retrained(videos, [other] * 2), critic(videos, [other] * 2), rtol=0, atol=0)
         assert not torch.equal(retrained(videos, [mined] * 2), critic(videos, [mined] * 2))
+
+
+@pytest.mark.parametrize("tune_successes", [False, True])
+def test_a_caption_whose_finds_are_all_successes_is_tuned_only_when_asked(tiny_tower, tmp_path, tune_successes):
+    from vlc_trainer.harden import retrain
+
+    data, start = tiny_tower
+    critic, config = checkpoint.load(start)
+    out = tmp_path / "harden"
+    _mined_set(out, critic, config, [2, 3], policy="mined-positive")  # successes the searches reached, no exploit
+    tuned = dataclasses.replace(TINY["round"], tune="captions", caption_lr=0.1)
+    args = Args(checkpoint=start, data=(data,), out=out, retrain_steps=3, tune_mined_successes=tune_successes,
+                **{**TINY, "round": tuned})  # fmt: skip
+    entry = retrain(args)
+    assert entry["gate_passed"] and entry["settings"].get("tune_mined_successes", False) == tune_successes
+    retrained, retrained_config = checkpoint.load(out / "retrained")
+    (parameter,) = retrained.caption_parameters().values()
+    rows = dict(zip(retrained_config.model.tuned_captions, parameter, strict=True))
+    assert bool(rows[caption_of("reach-v3")].abs().sum() > 0) == tune_successes  # the round's own rule: failures only

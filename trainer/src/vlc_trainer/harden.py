@@ -241,6 +241,14 @@ def round_trainer(args: Args) -> tuple[RoundTrainer, checkpoint.CheckpointConfig
     return trainer, config, archive
 
 
+def found_wrong(args: Args, mined: list[OnPolicyEpisode]) -> set[str] | None:
+    """--tune-mined-successes: the captions with a mined non-solution or a mined success (the
+    searches' finds, not the experts'); otherwise None: the round's own rule (a failure)."""
+    if not args.tune_mined_successes:
+        return None
+    return {e.record.caption for e in mined if e.record.policy in (f"{MINED}-negative", f"{MINED}-positive")}
+
+
 def retrain(args: Args, out=None, record=None) -> dict[str, Any]:
     """The starting checkpoint trained once on every episode OUT/mined holds, for --retrain-steps
     with --round's recipe, gated like a round: saved to `out` (OUT/retrained) if it passes; its
@@ -248,7 +256,12 @@ def retrain(args: Args, out=None, record=None) -> dict[str, Any]:
     out = out or args.out / RETRAINED
     record = record or out.with_suffix(".json")
     settings = json.loads(
-        json.dumps(dataclasses.asdict(args.round) | {"steps_per_round": args.retrain_steps}, default=str)
+        json.dumps(
+            dataclasses.asdict(args.round)
+            | {"steps_per_round": args.retrain_steps}
+            | ({"tune_mined_successes": True} if args.tune_mined_successes else {}),
+            default=str,
+        )  # fmt: skip
     )
     trainer, config, archive = round_trainer(
         dataclasses.replace(args, round=dataclasses.replace(args.round, steps_per_round=args.retrain_steps)))  # fmt: skip
@@ -259,7 +272,7 @@ def retrain(args: Args, out=None, record=None) -> dict[str, Any]:
     if (done.get("settings"), done.get("from"), done.get("mined")) == (settings, config.version, len(mined)):
         return done  # this retraining is finished: same recipe, same start, same mined set
     started = time.perf_counter()
-    entry, _ = trainer.run(mined, mined)
+    entry, _ = trainer.run(mined, mined, wrong=found_wrong(args, mined))
     entry = {"from": config.version, "mined": len(mined), **entry, "reference": trainer.reference}
     if entry["gate_passed"]:
         loop = {"from": config.version, "by": "vlc-harden --retrain-steps", "mined": len(mined)}
@@ -323,7 +336,7 @@ def run_rounds(args: Args, log: HardenLog):
         entry |= {"mined_negatives": played.count("negative"), "mined_positives": played.count("positive"),
                   "mined_experts": played.count("expert"), "mined_total": len(mined)}  # fmt: skip
         if new:
-            trained, _ = trainer.run(mined, new)
+            trained, _ = trainer.run(mined, new, wrong=found_wrong(args, mined))
             entry |= trained | after_training(trainer.critic, new, roles)
         else:
             entry |= {"gate_passed": False, "note": "nothing mined"}

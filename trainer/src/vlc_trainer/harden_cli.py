@@ -89,6 +89,8 @@ class Args:
     """After the rounds: train the starting checkpoint once on everything OUT/mined holds (every round's finds) for this many steps with --round's recipe and gates, saved as OUT/retrained if it passes (OUT/retrained.json either way; rerun with the same settings: kept). Rerun with every round done and another --round recipe (e.g. --round.tune captions-deep) to retrain that way on the same finds. 0: no retraining."""
     keep_mined: int = 512
     """Mined episodes kept per caption (the oldest go first)."""
+    tune_mined_successes: bool = False
+    """With --round.tune captions or captions-deep: also tune the captions whose only finds are successes the searches reached (positives, no exploit), not only those with a mined non-solution. A success the critic scores below its own failures is something it gets wrong too; off: the recipe the shipped critic was made with."""
     seed: int = 0
     """Seed of the searches and the training batches."""
     threads: int = 1

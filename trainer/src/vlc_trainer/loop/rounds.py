@@ -160,13 +160,18 @@ class RoundTrainer:
                 parts["anchor"] = round(anchor.item(), 5)
         return loss, parts
 
-    def run(self, episodes: list[OnPolicyEpisode], new: list[OnPolicyEpisode]) -> tuple[dict[str, Any], list]:
+    def run(self, episodes: list[OnPolicyEpisode], new: list[OnPolicyEpisode],
+            wrong: set[str] | None = None) -> tuple[dict[str, Any], list]:  # fmt: skip
         """One round on the ring's `episodes` (`new`: those that arrived since the last round):
-        (its log entry, the per-step scores (T + 1,) of `episodes` under the round's weights)."""
+        (its log entry, the per-step scores (T + 1,) of `episodes` under the round's weights).
+        `wrong`: the captions the round found something wrong with (default: those with a failure
+        among `episodes`)."""
         s, started = self.settings, time.perf_counter()
         # the captions the round found something wrong with (an on-policy or mined failure): with
         # --tune captions only their offsets move, not those of captions it saw only succeed
-        self.round_captions = {e.record.caption for e in episodes if not e.record.success}
+        self.round_captions = (
+            wrong if wrong is not None else {e.record.caption for e in episodes if not e.record.success}
+        )
         if not s.anchor_on_policy_captions:
             self.free_captions = {e.record.caption for e in episodes}
         served = [returns_of(e.episode.scores) for e in new]
