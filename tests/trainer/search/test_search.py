@@ -143,3 +143,10 @@ def test_a_round_mines_the_successes_of_every_search_in_turn_and_the_failures_ab
     # in turn: critic+sparse's most under-scored, dense's clearest, then critic+sparse's next (cut at 3)
     assert [p[0] for p in mined["positives"]] == [5.0, 7.0, 4.0]
     assert search._mined(searches, played(9.0, False, 0.5).rollout, keep=3) == {"negatives": [], "positives": []}
+    # above a success reached another way: the best scored success found (here 0.05) sets the mark when lower
+    success = searches["critic+sparse"][0][1]
+    search.memo = {success.plan.tobytes(): success.rollout}
+    above = search._mined(searches, expert, keep=3, negatives_above="success")
+    assert [p[0] for p in above["negatives"]] == [1.0, 3.0, 2.0] and above["positives"] == mined["positives"]
+    with pytest.raises(ValueError, match="expert or success"):
+        search._mined(searches, expert, keep=3, negatives_above="dense")

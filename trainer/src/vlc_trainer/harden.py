@@ -109,6 +109,8 @@ def search_key(args: Args) -> dict[str, Any]:
     names = ("objectives", "segments", "hold", "population", "generations", "sigma", "seed", "frame_every",
              "keep_plans")  # fmt: skip
     key = {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in names}
+    if args.negatives_above != "expert":  # what a pair mined depends on it; older pairs were mined above the expert
+        key["negatives_above"] = args.negatives_above
     if args.plan_space != "held":  # a pair searched before waypoints held its actions and names no plan space
         key["plan_space"] = args.plan_space
     return key
@@ -204,7 +206,9 @@ def search_and_mine(args: Args, round_: int, serving, search: SearchSettings, cr
         for scene in scenes:
             pair = searched.get((scene.task, scene.mt1_seed, scene.index))
             if pair is None:  # not searched yet against this critic (a round cut short keeps its searches)
-                pair = PairSearch(served.pool, scene.task, scene, search).run(args.objectives, args.keep_plans)
+                pair = PairSearch(served.pool, scene.task, scene, search).run(
+                    args.objectives, args.keep_plans, args.negatives_above
+                )
                 pair |= {"round": round_, "model_version": served.version, "search": key}
                 with open(args.out / "pairs.jsonl", "a") as f:
                     f.write(json.dumps(pair) + "\n")

@@ -89,6 +89,8 @@ class Args:
     """After the rounds: train the starting checkpoint once on everything OUT/mined holds (every round's finds) for this many steps with --round's recipe and gates, saved as OUT/retrained if it passes (OUT/retrained.json either way; rerun with the same settings: kept). Rerun with every round done and another --round recipe (e.g. --round.tune captions-deep) to retrain that way on the same finds. 0: no retraining."""
     keep_mined: int = 512
     """Mined episodes kept per caption (the oldest go first)."""
+    negatives_above: Literal["expert", "success"] = "expert"
+    """Which mined failures become negatives: those scored above the scripted expert (expert), or above the expert or the best success the searches found, whichever is lower (success: a failure ranked above a success reached another way, e.g. dense's optimum)."""
     tune_mined_successes: bool = False
     """With --round.tune captions or captions-deep: also tune the captions whose only finds are successes the searches reached (positives, no exploit), not only those with a mined non-solution. A success the critic scores below its own failures is something it gets wrong too; off: the recipe the shipped critic was made with."""
     seed: int = 0

@@ -115,7 +115,8 @@ class PairSearch:
     def expert(self) -> Rollout:
         return self.pool.run([RolloutJob(self.task, self.scene, None)])[0]
 
-    def run(self, objectives: tuple[str, ...] = OBJECTIVES, keep_plans: int = 8) -> dict[str, Any]:
+    def run(self, objectives: tuple[str, ...] = OBJECTIVES, keep_plans: int = 8,
+            negatives_above: str = "expert") -> dict[str, Any]:  # fmt: skip
         """The pair's result: the expert, and per budget each objective's optimum and the exploit."""
         started = time.perf_counter()
         expert = self.expert()
@@ -127,7 +128,7 @@ class PairSearch:
             result["budgets"][str(self.settings.plans(generations))] = self._at_budget(searches, expert, generations)
         last = self.settings.generations
         result["optimum_plans"] = {o: best(g[:last]).plan.round(6).tolist() for o, g in searches.items()}
-        result["mined"] = self._mined(searches, expert, keep_plans)
+        result["mined"] = self._mined(searches, expert, keep_plans, negatives_above)
         if "random" in searches:
             played = [p for g in searches["random"] for p in g]
             result["random_success_share"] = round(float(np.mean([p.rollout.succeeded for p in played])), 4)
@@ -148,9 +149,12 @@ class PairSearch:
             row.update(exploit(top_failure, expert))
         return row
 
-    def _mined(self, searches: dict[str, list[list[Played]]], expert: Rollout, keep: int) -> dict[str, list]:
+    def _mined(self, searches: dict[str, list[list[Played]]], expert: Rollout, keep: int,
+               negatives_above: str = "expert") -> dict[str, list]:  # fmt: skip
         """What a hardening round trains on: the non-solutions that outscore the expert (the
-        critic's and the random search's, highest first) and the successes the other searches
+        critic's and the random search's, highest first; with `negatives_above="success"`, those
+        that outscore the expert or the best success the searches found and scored, whichever is
+        lower: a failure ranked above a success reached another way) and the successes the other searches
         found, taken in turn from each: critic + sparse's lowest critic return first (those the
         critic under-scores most), dense's and sparse's (played unscored) highest dense return
         first. Dense's are often the only successes on a task the critic does not lead to: done
@@ -158,6 +162,11 @@ class PairSearch:
         if not expert.succeeded:
             return {"negatives": [], "positives": []}
         mark = expert.critic_return
+        if negatives_above == "success":  # the scored successes: critic + sparse's, and each budget's dense optimum
+            found = [r.critic_return for r in self.memo.values() if r.succeeded and r.scores is not None]
+            mark = min(mark, max(found, default=mark))
+        elif negatives_above != "expert":
+            raise ValueError(f"negatives_above is expert or success, got {negatives_above!r}")
         pool = [p for o in ("critic", "random") for g in searches.get(o, []) for p in g]
         negatives = sorted({p.plan.tobytes(): p for p in pool if not p.rollout.succeeded and
                             p.rollout.critic_return > mark}.values(), key=lambda p: -p.rollout.critic_return)  # fmt: skip
