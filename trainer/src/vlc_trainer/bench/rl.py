@@ -66,17 +66,21 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
 
 
 def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
-    curve = run_curve(bench, task, reward, seed)
+    return complete(bench, run_curve(bench, task, reward, seed)[0])
+
+
+def complete(bench: RLBench, curve: list[tuple[int, float]]) -> bool:
     return bool(curve) and curve[-1][0] == bench.steps
 
 
-def run_curve(bench: RLBench, task: str, reward: str, seed: int) -> list[tuple[int, float]]:
-    """The run's curve from --out, or from --record when --out lacks the finished run."""
+def run_curve(bench: RLBench, task: str, reward: str, seed: int) -> tuple[list[tuple[int, float]], bool]:
+    """The run's curve from --out, or from --record when --out lacks the finished run; and
+    whether it came from --record."""
     curve = curves(bench.run_dir(task, reward, seed))
     recorded = bench.recorded_dir(task, reward, seed)
-    if recorded is not None and not (curve and curve[-1][0] == bench.steps):
-        curve = curves(recorded) or curve
-    return curve
+    if recorded is not None and not complete(bench, curve) and (kept := curves(recorded)):
+        return kept, True
+    return curve, False
 
 
 RECORDED_RUN_FILES = ("metrics.jsonl", "policy.json")  # the curve; the settings, summary and profile
@@ -218,10 +222,10 @@ def report(
         for r in bench.rewards:
             runs = []
             for s in bench.seed_range:
-                curve = run_curve(bench, t, r, s)
-                if curve and curve[-1][0] == bench.steps:
+                curve, from_record = run_curve(bench, t, r, s)
+                if complete(bench, curve):
                     runs.append(curve)
-                    if curves(bench.run_dir(t, r, s)) == curve:  # --record: runs finished before it was asked for
+                    if not from_record:  # --record: also the runs that finished before it was asked for
                         record_run(bench, t, r, s)
                 elif curve:
                     unfinished.append({"run": f"{t}/{r}/{s}", "curve": curve})
