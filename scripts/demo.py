@@ -17,10 +17,14 @@ import sys
 import time
 
 from vlc_client import entrypoint
+from vlc_client.actor.options import Args as ActorArgs
+from vlc_client.actor.sac_config import SACConfig
 from vlc_client.bus import BusConfig, free_loopback_endpoint, open_session
 from vlc_client.proto import Status
 from vlc_client.server_process import ServerNotUp, query_status, start_server, wait_for_server
 from vlc_client.signals import stop_processes
+from vlc_service.checkpoint_files import default_checkpoint
+from vlc_service.server.cli import private_server_flags
 
 BIN = pathlib.Path(sys.executable).parent
 
@@ -46,12 +50,14 @@ def wait_until_up(session, namespace: str, server: subprocess.Popen) -> None:
 
 
 def actor_command(args: Args, i: int, task: str, endpoint: str, namespace: str) -> list:
-    """vlc-actor on `task`, VLC + sparse reward from the demo's server, small enough for minutes."""
-    return [BIN / "vlc-actor", "--task", task, "--reward", "vlc", "--connect", endpoint, "--namespace", namespace,
-            "--actor-id", f"demo-{i}-{task}", "--total-steps", str(args.steps), "--learning-starts",
-            str(args.steps // 3), "--max-episode-steps", "150", "--eval-every", str(args.steps // 2),
-            "--eval-episodes", "3", "--pipeline", "4", "--sac.batch-size", "128",
-            "--out", str(args.out / f"demo-{task}"), "--rerun", f"save:{args.out / f'demo-{task}.rrd'}"]  # fmt: skip
+    """vlc-actor on `task`, VLC + sparse reward from the demo's server, small enough for minutes
+    (built from vlc-actor's own options: a flag for each field not at its default)."""
+    actor = ActorArgs(task=task, reward="vlc", bus=BusConfig(connect=(endpoint,)), namespace=namespace,
+                      actor_id=f"demo-{i}-{task}", total_steps=args.steps, learning_starts=args.steps // 3,
+                      max_episode_steps=150, eval_every=args.steps // 2, eval_episodes=3, pipeline=4,
+                      sac=SACConfig(batch_size=128), out=args.out / f"demo-{task}",
+                      rerun=f"save:{args.out / f'demo-{task}.rrd'}")  # fmt: skip
+    return [BIN / "vlc-actor", *entrypoint.flags_of(actor)]
 
 
 def report(args: Args, tasks: list[str], codes: list[int], final: Status | None, wall_s: float) -> None:
@@ -87,8 +93,8 @@ def main(args: Args) -> None:
     started = time.monotonic()
     try:
         print(f"demo: starting vlc-server on {endpoint} (rewards to {rrd})", flush=True)
-        server = start_server(["--listen", endpoint, "--namespace", namespace, "--server-id", "demo",
-                               "--rerun", f"save:{rrd}", "--log-level", "warning"], env=env)  # fmt: skip
+        server = start_server(private_server_flags(default_checkpoint(), endpoint, namespace, server_id="demo",
+                                                   rerun=f"save:{rrd}"), env=env)  # fmt: skip
         children.append(server)
         session = open_session(BusConfig(connect=(endpoint,)))
         wait_until_up(session, namespace, server)

@@ -69,3 +69,29 @@ def test_ctrl_c_or_sigterm_stops_every_process_of_the_demo_and_the_policies_are_
     assert not [k for k in kids if pathlib.Path(f"/proc/{k}").exists()]
     assert (tmp_path / "demo-reach-v3" / "policy.json").exists()
     assert (tmp_path / "demo-button-press-topdown-v3" / "policy.json").exists()
+
+
+def test_the_demo_starts_actors_and_its_server_with_what_their_own_options_parse(tmp_path, monkeypatch):
+    import importlib.util
+
+    import tyro
+
+    from vlc_client.actor.options import Args as ActorArgs
+    from vlc_service.server.cli import Args as ServerArgs
+    from vlc_service.server.cli import private_server_flags
+
+    spec = importlib.util.spec_from_file_location("demo", DEMO[1])
+    demo = importlib.util.module_from_spec(spec)
+    monkeypatch.setitem(sys.modules, "demo", demo)  # its dataclasses look their module up while being built
+    spec.loader.exec_module(demo)
+    argv = demo.actor_command(demo.Args(steps=90, out=tmp_path), 1, "reach-v3", "tcp/127.0.0.1:7001", "demo-ns")
+    assert argv[0] == demo.BIN / "vlc-actor"
+    actor = tyro.cli(ActorArgs, args=[str(a) for a in argv[1:]])
+    assert actor.reward == "vlc" and actor.bus.connect == ("tcp/127.0.0.1:7001",) and actor.namespace == "demo-ns"
+    assert (actor.total_steps, actor.learning_starts, actor.eval_every) == (90, 30, 45)
+    assert (
+        actor.sac.batch_size == 128 and actor.actor_id == "demo-1-reach-v3" and actor.out == tmp_path / "demo-reach-v3"
+    )
+    server = tyro.cli(ServerArgs, args=private_server_flags(pathlib.Path("models/vlc-mw50"), "tcp/127.0.0.1:7001",
+                                                            "demo-ns", server_id="demo", rerun="save:x.rrd"))  # fmt: skip
+    assert server.server_id == "demo" and server.bus.listen == ("tcp/127.0.0.1:7001",) and server.rerun == "save:x.rrd"

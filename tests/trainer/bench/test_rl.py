@@ -23,6 +23,7 @@ def test_the_default_sac_adds_no_flags_and_the_actor_gets_the_default():
     bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"))
     assert flags_of(bench.sac, "sac") == []
     assert parsed(bench).sac == SACConfig()
+    assert parsed(bench).bus.connect == () and parsed(bench, reward="sparse").bus.connect == ()  # no server to join
 
 
 def test_changed_sac_fields_reach_the_actor():
@@ -30,7 +31,8 @@ def test_changed_sac_fields_reach_the_actor():
     bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), sac=sac, device="cuda", w_vlc=10.0)
     args = parsed(bench, reward="vlc")
     assert args.sac == sac and args.reward == "vlc" and args.seed == 1 and args.device == "cuda"
-    assert args.w_vlc == 10.0
+    assert args.w_vlc == 10.0 and args.bus.connect == ("tcp/127.0.0.1:7447",) and args.namespace == "bench-rl"
+    assert (args.total_steps, args.eval_every, args.threads) == (bench.steps, bench.eval_every, 1)
 
 
 def write_curve(out: pathlib.Path, run: str, rates: list[float], every: int = 1000) -> None:

@@ -42,27 +42,21 @@ from vlc_trainer.bench.rl_loop import namespace_of, print_round_table, round_sum
 
 
 def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
-    """vlc-actor's command line; a vlc-loop run is a VLC run against its own loop's server."""
-    mode = "vlc" if reward == "vlc-loop" else reward
-    argv = [sys.executable, "-m", "vlc_client.actor.cli", "--task", task, "--reward", mode, "--seed", str(seed),
-            "--total-steps", str(bench.steps), "--learning-starts", str(bench.learning_starts),
-            "--max-episode-steps", str(bench.episode_steps), "--eval-every", str(bench.eval_every),
-            "--eval-episodes", str(bench.eval_episodes), "--out", str(bench.run_dir(task, reward, seed)),
-            "--threads", "1", "--device", bench.device]  # fmt: skip
-    argv += flags_of(bench.sac, "sac")  # vlc-actor's --sac.* for the fields not at their defaults
-    if mode == "vlc":
-        argv += [
-            "--connect",
-            endpoint,
-            "--namespace",
-            namespace_of(task, seed) if reward == "vlc-loop" else bench.critic_of(task)[1],
-            "--pipeline",
-            str(bench.pipeline),
-            "--w-vlc",
-            str(bench.w_vlc),
-        ]
-        argv += [] if bench.camera_thread else ["--no-camera-thread"]
-    return argv
+    """vlc-actor's command line, built from its own options (flags for the fields not at their
+    defaults, so its defaults stay its own); a vlc-loop run is a VLC run against its loop's server."""
+    from vlc_client.actor.options import Args as ActorArgs
+    from vlc_client.bus import BusConfig
+
+    vlc = reward in ("vlc", "vlc-loop")
+    critic = {"bus": BusConfig(connect=(endpoint,)), "pipeline": bench.pipeline, "w_vlc": bench.w_vlc,
+              "namespace": namespace_of(task, seed) if reward == "vlc-loop" else bench.critic_of(task)[1],
+              "camera_thread": bench.camera_thread}  # fmt: skip
+    actor = ActorArgs(task=task, reward="vlc" if vlc else reward, seed=seed, total_steps=bench.steps,
+                      learning_starts=bench.learning_starts, max_episode_steps=bench.episode_steps,
+                      eval_every=bench.eval_every, eval_episodes=bench.eval_episodes,
+                      out=bench.run_dir(task, reward, seed), threads=1, device=bench.device, sac=bench.sac,
+                      **(critic if vlc else {}))  # fmt: skip
+    return [sys.executable, "-m", "vlc_client.actor.cli", *flags_of(actor)]
 
 
 def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
