@@ -143,6 +143,30 @@ def test_the_caption_gate_puts_back_the_offset_of_a_caption_whose_own_gate_figur
         Args(checkpoint=ckpt, data=(data,), caption_gate_margin=0.1)  # needs --tune captions and --gate-data
 
 
+def test_token_tuning_of_a_deep_critic_trains_only_its_token_offsets(tiny_tower, tmp_path):
+    """--tune captions on a checkpoint that already has the deep adapter (the shipped cascade) keeps
+    its layer and head rows as they are: the round's optimizer holds the token offsets alone,
+    while captions-deep holds all three."""
+    from vlc_trainer.loop.caption_tuning import with_tuned_captions
+    from vlc_trainer.loop.main import round_trainer
+
+    data, ckpt = tiny_tower
+    critic, config = checkpoint.load(ckpt)
+    deep = with_tuned_captions(critic, config.captions, "deep")
+    extra = {"render": config.render, "tasks": list(config.tasks), "captions": list(config.captions)}
+    checkpoint.save(tmp_path / "deep", deep, extra=extra)
+    trained = {}
+    for tune in ("captions", "captions-deep"):
+        args = Args(checkpoint=tmp_path / "deep", data=(data,), out=tmp_path / tune, tasks="reach-v3,drawer-open-v3",
+                    captions_per_batch=2, failures_per_batch=2, val_fraction=0.3, progress=False, tune=tune)  # fmt: skip
+        trainer, _ = round_trainer(args)
+        own = trainer.critic.caption_parameters()
+        assert set(own) == {"caption_offsets", "caption_layer_offsets", "caption_head_offsets"}  # still deep
+        held = {id(p) for group in trainer.optimizer.param_groups for p in group["params"]}
+        trained[tune] = {name for name, p in own.items() if id(p) in held and p.requires_grad}
+    assert trained == {"captions": {"caption_offsets"}, "captions-deep": set(own)}
+
+
 @pytest.mark.slow  # two subprocesses, each loading torch and scoring the gate scenes
 def test_the_caption_gate_script_reverts_what_fell_and_keeps_the_start_s_selected_step(tiny_tower, gate_data, tmp_path):
     """scripts/caption_gate.py as a real subprocess on a checkpoint with one moved caption: a

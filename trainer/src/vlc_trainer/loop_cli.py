@@ -64,7 +64,7 @@ class RoundSettings(BatchRecipe):
     anchor_on_policy_captions: bool = True
     """The anchor holds the rows of the captions the on-policy (mined) episodes are of too; --round.no-anchor-on-policy-captions leaves those free and holds only the others'."""
     tune: Literal["all", "captions", "captions-deep"] = "all"
-    """What a round trains: "all" (every weight vlc-train trains), "captions" (only a learned offset on the caption token of each caption the round has an on-policy or mined failure of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed) or "captions-deep" (the same captions, each with an offset on its token's input to every transformer layer and on the score head's weights: more room per caption, still nothing shared)."""
+    """What a round trains: "all" (every weight vlc-train trains), "captions" (only a learned offset on the caption token of each caption the round has an on-policy or mined failure of, every other weight frozen: the other captions score exactly as the starting checkpoint does, so no anchor is needed; on a checkpoint with the deep adapter, its token offsets alone, the deep rows kept as they are) or "captions-deep" (the same captions, each with an offset on its token's input to every transformer layer and on the score head's weights: more room per caption, still nothing shared)."""
     caption_lr: float = 1e-2
     """--tune captions / captions-deep: the offsets' AdamW learning rate (they start at zero, and one vector per caption moves far less per step than the weights do)."""
     caption_gate_margin: float | None = None

@@ -42,6 +42,20 @@ def with_tuned_captions(critic: Critic, captions: Iterable[str], adapter: str | 
     return tuned.train(critic.training)
 
 
+def trained_caption_parameters(critic: Critic, tune: str) -> list[torch.nn.Parameter]:
+    """What `--tune` trains of a critic from `with_tuned_captions`: with "captions-deep" every
+    per-caption tensor; with "captions" only the token offsets, on a deep critic too (its layer
+    and head rows stay frozen as they are, so a token tuning of a deep checkpoint is one)."""
+    own = critic.caption_parameters()
+    if tune == "captions":
+        for name, parameter in own.items():
+            parameter.requires_grad_(name == "caption_offsets")
+        own = {"caption_offsets": own["caption_offsets"]}
+    elif tune != "captions-deep":
+        raise ValueError(f"tune is captions or captions-deep here, got {tune!r}")
+    return list(own.values())
+
+
 def moved_captions(critic: Critic) -> set[str]:
     """The captions with a row that is not zero in any of the critic's per-caption tensors."""
     own = critic.caption_parameters()

@@ -22,7 +22,7 @@ from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer import train_cli
 from vlc_trainer.data import DatasetError
 from vlc_trainer.loop.archive import EpisodeArchive
-from vlc_trainer.loop.caption_tuning import with_tuned_captions
+from vlc_trainer.loop.caption_tuning import trained_caption_parameters, with_tuned_captions
 from vlc_trainer.loop.relabels import relabel_payloads, send_relabels
 from vlc_trainer.loop.ring import EpisodeCollector, EpisodeRing
 from vlc_trainer.loop.rounds import RoundTrainer
@@ -58,7 +58,8 @@ def round_trainer(args: Args, command: str = "the loop") -> tuple[RoundTrainer, 
         raise DatasetError(f"{args.checkpoint} has no frozen image tower: {command} trains on its cached features")
     if args.tune != "all":  # each caption's own tensors, nothing else trained
         critic = with_tuned_captions(critic, config.captions, "deep" if args.tune == "captions-deep" else None)
-        optimizer = torch.optim.AdamW(list(critic.caption_parameters().values()), lr=args.caption_lr, weight_decay=0.0)
+        trained = trained_caption_parameters(critic, args.tune)
+        optimizer = torch.optim.AdamW(trained, lr=args.caption_lr, weight_decay=0.0)
     else:
         optimizer = optimizer_for(critic, args.lr, args.weight_decay)
     _, sampler, store, val, captions = offline_part(args, critic, config, rng)
