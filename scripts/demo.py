@@ -49,6 +49,11 @@ def wait_until_up(session, namespace: str, server: subprocess.Popen) -> None:
         raise SystemExit("demo: vlc-server did not come up") from None
 
 
+def server_flags(endpoint: str, namespace: str, rrd: pathlib.Path) -> list[str]:
+    """vlc-server with the shipped model on the demo's own endpoint, its rewards recorded to `rrd`."""
+    return private_server_flags(default_checkpoint(), endpoint, namespace, server_id="demo", rerun=f"save:{rrd}")
+
+
 def actor_command(args: Args, i: int, task: str, endpoint: str, namespace: str) -> list:
     """vlc-actor on `task`, VLC + sparse reward from the demo's server, small enough for minutes
     (built from vlc-actor's own options: a flag for each field not at its default)."""
@@ -93,8 +98,7 @@ def main(args: Args) -> None:
     started = time.monotonic()
     try:
         print(f"demo: starting vlc-server on {endpoint} (rewards to {rrd})", flush=True)
-        server = start_server(private_server_flags(default_checkpoint(), endpoint, namespace, server_id="demo",
-                                                   rerun=f"save:{rrd}"), env=env)  # fmt: skip
+        server = start_server(server_flags(endpoint, namespace, rrd), env=env)
         children.append(server)
         session = open_session(BusConfig(connect=(endpoint,)))
         wait_until_up(session, namespace, server)

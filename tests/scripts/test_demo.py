@@ -77,8 +77,8 @@ def test_the_demo_starts_actors_and_its_server_with_what_their_own_options_parse
     import tyro
 
     from vlc_client.actor.options import Args as ActorArgs
+    from vlc_service.checkpoint_files import default_checkpoint
     from vlc_service.server.cli import Args as ServerArgs
-    from vlc_service.server.cli import private_server_flags
 
     spec = importlib.util.spec_from_file_location("demo", DEMO[1])
     demo = importlib.util.module_from_spec(spec)
@@ -92,6 +92,6 @@ def test_the_demo_starts_actors_and_its_server_with_what_their_own_options_parse
     assert (
         actor.sac.batch_size == 128 and actor.actor_id == "demo-1-reach-v3" and actor.out == tmp_path / "demo-reach-v3"
     )
-    server = tyro.cli(ServerArgs, args=private_server_flags(pathlib.Path("models/vlc-mw50"), "tcp/127.0.0.1:7001",
-                                                            "demo-ns", server_id="demo", rerun="save:x.rrd"))  # fmt: skip
-    assert server.server_id == "demo" and server.bus.listen == ("tcp/127.0.0.1:7001",) and server.rerun == "save:x.rrd"
+    server = tyro.cli(ServerArgs, args=demo.server_flags("tcp/127.0.0.1:7001", "demo-ns", tmp_path / "demo.rrd"))
+    assert server.server_id == "demo" and server.bus.listen == ("tcp/127.0.0.1:7001",) and server.namespace == "demo-ns"
+    assert server.rerun == f"save:{tmp_path / 'demo.rrd'}" and server.checkpoint == default_checkpoint()
