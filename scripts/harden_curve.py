@@ -46,9 +46,15 @@ def main() -> None:
     missing = [name for name, _ in lineage if name not in critics]
     if missing:
         raise SystemExit(f"{args.summary} lacks {missing}")
+    unsearched = [name for name, _ in lineage if args.budget not in critics[name]["by_budget"]]
+    if unsearched:
+        raise SystemExit(f"{unsearched} have no figures at {args.budget} plans")
     rows = [(label, critics[name]["by_budget"][args.budget]) for name, label in lineage]
     if len({row["pairs"] for _, row in rows}) != 1:
         raise SystemExit(f"the critics were searched on different pairs: {[(lb, r['pairs']) for lb, r in rows]}")
+    unread = [path for _, path in labelled(args.offline) if not pathlib.Path(path).is_file()]
+    if unread:
+        raise SystemExit(f"no vlc-eval JSON at {unread}")
     offline = {label: json.loads(pathlib.Path(path).read_text()) for label, path in labelled(args.offline)}
 
     def cell(value, ci) -> str:

@@ -44,3 +44,8 @@ def test_critics_searched_on_other_pairs_are_refused(tmp_path):
     assert done.returncode != 0 and "different pairs" in done.stderr
     missing = run("--summary", str(summary), "--critic", "a", "--critic", "nobody", "--out", str(tmp_path / "x.png"))
     assert missing.returncode != 0 and "nobody" in missing.stderr
+    no_eval = run("--summary", str(summary), "--critic", "a", "--offline", f"a={tmp_path / 'none.json'}",
+                  "--out", str(tmp_path / "x.png"))  # fmt: skip
+    assert no_eval.returncode != 0 and "none.json" in no_eval.stderr
+    no_budget = run("--summary", str(summary), "--critic", "a", "--budget", "32", "--out", str(tmp_path / "x.png"))
+    assert no_budget.returncode != 0 and "32 plans" in no_budget.stderr
