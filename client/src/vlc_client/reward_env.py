@@ -77,6 +77,15 @@ class ReturnScaler:
         """`reward` (a float or an array) divided as the statistics stand now, without updating them."""
         return reward / math.sqrt(self.returns.var + self.epsilon)
 
+    def state(self) -> dict[str, float]:
+        """The running statistics, for a run's checkpoint (vlc_client.actor.checkpoint)."""
+        r = self.returns
+        return {"mean": r.mean, "var": r.var, "count": r.count, "discounted": self._discounted}
+
+    def restore(self, state: dict[str, float]) -> None:
+        self.returns.mean, self.returns.var, self.returns.count = state["mean"], state["var"], state["count"]
+        self._discounted = state["discounted"]
+
 
 def metaworld_camera(env: gym.Env, spec) -> Callable[[], np.ndarray]:
     """Frames of a Meta-World env through the renderer shared with datagen (same camera, flags, size)."""

@@ -33,8 +33,8 @@ import torch
 from safetensors import SafetensorError
 from safetensors.torch import load_file, save_file
 
+from vlc_client.atomic_files import replacing
 from vlc_client.render_spec import RenderSpec
-from vlc_service.atomic_files import replacing
 from vlc_service.checkpoint_files import (  # noqa: F401  (the torch-free part, re-exported)
     CAPTIONS_FILE,
     CONFIG_FILE,

@@ -12,8 +12,8 @@ import os
 import pathlib
 from typing import Any
 
+from vlc_client.atomic_files import write_text
 from vlc_client.render_spec import RenderSpec
-from vlc_service.atomic_files import write_text
 from vlc_service.model.config import ModelConfig
 
 CONFIG_FILE = "config.json"

@@ -82,16 +82,16 @@ def test_a_real_actor_gets_every_reward_from_a_real_server(tmp_path, endpoint, s
     assert run.returncode == 0, run.stderr
     server.send_signal(signal.SIGTERM)
     out, _ = server.communicate(timeout=30)
-    # 200 steps + 5 resets (step 0 of each episode: the first, and one after each of the 4 that
-    # ended at steps 50, 100, 150, 200), every one answered with a reward.
-    assert "205 observations, 205 rewards, 0 errors" in out
+    # 200 steps + 4 resets (step 0 of each episode: the first, and one after each of the 3 that
+    # ended at steps 50, 100, 150; none after the run's last step), every one answered with a reward.
+    assert "204 observations, 204 rewards, 0 errors" in out
     profile = json.loads((tmp_path / "a" / "policy.json").read_text())["profile"]
     assert profile["steps"] == 200 and profile["ms_per_step"]["update"] > 0 and profile["server_ms_per_answer"] > 0
     # The parts add up to the loop's wall time ("other" being the rest, never negative).
     assert sum(profile["ms_per_step"].values()) * 200 / 1e3 == pytest.approx(profile["wall_s"], rel=0.01)
     assert profile["ms_per_step"]["other"] >= 0
     if camera == "--camera-thread":
-        assert profile["camera_thread"]["frames"] == 205 and "camera_wait" in profile["critic_step_ms_per_step"]
+        assert profile["camera_thread"]["frames"] == 204 and "camera_wait" in profile["critic_step_ms_per_step"]
     else:
         assert "camera_thread" not in profile and profile["critic_step_ms_per_step"]["render"] > 0
 

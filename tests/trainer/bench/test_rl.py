@@ -294,3 +294,17 @@ def test_a_loop_runs_rounds_are_summarised_from_its_rounds_log(tmp_path):
         10,
         350.0,
     )
+
+
+def test_a_stopped_run_with_a_checkpoint_goes_on_and_one_without_starts_over(tmp_path):
+    from vlc_client.actor.checkpoint import FILE
+    from vlc_trainer.bench.rl import actor_command, resumable
+
+    bench = RLBench(tasks=("reach-v3",), rewards=("sparse", "dense"), seeds=1, steps=2000, out=tmp_path / "rl")
+    write_curve(bench.out, "reach-v3-sparse-0", [0.0])  # stopped halfway, after its checkpoint
+    (bench.run_dir("reach-v3", "sparse", 0) / FILE).write_bytes(b"state")
+    write_curve(bench.out, "reach-v3-dense-0", [0.0])  # stopped before its first checkpoint
+    assert resumable(bench, "reach-v3", "sparse", 0) and not resumable(bench, "reach-v3", "dense", 0)
+    assert not resumable(bench, "reach-v3", "vlc-loop", 0)  # the loop's own state is not checkpointed
+    assert "--resume" in actor_command(bench, "reach-v3", "sparse", 0, "", resume=True)
+    assert "--resume" not in actor_command(bench, "reach-v3", "dense", 0, "")

@@ -33,8 +33,8 @@ import numpy as np
 import torch
 import tqdm
 
+from vlc_client.atomic_files import replacing, write_text
 from vlc_client.render_spec import RenderSpec
-from vlc_service.atomic_files import replacing, write_text
 from vlc_service.model import Critic
 from vlc_service.model.feature_spec import feature_spec
 from vlc_trainer.data import Dataset, EpisodeRecord

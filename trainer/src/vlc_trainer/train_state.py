@@ -14,7 +14,7 @@ import numpy as np
 import torch
 from safetensors.torch import load_file, save_file
 
-from vlc_service.atomic_files import replacing, write_text
+from vlc_client.atomic_files import replacing, write_text
 
 TENSORS = "trainer_state.safetensors"
 META = "trainer_state.json"

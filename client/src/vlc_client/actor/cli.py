@@ -12,13 +12,13 @@ exactly as the serving model was trained (its render spec comes from the server'
 
 from __future__ import annotations
 
-import dataclasses
 import json
 import os
 import socket
 import time
 
 from vlc_client import entrypoint
+from vlc_client.actor import checkpoint
 from vlc_client.actor.metrics_log import MetricsLog
 from vlc_client.actor.options import Args
 from vlc_client.actor.task_env import TaskEnv, evaluation_seed
@@ -40,20 +40,27 @@ def main(args: Args) -> dict:
     train = TaskEnv(args.task, args.seed, args.max_episode_steps)
     evaluation = TaskEnv(args.task, evaluation_seed(args.seed), args.max_episode_steps)
     agent, buffer = make_learner(args, train)
+    saved = resumable(args)  # a checkpoint of other settings is refused before anything opens
     actor_id = args.actor_id or f"{args.task}-{args.seed}-{socket.gethostname()}-{os.getpid()}"
     critic = CriticLink.open(args, train, actor_id) if args.reward == "vlc" else None
-    metrics = MetricsLog(out / "metrics.jsonl", args.rerun, args.namespace, actor_id)
     loop = TrainingLoop(args, train, agent, buffer, critic)
-    summary = loop.summary
+    if saved is not None:
+        loop.restore(saved)
+        checkpoint.truncate_metrics(out / "metrics.jsonl", saved.step)  # what it wrote after it, it writes again
+        print(f"vlc-actor: resuming at step {saved.step} of {args.total_steps} from {out / checkpoint.FILE}",
+              flush=True)  # fmt: skip
+    metrics = MetricsLog(out / "metrics.jsonl", args.rerun, args.namespace, actor_id)
     try:
         loop.run(evaluation, metrics)
     finally:
+        summary = loop.summary
         summary["profile"] = loop.profile()
         metrics.close()
         save_file(agent.state_dict(), str(out / "policy.safetensors"))
-        (out / "policy.json").write_text(json.dumps({**summary, "args": _jsonable(args)}, indent=2) + "\n")
+        (out / "policy.json").write_text(json.dumps({**summary, "args": checkpoint.settings_of(args)}, indent=2) + "\n")
         if critic is not None:
             critic.close()
+    checkpoint.remove(out)  # the run ended: its policy is saved
     summary["critic_rewards"] = loop.critic_steps
     summary["wall_s"] = round(time.perf_counter() - loop.started, 1)
     lost = f"; critic lost {summary['critic_losses']}x" if summary["critic_losses"] else ""
@@ -73,8 +80,14 @@ def warn_of_emulated_bf16(args: Args) -> None:
               "vlc-bench sac measures it here)", flush=True)  # fmt: skip
 
 
-def _jsonable(args: Args) -> dict:
-    return json.loads(json.dumps(dataclasses.asdict(args), default=str))
+def resumable(args: Args) -> checkpoint.Checkpoint | None:
+    """With --resume, the run directory's checkpoint (None: start afresh), once its settings are checked."""
+    saved = checkpoint.Checkpoint.read(args.run_dir) if args.resume else None
+    if saved is not None:
+        saved.check(checkpoint.settings_of(args), args.run_dir)
+    elif args.resume:
+        print(f"vlc-actor: --resume: no checkpoint in {args.run_dir}; starting afresh", flush=True)
+    return saved
 
 
 def cli() -> None:

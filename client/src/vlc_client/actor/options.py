@@ -52,6 +52,10 @@ class Args:
     """Seed of the policy, the replay sampling and the scene order."""
     out: pathlib.Path | None = None
     """Run directory (metrics.jsonl, policy.safetensors); default runs/actor-<task>-<reward>-<seed>."""
+    checkpoint_every: int = 5_000
+    """Write the whole training state (networks, optimisers, replay buffer, generators) to OUT/checkpoint.safetensors at the first episode end after every this many steps, for --resume (0: never); removed when the run ends."""
+    resume: bool = False
+    """Go on from OUT/checkpoint.safetensors, when there is one, as if the run had never stopped (its settings must match); without one, start afresh."""
     namespace: str = DEFAULT_NAMESPACE
     """Bus namespace of the server."""
     actor_id: str = ""
@@ -78,8 +82,10 @@ class Args:
         if self.reward == "vlc" and not 0 <= self.pipeline < self.learning_starts:
             raise ValueError(f"--pipeline must be in 0..--learning-starts - 1, got {self.pipeline}")
         caption_of(self.task)  # ValueError naming the task when unknown
-        if self.total_steps < 1 or self.max_episode_steps < 1 or self.eval_episodes < 0:
-            raise ValueError("--total-steps, --max-episode-steps must be >= 1 and --eval-episodes >= 0")
+        if self.total_steps < 1 or self.max_episode_steps < 1 or self.eval_episodes < 0 or self.checkpoint_every < 0:
+            raise ValueError(
+                "--total-steps, --max-episode-steps must be >= 1, --eval-episodes and --checkpoint-every >= 0"
+            )
 
     @property
     def run_dir(self) -> pathlib.Path:

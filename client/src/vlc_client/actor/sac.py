@@ -26,6 +26,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from vlc_client.actor.checkpoint import generator_state, load_optimizer, optimizer_tensors, restore_generator
 from vlc_client.actor.sac_config import SACConfig  # noqa: F401  (re-exported: torch-free, for --help)
 
 LOG_STD_MIN, LOG_STD_MAX = -5.0, 2.0
@@ -98,6 +99,8 @@ class Actor(nn.Module):
 class ReplayBuffer:
     """Fixed-size ring of transitions (numpy); `add` writes one, `sample` draws a batch."""
 
+    FIELDS = ("obs", "next_obs", "act", "rew", "done", "ready")
+
     def __init__(self, obs_dim: int, act_dim: int, size: int, seed: int = 0) -> None:
         self.obs = np.zeros((size, obs_dim), np.float32)
         self.next_obs = np.zeros((size, obs_dim), np.float32)
@@ -138,6 +141,19 @@ class ReplayBuffer:
             idx[waiting] = self.rng.integers(0, self.n, int(waiting.sum()))
             waiting = ~self.ready[idx]
         return {k: torch.from_numpy(getattr(self, k)[idx]) for k in ("obs", "act", "rew", "next_obs", "done")}
+
+    def checkpoint(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        """The filled rows as tensors, the ring's counters and sampler as JSON (`actor.checkpoint`)."""
+        rows = {f"buffer.{k}": torch.from_numpy(getattr(self, k)[: self.n].copy()) for k in self.FIELDS}
+        return rows, {"i": self.i, "n": self.n, "added": self.added, "rng": generator_state(self.rng)}
+
+    def restore(self, tensors: dict[str, torch.Tensor], state: dict[str, Any]) -> None:
+        if state["n"] > self.size:
+            raise ValueError(f"the checkpoint's replay buffer holds {state['n']} transitions, this one {self.size}")
+        for k in self.FIELDS:
+            getattr(self, k)[: state["n"]] = tensors[f"buffer.{k}"].numpy()
+        self.i, self.n, self.added = state["i"], state["n"], state["added"]
+        restore_generator(self.rng, state["rng"])
 
 
 class SAC:
@@ -222,3 +238,25 @@ class SAC:
             )
         tensors["log_alpha"] = self.log_alpha.detach().cpu().clone()
         return tensors
+
+    OPTIMIZERS = ("q_optimizer", "actor_optimizer", "alpha_optimizer")
+
+    def checkpoint(self) -> tuple[dict[str, torch.Tensor], dict[str, Any]]:
+        """All an update depends on, for a run's checkpoint (`actor.checkpoint`): the weights and
+        Adam's moments as tensors; the update count, the entropy coefficient and Adam's settings as JSON."""
+        tensors, state = self.state_dict(), {"updates": self.updates, "alpha": self.alpha}
+        for name in self.OPTIMIZERS:
+            moments, state[name] = optimizer_tensors(name, getattr(self, name))
+            tensors |= moments
+        return tensors, state
+
+    def restore(self, tensors: dict[str, torch.Tensor], state: dict[str, Any]) -> None:
+        for name in ("actor", "q", "q_target"):
+            prefix = f"{name}."
+            weights = {k[len(prefix) :]: v for k, v in tensors.items() if k.startswith(prefix)}
+            getattr(self, name).load_state_dict(weights)
+        with torch.no_grad():
+            self.log_alpha.copy_(tensors["log_alpha"])
+        for name in self.OPTIMIZERS:
+            load_optimizer(name, getattr(self, name), tensors, state[name])
+        self.updates, self.alpha = state["updates"], state["alpha"]

@@ -132,19 +132,21 @@ class TrainingLoop:
             self.slots = EpisodeSlots(buffer)
         self.summary = {"task": args.task, "reward": args.reward, "steps": 0, "episodes": 0, "evals": []}
         self.summary["critic_losses"], self.summary["sparse_fallback_steps"], self.summary["episodes_moved"] = 0, 0, 0
+        self.start_step = self.last_checkpoint = 0  # the checkpoint's step, when resumed
         self.clock = PhaseClock()  # the loop's parts, which add up to its wall time
         self.inner = PhaseClock()  # parts of the loop's "step": waiting for rewards
         self.started = time.perf_counter()
         self.cpu_started = time.process_time()
 
     def run(self, evaluation: TaskEnv, metrics: MetricsLog) -> None:
-        """--total-steps steps: act, learn, log each episode, evaluate every --eval-every and at the end."""
+        """--total-steps steps (those after the checkpoint when resumed): act, learn, log each episode,
+        evaluate every --eval-every and at the end, checkpoint every --checkpoint-every between episodes."""
         args, summary = self.args, self.summary
         space = self.train.env.action_space
         obs = self.new_episode()
         episode_return, episode_success = 0.0, False
         clock = self.clock
-        for step in range(1, args.total_steps + 1):
+        for step in range(self.start_step + 1, args.total_steps + 1):
             with clock("act"):
                 action = space.sample() if step <= args.learning_starts else self.agent.act(obs)
             try:
@@ -164,15 +166,63 @@ class TrainingLoop:
             if step > args.learning_starts and self.agent.due(step):
                 with clock("update"):
                     self.agent.update(self.buffer.sample(args.sac.batch_size))
-            if terminated or truncated:
+            ended = terminated or truncated
+            if ended:
                 summary["episodes"] += 1
                 record = {"step": step, "return": round(episode_return, 3), "success": episode_success}
                 metrics.write(record)
-                with clock("new_episode"):
-                    obs, episode_return, episode_success = self.new_episode(), 0.0, False
             if (args.eval_every and step % args.eval_every == 0) or step == args.total_steps:
                 with clock("eval"):
                     self.log_evaluation(step, evaluation, metrics)
+            if ended and step < args.total_steps:  # between episodes: nothing is in flight
+                if self.checkpoint_due(step):
+                    with clock("checkpoint"):
+                        self.save_checkpoint(step)
+                with clock("new_episode"):
+                    obs, episode_return, episode_success = self.new_episode(), 0.0, False
+
+    def checkpoint_due(self, step: int) -> bool:
+        every = self.args.checkpoint_every
+        return bool(every) and step // every > self.last_checkpoint // every
+
+    def save_checkpoint(self, step: int) -> None:
+        """The whole training state after `step` (an episode's end) to OUT/checkpoint.safetensors."""
+        import torch
+
+        from vlc_client.actor.checkpoint import Checkpoint, generator_state, settings_of
+
+        tensors, sac = self.agent.checkpoint()
+        rows, buffer = self.buffer.checkpoint()
+        state = {
+            "sac": sac, "buffer": buffer, "rng": generator_state(self.rng),
+            "action_space_rng": generator_state(self.train.env.action_space.np_random),
+            "summary": self.summary, "critic_steps": self.critic_steps, "degraded": self.degraded,
+        }  # fmt: skip
+        if self.critic is not None and self.critic.env.scaler is not None:
+            state["scaler"] = self.critic.env.scaler.state()
+        Checkpoint(step, settings_of(self.args), state, {**tensors, **rows, "torch_rng": torch.get_rng_state()}).write(
+            self.args.run_dir
+        )
+        self.last_checkpoint = step
+
+    def restore(self, saved: Any) -> None:
+        """Go on from a Checkpoint (`actor.checkpoint`): the next step is the one after its step."""
+        import torch
+
+        from vlc_client.actor.checkpoint import restore_generator
+
+        state = saved.state
+        self.agent.restore(saved.tensors, state["sac"])
+        self.buffer.restore(saved.tensors, state["buffer"])
+        restore_generator(self.rng, state["rng"])
+        restore_generator(self.train.env.action_space.np_random, state["action_space_rng"])
+        torch.set_rng_state(saved.tensors["torch_rng"])
+        if "scaler" in state and self.critic is not None and self.critic.env.scaler is not None:
+            self.critic.env.scaler.restore(state["scaler"])
+        self.summary = state["summary"]
+        self.summary["resumed_at"] = [*self.summary.get("resumed_at", []), saved.step]
+        self.critic_steps, self.degraded = state["critic_steps"], state["degraded"]
+        self.start_step = self.last_checkpoint = saved.step
 
     def step(self, obs: np.ndarray, action: np.ndarray) -> tuple:
         """One env step and its transition in the buffer: (next_obs, reward, terminated, truncated,
@@ -280,7 +330,7 @@ class TrainingLoop:
         (they add up to the wall time, `other` being the rest), the wrapper's parts of a
         critic step, the camera thread's render time, the server's time per answer, and the
         process's CPU time. `vlc-bench rl` collects it from policy.json."""
-        steps = max(1, self.summary["steps"])
+        steps = max(1, self.summary["steps"] - self.start_step)  # this process's (a resumed run's own)
         wall = time.perf_counter() - self.started
         per_step = {name: 1e3 * s / steps for name, s in sorted(self.clock.seconds.items())}
         per_step["other"] = 1e3 * wall / steps - sum(per_step.values())

@@ -253,7 +253,7 @@ class RLBench(RLProtocol):
     report_only: bool = False
     """Run nothing: rebuild results.json, curves.png and the table from the runs already in --out."""
     resume: bool = True
-    """Keep the runs in --out that reached --steps and run only the others (unfinished ones start over)."""
+    """Keep the runs in --out that reached --steps, go on with stopped ones from their last checkpoint (vlc-actor --resume; vlc-loop runs start over), and run the others."""
     sac: SACConfig = SACConfig()
     """SAC hyper-parameters of every run (vlc-actor's --sac.*)."""
     device: str = "cpu"

@@ -15,7 +15,8 @@ final success rate (mean over seeds, 95% t-interval), the best, the steps the me
 to reach sparse's final success, and the critic's offline reward alignment on that task (from
 the eval JSONs beside its checkpoint). --summary-out writes that table as JSON. Stopped (SIGTERM,
 Ctrl-C), it stops its actors (they save their policies) and servers, and still reports the
-runs that finished.
+runs that finished; --resume then goes on with the stopped runs from their last checkpoint
+(vlc-actor writes one every --checkpoint-every steps), so no session's work is lost.
 """
 
 from __future__ import annotations
@@ -41,9 +42,10 @@ from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.rl_loop import namespace_of, print_round_table, round_summary, start_loop
 
 
-def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str) -> list[str]:
+def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: str, resume: bool = False) -> list[str]:
     """vlc-actor's command line, built from its own options (flags for the fields not at their
-    defaults, so its defaults stay its own); a vlc-loop run is a VLC run against its loop's server."""
+    defaults, so its defaults stay its own); a vlc-loop run is a VLC run against its loop's server.
+    `resume`: the run goes on from the checkpoint in its directory."""
     from vlc_client.actor.options import Args as ActorArgs
     from vlc_client.bus import BusConfig
 
@@ -55,12 +57,20 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
                       learning_starts=bench.learning_starts, max_episode_steps=bench.episode_steps,
                       eval_every=bench.eval_every, eval_episodes=bench.eval_episodes,
                       out=bench.run_dir(task, reward, seed), threads=1, device=bench.device, sac=bench.sac,
-                      **(critic if vlc else {}))  # fmt: skip
+                      resume=resume, **(critic if vlc else {}))  # fmt: skip
     return [sys.executable, "-m", "vlc_client.actor.cli", *flags_of(actor)]
 
 
 def finished(bench: RLBench, task: str, reward: str, seed: int) -> bool:
     return complete(bench, run_curve(bench, task, reward, seed)[0])
+
+
+def resumable(bench: RLBench, task: str, reward: str, seed: int) -> bool:
+    """A stopped run its actor can go on with: a vlc-actor checkpoint in its directory (a
+    vlc-loop run's loop is not checkpointed: it starts over)."""
+    from vlc_client.actor.checkpoint import FILE
+
+    return reward != "vlc-loop" and (bench.run_dir(task, reward, seed) / FILE).exists()
 
 
 def complete(bench: RLBench, curve: list[tuple[int, float]]) -> bool:
@@ -83,7 +93,7 @@ RECORDED_RUN_FILES = ("metrics.jsonl", "policy.json")  # the curve; the settings
 def record_run(bench: RLBench, task: str, reward: str, seed: int) -> None:
     """--record: copy a finished run's curve and settings beside the others (atomically: a
     reader sees the old copy or the new, never half)."""
-    from vlc_service.atomic_files import write_bytes
+    from vlc_client.atomic_files import write_bytes
 
     target = bench.recorded_dir(task, reward, seed)
     if target is None:
@@ -132,8 +142,12 @@ def run(bench: RLBench) -> dict[str, Any]:
         if done:
             print(f"  kept {len(done)} finished run(s) in {bench.out}", flush=True)
         jobs = [j for j in jobs if j not in done]
-    for job in jobs:  # a run that did not finish starts over: its metrics file is appended to
-        shutil.rmtree(bench.run_dir(*job), ignore_errors=True)
+    going_on = {j for j in jobs if bench.resume and resumable(bench, *j)}
+    if going_on:
+        print(f"  going on with {len(going_on)} stopped run(s) from their checkpoints", flush=True)
+    for job in jobs:  # any other run that did not finish starts over
+        if job not in going_on:
+            shutil.rmtree(bench.run_dir(*job), ignore_errors=True)
     servers: list[subprocess.Popen] = []
     running: list[tuple[tuple[str, str, int], subprocess.Popen, Any]] = []
     loops: dict[tuple[str, str, int], list[subprocess.Popen]] = {}  # a vlc-loop run's server and trainer
@@ -146,12 +160,12 @@ def run(bench: RLBench) -> dict[str, Any]:
         while jobs or running:
             while jobs and len(running) < bench.parallel:
                 job = jobs.pop(0)
-                log = (bench.out / f"{run_name(*job)}.log").open("w")
+                log = (bench.out / f"{run_name(*job)}.log").open("a" if job in going_on else "w")
                 endpoint = endpoints.get(bench.critic_of(job[0])[1], "")
                 if job[1] == "vlc-loop":
                     loop_log = (bench.out / f"{run_name(*job)}.loop.log").open("w")
                     endpoint, loops[job] = start_loop(bench, job[0], job[2], loop_log)
-                argv = actor_command(bench, *job, endpoint)
+                argv = actor_command(bench, *job, endpoint, resume=job in going_on)
                 env = {**os.environ, "PYTHONUNBUFFERED": "1"}
                 running.append((job, subprocess.Popen(argv, stdout=log, stderr=subprocess.STDOUT, env=env), log))
                 print(f"  started {job[0]} / {job[1]} / seed {job[2]}", flush=True)
@@ -176,7 +190,8 @@ def run(bench: RLBench) -> dict[str, Any]:
         stop_processes(process for _, process, _ in running)  # the actors save their policies
         for job, _, log in running:
             log.close()
-            print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: it starts over next time)", flush=True)
+            then = "goes on from its last checkpoint" if resumable(bench, *job) else "starts over"
+            print(f"  stopped {job[0]} / {job[1]} / seed {job[2]} (unfinished: with --resume it {then})", flush=True)
         servers_cpu_s = [cpu_seconds(server.pid) for server in servers]  # before they stop: their work for the runs
         stop_processes([*servers, *(p for procs in loops.values() for p in procs)])
     results = report(bench, failed, round(time.monotonic() - started), servers_cpu_s)

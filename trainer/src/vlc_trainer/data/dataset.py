@@ -19,8 +19,8 @@ import pathlib
 from collections.abc import Iterable, Iterator
 from typing import Any
 
+from vlc_client.atomic_files import write_text
 from vlc_client.render_spec import RenderSpec
-from vlc_service.atomic_files import write_text
 from vlc_trainer.data.episode import DatasetError, EpisodeArrays, EpisodeRecord, read_episode, sha256_of
 
 FORMAT = "vlc-episodes"

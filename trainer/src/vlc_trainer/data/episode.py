@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from vlc_service.atomic_files import write_bytes
+from vlc_client.atomic_files import write_bytes
 
 
 class DatasetError(Exception):

@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from vlc_service.atomic_files import replacing, write_text
+from vlc_client.atomic_files import replacing, write_text
 from vlc_trainer.lerobot.dataset import LeRobotDataset, LeRobotEpisode
 
 ANNOTATION_DIR = "vlc"

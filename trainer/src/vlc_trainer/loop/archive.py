@@ -27,8 +27,8 @@ from typing import Any
 
 import numpy as np
 
+from vlc_client.atomic_files import write_bytes
 from vlc_client.render_spec import RenderSpec
-from vlc_service.atomic_files import write_bytes
 from vlc_service.episodes import FinishedEpisode
 from vlc_trainer.data.dataset import FORMAT, FORMAT_VERSION, INFO_FILE, MANIFEST_FILE, read_manifest
 from vlc_trainer.features import CacheLayout

@@ -17,7 +17,7 @@ import pathlib
 import sys
 from typing import Any
 
-from vlc_service.atomic_files import write_text
+from vlc_client.atomic_files import write_text
 from vlc_trainer.data import Dataset
 
 ANNOTATION_DIR = "vlc"

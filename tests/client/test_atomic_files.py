@@ -2,7 +2,7 @@
 
 import pytest
 
-from vlc_service.atomic_files import replacing, write_bytes, write_text
+from vlc_client.atomic_files import replacing, write_bytes, write_text
 
 
 def test_a_finished_write_replaces_the_file_and_leaves_no_temporary_behind(tmp_path):
