@@ -43,8 +43,6 @@ def near(image, color, tolerance=45):
 
 
 def test_the_reward_view_draws_in_a_real_browser(tmp_path):
-    from PIL import Image
-
     web, grpc, endpoint = free_port(), free_port(), free_loopback_endpoint()
     server = server_process.start_server(
         ["--listen", endpoint, "--namespace", "browser", "--server-id", "browser", "--no-follow-models",
@@ -69,19 +67,44 @@ def test_the_reward_view_draws_in_a_real_browser(tmp_path):
         assert actor.returncode == 0, actor.stderr[-2000:]
         time.sleep(1.5)  # the server's health table refreshes every second
         shot = tmp_path / "rerun-view.png"
-        browser = subprocess.run(["node", str(HERE / "screenshot.mjs"), url, str(shot), "45"],
-                                 capture_output=True, text=True, timeout=240)  # fmt: skip
-        assert browser.returncode == 0, browser.stderr[-2000:]
+        image, latest, finished = watch_until_drawn(url, shot)
     finally:
         server.terminate()
         server.wait(timeout=30)
     if os.environ.get("VLC_SCREENSHOT_OUT"):
         shutil.copy(shot, os.environ["VLC_SCREENSHOT_OUT"])
-    image = np.asarray(Image.open(shot).convert("RGB"))  # (H, W, 3)
     assert image.std() > 10, "a blank page"
-    H, W = image.shape[:2]
-    left = image[int(0.05 * H) : int(0.6 * H), : int(0.55 * W)]  # the reward plot, above its legend
-    latest = int(near(left, LATEST).sum())
-    finished = int(near(left, FAILED).sum() + near(left, SUCCEEDED).sum())
     assert latest > 40, f"no latest-episode line drawn ({latest} yellow pixels)"
     assert finished > 40, f"no finished-episode lines drawn ({finished} red/green pixels)"
+
+
+def drawn_lines(image):
+    """Pixels of the latest episode's colour and of finished episodes' in the reward plot."""
+    H, W = image.shape[:2]
+    left = image[int(0.05 * H) : int(0.6 * H), : int(0.55 * W)]  # the reward plot, above its legend
+    return int(near(left, LATEST).sum()), int(near(left, FAILED).sum() + near(left, SUCCEEDED).sum())
+
+
+def watch_until_drawn(url, shot, settle_s=40, every_s=15, until_s=240):
+    """Screenshots of one page, every `every_s` after `settle_s`, until the plot shows both kinds of
+    line or `until_s` passes (a busy machine's software WebGL may take minutes to draw the data):
+    the last image and its line pixels."""
+    from PIL import Image
+
+    browser = subprocess.Popen(
+        ["node", str(HERE / "screenshot.mjs"), url, str(shot), str(settle_s), "1600", "1000", str(every_s), str(until_s)],
+        stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )  # fmt: skip
+    image, latest, finished = None, 0, 0
+    try:
+        for line in browser.stdout:
+            if line.startswith("screenshot:"):
+                image = np.asarray(Image.open(shot).convert("RGB"))  # (H, W, 3)
+                latest, finished = drawn_lines(image)
+                if latest > 40 and finished > 40:
+                    break
+    finally:
+        browser.terminate()
+        _, errors = browser.communicate(timeout=60)
+    assert image is not None, f"no screenshot: {errors[-2000:]}"
+    return image, latest, finished
