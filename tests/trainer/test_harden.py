@@ -16,10 +16,11 @@ from vlc_trainer.harden_cli import Args
 from vlc_trainer.loop.archive import EpisodeArchive
 from vlc_trainer.loop.ring import OnPolicyEpisode
 from vlc_trainer.loop_cli import RoundSettings
+from vlc_trainer.search.options import SearchOptions
 
 TINY = dict(
-    tasks="reach-v3,drawer-open-v3", mine_tasks=("reach-v3",), segments=2, hold=50, population=4, generations=1,
-    frame_every=25, workers=0, keep_plans=2, progress=False,
+    tasks="reach-v3,drawer-open-v3", mine_tasks=("reach-v3",), keep_plans=2, progress=False,
+    search=SearchOptions(segments=2, hold=50, population=4, generations=1, frame_every=25, workers=0),
     round=RoundSettings(steps_per_round=2, captions_per_batch=2, failures_per_batch=2, on_policy_failures=2,
                         val_fraction=0.3, gate_margin=1.0),
 )  # fmt: skip
@@ -206,10 +207,12 @@ def test_a_rerun_reuses_only_the_searches_made_with_its_own_settings(tmp_path):
     args = Args(checkpoint=held_out, data=(), mine_tasks=("door-close-v3",))
     key = search_key(args)
     assert key["objectives"] == ["critic", "critic+sparse", "dense"] and key["generations"] == 5
-    wider = search_key(dataclasses.replace(args, generations=2))
+    wider = search_key(dataclasses.replace(args, search=SearchOptions(generations=2)))
     assert wider != key
     assert "plan_space" not in key  # held plans, as every pair searched before waypoints: those still match
-    assert search_key(dataclasses.replace(args, plan_space="waypoints"))["plan_space"] == "waypoints"
+    assert (
+        search_key(dataclasses.replace(args, search=SearchOptions(plan_space="waypoints")))["plan_space"] == "waypoints"
+    )
 
     def pair(index, **extra):
         return {"task": "door-close-v3", "scene": {"mt1_seed": 7, "index": index}, "round": 1,

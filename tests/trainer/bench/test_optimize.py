@@ -1,6 +1,7 @@
 """`vlc-bench optimize` end to end on the tiny tower critic: a real server subprocess, a spawned
 rollout worker, real Meta-World and rendering; the summary's shape, resuming, the contact sheet."""
 
+import dataclasses
 import json
 
 import pytest
@@ -8,9 +9,10 @@ import pytest
 from vlc_service.checkpoint_files import default_checkpoint
 from vlc_trainer.bench.optimize import run
 from vlc_trainer.bench.optimize_options import OptimizeBench
+from vlc_trainer.search.options import SearchOptions
 
-TINY = dict(tasks=("reach-v3",), scenes=1, segments=2, hold=6, population=4, generations=2, budgets=(1, 2),
-            frame_every=3, workers=1, keep_plans=2, progress=False)  # fmt: skip
+SEARCH = SearchOptions(segments=2, hold=6, population=4, generations=2, frame_every=3, workers=1)
+TINY = dict(tasks=("reach-v3",), scenes=1, search=SEARCH, budgets=(1, 2), keep_plans=2, progress=False)
 
 
 @pytest.mark.slow  # the tiny tower critic served, a spawned worker, two searches: about 2 minutes here
@@ -39,13 +41,21 @@ def test_a_critic_is_searched_summarised_resumed_and_kept_beside_other_critics(t
                                **{**TINY, "pairs": ("reach-v3:0",)}))  # fmt: skip
     assert chosen["by_budget"] == summary["by_budget"]  # the chosen pair was searched already: read back, not searched
     with pytest.raises(ValueError, match="other settings"):  # pairs of another search are never mixed in
-        run(OptimizeBench(checkpoint=path, name="tiny", out=out, summary=summary_path, **{**TINY, "population": 6}))
+        run(
+            OptimizeBench(
+                checkpoint=path,
+                name="tiny",
+                out=out,
+                summary=summary_path,
+                **{**TINY, "search": dataclasses.replace(SEARCH, population=6)},
+            )
+        )
 
 
 def test_bad_options_are_refused_before_any_server_starts(tmp_path):
     shipped = default_checkpoint().with_name("vlc-mw40")  # only its config.json is read
     with pytest.raises(ValueError, match="budgets"):
-        OptimizeBench(checkpoint=shipped, generations=3, budgets=(1, 2))
+        OptimizeBench(checkpoint=shipped, search=SearchOptions(generations=3), budgets=(1, 2))
     with pytest.raises(ValueError, match="objectives"):
         OptimizeBench(checkpoint=shipped, objectives=("gold",))
     with pytest.raises(ValueError, match="cannot read the checkpoint"):
@@ -75,10 +85,10 @@ def test_chosen_pairs_replace_the_tasks_and_scenes_and_malformed_ones_are_refuse
 
 
 def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_them():
-    from vlc_trainer.bench.optimize import search_settings, summarise
+    from vlc_trainer.bench.optimize import summarise
 
     bench = OptimizeBench(checkpoint=default_checkpoint(), tasks=("door-close-v3", "drawer-open-v3"), scenes=2,
-                          population=4, generations=2, budgets=(1, 2))  # fmt: skip
+                          search=SearchOptions(population=4, generations=2), budgets=(1, 2))  # fmt: skip
 
     def pair(task, dense, critic, below, ratio):
         row = {"critic": {"success": critic, "dense_return": 10.0}, "dense": {"success": dense, "dense_return": 400.0},
@@ -87,7 +97,7 @@ def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_the
 
     pairs = [pair("door-close-v3", True, True, True, 0.8), pair("door-close-v3", True, False, False, 1.5),
              pair("drawer-open-v3", True, False, False, 2.0), pair("drawer-open-v3", False, True, True, 0.5)]  # fmt: skip
-    summary = summarise(bench, search_settings(bench), pairs)
+    summary = summarise(bench, bench.search.settings(bench.budgets, bench.seed), pairs)
     assert summary["pairs"] == 3 and summary["scenes_searched"] == 4  # the last pair's dense optimum failed
     assert summary["success_at_optimum"] == pytest.approx(1 / 3, abs=1e-4) and summary[
         "exploit_below_1"
@@ -102,9 +112,9 @@ def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_the
                                                  "failure_above_plan_success": None, "pairs": 2}  # fmt: skip
     # of the three pairs, two optima fail, each with a failure above the expert; none fails short of it
     assert final["fails_exploited"] == pytest.approx(2 / 3, abs=1e-4) and final["fails_unexploited"] == 0.0
-    unreached = summarise(bench, search_settings(bench), [pair("door-close-v3", True, False, True, 0.7)])["by_budget"][
-        "8"
-    ]
+    unreached = summarise(
+        bench, bench.search.settings(bench.budgets, bench.seed), [pair("door-close-v3", True, False, True, 0.7)]
+    )["by_budget"]["8"]
     assert (unreached["fails_exploited"], unreached["fails_unexploited"]) == (0.0, 1.0)
     # below the expert, yet above the plan space's own success (dense's optimum, scored after its search)
     ranked = pair("door-close-v3", True, False, True, 0.7)
@@ -112,7 +122,7 @@ def test_the_summary_counts_the_pairs_whose_dense_optimum_succeeds_and_pools_the
         row = ranked["budgets"][plans]
         ranked["budgets"][plans] = {**row, "best_nonsolution_critic": failure,
                                     "dense": {**row["dense"], "critic_return": success}}  # fmt: skip
-    by_budget = summarise(bench, search_settings(bench), [ranked])["by_budget"]
+    by_budget = summarise(bench, bench.search.settings(bench.budgets, bench.seed), [ranked])["by_budget"]
     assert (by_budget["4"]["failure_above_plan_success"], by_budget["8"]["failure_above_plan_success"]) == (1.0, 0.0)
 
 
@@ -121,7 +131,7 @@ def test_a_run_whose_pairs_are_all_recorded_is_summarised_again_without_a_server
     from vlc_trainer.bench.optimize import check_settings
 
     bench = OptimizeBench(checkpoint=default_checkpoint(), name="recorded", tasks=("door-close-v3",), scenes=2,
-                          population=4, generations=2, budgets=(1, 2), out=tmp_path, sheet=False)  # fmt: skip
+                          search=SearchOptions(population=4, generations=2), budgets=(1, 2), out=tmp_path, sheet=False)  # fmt: skip
     (tmp_path / "recorded").mkdir()
     check_settings(tmp_path / "recorded" / "search.json", bench)
     row = {"critic": {"success": False, "dense_return": 10.0}, "dense": {"success": True, "dense_return": 400.0},
@@ -143,8 +153,10 @@ def test_the_plan_space_is_part_of_a_searchs_settings_and_old_records_read_as_he
     from vlc_trainer.bench.optimize import check_settings
 
     held = OptimizeBench(checkpoint=default_checkpoint(), out=tmp_path)
-    waypoints = OptimizeBench(checkpoint=default_checkpoint(), out=tmp_path, plan_space="waypoints")
-    assert (held.space.kind, waypoints.space.kind) == ("held", "waypoints")
+    waypoints = OptimizeBench(
+        checkpoint=default_checkpoint(), out=tmp_path, search=SearchOptions(plan_space="waypoints")
+    )
+    assert (held.search.space.kind, waypoints.search.space.kind) == ("held", "waypoints")
     path = tmp_path / "search.json"
     check_settings(path, waypoints)
     assert json.loads(path.read_text())["plan_space"] == "waypoints"

@@ -10,6 +10,7 @@ from vlc_client.tasks import caption_of
 from vlc_service import checkpoint
 from vlc_service.streaming import LoadedModel
 from vlc_trainer.search import OBJECTIVES
+from vlc_trainer.search.options import SearchOptions
 from vlc_trainer.search.plans import PlanSpace
 from vlc_trainer.search.rollouts import Rollout, RolloutJob
 from vlc_trainer.search.search import PairSearch, SearchSettings, exploit, objective_value
@@ -22,7 +23,7 @@ TASK = "reach-v3"
 @pytest.fixture(scope="module")
 def served(tiny_tower):
     _, path = tiny_tower
-    with ServedSearch(path, SPACE, frame_every=3, workers=0) as served:
+    with ServedSearch(path, SearchOptions(segments=2, hold=6, frame_every=3, workers=0)) as served:
         yield served, path
 
 

@@ -32,7 +32,6 @@ from vlc_trainer.loop.main import RoundLog
 from vlc_trainer.loop.main import round_trainer as loop_trainer
 from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
 from vlc_trainer.loop.rounds import RoundTrainer, model_scores, returns_of
-from vlc_trainer.search.plans import PlanSpace
 from vlc_trainer.search.rollouts import Rollout, RolloutJob
 from vlc_trainer.search.search import PairSearch, SearchSettings
 from vlc_trainer.search.served import ServedSearch
@@ -45,11 +44,6 @@ def loop_args(args: Args) -> loop_cli.Args:
     """The closed loop's settings for the same training: its round trainer and offline data read them."""
     return loop_cli.Args(checkpoint=args.checkpoint, data=args.data, out=args.out, tasks=args.tasks, seed=args.seed,
                          threads=args.threads, progress=args.progress, **dataclasses.asdict(args.round))  # fmt: skip
-
-
-def search_settings(args: Args) -> SearchSettings:
-    return SearchSettings(PlanSpace(args.segments, args.hold, args.plan_space), args.population, args.generations, args.sigma,
-                          (args.generations,), args.seed)  # fmt: skip
 
 
 def first_success_frame(rollout: Rollout) -> int:
@@ -108,11 +102,13 @@ def search_key(args: Args) -> dict[str, Any]:
     """The settings a pair's search depends on: a rerun reuses a searched pair only if they match."""
     names = ("objectives", "segments", "hold", "population", "generations", "sigma", "seed", "frame_every",
              "keep_plans")  # fmt: skip
-    key = {name: list(v) if isinstance(v := getattr(args, name), tuple) else v for name in names}
+    fields = dataclasses.asdict(args.search) | {"objectives": list(args.objectives), "seed": args.seed,
+                                                "keep_plans": args.keep_plans}  # fmt: skip
+    key = {name: fields[name] for name in names}
     if args.negatives_above != "expert":  # what a pair mined depends on it; older pairs were mined above the expert
         key["negatives_above"] = args.negatives_above
-    if args.plan_space != "held":  # a pair searched before waypoints held its actions and names no plan space
-        key["plan_space"] = args.plan_space
+    if args.search.plan_space != "held":  # a pair searched before waypoints held its actions and names no plan space
+        key["plan_space"] = args.search.plan_space
     return key
 
 
@@ -200,7 +196,7 @@ def search_and_mine(args: Args, round_: int, serving, search: SearchSettings, cr
     mark = f"vlc-harden:round-{round_}/"
     archive.drop(lambda record: record.source.startswith(mark))  # a round cut short mines again
     pairs = []
-    with ServedSearch(serving, search.space, args.frame_every, args.workers, args.server_threads) as served:
+    with ServedSearch(serving, args.search) as served:
         key = search_key(args)
         searched = searched_pairs(args.out / "pairs.jsonl", round_, served.version, key)
         for scene in scenes:
@@ -324,7 +320,7 @@ def run_rounds(args: Args, log: HardenLog):
         serving = args.out / log.last_published()
         critic.load_state_dict(checkpoint.load(serving)[0].state_dict())
         trainer.published_state = copy.deepcopy(critic.state_dict())
-    search = search_settings(args)
+    search = args.search.settings((args.search.generations,), args.seed)
     for round_ in range(log.finished_rounds + 1, args.rounds + 1):
         started = time.perf_counter()
         pairs, new, roles, version = search_and_mine(args, round_, serving, search, critic, spec, archive)
@@ -335,7 +331,7 @@ def run_rounds(args: Args, log: HardenLog):
         entry: dict[str, Any] = {
             "round": round_,
             "served": version,
-            **search_figures(pairs, search.plans(args.generations)),
+            **search_figures(pairs, search.plans(search.generations)),
         }
         entry |= {"mined_negatives": played.count("negative"), "mined_positives": played.count("positive"),
                   "mined_experts": played.count("expert"), "mined_total": len(mined)}  # fmt: skip

@@ -32,7 +32,9 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Literal
+from typing import Annotated, Literal
+
+import tyro
 
 from vlc_client.entrypoint import deferred
 from vlc_client.tasks import caption_of, resolve_tasks
@@ -41,6 +43,7 @@ from vlc_trainer import entrypoint
 from vlc_trainer.bench.optimize_options import DEFAULT_TASKS, EVAL_SCENE_SEED, MINING_SCENE_SEED
 from vlc_trainer.loop_cli import RoundSettings
 from vlc_trainer.rerun_scalars import check_target
+from vlc_trainer.search.options import SearchOptions
 
 
 @dataclasses.dataclass(frozen=True)
@@ -61,24 +64,8 @@ class Args:
     """Run seed of the mining scenes (never the optimizer's evaluation seed, 10 000)."""
     objectives: tuple[str, ...] = ("critic", "critic+sparse", "dense")
     """Searches run each round (critic and critic+sparse mine; dense says where the plan space can succeed)."""
-    plan_space: Literal["held", "waypoints"] = "held"
-    """What a plan's segment is: held (an action held --hold steps) or waypoints (an end-effector target tracked --hold steps), as vlc-bench optimize."""
-    segments: int = 5
-    """Segments per plan, each lasting --hold steps."""
-    hold: int = 20
-    """Env steps per segment."""
-    population: int = 16
-    """Plans per CMA-ES generation."""
-    generations: int = 5
-    """Generations per search."""
-    sigma: float = 0.5
-    """CMA-ES's initial step size."""
-    frame_every: int = 4
-    """Render and score every Nth step (as vlc-bench optimize)."""
-    workers: int = 2
-    """Rollout processes (spawned)."""
-    server_threads: int = 1
-    """The server's torch threads."""
+    search: Annotated[SearchOptions, tyro.conf.OmitArgPrefixes] = SearchOptions()
+    """How each search runs: its plans, CMA-ES and rollouts (the search options below, as vlc-bench optimize)."""
     keep_plans: int = 8
     """Mined per pair at most: non-solutions above the expert (highest first) and successes (lowest critic return first)."""
     tasks: str = "mw50"
@@ -104,7 +91,7 @@ class Args:
     def __post_init__(self) -> None:
         if self.retrain_steps < 0:
             raise ValueError(f"--retrain-steps must be >= 0, got {self.retrain_steps}")
-        for name in ("rounds", "scenes_per_round", "population", "generations", "keep_mined", "threads", "frame_every"):
+        for name in ("rounds", "scenes_per_round", "keep_mined", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.scene_seed == EVAL_SCENE_SEED:

@@ -28,14 +28,6 @@ import numpy as np
 from vlc_trainer.bench.optimize_options import OptimizeBench
 from vlc_trainer.bench.results import config_json, write_json
 
-
-def search_settings(bench: OptimizeBench):
-    from vlc_trainer.search.search import SearchSettings
-
-    return SearchSettings(bench.space, bench.population, bench.generations, bench.sigma,
-                          bench.budgets, bench.seed)  # fmt: skip
-
-
 # What makes two pairs comparable: a rerun with other values of these would mix searches.
 SEARCH_FIELDS = ("scene_seed", "objectives", "plan_space", "segments", "hold", "population", "generations", "budgets",
                  "sigma", "seed", "frame_every")  # fmt: skip
@@ -45,7 +37,8 @@ def check_settings(path: pathlib.Path, bench: OptimizeBench) -> None:
     """Record the search's settings beside its pairs, or refuse a rerun whose settings differ."""
     from vlc_service.checkpoint_files import read_config
 
-    mine = {k: v for k, v in config_json(bench).items() if k in SEARCH_FIELDS}
+    flat = config_json(bench) | config_json(bench.search)  # the records keep the search's settings flat
+    mine = {k: v for k, v in flat.items() if k in SEARCH_FIELDS}
     mine["model_version"] = read_config(bench.checkpoint).version  # the critic itself, however its path is spelled
     if path.exists():
         theirs = {"plan_space": "held"} | json.loads(path.read_text())  # searches before waypoints held their actions
@@ -71,7 +64,7 @@ def read_pairs(path: pathlib.Path) -> dict[tuple[str, int], dict[str, Any]]:
 
 
 def run(bench: OptimizeBench) -> dict[str, Any]:
-    settings = search_settings(bench)
+    settings = bench.search.settings(bench.budgets, bench.seed)
     directory = bench.out / bench.critic_name
     directory.mkdir(parents=True, exist_ok=True)
     pairs_path = directory / "pairs.jsonl"
@@ -100,7 +93,7 @@ def search_pairs(
     from vlc_trainer.search.search import PairSearch
     from vlc_trainer.search.served import ServedSearch
 
-    served = ServedSearch(bench.checkpoint, settings.space, bench.frame_every, bench.workers, bench.server_threads)
+    served = ServedSearch(bench.checkpoint, bench.search)
     try:
         bar = tqdm(total=len(todo), desc=f"optimize {bench.critic_name}", unit="pair", disable=not bench.progress)
         for task, number in todo:
@@ -189,7 +182,7 @@ def summarise(bench: OptimizeBench, settings, pairs: list[dict[str, Any]]) -> di
     final = by_budget[str(settings.plans(settings.generations))]
     return {
         "set": bench.task_set, "checkpoint": str(bench.checkpoint), "budget": settings.plans(settings.generations),
-        "plan_space": f"{bench.plan_space} {bench.segments} x {bench.hold}", "scenes_searched": len(pairs), "pairs": final["pairs"],
+        "plan_space": f"{bench.search.plan_space} {bench.search.segments} x {bench.search.hold}", "scenes_searched": len(pairs), "pairs": final["pairs"],
         "success_at_optimum": final.get("success_at_optimum"), "exploit_below_1": final.get("exploit_below_1"),
         "by_budget": by_budget, "model_version": pairs[0]["model_version"] if pairs else None,
         "rollouts": sum(p["rollouts"] for p in pairs), "seconds": round(sum(p["seconds"] for p in pairs), 1),
@@ -221,7 +214,7 @@ def fmt(row: dict[str, Any], key: str, percent: bool = True) -> str:
 def print_table(bench: OptimizeBench, settings, pairs: list[dict[str, Any]], summary: dict[str, Any]) -> None:
     scenes = f"{len(pairs)} chosen pairs" if bench.pairs else f"{bench.scenes} scenes per task"
     print(f"\n## {bench.critic_name} ({summary['set']}), {scenes} of seed {bench.scene_seed}; "
-          f"{bench.plan_space} plans of {bench.segments} segments x {bench.hold} steps; CMA-ES, population {bench.population}")  # fmt: skip
+          f"{bench.search.description}; CMA-ES, population {bench.search.population}")  # fmt: skip
     print("| budget (plans per objective) | pairs (dense optimum succeeds) | success at the critic's optimum | "
           "at critic+sparse's | at sparse's | best random plan | exploit ratio < 1 | exploit ratio | dense return at the critic's optimum / dense's "
           "| optimum fails: a failure above the expert / nothing found reaches it |")  # fmt: skip
@@ -288,7 +281,7 @@ def contact_sheet(bench: OptimizeBench, served, pairs: list[dict[str, Any]], pat
                                   fontsize=6)  # fmt: skip
             if c == 0:
                 axes[r][0].set_ylabel(pair["task"].removesuffix("-v3"), fontsize=7)
-    fig.suptitle(f"{bench.critic_name}: each objective's best plan ({bench.population * bench.generations} plans) "
+    fig.suptitle(f"{bench.critic_name}: each objective's best plan ({bench.search.population * bench.search.generations} plans) "
                  f"and the expert,\neach task's first scene of seed {bench.scene_seed}; score_t - score_0 above, R = critic return",
                  fontsize=8)  # fmt: skip
     fig.tight_layout(rect=(0, 0, 1, 1 - 0.4 / fig.get_figheight()))  # 0.4 inch for the two-line title

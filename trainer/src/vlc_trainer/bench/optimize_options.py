@@ -4,13 +4,16 @@ from __future__ import annotations
 
 import dataclasses
 import pathlib
-from typing import Literal
+from typing import Annotated
+
+import tyro
 
 from vlc_client.actor.task_env import evaluation_seed
 from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files
 from vlc_service.checkpoint_files import default_checkpoint
 from vlc_trainer.search import OBJECTIVES
+from vlc_trainer.search.options import SearchOptions
 
 # Tasks with a large visible change that 5 held actions can do (a dense-reward search does
 # them): where a camera critic's optimum can be judged at all.
@@ -42,28 +45,12 @@ class OptimizeBench:
     """Run seed of the scenes (docs/data.md): 10 000, vlc-actor's evaluation scenes, never a training scene."""
     objectives: tuple[str, ...] = OBJECTIVES
     """What to maximise: critic (mean of score_t - score_0), critic+sparse (+ 50 x success per step), dense (Meta-World's reward), random (uniform plans, judged by the critic), sparse (50 x success per step alone: what a sparse-only actor is paid; physics only; a search with it beside critic+sparse shows what the critic adds to finding a success)."""
-    plan_space: Literal["held", "waypoints"] = "held"
-    """What a plan's segment is: held (an action held --hold steps, open loop) or waypoints (an end-effector target and gripper command, tracked --hold steps by a P-controller: reaches grasp-and-carry tasks; docs/optimize.md)."""
-    segments: int = 5
-    """Segments per plan, each lasting --hold steps."""
-    hold: int = 20
-    """Env steps per segment (a plan lasts segments x hold steps)."""
-    population: int = 16
-    """Plans per generation of CMA-ES (and per batch of random plans)."""
-    generations: int = 5
-    """Generations per search: the budget is population x generations plans per objective."""
+    search: Annotated[SearchOptions, tyro.conf.OmitArgPrefixes] = SearchOptions()
+    """How each search runs: its plans, CMA-ES and rollouts (the search options below)."""
     budgets: tuple[int, ...] = (2, 5)
     """Generation counts at which results are also read (the last must be --generations)."""
-    sigma: float = 0.5
-    """CMA-ES's initial step size (actions are in [-1, 1])."""
     seed: int = 0
     """Seed of the searches."""
-    frame_every: int = 4
-    """Render and score every Nth step (4: 26 frames of a 100-step plan; the critic's 12-frame windows span the same steps as at every step)."""
-    workers: int = 2
-    """Rollout processes (spawned), each rendering and sending its frames to the one server."""
-    server_threads: int = 1
-    """The server's torch threads."""
     keep_plans: int = 8
     """Mined plans kept per pair in the output (non-solutions above the expert, successes found)."""
     out: pathlib.Path = pathlib.Path("runs/optimize")
@@ -83,10 +70,11 @@ class OptimizeBench:
             raise ValueError(f"unknown objectives {unknown}; choose from {', '.join(OBJECTIVES)}")
         if not self.tasks or self.scenes < 1:
             raise ValueError("--tasks needs a task and --scenes must be >= 1")
-        if self.frame_every < 1 or self.workers < 0 or self.keep_plans < 0:
-            raise ValueError("--frame-every must be >= 1, --workers and --keep-plans >= 0")
-        if not self.budgets or self.budgets[-1] != self.generations or list(self.budgets) != sorted(set(self.budgets)):
-            raise ValueError(f"--budgets must rise and end at --generations ({self.generations}), got {self.budgets}")
+        if self.keep_plans < 0:
+            raise ValueError("--keep-plans must be >= 0")
+        generations = self.search.generations
+        if not self.budgets or self.budgets[-1] != generations or list(self.budgets) != sorted(set(self.budgets)):
+            raise ValueError(f"--budgets must rise and end at --generations ({generations}), got {self.budgets}")
         self.pair_list()  # a malformed TASK:N or an unknown task: a clear error now
         self.training_tasks()  # no checkpoint there: a clear error now, not after starting a server
 
@@ -113,12 +101,6 @@ class OptimizeBench:
             return tuple(checkpoint_files.read_config(self.checkpoint).tasks)
         except checkpoint_files.CheckpointError as err:
             raise ValueError(f"cannot read the checkpoint {self.checkpoint}: {err}") from None
-
-    @property
-    def space(self):
-        from vlc_trainer.search.plans import PlanSpace
-
-        return PlanSpace(self.segments, self.hold, self.plan_space)
 
     @property
     def critic_name(self) -> str:

@@ -1,6 +1,6 @@
 """A vlc-server of one checkpoint and a rollout pool that scores through it, for a search.
 
-    with ServedSearch(checkpoint, space, frame_every=2, workers=2) as served:
+    with ServedSearch(checkpoint, SearchOptions(frame_every=2, workers=2)) as served:
         served.pool.run(jobs); served.render, served.version   # what the server said it serves
 
 The server is a child process on a free loopback port with its own namespace, as every bench
@@ -18,7 +18,7 @@ from vlc_client.render_spec import RenderSpec
 from vlc_client.server_process import query_status, start_server, wait_for_server_at
 from vlc_client.signals import stop_processes
 from vlc_service.server.cli import private_server_flags
-from vlc_trainer.search.plans import PlanSpace
+from vlc_trainer.search.options import SearchOptions
 from vlc_trainer.search.rollouts import RolloutPool, RolloutSettings
 
 NAMESPACE = "search"
@@ -37,18 +37,18 @@ def served_render(endpoint: str, namespace: str) -> tuple[RenderSpec, str]:
 
 
 class ServedSearch:
-    def __init__(self, checkpoint: pathlib.Path, space: PlanSpace, frame_every: int = 4, workers: int = 1,
-                 server_threads: int = 1) -> None:  # fmt: skip
+    def __init__(self, checkpoint: pathlib.Path, options: SearchOptions) -> None:
         self.endpoint = free_loopback_endpoint()
         self.server = start_server(
-            private_server_flags(checkpoint, self.endpoint, NAMESPACE, threads=server_threads),
+            private_server_flags(checkpoint, self.endpoint, NAMESPACE, threads=options.server_threads),
             stdout=subprocess.DEVNULL, stderr=subprocess.PIPE,
         )  # fmt: skip
         self.pool = None
         try:
             wait_for_server_at(self.endpoint, NAMESPACE, self.server, timeout=180)
             self.render, self.version = served_render(self.endpoint, NAMESPACE)
-            self.pool = RolloutPool(RolloutSettings(self.endpoint, NAMESPACE, self.render, space, frame_every), workers)
+            self.pool = RolloutPool(RolloutSettings(self.endpoint, NAMESPACE, self.render, options.space, options.frame_every),
+                                    options.workers)  # fmt: skip
         except BaseException:
             self.close()
             raise
