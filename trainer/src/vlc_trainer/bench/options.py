@@ -33,7 +33,15 @@ def checkpoint_captions(path: pathlib.Path) -> list[str]:
 
 
 @dataclasses.dataclass(frozen=True)
-class DatagenBench:
+class WritesJson:
+    """A bench whose results can also go to a JSON file (--json-out)."""
+
+    json_out: pathlib.Path | None = None
+    """Also write the results as JSON here."""
+
+
+@dataclasses.dataclass(frozen=True)
+class DatagenBench(WritesJson):
     """Measure vlc-datagen throughput and project the full MW50 recipe."""
 
     tasks: str = "reach-v3,drawer-open-v3,button-press-v3,door-open-v3,window-open-v3"
@@ -52,12 +60,10 @@ class DatagenBench:
     """Also run the workload with the largest worker count and multisampling off (--multisample 0)."""
     project: bool = True
     """Also run the MW50 projection (one expert + one noisy episode per task, about 2 minutes)."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
 
 @dataclasses.dataclass(frozen=True)
-class TrainBench:
+class TrainBench(WritesJson):
     """Measure training clips/s with the default CPU model."""
 
     captions_per_batch: int = 16
@@ -76,12 +82,10 @@ class TrainBench:
     """Repeats (the median is reported)."""
     device: str = "cpu"
     """Torch device of the model and its optimizer (cuda on a GPU machine)."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
 
 @dataclasses.dataclass(frozen=True)
-class TowerBench:
+class TowerBench(WritesJson):
     """Measure each image tower's frozen part per frame (what vlc-features and the server run) and the caption encoders per caption."""
 
     towers: tuple[str, ...] = ("efficientnet-lite0", "ViT-B-32")
@@ -96,12 +100,10 @@ class TowerBench:
     """Timed calls per case, after one warm-up (the median is reported)."""
     device: str = "cpu"
     """Torch device (cuda on a GPU machine)."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
 
 @dataclasses.dataclass(frozen=True)
-class ServeBench:
+class ServeBench(WritesJson):
     """Measure vlc-server latency and throughput against in-process baselines."""
 
     checkpoint: pathlib.Path = checkpoint.default_checkpoint()
@@ -155,12 +157,9 @@ class ServeBench:
                 raise ValueError(f"--peers {peer} needs {', '.join(missing)}, the trainer's peers extra: "
                                  f'pip install -e "./trainer[peers]" (or --peers without {peer})')  # fmt: skip
 
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
-
 
 @dataclasses.dataclass(frozen=True)
-class ActorBench:
+class ActorBench(WritesJson):
     """Measure actor env steps/s for sparse, vlc-blocking and vlc-pipelined rewards."""
 
     checkpoint: pathlib.Path = checkpoint.default_checkpoint()
@@ -177,8 +176,6 @@ class ActorBench:
     """Also gymnasium.make_vec("vlc/TASK") with this many sub-envs each (e.g. 1 4 8; async, spawned), and the same without a reward (physics only)."""
     repeats: int = 3
     """Runs per mode (the median is reported)."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
     def __post_init__(self) -> None:
         if min(self.steps, self.episode_steps, self.pipeline, self.repeats, *self.vec_envs) < 1:
@@ -376,7 +373,7 @@ class ProbeBench:
 
 
 @dataclasses.dataclass(frozen=True)
-class SoakBench:
+class SoakBench(WritesJson):
     """Soak a real vlc-server: N actor processes x S steps; losses, duplicates, order, latency, memory."""
 
     actors: int = 16
@@ -391,8 +388,6 @@ class SoakBench:
     """The model the server runs (default: the shipped models/vlc-mw50)."""
     window_s: float = 10.0
     """Latency percentiles per window of this many seconds."""
-    json_out: pathlib.Path | None = None
-    """Also write the results as JSON here."""
 
     def __post_init__(self) -> None:
         if self.actors < 1 or self.steps < 1 or self.episode_steps < 1 or self.in_flight < 1:
@@ -400,7 +395,7 @@ class SoakBench:
 
 
 @dataclasses.dataclass(frozen=True)
-class HelpBench:
+class HelpBench(WritesJson):
     """Seconds for each command's --help and for a bad argument, as a user runs them (min of repeats)."""
 
     commands: tuple[str, ...] = ("vlc-server", "vlc-router", "vlc-actor", "vlc-record", "vlc-datagen", "vlc-features",
@@ -408,8 +403,6 @@ class HelpBench:
     """Console scripts to time (from this environment's bin directory)."""
     repeats: int = 3
     """Runs of each (the minimum is reported: the machine's noise only adds)."""
-    json_out: pathlib.Path | None = None
-    """Also write the rows as JSON here."""
 
     def __post_init__(self) -> None:
         if self.repeats < 1 or not self.commands:

@@ -365,12 +365,9 @@ def summarise(bench: RLBench, runs: dict[str, list]) -> dict[str, Any]:
 
 
 def mean_curve(runs: list[list[tuple[int, float]]]) -> list[tuple[int, float]]:
+    """The mean over runs at each evaluation step any of them reached."""
     steps = sorted({s for run in runs for s, _ in run})
-    out = []
-    for step in steps:
-        values = [rate for run in runs for s, rate in run if s == step]
-        out.append((step, statistics.mean(values)))
-    return out
+    return [(step, statistics.mean(rate for run in runs for s, rate in run if s == step)) for step in steps]
 
 
 def plot(bench: RLBench, results: dict[str, Any]) -> None:
