@@ -29,9 +29,12 @@ demo-data: install
 	$(PY) -m vlc_trainer.data.preview runs/demo-data
 	@echo "demo data: runs/demo-data (format: docs/data.md); look at the frames in runs/demo-data/preview.png"
 
-# The quick tier: every test not marked `slow` (real actor runs, benches, the demo, DDP, the browser).
+# The quick tier: every test not marked `slow` (real actor runs, benches, the demo, DDP, the browser),
+# in TEST_WORKERS pytest-xdist processes (much of a test's time is spent waiting on the processes and
+# sessions it starts, so two overlap well on two cores); `make test TEST_WORKERS=0` runs it in one.
+TEST_WORKERS ?= 2
 test: install
-	$(PY) -m pytest -m "not slow" tests
+	$(PY) -m pytest -m "not slow" -n $(TEST_WORKERS) tests
 
 # Debian's chromium and playwright-core (tests/browser), for the browser check of the Rerun view.
 install-browser:

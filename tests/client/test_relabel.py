@@ -25,6 +25,7 @@ def test_a_relabel_round_trips_its_episodes_scores():
         (encode_relabel("v", [RelabelledScores("e", np.array([np.nan], np.float32), "")]), "finite"),
         (encode_relabel("v", [RelabelledScores("e", np.zeros(0, np.float32), "")]), "finite"),
     ],
+    ids=["not-protobuf", "no-model", "nan-score", "no-scores"],  # the payloads hold a time: not stable ids
 )
 def test_bad_relabels_are_refused_with_the_reason(payload, why):
     with pytest.raises(RelabelDecodeError, match=why):
