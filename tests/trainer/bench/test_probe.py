@@ -9,19 +9,20 @@ import torch
 from vlc_client.actor.cli import Args, main
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
-from vlc_trainer.bench.probe import ProbeBench, load_policy, run
+from vlc_trainer.bench.probe import ProbeBench, load_policy, over_seeds, run
 from vlc_trainer.bench.rl import RLBench, report
 
 
 @pytest.fixture(scope="module")
 def rl_out(tmp_path_factory):
-    """A tiny `vlc-bench rl` output: one dense run of reach-v3, seed 0, and a tiny 32 px critic."""
+    """A tiny `vlc-bench rl` output: dense runs of reach-v3, seeds 0 and 1, and a tiny 32 px critic."""
     out = tmp_path_factory.mktemp("rl")
-    main(Args(task="reach-v3", reward="dense", seed=0, total_steps=60, learning_starts=30, max_episode_steps=20,
-              eval_every=0, eval_episodes=1, out=out / "reach-v3-dense-0", sac=_tiny_sac()))  # fmt: skip
+    for seed in (0, 1):
+        main(Args(task="reach-v3", reward="dense", seed=seed, total_steps=60, learning_starts=30, max_episode_steps=20,
+                  eval_every=0, eval_episodes=1, out=out / f"reach-v3-dense-{seed}", sac=_tiny_sac()))  # fmt: skip
     torch.manual_seed(0)
     checkpoint.save(out / "critic", Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
-    bench = RLBench(tasks=("reach-v3",), rewards=("dense",), seeds=1, steps=60, episode_steps=12,
+    bench = RLBench(tasks=("reach-v3",), rewards=("dense",), seeds=2, steps=60, episode_steps=12,
                     checkpoint=out / "critic", out=out, report_only=True)  # fmt: skip
     report(bench, failed=[], wall_s=None)  # results.json: what the probe reads the critic and episode length from
     return out
@@ -53,29 +54,73 @@ def test_a_loaded_policy_acts_as_the_saved_one(rl_out):
 
 @pytest.mark.slow
 def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
-    bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=2,
+    bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=2, seeds=2,
                        out=rl_out / "probe", filmstrip_steps=(0, 6, 12, 50))  # fmt: skip
-    probe = run(bench)["tasks"]["reach-v3"]
-    for policy in ("random", "dense"):
-        row = probe["policies"][policy]
-        assert len(row["episodes"]) == 2 and row["success"] == 0.0  # 12 steps: reach is not reached
-        for episode in row["episodes"]:
-            assert len(episode["vlc_reward"]) == len(episode["dense_reward"]) == 12
-            assert episode["vlc_return"] == pytest.approx(sum(episode["vlc_reward"]), abs=1e-3)
-            assert episode["dense_return"] == pytest.approx(sum(episode["dense_reward"]), abs=1e-3)
-    # The two policies act differently, so the critic sees different videos.
+    task = run(bench)["tasks"]["reach-v3"]
+    assert sorted(task["seeds"]) == ["0", "1"]
+    probe = task["seeds"]["0"]
+    for one in task["seeds"].values():
+        for policy in ("random", "dense"):
+            row = one["policies"][policy]
+            assert len(row["episodes"]) == 2 and row["success"] == 0.0  # 12 steps: reach is not reached
+            for episode in row["episodes"]:
+                assert len(episode["vlc_reward"]) == len(episode["dense_reward"]) == 12
+                assert episode["vlc_return"] == pytest.approx(sum(episode["vlc_reward"]), abs=1e-3)
+                assert episode["dense_return"] == pytest.approx(sum(episode["dense_reward"]), abs=1e-3)
+    # The two policies act differently, so the critic sees different videos; so do the two seeds' policies and scenes.
     assert (
         probe["policies"]["random"]["episodes"][0]["vlc_reward"]
         != probe["policies"]["dense"]["episodes"][0]["vlc_reward"]
     )
+    assert (
+        task["seeds"]["1"]["policies"]["dense"]["episodes"][0]["dense_reward"]
+        != probe["policies"]["dense"]["episodes"][0]["dense_reward"]
+    )
     assert probe["success_auc"] is None and probe["successes"] == 0  # no successes: no AUC, and no NaN in the JSON
+    over = task["over_seeds"]
+    assert (
+        over["success_auc"] is None
+        and over["episodes"] == 8
+        and over["policies"]["dense"]["success"] == [0.0, 0.0, 0.0]
+    )
+    seed_means = [task["seeds"][s]["policies"]["dense"]["vlc_return"][0] for s in ("0", "1")]
+    assert over["policies"]["dense"]["vlc_return"][0] == pytest.approx(np.mean(seed_means), abs=1e-3)
     saved = json.loads((rl_out / "probe.json").read_text())
-    assert saved["tasks"]["reach-v3"]["policies"]["dense"]["vlc_return"] == probe["policies"]["dense"]["vlc_return"]
+    assert (
+        saved["tasks"]["reach-v3"]["seeds"]["0"]["policies"]["dense"]["vlc_return"]
+        == probe["policies"]["dense"]["vlc_return"]
+    )
     assert (rl_out / "probe.png").stat().st_size > 0
-    assert "| reach-v3 (critic) | dense | 0% |" in capsys.readouterr().out
-    again = run(bench)["tasks"]["reach-v3"]  # the same scenes, policies and draws: the same numbers
+    printed = capsys.readouterr().out
+    assert "| reach-v3 (critic) | 1 | dense | 0% |" in printed and "| reach-v3 | dense | 0% [0%, 0%] |" in printed
+    again = run(bench)["tasks"]["reach-v3"]["seeds"]["0"]  # the same scenes, policies and draws: the same numbers
     assert again["policies"]["dense"]["vlc_return"] == probe["policies"]["dense"]["vlc_return"]
     assert again["policies"]["random"]["vlc_return"] == probe["policies"]["random"]["vlc_return"]
+
+
+def _seed_probe(successes: list[bool], returns: list[float]) -> dict:
+    """One seed's probe of one policy, as probe_task writes it (only what over_seeds reads)."""
+    episodes = [{"success": w, "vlc_return": r} for w, r in zip(successes, returns, strict=True)]
+    row = {"success": float(np.mean(successes)), "dense_return": [1.0, 0.0], "vlc_return": [float(np.mean(returns)), 0.0],
+           "alignment": [None, None], "episodes": episodes}  # fmt: skip
+    wins = [r for w, r in zip(successes, returns, strict=True) if w]
+    losses = [r for w, r in zip(successes, returns, strict=True) if not w]
+    auc = None if not wins or not losses else float(np.mean([w > x for w in wins for x in losses]))
+    return {"policies": {"vlc": row}, "success_auc": auc, "successes": sum(successes), "episodes": len(successes)}
+
+
+def test_over_seeds_takes_each_seed_as_one_value():
+    probes = {0: _seed_probe([True, False], [2.0, 1.0]), 1: _seed_probe([True, True], [0.0, 0.0]),
+              2: _seed_probe([False, True], [3.0, 1.0])}  # fmt: skip
+    over = over_seeds(probes)
+    success, low, high = over["policies"]["vlc"]["success"]
+    assert success == pytest.approx(2 / 3, abs=1e-4) and 0.0 <= low < success < high <= 1.0
+    vlc = over["policies"]["vlc"]["vlc_return"]
+    assert vlc[0] == pytest.approx(7 / 6, abs=1e-4) and vlc[1] < 0.0  # a return's interval is not clipped to [0, 1]
+    assert over["policies"]["vlc"]["alignment"] is None  # no seed had an alignment
+    assert over["success_auc"] == [0.5, 0.0, 1.0] and over["success_auc_seeds"] == 2  # seed 1 never failed: no AUC
+    # Pooled over the six episodes: successes 2, 0, 0, 1 against failures 1, 3.
+    assert over["success_auc_pooled"] == pytest.approx(1 / 8) and over["successes"] == 4 and over["episodes"] == 6
 
 
 def test_a_policy_that_was_never_trained_is_named(rl_out):

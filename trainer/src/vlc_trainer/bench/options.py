@@ -318,7 +318,9 @@ class ProbeBench:
     policies: tuple[Policy, ...] = ("random", "sparse", "dense", "vlc")
     """Policies: the final policy of each reward mode's run, and random (uniform actions)."""
     seed: int = 0
-    """Which seed's runs to replay."""
+    """Which seed's runs to replay (the first, with --seeds)."""
+    seeds: int = 1
+    """How many seeds' runs from --seed on: each is probed on its own evaluation scenes, and the table adds the mean over seeds with a 95% interval."""
     episodes: int = 10
     """Episodes per policy: the evaluation scenes 0..N-1 that vlc-actor evaluates on."""
     stochastic: bool = False
@@ -335,18 +337,22 @@ class ProbeBench:
     def __post_init__(self) -> None:
         for task in self.tasks:
             caption_of(task)  # an unknown task: ValueError naming close matches
-        if not self.tasks or not self.policies or self.episodes < 1:
-            raise ValueError("--tasks and --policies need a name each; --episodes must be >= 1")
+        if not self.tasks or not self.policies or self.episodes < 1 or self.seeds < 1:
+            raise ValueError("--tasks and --policies need a name each; --episodes and --seeds must be >= 1")
         self.rl_config()  # no vlc-bench rl output there: a clear error now, not after loading models
         missing = [
-            str(self.run_dir(t, p)) for t in self.tasks for p in self.policies
-            if p != "random" and not (self.run_dir(t, p) / "policy.safetensors").is_file()
+            str(self.run_dir(t, p, s)) for s in self.seed_range for t in self.tasks for p in self.policies
+            if p != "random" and not (self.run_dir(t, p, s) / "policy.safetensors").is_file()
         ]  # fmt: skip
         if missing:
             raise ValueError(f"no policy.safetensors in {missing}: run vlc-bench rl --out {self.runs} first")
 
-    def run_dir(self, task: str, policy: str) -> pathlib.Path:
-        return self.runs / run_name(task, policy, self.seed)
+    @property
+    def seed_range(self) -> range:
+        return range(self.seed, self.seed + self.seeds)
+
+    def run_dir(self, task: str, policy: str, seed: int) -> pathlib.Path:
+        return self.runs / run_name(task, policy, seed)
 
     def rl_config(self) -> dict[str, Any]:
         """The settings of the `vlc-bench rl` run that made --runs (its results.json): the critics,
@@ -369,7 +375,8 @@ class ProbeBench:
 
     @property
     def out_stem(self) -> pathlib.Path:
-        return self.out or self.runs / f"probe-seed{self.seed}"
+        seeds = f"seed{self.seed}" if self.seeds == 1 else f"seeds{self.seed}-{self.seed_range[-1]}"
+        return self.out or self.runs / f"probe-{seeds}"
 
 
 @dataclasses.dataclass(frozen=True)

@@ -1,10 +1,10 @@
 """`vlc-bench probe`: does the critic score the RL policies' own episodes the way the task does?
 
 `vlc-bench rl` says whether VLC + sparse learns; when it does not, this says which link fails.
-It replays the final policies of a `vlc-bench rl` output (one seed; per reward mode, plus a
-uniformly random policy) on the evaluation scenes, renders every step through the critic's
-render spec, and scores each episode in process as the server would (score_t - score_0 at
-every step, the actor's raw VLC reward). Per task and policy:
+It replays the final policies of a `vlc-bench rl` output (per seed and reward mode, plus a
+uniformly random policy) on each seed's evaluation scenes, renders every step through the
+critic's render spec, and scores each episode in process as the server would (score_t - score_0
+at every step, the actor's raw VLC reward). Per task, seed and policy:
 
 - success rate and Meta-World dense return: what the task says of the policy;
 - VLC return, the sum of the raw per-step VLC rewards over the episode: what the critic says;
@@ -12,19 +12,24 @@ every step, the actor's raw VLC reward). Per task and policy:
   `vlc-eval` but on the states SAC actually visits;
 - AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies.
 
+With --seeds N each seed is probed on its own and the table adds the mean over seeds with a
+95% t-interval (one value per seed: a seed is the unit RL varies over, not an episode).
+
 Reading it: if the VLC-trained policy earns a higher VLC return than the dense-trained one
 while failing the task, SAC found what the critic rewards and the critic rewards the wrong
 thing (alignment fails on-policy). If the successful policy earns more VLC return but the VLC
 run still did not find it, the signal is right and its scale or the SAC budget is the link.
 
-Writes OUT.json, OUT.png (mean VLC reward and dense reward along the episode per policy) and
-OUT-TASK-frames.png (what each policy's first episode looks like at a few steps, as the critic
-sees it: the frames behind a high score that is not a success).
+Writes OUT.json, OUT.png (mean VLC reward and dense reward along the episode per policy, over
+every seed's episodes) and OUT-TASK-frames.png (what each policy's first episode of the first seed
+looks like at a few steps, as the critic sees it: the frames behind a high score that is not a
+success).
 """
 
 from __future__ import annotations
 
 import json
+import math
 import pathlib
 import statistics
 from typing import Any
@@ -34,6 +39,8 @@ import numpy as np
 from vlc_client.tasks import caption_of
 from vlc_trainer.bench.options import ProbeBench
 from vlc_trainer.bench.results import config_json, write_json
+from vlc_trainer.bench.rl import interval95
+from vlc_trainer.metrics import spearman, strict_auc
 
 
 def load_policy(run_dir: pathlib.Path, env) -> Any:
@@ -60,29 +67,29 @@ def rollout(env, act, camera, steps: int) -> dict[str, Any]:
     return {"frames": np.stack(episode.kept), "rewards": episode.rewards, "success": bool(episode.success.any())}
 
 
-def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
+def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
+    """One seed's policies of `task` on that seed's evaluation scenes."""
     import torch
 
     from vlc_client.actor.task_env import TaskEnv, evaluation_seed
     from vlc_client.reward_env import metaworld_camera
     from vlc_service.checkpoint import load
     from vlc_service.streaming import LoadedModel
-    from vlc_trainer.metrics import spearman, strict_auc
 
     path = bench.critic_of(task)
     model, config = load(path)
     critic = LoadedModel(model, config.version, config)
     steps = bench.rl_config()["episode_steps"]
-    env = TaskEnv(task, evaluation_seed(bench.seed), steps)  # vlc-actor's evaluation env and scenes
+    env = TaskEnv(task, evaluation_seed(seed), steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
-    space.seed(bench.seed)
-    agents = {p: load_policy(bench.run_dir(task, p), env.env) for p in bench.policies if p != "random"}
+    space.seed(seed)
+    agents = {p: load_policy(bench.run_dir(task, p, seed), env.env) for p in bench.policies if p != "random"}
     camera = metaworld_camera(env.env, config.render)
     caption = caption_of(task)
     rows, pooled, filmstrip = {}, {"success": [], "vlc_return": []}, {}
     try:
         for policy in bench.policies:
-            torch.manual_seed(bench.seed)  # the stochastic policies' draws, the same on every run
+            torch.manual_seed(seed)  # the stochastic policies' draws, the same on every run
 
             def act(obs, policy=policy):
                 if policy == "random":
@@ -94,7 +101,7 @@ def probe_task(bench: ProbeBench, task: str) -> dict[str, Any]:
                 env.set_scene(number)
                 episode = rollout(env.env, act, camera, steps)
                 scores = critic.score_video(episode["frames"], caption)  # (T + 1,)
-                if number == 0:
+                if number == 0 and seed == bench.seed:
                     shown = [t for t in bench.filmstrip_steps if t < len(episode["frames"])]
                     filmstrip[policy] = [(t, episode["frames"][t], float(scores[t] - scores[0])) for t in shown]
                 vlc_rewards = scores[1:] - scores[0]  # (T,): the actor's raw reward at each step
@@ -139,6 +146,42 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
     }  # fmt: skip
 
 
+def over_seeds(probes: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """Per policy, each seed's mean as one value: the mean over seeds and its 95% t-interval, as
+    [mean, low, high]; the AUC per seed likewise, and pooled over every seed's episodes."""
+
+    def mean_interval(values: list[float], bounds=(-math.inf, math.inf)) -> list[float] | None:
+        if not values:
+            return None
+        low, high = interval95(values, bounds)
+        return [round(statistics.mean(values), 4), round(low, 4), round(high, 4)]
+
+    def seed_means(policy: str, key: str) -> list[float]:
+        rows = [probe["policies"][policy][key] for probe in probes.values()]
+        return [row[0] for row in rows if row[0] is not None]
+
+    policies = next(iter(probes.values()))["policies"]
+    episodes = [e for probe in probes.values() for row in probe["policies"].values() for e in row["episodes"]]
+    returns = np.asarray([e["vlc_return"] for e in episodes])  # (seeds x policies x episodes,)
+    wins = np.asarray([e["success"] for e in episodes], bool)
+    aucs = [probe["success_auc"] for probe in probes.values() if probe["success_auc"] is not None]
+    return {
+        "seeds": sorted(probes),
+        "policies": {
+            policy: {
+                "success": mean_interval([probe["policies"][policy]["success"] for probe in probes.values()], (0.0, 1.0)),
+                "dense_return": mean_interval(seed_means(policy, "dense_return")),
+                "vlc_return": mean_interval(seed_means(policy, "vlc_return")),
+                "alignment": mean_interval(seed_means(policy, "alignment"), (-1.0, 1.0)),  # a Spearman's bounds
+            }
+            for policy in policies
+        },
+        "success_auc": mean_interval(aucs, (0.0, 1.0)), "success_auc_seeds": len(aucs),
+        "success_auc_pooled": finite(strict_auc(returns[wins], returns[~wins])),
+        "successes": int(wins.sum()), "episodes": len(wins),
+    }  # fmt: skip
+
+
 def mean_along(episodes: list[dict[str, Any]], key: str) -> np.ndarray:
     length = min(len(e[key]) for e in episodes)
     return np.mean([e[key][:length] for e in episodes], axis=0)
@@ -154,10 +197,11 @@ def plot(bench: ProbeBench, results: dict[str, Any]) -> None:
     fig, axes = plt.subplots(2, len(tasks), figsize=(5 * len(tasks), 6.4), squeeze=False, sharex=True)
     for column, task in enumerate(tasks):
         probe = results["tasks"][task]
-        for policy, row in probe["policies"].items():
-            label = f"{policy} ({row['success']:.0%} success)"
-            axes[0][column].plot(mean_along(row["episodes"], "vlc_reward"), label=label)
-            axes[1][column].plot(mean_along(row["episodes"], "dense_reward"), label=label)
+        for policy, row in probe["over_seeds"]["policies"].items():
+            episodes = [e for one in probe["seeds"].values() for e in one["policies"][policy]["episodes"]]
+            label = f"{policy} ({row['success'][0]:.0%} success)"
+            axes[0][column].plot(mean_along(episodes, "vlc_reward"), label=label)
+            axes[1][column].plot(mean_along(episodes, "dense_reward"), label=label)
         held_out = ", never saw the task" if bench.held_out(task) else ""
         axes[0][column].set_title(f"{task} ({probe['critic']}{held_out})")
         axes[0][column].set_ylabel("VLC reward score_t - score_0")
@@ -166,7 +210,8 @@ def plot(bench: ProbeBench, results: dict[str, Any]) -> None:
         for ax in axes[:, column]:
             ax.grid(alpha=0.3)
         axes[0][column].legend(fontsize=8)
-    fig.suptitle(f"Each policy's own episodes ({bench.episodes} eval scenes, mean), seed {bench.seed}")
+    seeds = f"seed {bench.seed}" if bench.seeds == 1 else f"seeds {bench.seed}-{bench.seed_range[-1]}"
+    fig.suptitle(f"Each policy's own episodes ({bench.episodes} eval scenes, mean), {seeds}")
     fig.tight_layout()
     fig.savefig(bench.out_stem.with_suffix(".png"), dpi=110)
     plt.close(fig)
@@ -201,20 +246,48 @@ def plot_filmstrip(bench: ProbeBench, task: str, filmstrip: dict[str, list]) -> 
 
 def print_table(results: dict[str, Any]) -> None:
     print("\n## The critic on the RL policies' own episodes: success / dense return / VLC return / "
-          "on-policy alignment (mean ± sd over episodes)")  # fmt: skip
-    print("| task (critic) | policy | success | dense return | VLC return | alignment |")
+          "on-policy alignment (mean ± sd over one seed's episodes)")  # fmt: skip
+    print("| task (critic) | seed | policy | success | dense return | VLC return | alignment |")
+    print("|---|---|---|---|---|---|---|")
+    for task, probe in results["tasks"].items():
+        for seed, one in probe["seeds"].items():
+            for policy, row in one["policies"].items():
+                cells = [
+                    "n/a" if row[k][0] is None else f"{row[k][0]:.2f} ± {row[k][1]:.2f}"
+                    for k in ("dense_return", "vlc_return", "alignment")
+                ]
+                cells.insert(0, f"{row['success']:.0%}")
+                print(f"| {task} ({probe['critic']}) | {seed} | {policy} | " + " | ".join(cells) + " |")
+    for task, probe in results["tasks"].items():
+        for seed, one in probe["seeds"].items():
+            auc = "n/a" if one["success_auc"] is None else f"{one['success_auc']:.2f}"
+            print(f"{task}, seed {seed}: P(success's VLC return > failure's) = {auc} "
+                  f"({one['successes']} of {one['episodes']} episodes succeed)")  # fmt: skip
+    if all(len(probe["seeds"]) == 1 for probe in results["tasks"].values()):
+        return
+    print("\n## Over seeds: the mean of each seed's mean [95% interval over seeds]")
+    print("| task | policy | success | dense return | VLC return | alignment |")
     print("|---|---|---|---|---|---|")
     for task, probe in results["tasks"].items():
-        for policy, row in probe["policies"].items():
-            cells = [
-                "n/a" if row[k][0] is None else f"{row[k][0]:.2f} ± {row[k][1]:.2f}"
-                for k in ("dense_return", "vlc_return", "alignment")
+        for policy, row in probe["over_seeds"]["policies"].items():
+            cells = [bracketed(row["success"], ".0%")] + [
+                bracketed(row[k], ".2f") for k in ("dense_return", "vlc_return", "alignment")
             ]
-            print(f"| {task} ({probe['critic']}) | {policy} | {row['success']:.0%} | " + " | ".join(cells) + " |")
+            print(f"| {task} | {policy} | " + " | ".join(cells) + " |")
     for task, probe in results["tasks"].items():
-        auc = "n/a" if probe["success_auc"] is None else f"{probe['success_auc']:.2f}"
-        print(f"{task}: P(success's VLC return > failure's) = {auc} "
-              f"({probe['successes']} of {probe['episodes']} episodes succeed)")  # fmt: skip
+        over = probe["over_seeds"]
+        pooled = "n/a" if over["success_auc_pooled"] is None else f"{over['success_auc_pooled']:.2f}"
+        print(f"{task}: P(success's VLC return > failure's) per seed {bracketed(over['success_auc'], '.2f')} "
+              f"({over['success_auc_seeds']} seeds with both outcomes); pooled {pooled} "
+              f"({over['successes']} of {over['episodes']} episodes succeed)")  # fmt: skip
+
+
+def bracketed(cell: list[float] | None, spec: str) -> str:
+    """[mean, low, high] as 'mean [low, high]'."""
+    if cell is None:
+        return "n/a"
+    mean, low, high = (format(value, spec) for value in cell)
+    return f"{mean} [{low}, {high}]"
 
 
 def run(bench: ProbeBench) -> dict[str, Any]:
@@ -223,8 +296,14 @@ def run(bench: ProbeBench) -> dict[str, Any]:
     torch.set_num_threads(bench.threads)
     results = {"config": config_json(bench), "tasks": {}}
     for task in bench.tasks:
-        print(f"  probing {task}", flush=True)
-        results["tasks"][task] = probe_task(bench, task)
+        per_seed = {}
+        for seed in bench.seed_range:
+            print(f"  probing {task}, seed {seed}", flush=True)
+            per_seed[seed] = probe_task(bench, task, seed)
+        results["tasks"][task] = {
+            "critic": per_seed[bench.seed]["critic"], "seeds": {str(s): probe for s, probe in per_seed.items()},
+            "over_seeds": over_seeds(per_seed),
+        }  # fmt: skip
     stem = bench.out_stem
     stem.parent.mkdir(parents=True, exist_ok=True)
     write_json(stem.with_suffix(".json"), results)

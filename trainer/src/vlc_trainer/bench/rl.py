@@ -273,13 +273,13 @@ def profiles(bench: RLBench) -> dict[str, Any]:
 T95 = {1: 12.706, 2: 4.303, 3: 3.182, 4: 2.776, 5: 2.571, 6: 2.447, 7: 2.365, 8: 2.306, 9: 2.262, 10: 2.228}
 
 
-def interval95(values: list[float]) -> tuple[float, float]:
-    """95% t-interval of the mean over seeds, clipped to [0, 1]; a single seed gives its value."""
+def interval95(values: list[float], bounds: tuple[float, float] = (0.0, 1.0)) -> tuple[float, float]:
+    """95% t-interval of the mean over seeds, clipped to `bounds` (a rate's by default); a single seed gives its value."""
     mean = statistics.mean(values)
     if len(values) < 2:
         return mean, mean
     half = T95.get(len(values) - 1, 1.96) * statistics.stdev(values) / len(values) ** 0.5
-    return max(0.0, mean - half), min(1.0, mean + half)
+    return max(bounds[0], mean - half), min(bounds[1], mean + half)
 
 
 def steps_to_reach(curve: list[tuple[int, float]], level: float) -> int | None:
