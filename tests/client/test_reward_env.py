@@ -41,7 +41,7 @@ def test_scaling_matches_gymnasiums_normalize_reward():
 
 def test_reward_is_weighted_sum_of_scaled_vlc_and_sparse_success():
     env = VLCRewardEnv.__new__(VLCRewardEnv)  # the arithmetic alone, no bus
-    env.w_vlc, env.w_sparse, env.scaler = 1.0, 50.0, None
+    env.w_vlc, env.w_sparse, env.scaler, env.after_success = 1.0, 50.0, None, "score"
     reward, info = env.combine(0.25, 3.0, success=True, terminated=False, env_reward=7.0, info={"success": 1.0})
     assert reward == pytest.approx(0.25 + 50.0)
     assert info["vlc_raw_reward"] == 0.25 and info["sparse_reward"] == 1.0 and info["env_reward"] == 7.0
@@ -121,6 +121,56 @@ def test_pipelined_and_blocking_modes_give_the_same_rewards_for_the_same_frames(
         blocking, pipelined, threaded = run(False), run(True), run(True, threaded=True)
     assert pipelined == pytest.approx(blocking, abs=1e-6)  # same scores, same scaling, same order
     assert threaded == pytest.approx(blocking, abs=1e-6)  # and rendered on the camera's thread
+
+
+class Succeeding(Scripted):
+    """Scripted, its task done from step `at` (1-based) on, and undone again from step `lost`."""
+
+    def __init__(self, steps, at, lost=None):
+        super().__init__([0.0] * steps, terminal_at=[])
+        self.at, self.lost = at, lost or steps + 1
+
+    def step(self, action):
+        obs, reward, terminated, truncated, _ = super().step(action)
+        return obs, reward, terminated, truncated, {"success": float(self.at <= self.i < self.lost)}
+
+
+def test_after_success_hold_keeps_the_critics_term_at_its_first_success(sessions, serve, kit):
+    serve(kit.tiny_model())
+    frames = list(kit.frames(60, seed=5))
+
+    def run(after_success, pipelined=False):
+        feed = iter(frames)
+        env = VLCRewardEnv(Succeeding(20, at=8, lost=14), client, kit.CAPTION, render=lambda: next(feed),
+                           normalize=False, after_success=after_success)  # fmt: skip
+        env.reset()
+        if pipelined:
+            pending = [env.step_pipelined(np.zeros(1))[1] for _ in range(20)]
+            infos = [env.resolve(p)[1] for p in pending]
+        else:
+            infos = [env.step(np.zeros(1))[-1] for _ in range(20)]
+        scores = np.array([0.0] + [i["vlc_score"] for i in infos])  # (21,): step 0's is put right below
+        return infos, scores, env
+
+    with RewardClient(sessions[1], "arm-0", kit.NS) as client:
+        score, _, _ = run("score")
+        held, scores, env = run("hold")
+        piped, _, _ = run("hold", pipelined=True)
+    raw = [i["vlc_raw_reward"] for i in score]
+    kept = [i["vlc_raw_reward"] for i in held]
+    assert kept[:8] == pytest.approx(raw[:8], abs=1e-6)  # steps 1-7: no success yet, the critic's own
+    assert kept[7:] == pytest.approx([raw[7]] * 13, abs=1e-6)  # from step 8 on: held, even after the success is lost
+    assert len(set(np.round(raw[7:], 6))) > 1  # the critic's own score moved on
+    served = [i["vlc_score"] for i in score]
+    assert [i["vlc_score"] for i in held] == pytest.approx(served, abs=1e-6)  # the scores are the critic's, as served
+    assert [i["vlc_raw_reward"] for i in piped] == pytest.approx(kept, abs=1e-6)
+    # A relabel's arithmetic holds the same way (scores (T + 1,): step 0's score is raw's offset).
+    scores[0] = held[0]["vlc_score"] - kept[0]
+    success = np.array([i["sparse_reward"] for i in held])
+    rewards = env.rewards_for(scores, success)  # (20,)
+    np.testing.assert_allclose(rewards, np.asarray(kept) + 50.0 * success, atol=1e-5)
+    with pytest.raises(ValueError, match="after_success"):
+        VLCRewardEnv(Succeeding(2, at=1), client, kit.CAPTION, render=lambda: frames[0], after_success="max")
 
 
 class CountingEnv(Scripted):

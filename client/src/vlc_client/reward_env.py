@@ -154,17 +154,25 @@ class VLCRewardEnv(gym.Wrapper):
         episode_prefix: str | None = None,
         on_server_loss: Literal["wait", "raise"] = "wait",
         server_wait_s: float = 600.0,
+        after_success: Literal["score", "hold"] = "score",
         closing: tuple = (),
     ) -> None:
         """`on_server_loss`: what `step` and `reset` do when the critic goes away ("wait" for a
         server for up to `server_wait_s`, "raise" NoServerError or RewardTimeout at once; the
-        class docstring has the details). `closing`: what `close()` closes after the env (a
-        camera, a client and session opened for it)."""
+        class docstring has the details). `after_success`: the critic's term after the episode's
+        first success, "score" (the critic's score of the video so far, the paper's) or "hold"
+        (held at its value at the first success). `closing`: what `close()` closes after the env
+        (a camera, a client and session opened for it)."""
         super().__init__(env)
         if not caption:
             raise ValueError("a VLC-rewarded env needs a caption: the task in words")
         if on_server_loss not in ("wait", "raise"):
             raise ValueError(f"on_server_loss must be 'wait' or 'raise', got {on_server_loss!r}")
+        if after_success not in ("score", "hold"):
+            raise ValueError(f"after_success must be 'score' or 'hold', got {after_success!r}")
+        # The critic was trained on successes that end at their first success (vlc-datagen), so its
+        # score of a video that goes on past one falls, even while the success holds ("hold" keeps it).
+        self.after_success, self._held_raw = after_success, None
         if server_wait_s < 0:
             raise ValueError(f"server_wait_s must be >= 0, got {server_wait_s}")
         self.on_server_loss, self.server_wait_s = on_server_loss, server_wait_s
@@ -228,7 +236,7 @@ class VLCRewardEnv(gym.Wrapper):
                 lost_since = lost_since or time.monotonic()
                 self._wait_for_server(err, lost_since)
         self._count(answer)
-        self._last_raw, self._last_score = 0.0, answer.score
+        self._last_raw, self._last_score, self._held_raw = 0.0, answer.score, None
         info = {**info, "vlc_score": answer.score, "vlc_episode": self.episode_id}
         return obs, info
 
@@ -311,6 +319,9 @@ class VLCRewardEnv(gym.Wrapper):
         `combine` gives them, but with the scaler as it stands now and not updated: for a relabel
         under a newer critic (`vlc_client.actor.relabelling`)."""
         raw = np.asarray(scores[1:], np.float64) - float(scores[0])  # (T,): score_t - score_0
+        if self.after_success == "hold" and np.any(success):
+            first = int(np.argmax(success))
+            raw[first:] = raw[first]  # (T,): held from the first success on, as `combine` holds it
         scaled = self.scaler.scale(raw) if self.scaler is not None else raw  # (T,)
         return (self.w_vlc * scaled + self.w_sparse * np.asarray(success, np.float64)).astype(np.float32)  # (T,)
 
@@ -318,6 +329,11 @@ class VLCRewardEnv(gym.Wrapper):
         self, raw: float, score: float, success: bool, terminated: bool, env_reward: float, info: dict[str, Any]
     ) -> tuple[float, dict[str, Any]]:
         """The reward arithmetic, on its own so that it can be checked on known numbers."""
+        if self.after_success == "hold":
+            if self._held_raw is not None:
+                raw = self._held_raw
+            elif success:
+                self._held_raw = raw  # steps resolve in order within an episode, and all before the next
         scaled = self.scaler(raw, terminated) if self.scaler is not None else raw
         reward = self.w_vlc * scaled + self.w_sparse * float(success)
         info = {

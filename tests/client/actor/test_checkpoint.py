@@ -75,6 +75,19 @@ def test_resume_refuses_a_checkpoint_of_other_settings_and_starts_afresh_without
     assert resumable(args) is None and "no checkpoint" in capsys.readouterr().out
 
 
+def test_a_setting_added_since_the_checkpoint_counts_as_its_default(tmp_path):
+    from vlc_client.actor.cli import resumable
+
+    run = tmp_path / "run"
+    run.mkdir()
+    older = checkpoint.settings_of(tiny(run))
+    del older["vlc_after_success"]  # a checkpoint written before vlc-actor had the option
+    checkpoint.Checkpoint(200, older, {}, {"x": torch.zeros(1)}).write(run)
+    assert resumable(tiny(run, resume=True)).step == 200  # the option at its default: the same run
+    with pytest.raises(ValueError, match=r"other settings \(vlc_after_success: 'score' then, 'hold' now\)"):
+        resumable(tiny(run, resume=True, vlc_after_success="hold"))
+
+
 def test_metrics_after_the_checkpoint_are_dropped(tmp_path):
     path = tmp_path / "metrics.jsonl"
     path.write_text("".join(json.dumps({"step": s}) + "\n" for s in (100, 200, 300)))

@@ -9,7 +9,7 @@ import torch
 from vlc_client.actor.cli import Args, main
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
-from vlc_trainer.bench.probe import ProbeBench, load_policy, over_seeds, run
+from vlc_trainer.bench.probe import ProbeBench, held, load_policy, over_seeds, run
 from vlc_trainer.bench.rl import RLBench, report
 
 
@@ -54,7 +54,7 @@ def test_a_loaded_policy_acts_as_the_saved_one(rl_out):
 
 @pytest.mark.slow
 def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
-    bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=2, seeds=2,
+    bench = ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense", "expert"), episodes=2, seeds=2,
                        out=rl_out / "probe", filmstrip_steps=(0, 6, 12, 50))  # fmt: skip
     task = run(bench)["tasks"]["reach-v3"]
     assert sorted(task["seeds"]) == ["0", "1"]
@@ -67,6 +67,14 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
                 assert len(episode["vlc_reward"]) == len(episode["dense_reward"]) == 12
                 assert episode["vlc_return"] == pytest.approx(sum(episode["vlc_reward"]), abs=1e-3)
                 assert episode["dense_return"] == pytest.approx(sum(episode["dense_reward"]), abs=1e-3)
+        for row in one["policies"].values():  # the held return holds from each episode's first success, if any
+            for episode in row["episodes"]:
+                kept = held(np.asarray(episode["vlc_reward"]), episode["first_success"])
+                assert episode["vlc_return_held"] == pytest.approx(kept.sum(), abs=1e-3)
+    assert (
+        probe["policies"]["expert"]["episodes"][0]["dense_return"]
+        > probe["policies"]["random"]["episodes"][0]["dense_return"]
+    )
     # The two policies act differently, so the critic sees different videos; so do the two seeds' policies and scenes.
     assert (
         probe["policies"]["random"]["episodes"][0]["vlc_reward"]
@@ -80,7 +88,7 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
     over = task["over_seeds"]
     assert (
         over["success_auc"] is None
-        and over["episodes"] == 8
+        and over["episodes"] == 12
         and over["policies"]["dense"]["success"] == [0.0, 0.0, 0.0]
     )
     seed_means = [task["seeds"][s]["policies"]["dense"]["vlc_return"][0] for s in ("0", "1")]
@@ -100,13 +108,16 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
 
 def _seed_probe(successes: list[bool], returns: list[float]) -> dict:
     """One seed's probe of one policy, as probe_task writes it (only what over_seeds reads)."""
-    episodes = [{"success": w, "vlc_return": r} for w, r in zip(successes, returns, strict=True)]
+    episodes = [
+        {"success": w, "vlc_return": r, "vlc_return_held": r + 1.0} for w, r in zip(successes, returns, strict=True)
+    ]
     row = {"success": float(np.mean(successes)), "dense_return": [1.0, 0.0], "vlc_return": [float(np.mean(returns)), 0.0],
-           "alignment": [None, None], "episodes": episodes}  # fmt: skip
+           "vlc_return_held": [float(np.mean(returns)) + 1.0, 0.0], "alignment": [None, None], "episodes": episodes}  # fmt: skip
     wins = [r for w, r in zip(successes, returns, strict=True) if w]
     losses = [r for w, r in zip(successes, returns, strict=True) if not w]
     auc = None if not wins or not losses else float(np.mean([w > x for w in wins for x in losses]))
-    return {"policies": {"vlc": row}, "success_auc": auc, "successes": sum(successes), "episodes": len(successes)}
+    return {"policies": {"vlc": row}, "success_auc": auc, "success_auc_held": auc, "successes": sum(successes),
+            "episodes": len(successes)}  # fmt: skip
 
 
 def test_over_seeds_takes_each_seed_as_one_value():
@@ -121,6 +132,15 @@ def test_over_seeds_takes_each_seed_as_one_value():
     assert over["success_auc"] == [0.5, 0.0, 1.0] and over["success_auc_seeds"] == 2  # seed 1 never failed: no AUC
     # Pooled over the six episodes: successes 2, 0, 0, 1 against failures 1, 3.
     assert over["success_auc_pooled"] == pytest.approx(1 / 8) and over["successes"] == 4 and over["episodes"] == 6
+    assert over["policies"]["vlc"]["vlc_return_held"][0] == pytest.approx(7 / 6 + 1.0, abs=1e-4)
+    assert over["success_auc_held"] == over["success_auc"] and over["success_auc_held_pooled"] == pytest.approx(1 / 8)
+
+
+def test_the_held_return_keeps_the_reward_of_the_first_success():
+    rewards = np.array([0.1, 0.4, 0.2, -0.3])  # (T,): steps 1-4
+    np.testing.assert_allclose(held(rewards, first=2), [0.1, 0.4, 0.4, 0.4])  # step 2 succeeded first
+    np.testing.assert_allclose(held(rewards, first=None), rewards)
+    assert held(rewards, first=1).tolist() == [0.1] * 4 and rewards.tolist() == [0.1, 0.4, 0.2, -0.3]
 
 
 def test_a_policy_that_was_never_trained_is_named(rl_out):

@@ -28,9 +28,11 @@ def test_the_default_sac_adds_no_flags_and_the_actor_gets_the_default():
 
 def test_changed_sac_fields_reach_the_actor():
     sac = SACConfig(hidden=(256, 256), bf16=True, update_every=2, autotune=False, q_lr=5e-4)
-    bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), sac=sac, device="cuda", w_vlc=10.0)
+    bench = RLBench(checkpoint=pathlib.Path("models/vlc-mw50"), sac=sac, device="cuda", w_vlc=10.0,
+                    vlc_after_success="hold")  # fmt: skip
     args = parsed(bench, reward="vlc")
     assert args.sac == sac and args.reward == "vlc" and args.seed == 1 and args.device == "cuda"
+    assert args.vlc_after_success == "hold" and parsed(RLBench(), reward="vlc").vlc_after_success == "score"
     assert args.w_vlc == 10.0 and args.bus.connect == ("tcp/127.0.0.1:7447",) and args.namespace == "bench-rl"
     assert (args.total_steps, args.eval_every, args.threads) == (bench.steps, bench.eval_every, 1)
 

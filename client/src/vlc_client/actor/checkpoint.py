@@ -107,12 +107,15 @@ class Checkpoint:
         with replacing(out / FILE) as tmp:
             save_file(self.tensors, str(tmp), metadata=header)
 
-    def check(self, settings: dict[str, Any], out: pathlib.Path) -> None:
-        """A clear error when the checkpoint is of a run with other settings."""
-        differ = sorted(k for k in settings.keys() | self.settings.keys()
-                        if k not in FREE_SETTINGS and settings.get(k) != self.settings.get(k))  # fmt: skip
+    def check(self, settings: dict[str, Any], out: pathlib.Path, defaults: dict[str, Any] | None = None) -> None:
+        """A clear error when the checkpoint is of a run with other settings. A setting vlc-actor
+        gained after the checkpoint was written counts as its default there (`defaults`): the run
+        was made with the behaviour that default keeps."""
+        then = {**(defaults or {}), **self.settings}
+        differ = sorted(k for k in settings.keys() | then.keys()
+                        if k not in FREE_SETTINGS and settings.get(k) != then.get(k))  # fmt: skip
         if differ:
-            shown = ", ".join(f"{k}: {self.settings.get(k)!r} then, {settings.get(k)!r} now" for k in differ)
+            shown = ", ".join(f"{k}: {then.get(k)!r} then, {settings.get(k)!r} now" for k in differ)
             raise ValueError(f"{out} holds a checkpoint of a run with other settings ({shown}); "
                              "resume with the same settings, or use another --out")  # fmt: skip
 

@@ -84,7 +84,7 @@ def resumable(args: Args) -> checkpoint.Checkpoint | None:
     """With --resume, the run directory's checkpoint (None: start afresh), once its settings are checked."""
     saved = checkpoint.Checkpoint.read(args.run_dir) if args.resume else None
     if saved is not None:
-        saved.check(checkpoint.settings_of(args), args.run_dir)
+        saved.check(checkpoint.settings_of(args), args.run_dir, defaults=checkpoint.settings_of(Args()))
     elif args.resume:
         print(f"vlc-actor: --resume: no checkpoint in {args.run_dir}; starting afresh", flush=True)
     return saved

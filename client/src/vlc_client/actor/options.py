@@ -40,6 +40,8 @@ class Args:
     """Weight of the sparse success reward (vlc and sparse modes)."""
     normalize: bool = True
     """Scale the critic reward as Gymnasium's NormalizeReward does."""
+    vlc_after_success: Literal["score", "hold"] = "score"
+    """vlc mode: the critic's term after an episode's first success: the critic's score of the video so far (the paper's), or held at its value at the first success (the critic's successes end there; its score of a success held on falls)."""
     pipeline: int = 4
     """vlc mode: steps that may await their reward while the actor goes on (0: wait for each; other rewards have none)."""
     camera_thread: bool = True

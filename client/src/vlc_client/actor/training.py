@@ -96,7 +96,7 @@ class CriticLink:
         env = VLCRewardEnv(
             train.env, client, caption_of(args.task), render=camera,
             w_vlc=args.w_vlc, w_sparse=args.w_sparse, normalize=args.normalize, gamma=args.sac.gamma,
-            on_server_loss="raise",  # the actor's own --on-server-loss decides
+            after_success=args.vlc_after_success, on_server_loss="raise",  # the actor's own --on-server-loss decides
         )  # fmt: skip
         relabels = None
         if args.relabel:

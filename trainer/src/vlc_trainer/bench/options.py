@@ -21,7 +21,8 @@ from vlc_trainer.bench.loop_options import LoopBench
 from vlc_trainer.bench.rl_protocol import RLProtocol
 from vlc_trainer.bench.rl_speed_options import RLSpeedBench  # noqa: F401  (re-exported: vlc-bench's options)
 
-Policy = Literal["random", "sparse", "dense", "vlc", "vlc-loop"]  # vlc-bench probe's policies
+Policy = Literal["random", "expert", "sparse", "dense", "vlc", "vlc-loop"]  # vlc-bench probe's policies
+UNTRAINED = ("random", "expert")  # probe policies with no run behind them
 
 
 def checkpoint_captions(path: pathlib.Path) -> list[str]:
@@ -243,6 +244,8 @@ class RLBench(RLProtocol):
     """--camera-thread of the VLC runs: render on a thread of its own, overlapping the SAC update."""
     w_vlc: float = W_VLC
     """--w-vlc of the VLC runs: the weight of the scaled critic reward (the paper's 1)."""
+    vlc_after_success: Literal["score", "hold"] = "score"
+    """--vlc-after-success of the VLC runs: the critic's term after an episode's first success, its score (the paper's) or held there."""
     checkpoint: pathlib.Path = default_checkpoint()
     """The critic (default: the shipped models/vlc-mw50)."""
     out: pathlib.Path = pathlib.Path("runs/bench-rl")
@@ -316,7 +319,7 @@ class ProbeBench:
     tasks: tuple[str, ...] = ("reach-v3",)
     """Tasks to probe."""
     policies: tuple[Policy, ...] = ("random", "sparse", "dense", "vlc")
-    """Policies: the final policy of each reward mode's run, and random (uniform actions)."""
+    """Policies: the final policy of each reward mode's run, random (uniform actions) and expert (Meta-World's scripted policy, going on after its success)."""
     seed: int = 0
     """Which seed's runs to replay (the first, with --seeds)."""
     seeds: int = 1
@@ -342,7 +345,7 @@ class ProbeBench:
         self.rl_config()  # no vlc-bench rl output there: a clear error now, not after loading models
         missing = [
             str(self.run_dir(t, p, s)) for s in self.seed_range for t in self.tasks for p in self.policies
-            if p != "random" and not (self.run_dir(t, p, s) / "policy.safetensors").is_file()
+            if p not in UNTRAINED and not (self.run_dir(t, p, s) / "policy.safetensors").is_file()
         ]  # fmt: skip
         if missing:
             raise ValueError(f"no policy.safetensors in {missing}: run vlc-bench rl --out {self.runs} first")

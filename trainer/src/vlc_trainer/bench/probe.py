@@ -8,9 +8,12 @@ at every step, the actor's raw VLC reward). Per task, seed and policy:
 
 - success rate and Meta-World dense return: what the task says of the policy;
 - VLC return, the sum of the raw per-step VLC rewards over the episode: what the critic says;
+  and held, the same with the critic's term held from the episode's first success on
+  (vlc-actor --vlc-after-success hold: the critic's own successes end at their first success);
 - on-policy alignment: Spearman(score, dense reward) along each episode, the offline metric of
   `vlc-eval` but on the states SAC actually visits;
-- AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies.
+- AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies; and
+  with the held return.
 
 With --seeds N each seed is probed on its own and the table adds the mean over seeds with a
 95% t-interval (one value per seed: a seed is the unit RL varies over, not an episode).
@@ -21,7 +24,7 @@ thing (alignment fails on-policy). If the successful policy earns more VLC retur
 run still did not find it, the signal is right and its scale or the SAC budget is the link.
 
 Writes OUT.json, OUT.png (mean VLC reward and dense reward along the episode per policy, over
-every seed's episodes) and OUT-TASK-frames.png (what each policy's first episode of the first seed
+every seed's episodes, and each episode's VLC return by outcome) and OUT-TASK-frames.png (what each policy's first episode of the first seed
 looks like at a few steps, as the critic sees it: the frames behind a high score that is not a
 success).
 """
@@ -37,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from vlc_client.tasks import caption_of
-from vlc_trainer.bench.options import ProbeBench
+from vlc_trainer.bench.options import UNTRAINED, ProbeBench
 from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.rl import interval95
 from vlc_trainer.metrics import spearman, strict_auc
@@ -59,12 +62,24 @@ def load_policy(run_dir: pathlib.Path, env) -> Any:
 
 
 def rollout(env, act, camera, steps: int) -> dict[str, Any]:
-    """One episode from the env's current scene: frames (T + 1, H, W, 3), dense rewards (T,), success."""
+    """One episode from the env's current scene: frames (T + 1, H, W, 3), dense rewards (T,),
+    success, and the first step that succeeded (1-based; None if none did)."""
     from vlc_client.sim.rollout import play
 
     obs, _ = env.reset()
-    episode = play(env, obs, lambda obs, t: act(obs), steps, keep=camera, stop_on_end=True)
-    return {"frames": np.stack(episode.kept), "rewards": episode.rewards, "success": bool(episode.success.any())}
+    episode = play(env, obs, act, steps, keep=camera, stop_on_end=True)
+    first = int(np.argmax(episode.success)) if episode.success.any() else None  # success: (T + 1,), 0 after reset
+    return {"frames": np.stack(episode.kept), "rewards": episode.rewards, "success": first is not None, "first": first}
+
+
+def held(vlc_rewards: np.ndarray, first: int | None) -> np.ndarray:
+    """(T,) rewards with the critic's term held from step `first` (1-based) on, as vlc-actor's
+    --vlc-after-success hold gives them."""
+    if first is None:
+        return vlc_rewards
+    out = vlc_rewards.copy()  # (T,)
+    out[first - 1 :] = vlc_rewards[first - 1]
+    return out
 
 
 def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
@@ -73,6 +88,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
 
     from vlc_client.actor.task_env import TaskEnv, evaluation_seed
     from vlc_client.reward_env import metaworld_camera
+    from vlc_client.sim.rollout import expert_policy
     from vlc_service.checkpoint import load
     from vlc_service.streaming import LoadedModel
 
@@ -83,17 +99,20 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
     env = TaskEnv(task, evaluation_seed(seed), steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
     space.seed(seed)
-    agents = {p: load_policy(bench.run_dir(task, p, seed), env.env) for p in bench.policies if p != "random"}
+    agents = {p: load_policy(bench.run_dir(task, p, seed), env.env) for p in bench.policies if p not in UNTRAINED}
+    expert = expert_policy(task)
     camera = metaworld_camera(env.env, config.render)
     caption = caption_of(task)
-    rows, pooled, filmstrip = {}, {"success": [], "vlc_return": []}, {}
+    rows, pooled, filmstrip = {}, {"success": [], "vlc_return": [], "vlc_return_held": []}, {}
     try:
         for policy in bench.policies:
             torch.manual_seed(seed)  # the stochastic policies' draws, the same on every run
 
-            def act(obs, policy=policy):
+            def act(obs, t, policy=policy):
                 if policy == "random":
                     return space.sample()
+                if policy == "expert":
+                    return expert(obs, t)
                 return agents[policy].act(obs, deterministic=not bench.stochastic)
 
             episodes = []
@@ -108,23 +127,30 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
                 episodes.append({
                     "success": episode["success"],
                     "dense_return": float(episode["rewards"].sum()),
-                    "vlc_return": float(vlc_rewards.sum()),
+                    "vlc_return": float(vlc_rewards.sum()), "first_success": episode["first"],
+                    "vlc_return_held": float(held(vlc_rewards, episode["first"]).sum()),
                     "alignment": finite(spearman(scores[1:], episode["rewards"])),
                     "vlc_reward": vlc_rewards.round(4).tolist(),
                     "dense_reward": episode["rewards"].round(4).tolist(),
                 })  # fmt: skip
             rows[policy] = summarise(episodes)
-            pooled["success"] += [e["success"] for e in episodes]
-            pooled["vlc_return"] += [e["vlc_return"] for e in episodes]
+            for key in pooled:
+                pooled[key] += [e[key] for e in episodes]
     finally:
         camera.close()
     if any(filmstrip.values()):
         plot_filmstrip(bench, task, filmstrip)
-    returns, wins = np.asarray(pooled["vlc_return"]), np.asarray(pooled["success"], bool)
-    return {
-        "critic": path.name, "caption": caption, "policies": rows,
-        "success_auc": finite(strict_auc(returns[wins], returns[~wins])), "successes": int(wins.sum()), "episodes": len(wins),
-    }  # fmt: skip
+    return {"critic": path.name, "caption": caption, "policies": rows, **success_aucs(pooled)}
+
+
+def success_aucs(pooled: dict[str, list]) -> dict[str, Any]:
+    """P(a successful episode's VLC return > a failed one's), as scored and held, over `pooled` episodes."""
+    wins = np.asarray(pooled["success"], bool)
+    auc = {}
+    for name, key in (("success_auc", "vlc_return"), ("success_auc_held", "vlc_return_held")):
+        returns = np.asarray(pooled[key])
+        auc[name] = finite(strict_auc(returns[wins], returns[~wins]))
+    return {**auc, "successes": int(wins.sum()), "episodes": len(wins)}
 
 
 def finite(value: float) -> float | None:
@@ -141,7 +167,8 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
 
     return {
         "success": round(statistics.mean(e["success"] for e in episodes), 3),
-        "dense_return": mean_sd("dense_return"), "vlc_return": mean_sd("vlc_return"), "alignment": mean_sd("alignment"),
+        "dense_return": mean_sd("dense_return"), "vlc_return": mean_sd("vlc_return"),
+        "vlc_return_held": mean_sd("vlc_return_held"), "alignment": mean_sd("alignment"),
         "episodes": episodes,
     }  # fmt: skip
 
@@ -162,9 +189,10 @@ def over_seeds(probes: dict[int, dict[str, Any]]) -> dict[str, Any]:
 
     policies = next(iter(probes.values()))["policies"]
     episodes = [e for probe in probes.values() for row in probe["policies"].values() for e in row["episodes"]]
-    returns = np.asarray([e["vlc_return"] for e in episodes])  # (seeds x policies x episodes,)
-    wins = np.asarray([e["success"] for e in episodes], bool)
+    pooled = {key: [e[key] for e in episodes] for key in ("success", "vlc_return", "vlc_return_held")}
     aucs = [probe["success_auc"] for probe in probes.values() if probe["success_auc"] is not None]
+    aucs_held = [probe["success_auc_held"] for probe in probes.values() if probe["success_auc_held"] is not None]
+    pooled_aucs = success_aucs(pooled)
     return {
         "seeds": sorted(probes),
         "policies": {
@@ -172,13 +200,15 @@ def over_seeds(probes: dict[int, dict[str, Any]]) -> dict[str, Any]:
                 "success": mean_interval([probe["policies"][policy]["success"] for probe in probes.values()], (0.0, 1.0)),
                 "dense_return": mean_interval(seed_means(policy, "dense_return")),
                 "vlc_return": mean_interval(seed_means(policy, "vlc_return")),
+                "vlc_return_held": mean_interval(seed_means(policy, "vlc_return_held")),
                 "alignment": mean_interval(seed_means(policy, "alignment"), (-1.0, 1.0)),  # a Spearman's bounds
             }
             for policy in policies
         },
         "success_auc": mean_interval(aucs, (0.0, 1.0)), "success_auc_seeds": len(aucs),
-        "success_auc_pooled": finite(strict_auc(returns[wins], returns[~wins])),
-        "successes": int(wins.sum()), "episodes": len(wins),
+        "success_auc_held": mean_interval(aucs_held, (0.0, 1.0)),
+        "success_auc_pooled": pooled_aucs["success_auc"], "success_auc_held_pooled": pooled_aucs["success_auc_held"],
+        "successes": pooled_aucs["successes"], "episodes": pooled_aucs["episodes"],
     }  # fmt: skip
 
 
@@ -194,19 +224,33 @@ def plot(bench: ProbeBench, results: dict[str, Any]) -> None:
     import matplotlib.pyplot as plt
 
     tasks = list(results["tasks"])
-    fig, axes = plt.subplots(2, len(tasks), figsize=(5 * len(tasks), 6.4), squeeze=False, sharex=True)
+    fig, axes = plt.subplots(3, len(tasks), figsize=(5 * len(tasks), 9.4), squeeze=False)
+    jitter = np.random.default_rng(0)
     for column, task in enumerate(tasks):
         probe = results["tasks"][task]
-        for policy, row in probe["over_seeds"]["policies"].items():
+        for x, (policy, row) in enumerate(probe["over_seeds"]["policies"].items()):
             episodes = [e for one in probe["seeds"].values() for e in one["policies"][policy]["episodes"]]
             label = f"{policy} ({row['success'][0]:.0%} success)"
             axes[0][column].plot(mean_along(episodes, "vlc_reward"), label=label)
             axes[1][column].plot(mean_along(episodes, "dense_reward"), label=label)
+            # Each episode's VLC return by outcome: the AUC as points, so a critic that cannot tell shows it.
+            for outcome, colour in ((True, "tab:green"), (False, "tab:red")):
+                returns = [e["vlc_return"] for e in episodes if e["success"] == outcome]
+                where = x + jitter.uniform(-0.25, 0.25, len(returns))
+                label = ("success" if outcome else "failure") if x == 0 else None
+                axes[2][column].scatter(where, returns, s=12, alpha=0.6, color=colour, label=label)
+        over = probe["over_seeds"]
+        auc = "n/a" if over["success_auc_pooled"] is None else f"{over['success_auc_pooled']:.2f}"
+        axes[2][column].set_xticks(range(len(over["policies"])), list(over["policies"]))
+        axes[2][column].set_ylabel("episode's VLC return")
+        axes[2][column].set_title(f"P(success's VLC return > failure's) = {auc}", fontsize=9)
+        axes[2][column].legend(fontsize=8)
         held_out = ", never saw the task" if bench.held_out(task) else ""
         axes[0][column].set_title(f"{task} ({probe['critic']}{held_out})")
         axes[0][column].set_ylabel("VLC reward score_t - score_0")
         axes[1][column].set_ylabel("Meta-World dense reward")
         axes[1][column].set_xlabel("episode step")
+        axes[1][column].sharex(axes[0][column])
         for ax in axes[:, column]:
             ax.grid(alpha=0.3)
         axes[0][column].legend(fontsize=8)
@@ -245,41 +289,42 @@ def plot_filmstrip(bench: ProbeBench, task: str, filmstrip: dict[str, list]) -> 
 
 
 def print_table(results: dict[str, Any]) -> None:
-    print("\n## The critic on the RL policies' own episodes: success / dense return / VLC return / "
-          "on-policy alignment (mean ± sd over one seed's episodes)")  # fmt: skip
-    print("| task (critic) | seed | policy | success | dense return | VLC return | alignment |")
-    print("|---|---|---|---|---|---|---|")
+    columns = ("dense_return", "vlc_return", "vlc_return_held", "alignment")
+    print("\n## The critic on the RL policies' own episodes: success / dense return / VLC return / the same held "
+          "from the first success / on-policy alignment (mean ± sd over one seed's episodes)")  # fmt: skip
+    print("| task (critic) | seed | policy | success | dense return | VLC return | VLC return, held | alignment |")
+    print("|---|---|---|---|---|---|---|---|")
     for task, probe in results["tasks"].items():
         for seed, one in probe["seeds"].items():
             for policy, row in one["policies"].items():
-                cells = [
-                    "n/a" if row[k][0] is None else f"{row[k][0]:.2f} ± {row[k][1]:.2f}"
-                    for k in ("dense_return", "vlc_return", "alignment")
-                ]
+                cells = ["n/a" if row[k][0] is None else f"{row[k][0]:.2f} ± {row[k][1]:.2f}" for k in columns]
                 cells.insert(0, f"{row['success']:.0%}")
                 print(f"| {task} ({probe['critic']}) | {seed} | {policy} | " + " | ".join(cells) + " |")
     for task, probe in results["tasks"].items():
         for seed, one in probe["seeds"].items():
-            auc = "n/a" if one["success_auc"] is None else f"{one['success_auc']:.2f}"
-            print(f"{task}, seed {seed}: P(success's VLC return > failure's) = {auc} "
-                  f"({one['successes']} of {one['episodes']} episodes succeed)")  # fmt: skip
+            print(f"{task}, seed {seed}: P(success's VLC return > failure's) = {two_places(one['success_auc'])}, "
+                  f"held {two_places(one['success_auc_held'])} ({one['successes']} of {one['episodes']} "
+                  "episodes succeed)")  # fmt: skip
     if all(len(probe["seeds"]) == 1 for probe in results["tasks"].values()):
         return
     print("\n## Over seeds: the mean of each seed's mean [95% interval over seeds]")
-    print("| task | policy | success | dense return | VLC return | alignment |")
-    print("|---|---|---|---|---|---|")
+    print("| task | policy | success | dense return | VLC return | VLC return, held | alignment |")
+    print("|---|---|---|---|---|---|---|")
     for task, probe in results["tasks"].items():
         for policy, row in probe["over_seeds"]["policies"].items():
-            cells = [bracketed(row["success"], ".0%")] + [
-                bracketed(row[k], ".2f") for k in ("dense_return", "vlc_return", "alignment")
-            ]
+            cells = [bracketed(row["success"], ".0%")] + [bracketed(row[k], ".2f") for k in columns]
             print(f"| {task} | {policy} | " + " | ".join(cells) + " |")
     for task, probe in results["tasks"].items():
         over = probe["over_seeds"]
-        pooled = "n/a" if over["success_auc_pooled"] is None else f"{over['success_auc_pooled']:.2f}"
-        print(f"{task}: P(success's VLC return > failure's) per seed {bracketed(over['success_auc'], '.2f')} "
-              f"({over['success_auc_seeds']} seeds with both outcomes); pooled {pooled} "
-              f"({over['successes']} of {over['episodes']} episodes succeed)")  # fmt: skip
+        print(f"{task}: P(success's VLC return > failure's) per seed {bracketed(over['success_auc'], '.2f')}, "
+              f"held {bracketed(over['success_auc_held'], '.2f')} ({over['success_auc_seeds']} seeds with both "
+              f"outcomes); pooled {two_places(over['success_auc_pooled'])}, held "
+              f"{two_places(over['success_auc_held_pooled'])} ({over['successes']} of {over['episodes']} "
+              "episodes succeed)")  # fmt: skip
+
+
+def two_places(value: float | None) -> str:
+    return "n/a" if value is None else f"{value:.2f}"
 
 
 def bracketed(cell: list[float] | None, spec: str) -> str:

@@ -52,7 +52,7 @@ def actor_command(bench: RLBench, task: str, reward: str, seed: int, endpoint: s
     vlc = reward in ("vlc", "vlc-loop")
     critic = {"bus": BusConfig(connect=(endpoint,)), "pipeline": bench.pipeline, "w_vlc": bench.w_vlc,
               "namespace": namespace_of(task, seed) if reward == "vlc-loop" else bench.critic_of(task)[1],
-              "camera_thread": bench.camera_thread}  # fmt: skip
+              "camera_thread": bench.camera_thread, "vlc_after_success": bench.vlc_after_success}  # fmt: skip
     actor = ActorArgs(task=task, reward="vlc" if vlc else reward, seed=seed, total_steps=bench.steps,
                       learning_starts=bench.learning_starts, max_episode_steps=bench.episode_steps,
                       eval_every=bench.eval_every, eval_episodes=bench.eval_episodes,
