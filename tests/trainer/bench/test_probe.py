@@ -88,7 +88,7 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
     over = task["over_seeds"]
     assert (
         over["success_auc"] is None
-        and over["episodes"] == 12
+        and over["episodes"] == 8  # random and dense: the expert is not pooled
         and over["policies"]["dense"]["success"] == [0.0, 0.0, 0.0]
     )
     seed_means = [task["seeds"][s]["policies"]["dense"]["vlc_return"][0] for s in ("0", "1")]
@@ -148,3 +148,35 @@ def test_a_policy_that_was_never_trained_is_named(rl_out):
         ProbeBench(runs=rl_out, tasks=("reach-v3",), policies=("dense", "vlc"))
     with pytest.raises(ValueError, match="not a vlc-bench rl output"):
         ProbeBench(runs=rl_out / "critic", tasks=("reach-v3",), policies=("random",))
+
+
+def _episode(success: bool, vlc: list[float]) -> dict:
+    return {"success": success, "dense_return": 1.0, "vlc_return": sum(vlc), "vlc_return_held": sum(vlc) + success,
+            "first_success": 1 if success else None, "alignment": None, "vlc_reward": vlc, "dense_reward": [0.5] * len(vlc)}  # fmt: skip
+
+
+def test_report_only_summarises_the_saved_episodes_again_leaving_the_expert_out_of_the_auc(rl_out, capsys):
+    policies = {
+        "random": {"episodes": [_episode(False, [0.3, 0.3]), _episode(True, [0.1, 0.1])]},
+        "expert": {"episodes": [_episode(True, [-5.0, -5.0])] * 2},  # a reference: were it pooled, the AUC would fall
+    }
+    seeds = {"0": {"critic": "critic", "policies": policies}, "1": {"critic": "critic", "policies": policies}}
+    out = rl_out / "saved-probe"
+    out.with_suffix(".json").write_text(
+        json.dumps({"config": {}, "tasks": {"reach-v3": {"critic": "critic", "seeds": seeds}}})
+    )
+    bench = ProbeBench(
+        runs=rl_out, tasks=("reach-v3",), policies=("random", "expert", "vlc"), seeds=2, out=out, report_only=True
+    )  # fmt: skip; rl_out has no vlc run: nothing is replayed
+    task = run(bench)["tasks"]["reach-v3"]
+    # random's success returns 0.2 (held 1.2) against its failure's 0.6; pooled, the expert's -10 (held -9) would make the held AUC 1/3.
+    assert task["seeds"]["0"]["success_auc"] == 0.0 and task["seeds"]["0"]["success_auc_held"] == 1.0
+    assert task["over_seeds"]["success_auc_held_pooled"] == 1.0 and task["over_seeds"]["episodes"] == 4
+    assert task["over_seeds"]["policies"]["expert"]["success"] == [1.0, 1.0, 1.0]
+    assert json.loads(out.with_suffix(".json").read_text())["tasks"]["reach-v3"]["over_seeds"] == task["over_seeds"]
+    assert (
+        out.with_suffix(".png").stat().st_size > 0
+        and "| reach-v3 | expert | 100% [100%, 100%] |" in capsys.readouterr().out
+    )
+    with pytest.raises(ValueError, match="--report-only: no"):
+        ProbeBench(runs=rl_out, tasks=("reach-v3",), out=rl_out / "nothing", report_only=True)

@@ -336,6 +336,8 @@ class ProbeBench:
     """Score with this checkpoint instead of the one that rewarded the runs (e.g. a vlc-loop run's last published, RUN/loop/published/round-N)."""
     out: pathlib.Path | None = None
     """Writes OUT.json and OUT.png; default RUNS/probe-seedS."""
+    report_only: bool = False
+    """Probe nothing: every summary, table and the figure again from OUT.json's episodes (the policies need not be there)."""
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -343,6 +345,10 @@ class ProbeBench:
         if not self.tasks or not self.policies or self.episodes < 1 or self.seeds < 1:
             raise ValueError("--tasks and --policies need a name each; --episodes and --seeds must be >= 1")
         self.rl_config()  # no vlc-bench rl output there: a clear error now, not after loading models
+        if self.report_only:
+            if not self.out_stem.with_suffix(".json").is_file():
+                raise ValueError(f"--report-only: no {self.out_stem.with_suffix('.json')} to report from")
+            return
         missing = [
             str(self.run_dir(t, p, s)) for s in self.seed_range for t in self.tasks for p in self.policies
             if p not in UNTRAINED and not (self.run_dir(t, p, s) / "policy.safetensors").is_file()

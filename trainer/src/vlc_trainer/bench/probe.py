@@ -12,8 +12,8 @@ at every step, the actor's raw VLC reward). Per task, seed and policy:
   (vlc-actor --vlc-after-success hold: the critic's own successes end at their first success);
 - on-policy alignment: Spearman(score, dense reward) along each episode, the offline metric of
   `vlc-eval` but on the states SAC actually visits;
-- AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies; and
-  with the held return.
+- AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies (the
+  expert's episodes left out: it is a reference); and with the held return.
 
 With --seeds N each seed is probed on its own and the table adds the mean over seeds with a
 95% t-interval (one value per seed: a seed is the unit RL varies over, not an episode).
@@ -103,7 +103,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
     expert = expert_policy(task)
     camera = metaworld_camera(env.env, config.render)
     caption = caption_of(task)
-    rows, pooled, filmstrip = {}, {"success": [], "vlc_return": [], "vlc_return_held": []}, {}
+    rows, filmstrip = {}, {}
     try:
         for policy in bench.policies:
             torch.manual_seed(seed)  # the stochastic policies' draws, the same on every run
@@ -134,21 +134,25 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
                     "dense_reward": episode["rewards"].round(4).tolist(),
                 })  # fmt: skip
             rows[policy] = summarise(episodes)
-            for key in pooled:
-                pooled[key] += [e[key] for e in episodes]
     finally:
         camera.close()
     if any(filmstrip.values()):
         plot_filmstrip(bench, task, filmstrip)
-    return {"critic": path.name, "caption": caption, "policies": rows, **success_aucs(pooled)}
+    return {"critic": path.name, "caption": caption, "policies": rows, **success_aucs(own_episodes(rows))}
 
 
-def success_aucs(pooled: dict[str, list]) -> dict[str, Any]:
-    """P(a successful episode's VLC return > a failed one's), as scored and held, over `pooled` episodes."""
-    wins = np.asarray(pooled["success"], bool)
+def own_episodes(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
+    """The episodes the AUC pools: every policy's but the scripted expert's (a reference, not one
+    of the policies whose own episodes are asked about)."""
+    return [e for policy, row in rows.items() if policy != "expert" for e in row["episodes"]]
+
+
+def success_aucs(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+    """P(a successful episode's VLC return > a failed one's), as scored and held, over `episodes`."""
+    wins = np.asarray([e["success"] for e in episodes], bool)
     auc = {}
     for name, key in (("success_auc", "vlc_return"), ("success_auc_held", "vlc_return_held")):
-        returns = np.asarray(pooled[key])
+        returns = np.asarray([e[key] for e in episodes])
         auc[name] = finite(strict_auc(returns[wins], returns[~wins]))
     return {**auc, "successes": int(wins.sum()), "episodes": len(wins)}
 
@@ -188,11 +192,9 @@ def over_seeds(probes: dict[int, dict[str, Any]]) -> dict[str, Any]:
         return [row[0] for row in rows if row[0] is not None]
 
     policies = next(iter(probes.values()))["policies"]
-    episodes = [e for probe in probes.values() for row in probe["policies"].values() for e in row["episodes"]]
-    pooled = {key: [e[key] for e in episodes] for key in ("success", "vlc_return", "vlc_return_held")}
     aucs = [probe["success_auc"] for probe in probes.values() if probe["success_auc"] is not None]
     aucs_held = [probe["success_auc_held"] for probe in probes.values() if probe["success_auc_held"] is not None]
-    pooled_aucs = success_aucs(pooled)
+    pooled_aucs = success_aucs([e for probe in probes.values() for e in own_episodes(probe["policies"])])
     return {
         "seeds": sorted(probes),
         "policies": {
@@ -255,7 +257,7 @@ def plot(bench: ProbeBench, results: dict[str, Any]) -> None:
             ax.grid(alpha=0.3)
         axes[0][column].legend(fontsize=8)
     seeds = f"seed {bench.seed}" if bench.seeds == 1 else f"seeds {bench.seed}-{bench.seed_range[-1]}"
-    fig.suptitle(f"Each policy's own episodes ({bench.episodes} eval scenes, mean), {seeds}")
+    fig.suptitle(f"Each policy's own episodes ({bench.episodes} eval scenes, mean), {seeds}", fontsize=9)
     fig.tight_layout()
     fig.savefig(bench.out_stem.with_suffix(".png"), dpi=110)
     plt.close(fig)
@@ -339,6 +341,8 @@ def run(bench: ProbeBench) -> dict[str, Any]:
     import torch
 
     torch.set_num_threads(bench.threads)
+    if bench.report_only:
+        return report_again(bench)
     results = {"config": config_json(bench), "tasks": {}}
     for task in bench.tasks:
         per_seed = {}
@@ -349,10 +353,34 @@ def run(bench: ProbeBench) -> dict[str, Any]:
             "critic": per_seed[bench.seed]["critic"], "seeds": {str(s): probe for s, probe in per_seed.items()},
             "over_seeds": over_seeds(per_seed),
         }  # fmt: skip
+    write_report(bench, results)
+    return results
+
+
+def report_again(bench: ProbeBench) -> dict[str, Any]:
+    """--report-only: every summary, table and the figure again from OUT.json's episodes."""
+    path = bench.out_stem.with_suffix(".json")
+    results = json.loads(path.read_text())
+    for probe in results["tasks"].values():
+        per_seed = {}
+        for seed, one in probe["seeds"].items():
+            try:
+                rows = {policy: summarise(row["episodes"]) for policy, row in one["policies"].items()}
+            except KeyError as err:
+                raise ValueError(
+                    f"{path}: written by an older vlc-bench probe (no {err} per episode); probe again"
+                ) from None
+            per_seed[int(seed)] = {**one, "policies": rows, **success_aucs(own_episodes(rows))}
+        probe["seeds"] = {str(s): one for s, one in per_seed.items()}
+        probe["over_seeds"] = over_seeds(per_seed)
+    write_report(bench, results)
+    return results
+
+
+def write_report(bench: ProbeBench, results: dict[str, Any]) -> None:
     stem = bench.out_stem
     stem.parent.mkdir(parents=True, exist_ok=True)
     write_json(stem.with_suffix(".json"), results)
     plot(bench, results)
     print_table(results)
     print(f"figure: {stem.with_suffix('.png')}; episodes: {stem.with_suffix('.json')}")
-    return results
