@@ -71,6 +71,7 @@ def test_the_report_gives_intervals_steps_to_sparse_final_and_the_offline_alignm
     assert vlc["first_success_steps"] == [1000, 1000, 2000] and row["rewards"]["sparse"]["first_success_steps"] == [
         2000, 3000, 2000]  # fmt: skip
     assert summary["sac"] == "float32" and summary["sac_hidden"] == [400, 400, 400]  # the width is named
+    assert summary["vlc_after_success"] == "score"  # and how the VLC runs' critic term was taken
     assert json.loads((tmp_path / "docs" / "bench-rl.json").read_text()) == summary
     out = capsys.readouterr().out
     assert "## SAC (400 x 400 x 400, float32)" in out

@@ -335,7 +335,7 @@ def summarise(bench: RLBench, runs: dict[str, list]) -> dict[str, Any]:
     and the critic's offline alignment (and, with --optimum, what a planner makes of the critic)."""
     summary: dict[str, Any] = {"steps": bench.steps, "eval_episodes": bench.eval_episodes,
                                "sac": "bf16" if bench.sac.bf16 else "float32", "sac_hidden": list(bench.sac.hidden),
-                               "tasks": {}}  # fmt: skip
+                               "vlc_after_success": bench.vlc_after_success, "tasks": {}}  # fmt: skip
     optimum = optimum_figures(bench)
     for task in bench.tasks:
         path, _ = bench.critic_of(task)
@@ -404,7 +404,8 @@ def plot(bench: RLBench, results: dict[str, Any]) -> None:
 
 def print_table(bench: RLBench, results: dict[str, Any]) -> None:
     sac = results["summary"]
-    print(f"\n## SAC ({' x '.join(map(str, sac['sac_hidden']))}, {sac['sac']}) success rate after {bench.steps} env steps "
+    held = ", VLC held from the first success" if bench.vlc_after_success == "hold" else ""
+    print(f"\n## SAC ({' x '.join(map(str, sac['sac_hidden']))}, {sac['sac']}{held}) success rate after {bench.steps} env steps "
           f"({bench.eval_episodes} eval episodes each): final, mean over finished seeds [95% t-interval] / best / "
           f"steps to sparse's final success / to 50% / median first success (seeds)")  # fmt: skip
     planner = " | the critic's optimum / critic+sparse's / sparse's succeeds (pairs)" if bench.optimum else ""
