@@ -45,6 +45,16 @@ from vlc_client.reward_weights import W_SPARSE, W_VLC
 log = logging.getLogger("vlc.env")
 
 
+def held_after_success(raw: np.ndarray, success: np.ndarray) -> np.ndarray:
+    """Steps 1..T's critic terms (T,) held from the first step whose success (T,) is set on
+    (`after_success="hold"`); unchanged where none is. A new array either way."""
+    out = np.array(raw, copy=True)  # (T,)
+    if np.any(success):
+        first = int(np.argmax(success))
+        out[first:] = out[first]
+    return out
+
+
 class RunningMeanStd:
     """Mean and variance of a stream, merged batch-wise (Chan et al.), starting from a tiny prior."""
 
@@ -319,9 +329,8 @@ class VLCRewardEnv(gym.Wrapper):
         `combine` gives them, but with the scaler as it stands now and not updated: for a relabel
         under a newer critic (`vlc_client.actor.relabelling`)."""
         raw = np.asarray(scores[1:], np.float64) - float(scores[0])  # (T,): score_t - score_0
-        if self.after_success == "hold" and np.any(success):
-            first = int(np.argmax(success))
-            raw[first:] = raw[first]  # (T,): held from the first success on, as `combine` holds it
+        if self.after_success == "hold":
+            raw = held_after_success(raw, success)  # (T,): as `combine` holds it
         scaled = self.scaler.scale(raw) if self.scaler is not None else raw  # (T,)
         return (self.w_vlc * scaled + self.w_sparse * np.asarray(success, np.float64)).astype(np.float32)  # (T,)
 

@@ -75,11 +75,10 @@ def rollout(env, act, camera, steps: int) -> dict[str, Any]:
 def held(vlc_rewards: np.ndarray, first: int | None) -> np.ndarray:
     """(T,) rewards with the critic's term held from step `first` (1-based) on, as vlc-actor's
     --vlc-after-success hold gives them."""
-    if first is None:
-        return vlc_rewards
-    out = vlc_rewards.copy()  # (T,)
-    out[first - 1 :] = vlc_rewards[first - 1]
-    return out
+    from vlc_client.reward_env import held_after_success
+
+    steps = np.arange(1, len(vlc_rewards) + 1)  # (T,)
+    return held_after_success(vlc_rewards, steps >= (first or len(vlc_rewards) + 1))
 
 
 def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
