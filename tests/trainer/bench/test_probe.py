@@ -1,15 +1,17 @@
 """`vlc-bench probe` replays real vlc-actor policies in real Meta-World and scores them with a critic."""
 
 import json
+import math
 
 import numpy as np
 import pytest
 import torch
 
 from vlc_client.actor.cli import Args, main
+from vlc_client.reward_env import ReturnScaler
 from vlc_service import checkpoint
 from vlc_service.model import Critic, ModelConfig
-from vlc_trainer.bench.probe import ProbeBench, held, load_policy, over_seeds, run
+from vlc_trainer.bench.probe import ProbeBench, held, load_policy, over_seeds, return_scale, run
 from vlc_trainer.bench.rl import RLBench, report
 
 
@@ -71,6 +73,7 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
             for episode in row["episodes"]:
                 kept = held(np.asarray(episode["vlc_reward"]), episode["first_success"])
                 assert episode["vlc_return_held"] == pytest.approx(kept.sum(), abs=1e-3)
+            assert row["return_scale"] == [return_scale(row["episodes"], 0.99, hold) for hold in (False, True)]
     assert (
         probe["policies"]["expert"]["episodes"][0]["dense_return"]
         > probe["policies"]["random"]["episodes"][0]["dense_return"]
@@ -112,7 +115,8 @@ def _seed_probe(successes: list[bool], returns: list[float]) -> dict:
         {"success": w, "vlc_return": r, "vlc_return_held": r + 1.0} for w, r in zip(successes, returns, strict=True)
     ]
     row = {"success": float(np.mean(successes)), "dense_return": [1.0, 0.0], "vlc_return": [float(np.mean(returns)), 0.0],
-           "vlc_return_held": [float(np.mean(returns)) + 1.0, 0.0], "alignment": [None, None], "episodes": episodes}  # fmt: skip
+           "vlc_return_held": [float(np.mean(returns)) + 1.0, 0.0], "alignment": [None, None],
+           "return_scale": [len(returns), 2.0 * len(returns)], "episodes": episodes}  # fmt: skip
     wins = [r for w, r in zip(successes, returns, strict=True) if w]
     losses = [r for w, r in zip(successes, returns, strict=True) if not w]
     auc = None if not wins or not losses else float(np.mean([w > x for w in wins for x in losses]))
@@ -134,6 +138,7 @@ def test_over_seeds_takes_each_seed_as_one_value():
     assert over["success_auc_pooled"] == pytest.approx(1 / 8) and over["successes"] == 4 and over["episodes"] == 6
     assert over["policies"]["vlc"]["vlc_return_held"][0] == pytest.approx(7 / 6 + 1.0, abs=1e-4)
     assert over["success_auc_held"] == over["success_auc"] and over["success_auc_held_pooled"] == pytest.approx(1 / 8)
+    assert over["policies"]["vlc"]["return_scale"][0] == 2.0 and over["policies"]["vlc"]["return_scale_held"][0] == 4.0
 
 
 def test_the_held_return_keeps_the_reward_of_the_first_success():
@@ -141,6 +146,23 @@ def test_the_held_return_keeps_the_reward_of_the_first_success():
     np.testing.assert_allclose(held(rewards, first=2), [0.1, 0.4, 0.4, 0.4])  # step 2 succeeded first
     np.testing.assert_allclose(held(rewards, first=None), rewards)
     assert held(rewards, first=1).tolist() == [0.1] * 4 and rewards.tolist() == [0.1, 0.4, 0.2, -0.3]
+
+
+def test_the_return_scale_is_the_actors_scaler_over_the_policys_episodes():
+    falls = {"vlc_reward": [0.0, 1.0, 1.0, 0.0, -1.0], "first_success": 2}  # succeeds at step 2, then the score falls
+    never = {"vlc_reward": [0.0, 0.5, 0.0, 0.5, 0.0], "first_success": None}
+
+    def deviation(*rewards: list[float]) -> float:
+        scaler = ReturnScaler(0.9)
+        for episode in rewards:
+            for t, reward in enumerate(episode):
+                scaler(reward, terminated=t == len(episode) - 1)
+        return math.sqrt(scaler.returns.var)
+
+    scored, held_scale = return_scale([falls, never], 0.9, hold=False), return_scale([falls, never], 0.9, hold=True)
+    assert scored == pytest.approx(deviation(falls["vlc_reward"], never["vlc_reward"]), abs=1e-4)
+    assert held_scale == pytest.approx(deviation([0.0, 1.0, 1.0, 1.0, 1.0], never["vlc_reward"]), abs=1e-4)
+    assert held_scale != scored and return_scale([never], 0.9, hold=True) == return_scale([never], 0.9, hold=False)
 
 
 def test_a_policy_that_was_never_trained_is_named(rl_out):

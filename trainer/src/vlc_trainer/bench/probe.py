@@ -13,7 +13,10 @@ at every step, the actor's raw VLC reward). Per task, seed and policy:
 - on-policy alignment: Spearman(score, dense reward) along each episode, the offline metric of
   `vlc-eval` but on the states SAC actually visits;
 - AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies (the
-  expert's episodes left out: it is a reference); and with the held return.
+  expert's episodes left out: it is a reference); and with the held return;
+- return scale, scored and held: the deviation vlc-actor's return scaler settles at when the
+  policy's own episodes are its stream, the divisor of the critic's term (a larger one under
+  hold shrinks the shaping before the first success against the success bonus).
 
 With --seeds N each seed is probed on its own and the table adds the mean over seeds with a
 95% t-interval (one value per seed: a seed is the unit RL varies over, not an episode).
@@ -132,7 +135,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
                     "vlc_reward": vlc_rewards.round(4).tolist(),
                     "dense_reward": episode["rewards"].round(4).tolist(),
                 })  # fmt: skip
-            rows[policy] = summarise(episodes)
+            rows[policy] = summarise(episodes, discount(bench))
     finally:
         camera.close()
     if any(filmstrip.values()):
@@ -161,7 +164,29 @@ def finite(value: float) -> float | None:
     return None if value != value else round(float(value), 4)
 
 
-def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
+def discount(bench: ProbeBench) -> float:
+    """The SAC discount of the runs probed, which their return scaler used."""
+    from vlc_client.actor.sac_config import SACConfig
+
+    return bench.rl_config().get("sac", {}).get("gamma", SACConfig.gamma)
+
+
+def return_scale(episodes: list[dict[str, Any]], gamma: float, hold: bool) -> float:
+    """The deviation vlc-actor's ReturnScaler reaches over `episodes`' critic terms, streamed in
+    order (held from each first success with `hold`): what it would divide the critic's term by."""
+    from vlc_client.reward_env import ReturnScaler
+
+    scaler = ReturnScaler(gamma)
+    for episode in episodes:
+        raw = np.asarray(episode["vlc_reward"], np.float64)  # (T,)
+        if hold:
+            raw = held(raw, episode["first_success"])  # (T,)
+        for t, reward in enumerate(raw):
+            scaler(float(reward), terminated=t == len(raw) - 1)
+    return round(math.sqrt(scaler.returns.var), 4)
+
+
+def summarise(episodes: list[dict[str, Any]], gamma: float) -> dict[str, Any]:
     def mean_sd(key: str) -> list[float]:
         values = [e[key] for e in episodes if e[key] is not None]  # no alignment on a constant reward
         if not values:
@@ -172,6 +197,7 @@ def summarise(episodes: list[dict[str, Any]]) -> dict[str, Any]:
         "success": round(statistics.mean(e["success"] for e in episodes), 3),
         "dense_return": mean_sd("dense_return"), "vlc_return": mean_sd("vlc_return"),
         "vlc_return_held": mean_sd("vlc_return_held"), "alignment": mean_sd("alignment"),
+        "return_scale": [return_scale(episodes, gamma, hold=False), return_scale(episodes, gamma, hold=True)],
         "episodes": episodes,
     }  # fmt: skip
 
@@ -203,6 +229,8 @@ def over_seeds(probes: dict[int, dict[str, Any]]) -> dict[str, Any]:
                 "vlc_return": mean_interval(seed_means(policy, "vlc_return")),
                 "vlc_return_held": mean_interval(seed_means(policy, "vlc_return_held")),
                 "alignment": mean_interval(seed_means(policy, "alignment"), (-1.0, 1.0)),  # a Spearman's bounds
+                "return_scale": mean_interval([p["policies"][policy]["return_scale"][0] for p in probes.values()]),
+                "return_scale_held": mean_interval([p["policies"][policy]["return_scale"][1] for p in probes.values()]),
             }
             for policy in policies
         },
@@ -293,13 +321,14 @@ def print_table(results: dict[str, Any]) -> None:
     columns = ("dense_return", "vlc_return", "vlc_return_held", "alignment")
     print("\n## The critic on the RL policies' own episodes: success / dense return / VLC return / the same held "
           "from the first success / on-policy alignment (mean ± sd over one seed's episodes)")  # fmt: skip
-    print("| task (critic) | seed | policy | success | dense return | VLC return | VLC return, held | alignment |")
-    print("|---|---|---|---|---|---|---|---|")
+    print("| task (critic) | seed | policy | success | dense return | VLC return | VLC return, held | alignment "
+          "| return scale, scored / held |\n|---|---|---|---|---|---|---|---|---|")  # fmt: skip
     for task, probe in results["tasks"].items():
         for seed, one in probe["seeds"].items():
             for policy, row in one["policies"].items():
                 cells = ["n/a" if row[k][0] is None else f"{row[k][0]:.2f} ± {row[k][1]:.2f}" for k in columns]
                 cells.insert(0, f"{row['success']:.0%}")
+                cells.append("{:.2f} / {:.2f}".format(*row["return_scale"]))
                 print(f"| {task} ({probe['critic']}) | {seed} | {policy} | " + " | ".join(cells) + " |")
     for task, probe in results["tasks"].items():
         for seed, one in probe["seeds"].items():
@@ -309,11 +338,12 @@ def print_table(results: dict[str, Any]) -> None:
     if all(len(probe["seeds"]) == 1 for probe in results["tasks"].values()):
         return
     print("\n## Over seeds: the mean of each seed's mean [95% interval over seeds]")
-    print("| task | policy | success | dense return | VLC return | VLC return, held | alignment |")
-    print("|---|---|---|---|---|---|---|")
+    print("| task | policy | success | dense return | VLC return | VLC return, held | alignment | return scale "
+          "| return scale, held |\n|---|---|---|---|---|---|---|---|---|")  # fmt: skip
     for task, probe in results["tasks"].items():
         for policy, row in probe["over_seeds"]["policies"].items():
-            cells = [bracketed(row["success"], ".0%")] + [bracketed(row[k], ".2f") for k in columns]
+            scales = ("return_scale", "return_scale_held")
+            cells = [bracketed(row["success"], ".0%")] + [bracketed(row[k], ".2f") for k in columns + scales]
             print(f"| {task} | {policy} | " + " | ".join(cells) + " |")
     for task, probe in results["tasks"].items():
         over = probe["over_seeds"]
@@ -359,12 +389,12 @@ def run(bench: ProbeBench) -> dict[str, Any]:
 def report_again(bench: ProbeBench) -> dict[str, Any]:
     """--report-only: every summary, table and the figure again from OUT.json's episodes."""
     path = bench.out_stem.with_suffix(".json")
-    results = json.loads(path.read_text())
+    results, gamma = json.loads(path.read_text()), discount(bench)
     for probe in results["tasks"].values():
         per_seed = {}
         for seed, one in probe["seeds"].items():
             try:
-                rows = {policy: summarise(row["episodes"]) for policy, row in one["policies"].items()}
+                rows = {policy: summarise(row["episodes"], gamma) for policy, row in one["policies"].items()}
             except KeyError as err:
                 raise ValueError(
                     f"{path}: written by an older vlc-bench probe (no {err} per episode); probe again"
