@@ -70,12 +70,21 @@ def test_the_report_gives_intervals_steps_to_sparse_final_and_the_offline_alignm
     assert vlc["steps_to_half"] == 2000 and row["rewards"]["sparse"]["steps_to_half"] is None
     assert vlc["first_success_steps"] == [1000, 1000, 2000] and row["rewards"]["sparse"]["first_success_steps"] == [
         2000, 3000, 2000]  # fmt: skip
+    assert vlc["steps_to_half_seeds"] == [2000, 2000, 3000] and row["rewards"]["sparse"]["steps_to_half_seeds"] == [
+        None] * 3  # fmt: skip
+    # VLC's interval [0.30, 1.0] overlaps sparse's (0.3 ± 0.25); sparse's mean curve reaches 0.3 at 3000, VLC's at 2000.
+    assert row["targets"] == {"vlc_above_sparse": False, "speedup_to_sparse_final": 1.5}
     assert summary["sac"] == "float32" and summary["sac_hidden"] == [400, 400, 400]  # the width is named
     assert summary["vlc_after_success"] == "score"  # and how the VLC runs' critic term was taken
     assert json.loads((tmp_path / "docs" / "bench-rl.json").read_text()) == summary
     out = capsys.readouterr().out
     assert "## SAC (400 x 400 x 400, float32)" in out
     assert "| reach-v3 (critic, 0.55) | 80% [30%, 100%] / 80% / 2000 / 2000 / 1000 (3) |" in out
+    assert (
+        "reach-v3: VLC + sparse's final interval above sparse's: no; sparse's steps to its final / VLC + sparse's: 1.5 x"
+        in out
+    )
+    assert "each seed's steps to 50%: vlc 2000, 2000, 3000; sparse -, -, -" in out
 
 
 def test_a_recorded_run_counts_as_finished_when_its_run_directory_is_gone(tmp_path):

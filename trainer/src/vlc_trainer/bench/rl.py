@@ -358,10 +358,24 @@ def summarise(bench: RLBench, runs: dict[str, list]) -> dict[str, Any]:
                 "best": round(statistics.mean(max(rate for _, rate in run) for run in finished_runs), 3),
                 "seeds": len(finished_runs), "steps_to_sparse_final": reach,
                 "steps_to_half": steps_to_reach(mean_curve(finished_runs), 0.5),
+                "steps_to_half_seeds": [steps_to_reach(run, 0.5) for run in finished_runs],
                 "first_success_steps": [first_success(run) for run in finished_runs],
             }  # fmt: skip
+        if rows["rewards"].get("vlc") and rows["rewards"].get("sparse"):
+            rows["targets"] = targets(rows["rewards"]["vlc"], rows["rewards"]["sparse"])
         summary["tasks"][task] = rows
     return summary
+
+
+def targets(vlc: dict[str, Any], sparse: dict[str, Any]) -> dict[str, Any]:
+    """Issue 43's two targets on one task: VLC + sparse's final interval wholly above sparse's,
+    and how many times fewer steps its mean curve needs to reach sparse's final (None when
+    either never reaches it, or sparse's final is 0: there is nothing to reach sooner). Intervals
+    need two seeds an arm: with one, "above" is None."""
+    reach_vlc, reach_sparse = vlc["steps_to_sparse_final"], sparse["steps_to_sparse_final"]
+    speedup = round(reach_sparse / reach_vlc, 2) if reach_vlc and reach_sparse else None
+    above = vlc["final_ci95"][0] > sparse["final_ci95"][1] if min(vlc["seeds"], sparse["seeds"]) > 1 else None
+    return {"vlc_above_sparse": above, "speedup_to_sparse_final": speedup}
 
 
 def mean_curve(runs: list[list[tuple[int, float]]]) -> list[tuple[int, float]]:
@@ -432,6 +446,17 @@ def print_table(bench: RLBench, results: dict[str, Any]) -> None:
             cells.append(" / ".join(shares) + f" ({o.get('pairs', 0)})")
         alignment = "n/a" if rows["alignment"] is None else f"{rows['alignment']:.2f}"
         print(f"| {task} ({rows['critic']}, {alignment}) | " + " | ".join(cells) + " |")
+    for task, rows in results["summary"]["tasks"].items():
+        if rows.get("targets"):
+            above = {True: "yes", False: "no", None: "n/a (one seed)"}[rows["targets"]["vlc_above_sparse"]]
+            speedup = rows["targets"]["speedup_to_sparse_final"]
+            halves = [
+                f"{reward} " + ", ".join("-" if s is None else str(s) for s in row["steps_to_half_seeds"])
+                for reward, row in rows["rewards"].items() if row and row.get("steps_to_half_seeds")
+            ]  # fmt: skip
+            print(f"{task}: VLC + sparse's final interval above sparse's: {above}; sparse's steps to its final / "
+                  f"VLC + sparse's: {'n/a' if speedup is None else f'{speedup:g} x'}; each seed's steps to 50%: "
+                  + "; ".join(halves))  # fmt: skip
     rates = ", ".join(f"{name} {p['steps_per_s']:.1f}" + (f" ({p['ms_per_step']['update']:.1f})" if "update" in p.get(
         "ms_per_step", {}) else "") for name, p in results["profiles"].items()) or "none"  # fmt: skip
     print(f"env steps/s per run (SAC update ms per step; vlc-actor's loop, profiles in results.json): {rates}")
