@@ -97,7 +97,8 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
     path = bench.critic_of(task)
     model, config = load(path)
     critic = LoadedModel(model, config.version, config)
-    steps = bench.rl_config()["episode_steps"]
+    rl_config = bench.rl_config()  # read once: the episode length and the discount
+    steps, gamma = rl_config["episode_steps"], discount(rl_config)
     env = TaskEnv(task, evaluation_seed(seed), steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
     space.seed(seed)
@@ -135,7 +136,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
                     "vlc_reward": vlc_rewards.round(4).tolist(),
                     "dense_reward": episode["rewards"].round(4).tolist(),
                 })  # fmt: skip
-            rows[policy] = summarise(episodes, discount(bench))
+            rows[policy] = summarise(episodes, gamma)
     finally:
         camera.close()
     if any(filmstrip.values()):
@@ -164,11 +165,11 @@ def finite(value: float) -> float | None:
     return None if value != value else round(float(value), 4)
 
 
-def discount(bench: ProbeBench) -> float:
-    """The SAC discount of the runs probed, which their return scaler used."""
+def discount(rl_config: dict[str, Any]) -> float:
+    """The SAC discount of the runs probed (their results.json's config), which their return scaler used."""
     from vlc_client.actor.sac_config import SACConfig
 
-    return bench.rl_config().get("sac", {}).get("gamma", SACConfig.gamma)
+    return rl_config.get("sac", {}).get("gamma", SACConfig.gamma)
 
 
 def return_scale(episodes: list[dict[str, Any]], gamma: float, hold: bool) -> float:
@@ -389,7 +390,7 @@ def run(bench: ProbeBench) -> dict[str, Any]:
 def report_again(bench: ProbeBench) -> dict[str, Any]:
     """--report-only: every summary, table and the figure again from OUT.json's episodes."""
     path = bench.out_stem.with_suffix(".json")
-    results, gamma = json.loads(path.read_text()), discount(bench)
+    results, gamma = json.loads(path.read_text()), discount(bench.rl_config())
     for probe in results["tasks"].values():
         per_seed = {}
         for seed, one in probe["seeds"].items():
