@@ -97,8 +97,8 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
     path = bench.critic_of(task)
     model, config = load(path)
     critic = LoadedModel(model, config.version, config)
-    rl_config = bench.rl_config()  # read once: the episode length and the discount
-    steps, gamma = rl_config["episode_steps"], discount(rl_config)
+    settings = bench.rl_config()  # vlc-bench rl's results.json, read once: episode length, discount
+    steps, gamma = settings["episode_steps"], discount(settings)
     env = TaskEnv(task, evaluation_seed(seed), steps)  # vlc-actor's evaluation env and scenes
     space = env.env.action_space
     space.seed(seed)
@@ -165,11 +165,11 @@ def finite(value: float) -> float | None:
     return None if value != value else round(float(value), 4)
 
 
-def discount(rl_config: dict[str, Any]) -> float:
+def discount(settings: dict[str, Any]) -> float:
     """The SAC discount of the runs probed (their results.json's config), which their return scaler used."""
     from vlc_client.actor.sac_config import SACConfig
 
-    return rl_config.get("sac", {}).get("gamma", SACConfig.gamma)
+    return settings.get("sac", {}).get("gamma", SACConfig.gamma)
 
 
 def return_scale(episodes: list[dict[str, Any]], gamma: float, hold: bool) -> float:
