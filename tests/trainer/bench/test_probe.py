@@ -65,6 +65,7 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
         for policy in ("random", "dense"):
             row = one["policies"][policy]
             assert len(row["episodes"]) == 2 and row["success"] == 0.0  # 12 steps: reach is not reached
+            assert row["success_held"] is None and all(e["success_held"] is None for e in row["episodes"])
             for episode in row["episodes"]:
                 assert len(episode["vlc_reward"]) == len(episode["dense_reward"]) == 12
                 assert episode["vlc_return"] == pytest.approx(sum(episode["vlc_reward"]), abs=1e-3)
@@ -172,15 +173,16 @@ def test_a_policy_that_was_never_trained_is_named(rl_out):
         ProbeBench(runs=rl_out / "critic", tasks=("reach-v3",), policies=("random",))
 
 
-def _episode(success: bool, vlc: list[float]) -> dict:
-    return {"success": success, "dense_return": 1.0, "vlc_return": sum(vlc), "vlc_return_held": sum(vlc) + success,
+def _episode(success: bool, vlc: list[float], held_share: float | None = None) -> dict:
+    return {"success": success, "success_held": held_share, "dense_return": 1.0, "vlc_return": sum(vlc), "vlc_return_held": sum(vlc) + success,
             "first_success": 1 if success else None, "alignment": None, "vlc_reward": vlc, "dense_reward": [0.5] * len(vlc)}  # fmt: skip
 
 
 def test_report_only_summarises_the_saved_episodes_again_leaving_the_expert_out_of_the_auc(rl_out, capsys):
     policies = {
         "random": {"episodes": [_episode(False, [0.3, 0.3]), _episode(True, [0.1, 0.1])]},
-        "expert": {"episodes": [_episode(True, [-5.0, -5.0])] * 2},  # a reference: were it pooled, the AUC would fall
+        "expert": {"episodes": [_episode(True, [-5.0, -5.0], 0.5), _episode(True, [-5.0, -5.0], 1.0)]},  # a
+        # reference: were it pooled, the AUC would fall
     }
     seeds = {"0": {"critic": "critic", "policies": policies}, "1": {"critic": "critic", "policies": policies}}
     out = rl_out / "saved-probe"
@@ -195,10 +197,15 @@ def test_report_only_summarises_the_saved_episodes_again_leaving_the_expert_out_
     assert task["seeds"]["0"]["success_auc"] == 0.0 and task["seeds"]["0"]["success_auc_held"] == 1.0
     assert task["over_seeds"]["success_auc_held_pooled"] == 1.0 and task["over_seeds"]["episodes"] == 4
     assert task["over_seeds"]["policies"]["expert"]["success"] == [1.0, 1.0, 1.0]
+    # success held: the mean share over the successful episodes; None where no episode says (random's, as before the column)
+    assert task["seeds"]["0"]["policies"]["expert"]["success_held"] == 0.75
+    assert task["over_seeds"]["policies"]["expert"]["success_held"] == [0.75, 0.75, 0.75]
+    assert task["seeds"]["0"]["policies"]["random"]["success_held"] is None
+    assert task["over_seeds"]["policies"]["random"]["success_held"] is None
     assert json.loads(out.with_suffix(".json").read_text())["tasks"]["reach-v3"]["over_seeds"] == task["over_seeds"]
     assert (
         out.with_suffix(".png").stat().st_size > 0
-        and "| reach-v3 | expert | 100% [100%, 100%] |" in capsys.readouterr().out
+        and "| reach-v3 | expert | 100% [100%, 100%] | 75% [75%, 75%] |" in capsys.readouterr().out
     )
     with pytest.raises(ValueError, match="--report-only: no"):
         ProbeBench(runs=rl_out, tasks=("reach-v3",), out=rl_out / "nothing", report_only=True)

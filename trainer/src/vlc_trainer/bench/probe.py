@@ -6,7 +6,9 @@ uniformly random policy) on each seed's evaluation scenes, renders every step th
 critic's render spec, and scores each episode in process as the server would (score_t - score_0
 at every step, the actor's raw VLC reward). Per task, seed and policy:
 
-- success rate and Meta-World dense return: what the task says of the policy;
+- success rate and Meta-World dense return: what the task says of the policy; and success
+  held, the share of the steps from an episode's first success on that are successes (the sparse
+  term pays each of them; Meta-World's scripted expert lets go of some tasks' success at once);
 - VLC return, the sum of the raw per-step VLC rewards over the episode: what the critic says;
   and held, the same with the critic's term held from the episode's first success on
   (vlc-actor --vlc-after-success hold: the critic's own successes end at their first success);
@@ -66,13 +68,16 @@ def load_policy(run_dir: pathlib.Path, env) -> Any:
 
 def rollout(env, act, camera, steps: int) -> dict[str, Any]:
     """One episode from the env's current scene: frames (T + 1, H, W, 3), dense rewards (T,),
-    success, and the first step that succeeded (1-based; None if none did)."""
+    success, the first step that succeeded (1-based; None if none did) and the share of the steps
+    from it on that succeed (None without a success)."""
     from vlc_client.sim.rollout import play
 
     obs, _ = env.reset()
     episode = play(env, obs, act, steps, keep=camera, stop_on_end=True)
     first = int(np.argmax(episode.success)) if episode.success.any() else None  # success: (T + 1,), 0 after reset
-    return {"frames": np.stack(episode.kept), "rewards": episode.rewards, "success": first is not None, "first": first}
+    held_share = None if first is None else round(float(episode.success[first:].mean()), 4)
+    return {"frames": np.stack(episode.kept), "rewards": episode.rewards, "success": first is not None, "first": first,
+            "held_share": held_share}  # fmt: skip
 
 
 def held(vlc_rewards: np.ndarray, first: int | None) -> np.ndarray:
@@ -128,7 +133,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
                     filmstrip[policy] = [(t, episode["frames"][t], float(scores[t] - scores[0])) for t in shown]
                 vlc_rewards = scores[1:] - scores[0]  # (T,): the actor's raw reward at each step
                 episodes.append({
-                    "success": episode["success"],
+                    "success": episode["success"], "success_held": episode["held_share"],
                     "dense_return": float(episode["rewards"].sum()),
                     "vlc_return": float(vlc_rewards.sum()), "first_success": episode["first"],
                     "vlc_return_held": float(held(vlc_rewards, episode["first"]).sum()),
@@ -194,8 +199,10 @@ def summarise(episodes: list[dict[str, Any]], gamma: float) -> dict[str, Any]:
             return [None, None]
         return [round(statistics.mean(values), 4), round(statistics.stdev(values) if len(values) > 1 else 0.0, 4)]
 
+    shares = [e["success_held"] for e in episodes if e.get("success_held") is not None]  # probes before it: none
     return {
         "success": round(statistics.mean(e["success"] for e in episodes), 3),
+        "success_held": round(statistics.mean(shares), 3) if shares else None,
         "dense_return": mean_sd("dense_return"), "vlc_return": mean_sd("vlc_return"),
         "vlc_return_held": mean_sd("vlc_return_held"), "alignment": mean_sd("alignment"),
         "return_scale": [return_scale(episodes, gamma, hold=False), return_scale(episodes, gamma, hold=True)],
@@ -226,6 +233,9 @@ def over_seeds(probes: dict[int, dict[str, Any]]) -> dict[str, Any]:
         "policies": {
             policy: {
                 "success": mean_interval([probe["policies"][policy]["success"] for probe in probes.values()], (0.0, 1.0)),
+                "success_held": mean_interval(
+                    [p["policies"][policy]["success_held"] for p in probes.values()
+                     if p["policies"][policy].get("success_held") is not None], (0.0, 1.0)),  # fmt: skip
                 "dense_return": mean_interval(seed_means(policy, "dense_return")),
                 "vlc_return": mean_interval(seed_means(policy, "vlc_return")),
                 "vlc_return_held": mean_interval(seed_means(policy, "vlc_return_held")),
@@ -320,15 +330,17 @@ def plot_filmstrip(bench: ProbeBench, task: str, filmstrip: dict[str, list]) -> 
 
 def print_table(results: dict[str, Any]) -> None:
     columns = ("dense_return", "vlc_return", "vlc_return_held", "alignment")
-    print("\n## The critic on the RL policies' own episodes: success / dense return / VLC return / the same held "
-          "from the first success / on-policy alignment (mean ± sd over one seed's episodes)")  # fmt: skip
-    print("| task (critic) | seed | policy | success | dense return | VLC return | VLC return, held | alignment "
-          "| return scale, scored / held |\n|---|---|---|---|---|---|---|---|---|")  # fmt: skip
+    print("\n## The critic on the RL policies' own episodes: success / the share of steps after the first success "
+          "that succeed / dense return / VLC return / the same held from the first success / on-policy alignment "
+          "(mean ± sd over one seed's episodes)")  # fmt: skip
+    print("| task (critic) | seed | policy | success | success held | dense return | VLC return | VLC return, held "
+          "| alignment | return scale, scored / held |\n|---|---|---|---|---|---|---|---|---|---|")  # fmt: skip
     for task, probe in results["tasks"].items():
         for seed, one in probe["seeds"].items():
             for policy, row in one["policies"].items():
                 cells = ["n/a" if row[k][0] is None else f"{row[k][0]:.2f} ± {row[k][1]:.2f}" for k in columns]
-                cells.insert(0, f"{row['success']:.0%}")
+                held_share = row.get("success_held")
+                cells[:0] = [f"{row['success']:.0%}", "n/a" if held_share is None else f"{held_share:.0%}"]
                 cells.append("{:.2f} / {:.2f}".format(*row["return_scale"]))
                 print(f"| {task} ({probe['critic']}) | {seed} | {policy} | " + " | ".join(cells) + " |")
     for task, probe in results["tasks"].items():
@@ -339,12 +351,13 @@ def print_table(results: dict[str, Any]) -> None:
     if all(len(probe["seeds"]) == 1 for probe in results["tasks"].values()):
         return
     print("\n## Over seeds: the mean of each seed's mean [95% interval over seeds]")
-    print("| task | policy | success | dense return | VLC return | VLC return, held | alignment | return scale "
-          "| return scale, held |\n|---|---|---|---|---|---|---|---|---|")  # fmt: skip
+    print("| task | policy | success | success held | dense return | VLC return | VLC return, held | alignment "
+          "| return scale | return scale, held |\n|---|---|---|---|---|---|---|---|---|---|")  # fmt: skip
     for task, probe in results["tasks"].items():
         for policy, row in probe["over_seeds"]["policies"].items():
             scales = ("return_scale", "return_scale_held")
-            cells = [bracketed(row["success"], ".0%")] + [bracketed(row[k], ".2f") for k in columns + scales]
+            cells = [bracketed(row["success"], ".0%"), bracketed(row.get("success_held"), ".0%")]
+            cells += [bracketed(row[k], ".2f") for k in columns + scales]
             print(f"| {task} | {policy} | " + " | ".join(cells) + " |")
     for task, probe in results["tasks"].items():
         over = probe["over_seeds"]
