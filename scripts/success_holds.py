@@ -108,7 +108,9 @@ def main() -> None:
                 row = rows[f"{task}/{seed}/{name}"] = summary(flags)
                 held = "n/a" if row["held_share"] is None else f"{row['held_share']:.0%}"
                 end = "n/a" if row["success_at_end"] is None else f"{row['success_at_end']:.0%}"
-                print(f"| {task} | {seed} | {name} | {row['successes']}/{row['episodes']} | {held} | {end} |", flush=True)
+                print(
+                    f"| {task} | {seed} | {name} | {row['successes']}/{row['episodes']} | {held} | {end} |", flush=True
+                )
     if args.out:
         args.out.write_text(json.dumps(rows, indent=1) + "\n")
 
