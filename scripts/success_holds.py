@@ -21,61 +21,21 @@ import statistics
 
 import numpy as np
 
-SCRIPTED = ("expert", "still")
-
-
-def still_after_success(expert):
-    """The expert's actions until the env says success, then zero: the arm stops where it succeeded."""
-    state = {"succeeded": False}
-
-    def act(obs: np.ndarray, t: int) -> np.ndarray:
-        return np.zeros(4, np.float32) if state["succeeded"] else expert(obs, t)
-
-    return act, state
-
-
-def episode(env, act, steps: int, state: dict | None = None) -> np.ndarray:
-    """(T,) bool: the env's success flag after each step (`state["succeeded"]` follows it)."""
-    obs, _ = env.reset()
-    success = []
-    for t in range(steps):
-        obs, _, terminated, truncated, info = env.step(act(obs, t))
-        success.append(bool(info.get("success", False)))
-        if state is not None and success[-1]:
-            state["succeeded"] = True
-        if terminated or truncated:
-            break
-    return np.asarray(success, bool)
+from vlc_trainer.bench.options import UNTRAINED
+from vlc_trainer.bench.replay import held_share, replay, replay_policy
 
 
 def summary(flags: list[np.ndarray]) -> dict:
-    """The successes among the episodes, their mean share of successful steps from the first success on, and
-    the share still succeeding at the last step."""
+    """(T + 1,) success flags per episode -> the successes, their mean share of successful steps
+    from the first success on, and the share still succeeding at the last step."""
     reached = [f for f in flags if f.any()]
-    shares = [float(f[int(np.argmax(f)) :].mean()) for f in reached]
+    shares = [held_share(f) for f in reached]
     return {
         "episodes": len(flags), "successes": len(reached),
         "held_share": round(statistics.mean(shares), 3) if shares else None,
         "success_at_end": round(statistics.mean(bool(f[-1]) for f in reached), 3) if reached else None,
-        "first_success": [int(np.argmax(f)) + 1 for f in reached],
+        "first_success": [int(np.argmax(f)) for f in reached],  # 1-based: flag 0 is after the reset
     }  # fmt: skip
-
-
-def policy_of(name: str, task: str, runs: pathlib.Path | None, seed: int, env):
-    """(act, state) of one policy: the scripted ones, or the final actor of run TASK-NAME-SEED in `runs`."""
-    from vlc_client.sim.rollout import expert_policy
-
-    if name == "expert":
-        return expert_policy(task), None
-    if name == "still":
-        return still_after_success(expert_policy(task))
-    from vlc_trainer.bench.probe import load_policy
-
-    run = (runs or pathlib.Path("-")) / f"{task}-{name}-{seed}"
-    if not (run / "policy.safetensors").exists():
-        raise SystemExit(f"success_holds: no policy.safetensors in {run} (--runs: a vlc-bench rl --out)")
-    agent = load_policy(run, env)
-    return (lambda obs, t: agent.act(obs, deterministic=True)), None
 
 
 def main() -> None:
@@ -98,13 +58,15 @@ def main() -> None:
         for seed in args.seeds:
             env = TaskEnv(task, evaluation_seed(seed), args.steps)
             for name in args.policies:
-                act, state = policy_of(name, task, args.runs, seed, env.env)
+                run = None if name in UNTRAINED or args.runs is None else args.runs / f"{task}-{name}-{seed}"
+                try:
+                    act = replay_policy(name, task, env.env, run)
+                except ValueError as err:
+                    raise SystemExit(f"success_holds: {err}") from None
                 flags = []
                 for scene in range(args.episodes):
                     env.set_scene(scene)
-                    if state is not None:
-                        state["succeeded"] = False
-                    flags.append(episode(env.env, act, args.steps, state))
+                    flags.append(replay(env.env, act, args.steps).success)
                 row = rows[f"{task}/{seed}/{name}"] = summary(flags)
                 held = "n/a" if row["held_share"] is None else f"{row['held_share']:.0%}"
                 end = "n/a" if row["success_at_end"] is None else f"{row['success_at_end']:.0%}"

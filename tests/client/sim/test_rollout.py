@@ -69,3 +69,10 @@ def test_noise_zero_is_the_policy_and_noise_one_never_is(start):
     env, obs = start()
     loud = play(env, obs, noisy(expert_policy(TASK), 1.0, np.random.default_rng(0)), 20)
     assert not np.any(np.all(np.isclose(loud.actions, expert.actions), axis=1))
+
+
+def test_told_hears_each_steps_success_flag_as_the_episode_records_it(start):
+    env, obs = start()
+    heard = []
+    episode = play(env, obs, expert_policy(TASK), 200, stop_on_success=True, told=heard.append)
+    assert heard == list(episode.success[1:]) and heard[-1] and not any(heard[:-1])

@@ -35,11 +35,13 @@ class Episode:
 
 
 def play(env, obs: np.ndarray, policy: Policy, steps: int, keep: Callable[[], Any] | None = None,
-         keep_every: int = 1, stop_on_success: bool = False, stop_on_end: bool = False) -> Episode:  # fmt: skip
+         keep_every: int = 1, stop_on_success: bool = False, stop_on_end: bool = False,
+         told: Callable[[bool], None] | None = None) -> Episode:  # fmt: skip
     """Run `policy` from the env's current (just reset) state for at most `steps` steps.
 
     `stop_on_success` ends the episode at the first success, `stop_on_end` when the env says it
-    terminated or truncated (a gymnasium time limit); otherwise it runs all `steps`."""
+    terminated or truncated (a gymnasium time limit); otherwise it runs all `steps`. `told` is
+    called with the env's success flag after each step (a policy that acts on it)."""
     if keep_every < 1:
         raise ValueError(f"keep_every must be >= 1, got {keep_every}")
     actions, rewards, success = [], [], [False]
@@ -50,6 +52,8 @@ def play(env, obs: np.ndarray, policy: Policy, steps: int, keep: Callable[[], An
         actions.append(action)
         rewards.append(float(reward))
         success.append(bool(info.get("success", False)))
+        if told is not None:
+            told(success[-1])
         if keep is not None and (t + 1) % keep_every == 0:
             kept.append(keep())
             kept_steps.append(t + 1)

@@ -21,8 +21,9 @@ from vlc_trainer.bench.loop_options import LoopBench
 from vlc_trainer.bench.rl_protocol import RLProtocol
 from vlc_trainer.bench.rl_speed_options import RLSpeedBench  # noqa: F401  (re-exported: vlc-bench's options)
 
-Policy = Literal["random", "expert", "sparse", "dense", "vlc", "vlc-loop"]  # vlc-bench probe's policies
-UNTRAINED = ("random", "expert")  # probe policies with no run behind them
+Policy = Literal["random", "expert", "still", "sparse", "dense", "vlc", "vlc-loop"]  # vlc-bench probe's policies
+UNTRAINED = ("random", "expert", "still")  # probe policies with no run behind them
+REFERENCES = ("expert", "still")  # scripted references, left out of the probe's AUC
 
 
 def checkpoint_captions(path: pathlib.Path) -> list[str]:
@@ -319,7 +320,7 @@ class ProbeBench:
     tasks: tuple[str, ...] = ("reach-v3",)
     """Tasks to probe."""
     policies: tuple[Policy, ...] = ("random", "sparse", "dense", "vlc")
-    """Policies: the final policy of each reward mode's run, random (uniform actions) and expert (Meta-World's scripted policy, going on after its success)."""
+    """Policies: the final policy of each reward mode's run, random (uniform actions), expert (Meta-World's scripted policy, going on after its success) and still (the expert until its first success, then a still arm, which holds some tasks' success the expert lets go)."""
     seed: int = 0
     """Which seed's runs to replay (the first, with --seeds)."""
     seeds: int = 1

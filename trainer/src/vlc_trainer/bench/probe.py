@@ -15,7 +15,7 @@ at every step, the actor's raw VLC reward). Per task, seed and policy:
 - on-policy alignment: Spearman(score, dense reward) along each episode, the offline metric of
   `vlc-eval` but on the states SAC actually visits;
 - AUC: P(a successful episode's VLC return > a failed one's), pooled over the policies (the
-  expert's episodes left out: it is a reference); and with the held return;
+  scripted policies' episodes left out: they are references); and with the held return;
 - return scale, scored and held: the deviation vlc-actor's return scaler settles at when the
   policy's own episodes are its stream, the divisor of the critic's term (a larger one under
   hold shrinks the shaping before the first success against the success bonus).
@@ -38,46 +38,28 @@ from __future__ import annotations
 
 import json
 import math
-import pathlib
 import statistics
 from typing import Any
 
 import numpy as np
 
 from vlc_client.tasks import caption_of
-from vlc_trainer.bench.options import UNTRAINED, ProbeBench
+from vlc_trainer.bench.options import REFERENCES, UNTRAINED, ProbeBench
+from vlc_trainer.bench.replay import held_share, load_policy, replay, replay_policy
 from vlc_trainer.bench.results import config_json, write_json
 from vlc_trainer.bench.rl import interval95
 from vlc_trainer.metrics import spearman, strict_auc
-
-
-def load_policy(run_dir: pathlib.Path, env) -> Any:
-    """The actor of a finished vlc-actor run, as an SAC agent (only its actor is loaded)."""
-    from safetensors.torch import load_file
-
-    from vlc_client.actor.sac import SAC, SACConfig
-
-    args = json.loads((run_dir / "policy.json").read_text())["args"]
-    space = env.action_space
-    config = SACConfig(hidden=tuple(args["sac"]["hidden"]))
-    agent = SAC(env.observation_space.shape[0], space.shape[0], space.low, space.high, config, seed=0)
-    tensors = load_file(str(run_dir / "policy.safetensors"))
-    agent.actor.load_state_dict({k.removeprefix("actor."): v for k, v in tensors.items() if k.startswith("actor.")})
-    return agent
 
 
 def rollout(env, act, camera, steps: int) -> dict[str, Any]:
     """One episode from the env's current scene: frames (T + 1, H, W, 3), dense rewards (T,),
     success, the first step that succeeded (1-based; None if none did) and the share of the steps
     from it on that succeed (None without a success)."""
-    from vlc_client.sim.rollout import play
-
-    obs, _ = env.reset()
-    episode = play(env, obs, act, steps, keep=camera, stop_on_end=True)
+    episode = replay(env, act, steps, keep=camera)
     first = int(np.argmax(episode.success)) if episode.success.any() else None  # success: (T + 1,), 0 after reset
-    held_share = None if first is None else round(float(episode.success[first:].mean()), 4)
+    share = held_share(episode.success)
     return {"frames": np.stack(episode.kept), "rewards": episode.rewards, "success": first is not None, "first": first,
-            "held_share": held_share}  # fmt: skip
+            "held_share": None if share is None else round(share, 4)}  # fmt: skip
 
 
 def held(vlc_rewards: np.ndarray, first: int | None) -> np.ndarray:
@@ -95,7 +77,6 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
 
     from vlc_client.actor.task_env import TaskEnv, evaluation_seed
     from vlc_client.reward_env import metaworld_camera
-    from vlc_client.sim.rollout import expert_policy
     from vlc_service.checkpoint import load
     from vlc_service.streaming import LoadedModel
 
@@ -108,7 +89,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
     space = env.env.action_space
     space.seed(seed)
     agents = {p: load_policy(bench.run_dir(task, p, seed), env.env) for p in bench.policies if p not in UNTRAINED}
-    expert = expert_policy(task)
+    scripted = {name: replay_policy(name, task, env.env) for name in REFERENCES}
     camera = metaworld_camera(env.env, config.render)
     caption = caption_of(task)
     rows, filmstrip = {}, {}
@@ -116,12 +97,12 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
         for policy in bench.policies:
             torch.manual_seed(seed)  # the stochastic policies' draws, the same on every run
 
-            def act(obs, t, policy=policy):
-                if policy == "random":
-                    return space.sample()
-                if policy == "expert":
-                    return expert(obs, t)
-                return agents[policy].act(obs, deterministic=not bench.stochastic)
+            if policy == "random":
+                act = lambda obs, t: space.sample()  # noqa: E731
+            elif policy in scripted:
+                act = scripted[policy]  # the still arm is told of each step's success
+            else:
+                act = lambda obs, t, agent=agents[policy]: agent.act(obs, deterministic=not bench.stochastic)  # noqa: E731
 
             episodes = []
             for number in range(bench.episodes):
@@ -150,9 +131,9 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
 
 
 def own_episodes(rows: dict[str, dict[str, Any]]) -> list[dict[str, Any]]:
-    """The episodes the AUC pools: every policy's but the scripted expert's (a reference, not one
-    of the policies whose own episodes are asked about)."""
-    return [e for policy, row in rows.items() if policy != "expert" for e in row["episodes"]]
+    """The episodes the AUC pools: every policy's but the scripted ones' (references, not
+    policies whose own episodes are asked about)."""
+    return [e for policy, row in rows.items() if policy not in REFERENCES for e in row["episodes"]]
 
 
 def success_aucs(episodes: list[dict[str, Any]]) -> dict[str, Any]:
