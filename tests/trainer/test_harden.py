@@ -153,6 +153,22 @@ def test_retraining_trains_the_start_once_on_the_whole_mined_set_and_a_rerun_kee
     assert retrain(dataclasses.replace(args, retrain_steps=3))["time"] != entry["time"]  # other settings: redone
 
 
+def test_rounds_zero_only_retrains_on_what_out_mined_holds(tiny_tower, tmp_path):
+    """--rounds 0 --retrain-steps N: a mined set written by someone else (scripts/mine_policies.py),
+    trained on with no server started and no round logged; --rounds 0 alone is refused."""
+    data, start = tiny_tower
+    critic, config = checkpoint.load(start)
+    out = tmp_path / "harden"
+    _mined_set(out, critic, config, [3, -1], policy="mined-positive")
+    summary = main(Args(checkpoint=start, data=(data,), out=out, rounds=0, retrain_steps=2, **TINY))
+    assert (
+        summary["rounds"] == 0 and summary["serving"] == str(start) and summary["retrained"] == str(out / "retrained")
+    )
+    assert json.loads((out / "retrained.json").read_text())["mined"] == 2 and not (out / "pairs.jsonl").exists()
+    with pytest.raises(ValueError, match="--rounds must be >= 1, or 0 with --retrain-steps"):
+        Args(checkpoint=start, data=(data,), out=out, rounds=0, **TINY)
+
+
 def test_a_rerun_with_every_round_done_retrains_with_another_recipe_without_loading_the_rounds_weights(tiny_tower,
                                                                                                          tmp_path):  # fmt: skip
     """Rounds tuned the caption token; a rerun with --round.tune captions-deep only retrains (deep)

@@ -292,7 +292,7 @@ def retrain(args: Args, out=None, record=None) -> dict[str, Any]:
 def main(args: Args) -> dict[str, Any]:
     log = HardenLog(args.out, args.rerun)
     try:
-        if log.entries and log.finished_rounds >= args.rounds:
+        if log.finished_rounds >= args.rounds:  # (--rounds 0: nothing searched, OUT/mined as it is)
             # Every round is done: only the retraining runs (it may tune otherwise: --retrain-steps with
             # another --round.tune), with nothing loaded before it, so that it trains as it would alone
             # (a first load of the text encoder draws from torch's generator, a later one does not).

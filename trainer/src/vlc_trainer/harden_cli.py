@@ -55,7 +55,7 @@ class Args:
     out: pathlib.Path = pathlib.Path("runs/harden")
     """Run directory: OUT/rounds.jsonl, OUT/pairs.jsonl (every search), OUT/mined (the mined episodes), OUT/published/round-N."""
     rounds: int = 3
-    """Rounds to run in all (a rerun resumes after the last finished one)."""
+    """Rounds to run in all (a rerun resumes after the last finished one). 0, with --retrain-steps: no search, only the retraining on what OUT/mined holds (e.g. scripts/mine_policies.py's RL episodes)."""
     mine_tasks: tuple[str, ...] = DEFAULT_TASKS
     """Tasks searched for mining (for a held-out critic: its training tasks only)."""
     scenes_per_round: int = 1
@@ -91,7 +91,9 @@ class Args:
     def __post_init__(self) -> None:
         if self.retrain_steps < 0:
             raise ValueError(f"--retrain-steps must be >= 0, got {self.retrain_steps}")
-        for name in ("rounds", "scenes_per_round", "keep_mined", "threads"):
+        if self.rounds < 0 or (self.rounds == 0 and self.retrain_steps == 0):
+            raise ValueError(f"--rounds must be >= 1, or 0 with --retrain-steps; got {self.rounds}")
+        for name in ("scenes_per_round", "keep_mined", "threads"):
             if getattr(self, name) < 1:
                 raise ValueError(f"--{name.replace('_', '-')} must be >= 1, got {getattr(self, name)}")
         if self.scene_seed == EVAL_SCENE_SEED:
