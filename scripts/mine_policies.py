@@ -1,7 +1,7 @@
 """The RL policies' own episodes on fresh scenes, as `vlc-harden`'s mined set: what SAC shows the critic.
 
-Per task and policy (the final actors of a `vlc-bench rl` run, or the scripted `still`: the expert,
-then a still arm), --scenes fresh scenes of run seed --scene-seed (30 000: never an RL run's,
+Per task and policy (the final actors of a `vlc-bench rl` run, `random`, or the scripted `still`:
+the expert, then a still arm), --scenes fresh scenes of run seed --scene-seed (30 000: never an RL run's,
 the optimizer's or vlc-harden's), each played --steps steps and rendered every --frame-every steps
 through the critic's render spec. An episode whose success holds (on at least --hold-share of
 the steps from its first success on, and at the last step) becomes a positive of its caption; one
@@ -86,6 +86,7 @@ def main() -> None:
             for seed in args.seeds:
                 for name in args.policies:
                     run = None if name in UNTRAINED or args.runs is None else args.runs / f"{task}-{name}-{seed}"
+                    env.env.action_space.seed(seed)  # random's draws, the same on a rerun
                     try:
                         act = replay_policy(name, task, env.env, run)
                     except ValueError as err:

@@ -4,7 +4,7 @@
 
 One JSON line per checkpoint: P(a success's critic return > a failure's of the same caption)
 over the episodes OUT/mined holds, with every mined success (the critic + sparse search's and
-the scripted experts') and with the experts alone; the return is the mean reward per step
+the scripted experts') and with the experts alone, and per caption (None without both outcomes); the return is the mean reward per step
 (score_t - score_0) from the episodes' cached tower features, as a server would send it.
 """
 
@@ -35,10 +35,19 @@ def main(run: str, *checkpoints: str) -> None:
     for path in checkpoints:
         critic, _ = checkpoint.load(path)
         returns = [returns_of(s) for s in model_scores(critic, episodes)]
+        per_caption = {}
+        for caption in sorted({e.record.caption for e in episodes}):
+            own = [i for i, e in enumerate(episodes) if e.record.caption == caption]
+            per_caption[caption] = rounded(ranking([episodes[i] for i in own], [returns[i] for i in own]))
         print(json.dumps({"checkpoint": path, "episodes": len(episodes),
-                          "ranking_all": round(ranking(episodes, returns), 4),
-                          "ranking_experts": round(ranking([episodes[i] for i in experts], [returns[i] for i in experts]), 4)}),
+                          "ranking_all": rounded(ranking(episodes, returns)),
+                          "ranking_experts": rounded(ranking([episodes[i] for i in experts], [returns[i] for i in experts])),
+                          "per_caption": per_caption}),
               flush=True)  # fmt: skip
+
+
+def rounded(value: float | None) -> float | None:
+    return None if value is None else round(value, 4)
 
 
 if __name__ == "__main__":

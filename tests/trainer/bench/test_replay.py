@@ -29,3 +29,13 @@ def test_a_trained_policy_without_its_run_is_a_clear_error(tmp_path, reach_start
     env, _ = reach_start()
     with pytest.raises(ValueError, match="no policy.safetensors"):
         replay_policy("sparse", "reach-v3", env, tmp_path / "reach-v3-sparse-0")
+
+
+def test_random_draws_from_the_seeded_action_space(reach_start):
+    env, _ = reach_start()
+    env.action_space.seed(3)
+    first = replay(env, replay_policy("random", "reach-v3", env), 5).actions
+    env.action_space.seed(3)
+    again = replay(env, replay_policy("random", "reach-v3", env), 5).actions
+    np.testing.assert_array_equal(first, again)
+    assert np.all(np.abs(first) <= 1.0) and len({tuple(a) for a in first}) == 5

@@ -98,7 +98,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
             torch.manual_seed(seed)  # the stochastic policies' draws, the same on every run
 
             if policy == "random":
-                act = lambda obs, t: space.sample()  # noqa: E731
+                act = replay_policy("random", task, env.env)  # the action space seeded above
             elif policy in scripted:
                 act = scripted[policy]  # the still arm is told of each step's success
             else:

@@ -3,8 +3,8 @@
     act = replay_policy("still", "coffee-button-v3", env)   # or "sparse" with run_dir=runs / "coffee-button-v3-sparse-0"
     episode = replay(env, act, 200, keep=camera, keep_every=4)    # vlc_client.sim.rollout.Episode
 
-The policies: a finished `vlc-actor` run's actor (deterministic), Meta-World's scripted `expert`,
-and `still`, the expert until the env says success and a still arm (zero action) after it: the
+The policies: a finished `vlc-actor` run's actor (deterministic), `random` (uniform actions
+from the env's action space, as seeded), Meta-World's scripted `expert`, and `still`, the expert until the env says success and a still arm (zero action) after it: the
 scripted expert lets some tasks' success go at once (coffee-button), a still arm holds it.
 """
 
@@ -57,6 +57,9 @@ def replay_policy(name: str, task: str, env, run_dir: pathlib.Path | None = None
     """`(obs, t) -> action` of a scripted policy (`SCRIPTED`) or of the finished run in `run_dir`."""
     from vlc_client.sim.rollout import expert_policy
 
+    if name == "random":
+        space = env.action_space
+        return lambda obs, t: space.sample()
     if name == "expert":
         return expert_policy(task)
     if name == "still":
