@@ -28,8 +28,7 @@ import pathlib
 
 import numpy as np
 
-from vlc_trainer.bench.options import UNTRAINED
-from vlc_trainer.bench.replay import held_share, replay, replay_policy
+from vlc_trainer.bench.replay import held_share, replay, run_policy
 
 
 def outcome(success: np.ndarray, hold_share: float) -> str | None:
@@ -64,7 +63,7 @@ def main() -> None:
     from vlc_service.episodes import FinishedEpisode
     from vlc_service.model.feature_spec import feature_spec
     from vlc_service.model.scoring import step_scores
-    from vlc_trainer.harden import MINED, frozen_features
+    from vlc_trainer.harden import MINED, first_success_frame, frozen_features
     from vlc_trainer.loop.archive import EpisodeArchive
     from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
 
@@ -85,10 +84,9 @@ def main() -> None:
         try:
             for seed in args.seeds:
                 for name in args.policies:
-                    run = None if name in UNTRAINED or args.runs is None else args.runs / f"{task}-{name}-{seed}"
                     env.env.action_space.seed(seed)  # random's draws, the same on a rerun
                     try:
-                        act = replay_policy(name, task, env.env, run)
+                        act = run_policy(name, task, env.env, args.runs, seed)
                     except ValueError as err:
                         raise SystemExit(f"mine_policies: {err}") from None
                     for scene in range(args.scenes):
@@ -106,9 +104,7 @@ def main() -> None:
                         with torch.no_grad():
                             feats = critic.frames_from_frozen(torch.from_numpy(frozen))  # (F, W)
                             scores = step_scores(critic, text, feats).float().numpy()  # (F,)
-                        first = -1
-                        if role == "positive":  # the first rendered frame at or after the first success
-                            first = int(np.searchsorted(episode.kept_steps, int(np.argmax(episode.success))))
+                        first = first_success_frame(episode.success, episode.kept_steps)  # -1: a negative
                         finished = FinishedEpisode("mine_policies", f"{name}-{seed}/{scene}", caption_of(task),
                                                    config.version, frozen, scores, first, spec)  # fmt: skip
                         record = dataclasses.replace(record_of(finished, arrival), policy=f"{MINED}-{role}",

@@ -21,8 +21,7 @@ import statistics
 
 import numpy as np
 
-from vlc_trainer.bench.options import UNTRAINED
-from vlc_trainer.bench.replay import held_share, replay, replay_policy
+from vlc_trainer.bench.replay import held_share, replay, run_policy
 
 
 def summary(flags: list[np.ndarray]) -> dict:
@@ -58,9 +57,8 @@ def main() -> None:
         for seed in args.seeds:
             env = TaskEnv(task, evaluation_seed(seed), args.steps)
             for name in args.policies:
-                run = None if name in UNTRAINED or args.runs is None else args.runs / f"{task}-{name}-{seed}"
                 try:
-                    act = replay_policy(name, task, env.env, run)
+                    act = run_policy(name, task, env.env, args.runs, seed)
                 except ValueError as err:
                     raise SystemExit(f"success_holds: {err}") from None
                 flags = []

@@ -32,7 +32,7 @@ from vlc_trainer.loop.main import RoundLog
 from vlc_trainer.loop.main import round_trainer as loop_trainer
 from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
 from vlc_trainer.loop.rounds import RoundTrainer, model_scores, returns_of
-from vlc_trainer.search.rollouts import Rollout, RolloutJob
+from vlc_trainer.search.rollouts import RolloutJob
 from vlc_trainer.search.search import PairSearch, SearchSettings
 from vlc_trainer.search.served import ServedSearch
 
@@ -46,12 +46,13 @@ def loop_args(args: Args) -> loop_cli.Args:
                          threads=args.threads, progress=args.progress, **dataclasses.asdict(args.round))  # fmt: skip
 
 
-def first_success_frame(rollout: Rollout) -> int:
-    """The first rendered frame at or after the first success step (-1: no step succeeded)."""
-    if not rollout.succeeded:
+def first_success_frame(success: np.ndarray, frame_steps: np.ndarray) -> int:
+    """(T + 1,) success flags, (F,) rendered steps -> the first rendered frame at or after the first
+    success step (-1: no step succeeded)."""
+    if not success.any():
         return -1
-    step = int(np.argmax(rollout.success))
-    return int(np.searchsorted(rollout.frame_steps, step))  # a success after the last frame: its index
+    step = int(np.argmax(success))
+    return int(np.searchsorted(frame_steps, step))  # a success after the last frame: its index
 
 
 @torch.no_grad()
@@ -220,7 +221,7 @@ def search_and_mine(args: Args, round_: int, serving, search: SearchSettings, cr
     for (role, scene_key, job), rollout in zip(roles_jobs, rollouts, strict=True):
         episode = FinishedEpisode("vlc-harden", f"round-{round_}/{scene_key}/{role}-{len(new)}", caption_of(job.task),
                                   version, frozen_features(critic, rollout.frames), rollout.scores,
-                                  first_success_frame(rollout), spec)  # fmt: skip
+                                  first_success_frame(rollout.success, rollout.frame_steps), spec)  # fmt: skip
         record = dataclasses.replace(record_of(episode, arrival), policy=f"{MINED}-{role}",
                                      source=f"vlc-harden:round-{round_}/{scene_key}/{role}")  # fmt: skip
         kept = OnPolicyEpisode(record, episode, arrival)

@@ -89,7 +89,7 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
     space = env.env.action_space
     space.seed(seed)
     agents = {p: load_policy(bench.run_dir(task, p, seed), env.env) for p in bench.policies if p not in UNTRAINED}
-    scripted = {name: replay_policy(name, task, env.env) for name in REFERENCES}
+    untrained = {name: replay_policy(name, task, env.env) for name in UNTRAINED}  # random: the space seeded above
     camera = metaworld_camera(env.env, config.render)
     caption = caption_of(task)
     rows, filmstrip = {}, {}
@@ -97,10 +97,8 @@ def probe_task(bench: ProbeBench, task: str, seed: int) -> dict[str, Any]:
         for policy in bench.policies:
             torch.manual_seed(seed)  # the stochastic policies' draws, the same on every run
 
-            if policy == "random":
-                act = replay_policy("random", task, env.env)  # the action space seeded above
-            elif policy in scripted:
-                act = scripted[policy]  # the still arm is told of each step's success
+            if policy in untrained:
+                act = untrained[policy]  # the still arm is told of each step's success
             else:
                 act = lambda obs, t, agent=agents[policy]: agent.act(obs, deterministic=not bench.stochastic)  # noqa: E731
 

@@ -53,6 +53,15 @@ class StillAfterSuccess:
         self.succeeded = self.succeeded or success
 
 
+def run_policy(name: str, task: str, env, runs: pathlib.Path | None, seed: int):
+    """`replay_policy` of `name`, a trained one read from run TASK-NAME-SEED of the vlc-bench rl
+    output `runs`."""
+    from vlc_trainer.bench.options import UNTRAINED, run_name
+
+    run_dir = None if name in UNTRAINED or runs is None else runs / run_name(task, name, seed)
+    return replay_policy(name, task, env, run_dir)
+
+
 def replay_policy(name: str, task: str, env, run_dir: pathlib.Path | None = None):
     """`(obs, t) -> action` of a scripted policy (`SCRIPTED`) or of the finished run in `run_dir`."""
     from vlc_client.sim.rollout import expert_policy
