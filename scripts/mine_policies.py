@@ -28,7 +28,8 @@ import pathlib
 
 import numpy as np
 
-from vlc_trainer.bench.replay import held_share, replay, run_policy
+from vlc_trainer.bench.options import UNTRAINED
+from vlc_trainer.bench.replay import held_share, replay, run_dir_of, run_policy
 
 
 def outcome(success: np.ndarray, hold_share: float) -> str | None:
@@ -68,7 +69,17 @@ def main() -> None:
     from vlc_trainer.loop.ring import OnPolicyEpisode, record_of
 
     torch.set_num_threads(1)
-    critic, config = checkpoint.load(args.checkpoint)
+    try:
+        for task in args.tasks:
+            caption_of(task)
+        critic, config = checkpoint.load(args.checkpoint)
+    except (ValueError, checkpoint.CheckpointError) as err:
+        raise SystemExit(f"mine_policies: {err}") from None
+    runs = [(t, p, s) for t in args.tasks for p in args.policies if p not in UNTRAINED for s in args.seeds]
+    missing = [str(d) for d in (run_dir_of(p, t, args.runs, s) for t, p, s in runs)
+               if d is None or not (d / "policy.safetensors").exists()]  # fmt: skip
+    if missing:  # before anything is written
+        raise SystemExit(f"mine_policies: no policy.safetensors in {missing} (--runs: a vlc-bench rl --out)")
     critic.eval()
     spec = feature_spec(critic, config.render)
     archive = EpisodeArchive(args.out / MINED, config.render, spec, args.keep_mined, created_by="vlc-harden",

@@ -47,6 +47,13 @@ def main() -> None:
     parser.add_argument("--steps", type=int, default=200, help="episode length (vlc-bench rl's 200)")
     parser.add_argument("--out", type=pathlib.Path, help="write the rows here as JSON too")
     args = parser.parse_args()
+    from vlc_client.tasks import caption_of
+
+    for task in args.tasks:
+        try:
+            caption_of(task)
+        except ValueError as err:
+            raise SystemExit(f"success_holds: {err}") from None
     import torch
 
     from vlc_client.actor.task_env import TaskEnv, evaluation_seed

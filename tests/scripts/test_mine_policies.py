@@ -34,3 +34,9 @@ def test_a_trained_policy_without_its_run_is_a_clear_error(tmp_path):
     done = subprocess.run([*SCRIPT, "--tasks", "reach-v3", "--policies", "dense", "--runs", str(tmp_path),
                            "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=300)  # fmt: skip
     assert done.returncode != 0 and "no policy.safetensors" in done.stderr and "Traceback" not in done.stderr
+    for bad, said in ((["--tasks", "nope-v3"], "unknown Meta-World v3 task"),
+                      (["--tasks", "reach-v3", "--checkpoint", str(tmp_path)], "is not a checkpoint")):  # fmt: skip
+        done = subprocess.run([*SCRIPT, *bad, "--out", str(tmp_path / "out")], capture_output=True, text=True,
+                              timeout=300)  # fmt: skip
+        assert done.returncode != 0 and said in done.stderr and "Traceback" not in done.stderr
+    assert not (tmp_path / "out").exists()  # nothing written

@@ -29,3 +29,5 @@ def test_a_policy_without_its_run_is_a_clear_error(tmp_path):
     done = subprocess.run([*SCRIPT, "--tasks", "reach-v3", "--policies", "sparse", "--runs", str(tmp_path),
                            "--episodes", "1", "--steps", "5"], capture_output=True, text=True, timeout=240)  # fmt: skip
     assert done.returncode != 0 and "no policy.safetensors" in done.stderr and "Traceback" not in done.stderr
+    done = subprocess.run([*SCRIPT, "--tasks", "nope-v3"], capture_output=True, text=True, timeout=240)
+    assert done.returncode != 0 and "unknown Meta-World v3 task" in done.stderr and "Traceback" not in done.stderr

@@ -53,13 +53,16 @@ class StillAfterSuccess:
         self.succeeded = self.succeeded or success
 
 
-def run_policy(name: str, task: str, env, runs: pathlib.Path | None, seed: int):
-    """`replay_policy` of `name`, a trained one read from run TASK-NAME-SEED of the vlc-bench rl
-    output `runs`."""
+def run_dir_of(name: str, task: str, runs: pathlib.Path | None, seed: int) -> pathlib.Path | None:
+    """Run TASK-NAME-SEED of the vlc-bench rl output `runs` (None for a policy with no run)."""
     from vlc_trainer.bench.options import UNTRAINED, run_name
 
-    run_dir = None if name in UNTRAINED or runs is None else runs / run_name(task, name, seed)
-    return replay_policy(name, task, env, run_dir)
+    return None if name in UNTRAINED or runs is None else runs / run_name(task, name, seed)
+
+
+def run_policy(name: str, task: str, env, runs: pathlib.Path | None, seed: int):
+    """`replay_policy` of `name`, a trained one read from its run in `runs` (`run_dir_of`)."""
+    return replay_policy(name, task, env, run_dir_of(name, task, runs, seed))
 
 
 def replay_policy(name: str, task: str, env, run_dir: pathlib.Path | None = None):
