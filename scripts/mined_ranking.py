@@ -1,11 +1,15 @@
 """How much of a vlc-harden run's mined set checkpoints rank right.
 
     .venv/bin/python scripts/mined_ranking.py runs/harden-mw50 models/vlc-mw50 runs/replay/anchor-1 ...
+    .venv/bin/python scripts/mined_ranking.py --bootstrap 2000 runs/mined-rl-eval models/vlc-mw50 ...
 
 One JSON line per checkpoint: P(a success's critic return > a failure's of the same caption)
 over the episodes OUT/mined holds, with every mined success (the critic + sparse search's and
 the scripted experts') and with the experts alone, and per caption (None without both outcomes); the return is the mean reward per step
 (score_t - score_0) from the episodes' cached tower features, as a server would send it.
+With --bootstrap N, each caption's figure also gets a 95% percentile interval over N resamples
+of its scenes (scripts/mine_policies.py's episodes: every policy played the same scenes, so a
+scene is resampled with all its episodes; another source's episodes are resampled one by one).
 """
 
 from __future__ import annotations
@@ -14,6 +18,7 @@ import json
 import pathlib
 import sys
 
+import numpy as np
 import torch
 
 from vlc_client.render_spec import RenderSpec
@@ -23,7 +28,7 @@ from vlc_trainer.loop.archive import EpisodeArchive
 from vlc_trainer.loop.rounds import model_scores, ranking, returns_of
 
 
-def main(run: str, *checkpoints: str) -> None:
+def main(run: str, *checkpoints: str, bootstrap: int = 0) -> None:
     torch.set_num_threads(1)
     root = pathlib.Path(run) / MINED
     info = json.loads((root / "dataset.json").read_text())
@@ -38,7 +43,12 @@ def main(run: str, *checkpoints: str) -> None:
         per_caption = {}
         for caption in sorted({e.record.caption for e in episodes}):
             own = [i for i, e in enumerate(episodes) if e.record.caption == caption]
-            per_caption[caption] = rounded(ranking([episodes[i] for i in own], [returns[i] for i in own]))
+            figure = rounded(ranking([episodes[i] for i in own], [returns[i] for i in own]))
+            if bootstrap and figure is not None:
+                low, high = scene_interval([episodes[i] for i in own], [returns[i] for i in own], bootstrap)
+                per_caption[caption] = {"ranking": figure, "ci95": [rounded(low), rounded(high)]}
+            else:
+                per_caption[caption] = figure
         print(json.dumps({"checkpoint": path, "episodes": len(episodes),
                           "ranking_all": rounded(ranking(episodes, returns)),
                           "ranking_experts": rounded(ranking([episodes[i] for i in experts], [returns[i] for i in experts])),
@@ -46,11 +56,36 @@ def main(run: str, *checkpoints: str) -> None:
               flush=True)  # fmt: skip
 
 
+def scene_interval(episodes: list, returns: list[float], resamples: int, seed: int = 0) -> tuple[float, float]:
+    """95% percentile interval of `ranking` over resamples of the episodes' scenes (with replacement);
+    a resample without both outcomes is skipped."""
+    scenes: dict[str, list[int]] = {}
+    for i, e in enumerate(episodes):
+        source = e.record.source
+        scenes.setdefault(source.rsplit("/", 1)[1] if source.startswith("mine_policies:") else f"#{i}", []).append(i)
+    groups = list(scenes.values())
+    rng = np.random.default_rng(seed)
+    figures = []
+    for _ in range(resamples):
+        picked = [i for g in rng.integers(0, len(groups), size=len(groups)) for i in groups[g]]
+        figure = ranking([episodes[i] for i in picked], [returns[i] for i in picked])
+        if figure is not None:
+            figures.append(figure)
+    low, high = np.percentile(figures, [2.5, 97.5])
+    return float(low), float(high)
+
+
 def rounded(value: float | None) -> float | None:
     return None if value is None else round(value, 4)
 
 
 if __name__ == "__main__":
-    if len(sys.argv) < 3:
+    argv = sys.argv[1:]
+    resamples = 0
+    if argv[:1] == ["--bootstrap"]:
+        if len(argv) < 2 or not argv[1].isdigit():
+            raise SystemExit("mined_ranking: --bootstrap takes a number of resamples\n" + __doc__)
+        resamples, argv = int(argv[1]), argv[2:]
+    if len(argv) < 2:
         raise SystemExit(__doc__)
-    main(*sys.argv[1:])
+    main(*argv, bootstrap=resamples)

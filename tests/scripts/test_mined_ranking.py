@@ -1,0 +1,48 @@
+"""scripts/mined_ranking.py: the mined set's ranking per caption, and its interval over scenes."""
+
+import importlib.util
+import pathlib
+import subprocess
+import sys
+from types import SimpleNamespace
+
+ROOT = pathlib.Path(__file__).parents[2]
+SCRIPT = ROOT / "scripts" / "mined_ranking.py"
+
+
+def load_script():
+    spec = importlib.util.spec_from_file_location("mined_ranking", SCRIPT)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def episode(policy: str, scene: int, success: bool) -> SimpleNamespace:
+    source = f"mine_policies:window-close-v3/{policy}-1/40000/{scene}"
+    return SimpleNamespace(record=SimpleNamespace(caption="close the window", success=success, source=source))
+
+
+def test_a_set_ranked_right_on_every_scene_has_an_interval_of_one_point():
+    script = load_script()
+    episodes = [episode(p, s, p == "still") for s in range(6) for p in ("still", "vlc")]
+    returns = [1.0 if e.record.success else 0.0 for e in episodes]
+    assert script.scene_interval(episodes, returns, 200) == (1.0, 1.0)
+
+
+def test_the_interval_resamples_scenes_and_spans_a_mixed_set():
+    script = load_script()
+    # scenes 0-3 ranked right, scenes 4-5 wrong: the point figure's interval is wide and holds it
+    episodes = [episode(p, s, p == "still") for s in range(6) for p in ("still", "vlc")]
+    returns = [(1.0 if e.record.success else 0.0) * (1 if int(e.record.source[-1]) < 4 else -1) for e in episodes]
+    figure = script.ranking(episodes, returns)
+    low, high = script.scene_interval(episodes, returns, 500)
+    assert 0.0 <= low < figure < high <= 1.0
+    # one scene's episodes always travel together: the same returns with every scene alike give one point
+    alike = [episode(p, 0, p == "still") for _ in range(6) for p in ("still", "vlc")]
+    assert script.scene_interval(alike, returns, 200)[0] == script.scene_interval(alike, returns, 200)[1]
+
+
+def test_a_bad_bootstrap_count_is_a_clear_error():
+    done = subprocess.run([sys.executable, str(SCRIPT), "--bootstrap", "many", "runs/x", "models/vlc-mw50"],
+                          capture_output=True, text=True, timeout=120)  # fmt: skip
+    assert done.returncode != 0 and "--bootstrap takes a number" in done.stderr and "Traceback" not in done.stderr
