@@ -79,8 +79,8 @@ def rounded(value: float | None) -> float | None:
     return None if value is None else round(value, 4)
 
 
-if __name__ == "__main__":
-    argv = sys.argv[1:]
+def parse(argv: list[str]) -> tuple[list[str], int]:
+    """(the run and its checkpoints, the bootstrap's resamples: 0 for none); a usage error exits."""
     resamples = 0
     if argv[:1] == ["--bootstrap"]:
         if len(argv) < 2 or not argv[1].isdigit():
@@ -88,4 +88,9 @@ if __name__ == "__main__":
         resamples, argv = int(argv[1]), argv[2:]
     if len(argv) < 2:
         raise SystemExit(__doc__)
-    main(*argv, bootstrap=resamples)
+    return argv, resamples
+
+
+if __name__ == "__main__":
+    paths, resamples = parse(sys.argv[1:])
+    main(*paths, bootstrap=resamples)

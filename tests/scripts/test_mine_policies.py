@@ -30,6 +30,7 @@ def test_a_held_success_is_mined_as_a_positive_a_success_let_go_is_not_and_a_rer
     assert again.returncode == 0 and '"mined": 1' in again.stdout  # the same episodes are not added twice
 
 
+@pytest.mark.slow  # three subprocesses that each import torch and Meta-World: 46 s of make test's quick tier
 def test_a_trained_policy_without_its_run_is_a_clear_error(tmp_path):
     done = subprocess.run([*SCRIPT, "--tasks", "reach-v3", "--policies", "dense", "--runs", str(tmp_path),
                            "--out", str(tmp_path / "out")], capture_output=True, text=True, timeout=300)  # fmt: skip

@@ -2,9 +2,9 @@
 
 import importlib.util
 import pathlib
-import subprocess
-import sys
 from types import SimpleNamespace
+
+import pytest
 
 ROOT = pathlib.Path(__file__).parents[2]
 SCRIPT = ROOT / "scripts" / "mined_ranking.py"
@@ -42,7 +42,13 @@ def test_the_interval_resamples_scenes_and_spans_a_mixed_set():
     assert script.scene_interval(alike, returns, 200)[0] == script.scene_interval(alike, returns, 200)[1]
 
 
-def test_a_bad_bootstrap_count_is_a_clear_error():
-    done = subprocess.run([sys.executable, str(SCRIPT), "--bootstrap", "many", "runs/x", "models/vlc-mw50"],
-                          capture_output=True, text=True, timeout=120)  # fmt: skip
-    assert done.returncode != 0 and "--bootstrap takes a number" in done.stderr and "Traceback" not in done.stderr
+def test_a_bad_bootstrap_count_or_a_missing_checkpoint_is_a_usage_error():
+    script = load_script()
+    assert script.parse(["--bootstrap", "500", "runs/x", "models/a", "models/b"]) == (
+        ["runs/x", "models/a", "models/b"],
+        500,
+    )
+    with pytest.raises(SystemExit, match="--bootstrap takes a number"):
+        script.parse(["--bootstrap", "many", "runs/x", "models/vlc-mw50"])
+    with pytest.raises(SystemExit, match="One JSON line per checkpoint"):  # the usage
+        script.parse(["runs/x"])
