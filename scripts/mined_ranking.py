@@ -43,9 +43,10 @@ def main(run: str, *checkpoints: str, bootstrap: int = 0) -> None:
         per_caption = {}
         for caption in sorted({e.record.caption for e in episodes}):
             own = [i for i, e in enumerate(episodes) if e.record.caption == caption]
-            figure = rounded(ranking([episodes[i] for i in own], [returns[i] for i in own]))
+            ours, our_returns = [episodes[i] for i in own], [returns[i] for i in own]
+            figure = rounded(ranking(ours, our_returns))
             if bootstrap and figure is not None:
-                low, high = scene_interval([episodes[i] for i in own], [returns[i] for i in own], bootstrap)
+                low, high = scene_interval(ours, our_returns, bootstrap)
                 per_caption[caption] = {"ranking": figure, "ci95": [rounded(low), rounded(high)]}
             else:
                 per_caption[caption] = figure
@@ -61,7 +62,7 @@ def scene_interval(episodes: list, returns: list[float], resamples: int, seed: i
     a resample without both outcomes is skipped."""
     scenes: dict[str, list[int]] = {}
     for i, e in enumerate(episodes):
-        source = e.record.source
+        source = e.record.source  # mine_policies.py's "mine_policies:TASK/POLICY-SEED/SCENE_SEED/SCENE"
         scenes.setdefault(source.rsplit("/", 1)[1] if source.startswith("mine_policies:") else f"#{i}", []).append(i)
     groups = list(scenes.values())
     rng = np.random.default_rng(seed)
