@@ -110,6 +110,25 @@ def test_the_probe_scores_every_step_of_each_policys_episodes(rl_out, capsys):
     assert again["policies"]["random"]["vlc_return"] == probe["policies"]["random"]["vlc_return"]
 
 
+def test_resume_keeps_the_seeds_probed_and_probes_the_others(rl_out, capsys):
+    settings = dict(runs=rl_out, tasks=("reach-v3",), policies=("random", "dense"), episodes=1,
+                    out=rl_out / "probe-resumed", filmstrip_steps=())  # fmt: skip
+    first = run(ProbeBench(**settings, seed=0))["tasks"]["reach-v3"]
+    both = run(ProbeBench(**settings, seed=0, seeds=2, resume=True))["tasks"]["reach-v3"]
+    assert "kept reach-v3, seed 0 (--resume)" in capsys.readouterr().out
+    assert sorted(both["seeds"]) == ["0", "1"] and both["seeds"]["0"] == first["seeds"]["0"]  # seed 0 kept as probed
+    assert both["over_seeds"]["seeds"] == [0, 1]
+    saved = json.loads((rl_out / "probe-resumed.json").read_text())
+    assert sorted(saved["tasks"]["reach-v3"]["seeds"]) == ["0", "1"]
+    assert not (rl_out / "probe-resumed.json.partial").exists()  # written beside, then renamed over
+    # the kept seeds must have been probed as asked now
+    with pytest.raises(ValueError, match="probed with other policies, episodes than asked"):
+        ProbeBench(**{**settings, "episodes": 2, "policies": ("random",)}, resume=True)
+    (rl_out / "broken.json").write_text("{")
+    with pytest.raises(ValueError, match="not a vlc-bench probe output"):
+        ProbeBench(**{**settings, "out": rl_out / "broken"}, resume=True)
+
+
 def _seed_probe(successes: list[bool], returns: list[float]) -> dict:
     """One seed's probe of one policy, as probe_task writes it (only what over_seeds reads)."""
     episodes = [

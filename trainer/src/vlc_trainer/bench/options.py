@@ -311,6 +311,10 @@ class RLBench(RLProtocol):
         return self.checkpoint, "bench-rl"
 
 
+PROBED_ALIKE = ("runs", "policies", "episodes", "stochastic", "critic")
+"""What a probe's seeds kept by --resume must share with the seeds probed now."""
+
+
 @dataclasses.dataclass(frozen=True)
 class ProbeBench:
     """The critic's view of the RL policies' own episodes, beside the task's."""
@@ -339,6 +343,8 @@ class ProbeBench:
     """Writes OUT.json and OUT.png; default RUNS/probe-seedS."""
     report_only: bool = False
     """Probe nothing: every summary, table and the figure again from OUT.json's episodes (the policies need not be there)."""
+    resume: bool = False
+    """Keep the seeds OUT.json already holds per task (probed with the same runs, policies, episodes, draws and critic) and probe only the others; OUT.json is written after each seed, so a stopped probe loses at most the seed it was on, and `--seed 3 --resume` adds seed 3 to seeds 0-2 (the table's mean over seeds covers all)."""
 
     def __post_init__(self) -> None:
         for task in self.tasks:
@@ -350,9 +356,11 @@ class ProbeBench:
             if not self.out_stem.with_suffix(".json").is_file():
                 raise ValueError(f"--report-only: no {self.out_stem.with_suffix('.json')} to report from")
             return
+        probed = self.probed()
         missing = [
             str(self.run_dir(t, p, s)) for s in self.seed_range for t in self.tasks for p in self.policies
-            if p not in UNTRAINED and not (self.run_dir(t, p, s) / "policy.safetensors").is_file()
+            if p not in UNTRAINED and s not in probed.get(t, {})
+            and not (self.run_dir(t, p, s) / "policy.safetensors").is_file()
         ]  # fmt: skip
         if missing:
             raise ValueError(f"no policy.safetensors in {missing}: run vlc-bench rl --out {self.runs} first")
@@ -387,6 +395,29 @@ class ProbeBench:
     def out_stem(self) -> pathlib.Path:
         seeds = f"seed{self.seed}" if self.seeds == 1 else f"seeds{self.seed}-{self.seed_range[-1]}"
         return self.out or self.runs / f"probe-{seeds}"
+
+    def previous(self) -> dict[str, Any] | None:
+        """With --resume, OUT.json as an earlier probe left it (None without --resume or without the file);
+        ValueError when it was probed otherwise than asked now."""
+        path = self.out_stem.with_suffix(".json")
+        if not self.resume or not path.is_file():
+            return None
+        try:
+            results = json.loads(path.read_text())
+            config, tasks = results["config"], results["tasks"]
+        except (ValueError, KeyError, TypeError) as err:
+            raise ValueError(f"--resume: {path} is not a vlc-bench probe output ({err})") from None
+        asked = json.loads(json.dumps(dataclasses.asdict(self), default=str))
+        differ = [key for key in PROBED_ALIKE if config.get(key) != asked[key]]
+        if differ:
+            raise ValueError(f"--resume: {path} was probed with other {', '.join(differ)} than asked now; "
+                             "give another --out, or leave out --resume to probe every seed again")  # fmt: skip
+        return {"config": config, "tasks": tasks}
+
+    def probed(self) -> dict[str, set[int]]:
+        """Per task, the seeds --resume keeps from OUT.json (empty without --resume)."""
+        previous = self.previous()
+        return {task: {int(s) for s in probe["seeds"]} for task, probe in (previous or {"tasks": {}})["tasks"].items()}
 
 
 @dataclasses.dataclass(frozen=True)

@@ -21,7 +21,9 @@ at every step, the actor's raw VLC reward). Per task, seed and policy:
   hold shrinks the shaping before the first success against the success bonus).
 
 With --seeds N each seed is probed on its own and the table adds the mean over seeds with a
-95% t-interval (one value per seed: a seed is the unit RL varies over, not an episode).
+95% t-interval (one value per seed: a seed is the unit RL varies over, not an episode). With
+--resume the seeds OUT.json already holds are kept and only the others probed, OUT.json written
+after each: seeds that finish in different sessions are probed as they come.
 
 Reading it: if the VLC-trained policy earns a higher VLC return than the dense-trained one
 while failing the task, SAC found what the critic rewards and the critic rewards the wrong
@@ -365,18 +367,27 @@ def run(bench: ProbeBench) -> dict[str, Any]:
     torch.set_num_threads(bench.threads)
     if bench.report_only:
         return report_again(bench)
-    results = {"config": config_json(bench), "tasks": {}}
+    results = {"tasks": {}, **(bench.previous() or {}), "config": config_json(bench)}  # --resume: the seeds kept
     for task in bench.tasks:
-        per_seed = {}
+        per_seed = {int(s): probe for s, probe in results["tasks"].get(task, {}).get("seeds", {}).items()}
         for seed in bench.seed_range:
+            if seed in per_seed:
+                print(f"  kept {task}, seed {seed} (--resume)", flush=True)
+                continue
             print(f"  probing {task}, seed {seed}", flush=True)
             per_seed[seed] = probe_task(bench, task, seed)
-        results["tasks"][task] = {
-            "critic": per_seed[bench.seed]["critic"], "seeds": {str(s): probe for s, probe in per_seed.items()},
-            "over_seeds": over_seeds(per_seed),
-        }  # fmt: skip
+            results["tasks"][task] = over_task(per_seed)
+            write_json(bench.out_stem.with_suffix(".json"), results)  # each seed as it is done
+        results["tasks"][task] = over_task(per_seed)
     write_report(bench, results)
     return results
+
+
+def over_task(per_seed: dict[int, dict[str, Any]]) -> dict[str, Any]:
+    """One task's entry of OUT.json: its critic, every seed's probe in seed order, and the summary over them."""
+    per_seed = dict(sorted(per_seed.items()))
+    return {"critic": next(iter(per_seed.values()))["critic"], "seeds": {str(s): p for s, p in per_seed.items()},
+            "over_seeds": over_seeds(per_seed)}  # fmt: skip
 
 
 def report_again(bench: ProbeBench) -> dict[str, Any]:

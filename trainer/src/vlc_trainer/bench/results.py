@@ -9,11 +9,14 @@ from typing import Any
 
 
 def write_json(path: str | pathlib.Path | None, results: Any) -> None:
-    """The results as JSON at `path`, when one is given (every bench's --json-out)."""
+    """The results as JSON at `path`, when one is given (every bench's --json-out). Written beside it
+    and renamed over it, so a bench stopped mid-write leaves the previous file whole."""
     if path:
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        path.write_text(json.dumps(results, indent=2) + "\n")
+        partial = path.with_name(path.name + ".partial")
+        partial.write_text(json.dumps(results, indent=2) + "\n")
+        partial.replace(path)
 
 
 def config_json(config: Any) -> dict[str, Any]:
