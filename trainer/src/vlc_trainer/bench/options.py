@@ -404,15 +404,15 @@ class ProbeBench:
             return None
         try:
             results = json.loads(path.read_text())
-            config, tasks = results["config"], results["tasks"]
+            probed_with, tasks = results["config"], results["tasks"]  # the earlier probe's ProbeBench
         except (ValueError, KeyError, TypeError) as err:
             raise ValueError(f"--resume: {path} is not a vlc-bench probe output ({err})") from None
         asked = json.loads(json.dumps(dataclasses.asdict(self), default=str))
-        differ = [key for key in PROBED_ALIKE if config.get(key) != asked[key]]
+        differ = [key for key in PROBED_ALIKE if probed_with.get(key) != asked[key]]
         if differ:
             raise ValueError(f"--resume: {path} was probed with other {', '.join(differ)} than asked now; "
                              "give another --out, or leave out --resume to probe every seed again")  # fmt: skip
-        return {"config": config, "tasks": tasks}
+        return {"config": probed_with, "tasks": tasks}
 
     def probed(self) -> dict[str, set[int]]:
         """Per task, the seeds --resume keeps from OUT.json (empty without --resume)."""
