@@ -1,5 +1,6 @@
 """Fixtures of the script tests: a script of scripts/ run as a real bash subprocess."""
 
+import importlib.util
 import os
 import pathlib
 import subprocess
@@ -18,3 +19,16 @@ def bash_script():
                               timeout=600, env={**os.environ, **env}, cwd=ROOT)  # fmt: skip
 
     return run
+
+
+@pytest.fixture
+def script_module():
+    """script_module(name): scripts/<name>.py loaded as a module, for the tests that call its functions in process."""
+
+    def load(name: str):
+        spec = importlib.util.spec_from_file_location(name, ROOT / "scripts" / f"{name}.py")
+        module = importlib.util.module_from_spec(spec)
+        spec.loader.exec_module(module)
+        return module
+
+    return load

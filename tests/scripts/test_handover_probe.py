@@ -1,25 +1,13 @@
 """scripts/handover_probe.py: a policy's episode handed to the scripted expert, scored from the handover on."""
 
-import importlib.util
 import json
-import pathlib
 
 import numpy as np
 import pytest
 
-ROOT = pathlib.Path(__file__).parents[2]
-SCRIPT = ROOT / "scripts" / "handover_probe.py"
 
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("handover_probe", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-def test_the_dip_is_the_fall_below_the_handover_score_before_the_first_success():
-    script = load_script()
+def test_the_dip_is_the_fall_below_the_handover_score_before_the_first_success(script_module):
+    script = script_module("handover_probe")
     scores = np.array([0.0, 0.5, 0.5, 0.2, 0.4, 0.9, 0.1])  # (T + 1,): a valley after step 2, success at 5
     success = np.array([False, False, False, False, False, True, False])
     row = script.from_handover(scores, success, 2, gamma=1.0)
@@ -35,8 +23,8 @@ def test_the_dip_is_the_fall_below_the_handover_score_before_the_first_success()
     )  # rounded to 3 places
 
 
-def test_compare_pairs_each_handover_with_the_policy_alone_on_its_scene():
-    script = load_script()
+def test_compare_pairs_each_handover_with_the_policy_alone_on_its_scene(script_module):
+    script = script_module("handover_probe")
     alone = [{"success": False, "score_at": 0.4, "return_after": 10.0, "discounted_after": 5.0, "dip": 0.0}] * 2
     handed = [
         {"success": True, "score_at": 0.4, "return_after": 30.0, "discounted_after": 9.0, "dip": 0.1},
@@ -49,8 +37,8 @@ def test_compare_pairs_each_handover_with_the_policy_alone_on_its_scene():
     assert not script.compare(alone, [{**handed[0], "score_at": 0.9}, handed[1]])["same_start"]
 
 
-def test_handover_hands_the_arm_to_a_fresh_still_expert_at_its_step(monkeypatch):
-    script = load_script()
+def test_handover_hands_the_arm_to_a_fresh_still_expert_at_its_step(monkeypatch, script_module):
+    script = script_module("handover_probe")
     experts = []
 
     class Still:  # stands in for StillAfterSuccess: records its episode's steps and what it is told
@@ -76,13 +64,13 @@ def test_handover_hands_the_arm_to_a_fresh_still_expert_at_its_step(monkeypatch)
 
 
 @pytest.mark.slow  # ~11 s of real episodes and rendering: make test-all
-def test_main_scores_a_random_policy_and_its_handovers_on_real_episodes(tmp_path):
+def test_main_scores_a_random_policy_and_its_handovers_on_real_episodes(tmp_path, script_module):
     import torch
 
     from vlc_service import checkpoint
     from vlc_service.model import Critic, ModelConfig
 
-    script = load_script()
+    script = script_module("handover_probe")
     torch.manual_seed(0)
     critic = tmp_path / "tiny"
     checkpoint.save(critic, Critic(ModelConfig.tiny()), extra={"render": {"width": 32, "height": 32}})
@@ -95,8 +83,8 @@ def test_main_scores_a_random_policy_and_its_handovers_on_real_episodes(tmp_path
     assert out.with_suffix(".png").stat().st_size > 0
 
 
-def test_bad_input_is_a_clear_error(tmp_path, capsys):
-    script = load_script()
+def test_bad_input_is_a_clear_error(tmp_path, capsys, script_module):
+    script = script_module("handover_probe")
     with pytest.raises(SystemExit):
         script.parse(["--task", "window-close-v3"])  # no runs, no critic
     assert "no critic" in capsys.readouterr().err

@@ -1,20 +1,8 @@
 """scripts/mined_ranking.py: the mined set's ranking per caption, and its interval over scenes."""
 
-import importlib.util
-import pathlib
 from types import SimpleNamespace
 
 import pytest
-
-ROOT = pathlib.Path(__file__).parents[2]
-SCRIPT = ROOT / "scripts" / "mined_ranking.py"
-
-
-def load_script():
-    spec = importlib.util.spec_from_file_location("mined_ranking", SCRIPT)
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
 
 
 def episode(policy: str, scene: int, success: bool) -> SimpleNamespace:
@@ -22,15 +10,15 @@ def episode(policy: str, scene: int, success: bool) -> SimpleNamespace:
     return SimpleNamespace(record=SimpleNamespace(caption="close the window", success=success, source=source))
 
 
-def test_a_set_ranked_right_on_every_scene_has_an_interval_of_one_point():
-    script = load_script()
+def test_a_set_ranked_right_on_every_scene_has_an_interval_of_one_point(script_module):
+    script = script_module("mined_ranking")
     episodes = [episode(p, s, p == "still") for s in range(6) for p in ("still", "vlc")]
     returns = [1.0 if e.record.success else 0.0 for e in episodes]
     assert script.scene_interval(episodes, returns, 200) == (1.0, 1.0)
 
 
-def test_the_interval_resamples_scenes_and_spans_a_mixed_set():
-    script = load_script()
+def test_the_interval_resamples_scenes_and_spans_a_mixed_set(script_module):
+    script = script_module("mined_ranking")
     # scenes 0-3 ranked right, scenes 4-5 wrong: the point figure's interval is wide and holds it
     episodes = [episode(p, s, p == "still") for s in range(6) for p in ("still", "vlc")]
     returns = [(1.0 if e.record.success else 0.0) * (1 if int(e.record.source[-1]) < 4 else -1) for e in episodes]
@@ -42,8 +30,8 @@ def test_the_interval_resamples_scenes_and_spans_a_mixed_set():
     assert script.scene_interval(alike, returns, 200)[0] == script.scene_interval(alike, returns, 200)[1]
 
 
-def test_a_bad_bootstrap_count_or_a_missing_checkpoint_is_a_usage_error():
-    script = load_script()
+def test_a_bad_bootstrap_count_or_a_missing_checkpoint_is_a_usage_error(script_module):
+    script = script_module("mined_ranking")
     assert script.parse(["--bootstrap", "500", "runs/x", "models/a", "models/b"]) == (
         ["runs/x", "models/a", "models/b"],
         500,
