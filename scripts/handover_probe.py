@@ -119,7 +119,11 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     parser.add_argument("--task", required=True)
     parser.add_argument("--policy", default="vlc", help="the run's reward mode (vlc, sparse, dense) or random")
     parser.add_argument("--seed", type=int, default=0, help="the run's seed: its evaluation scenes")
-    parser.add_argument("--critic", type=pathlib.Path, help="score with this checkpoint (default: the runs' critic)")
+    parser.add_argument(
+        "--critic",
+        type=pathlib.Path,
+        help="score with this checkpoint (default: the critic that rewarded the runs' task)",
+    )
     parser.add_argument("--handover", type=int, nargs="+", default=[25, 50, 100], help="steps before the handover")
     parser.add_argument("--episodes", type=int, default=10, help="evaluation scenes (vlc-actor's 10)")
     parser.add_argument("--steps", type=int, help="episode length (default: the runs' episode_steps, else 200)")
@@ -128,7 +132,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     settings = settings_of(args.runs)
     args.steps = args.steps or settings.get("episode_steps", 200)
     args.gamma = settings.get("sac", {}).get("gamma", 0.99)
-    args.critic = args.critic or (pathlib.Path(settings["checkpoint"]) if "checkpoint" in settings else None)
+    rewarded_by = "held_out_checkpoint" if args.task in settings.get("held_out_tasks", ()) else "checkpoint"
+    args.critic = args.critic or (pathlib.Path(settings[rewarded_by]) if rewarded_by in settings else None)
     if args.critic is None:
         parser.error("no critic: give --critic, or --runs with a results.json")
     if not 0 < min(args.handover) or max(args.handover) >= args.steps:

@@ -95,3 +95,14 @@ def test_bad_input_is_a_clear_error(tmp_path, capsys, script_module):
         script.main(["--task", "window-close-v3", "--critic", str(tmp_path), "--steps", "10", "--handover", "5"])
     with pytest.raises(SystemExit, match="unknown Meta-World v3 task"):
         script.main(["--task", "nope-v3", "--critic", str(tmp_path), "--steps", "10", "--handover", "5"])
+
+
+def test_the_critic_and_episode_length_default_to_the_runs_settings(tmp_path, script_module):
+    script = script_module("handover_probe")
+    config = {"checkpoint": "models/a", "held_out_checkpoint": "models/b", "held_out_tasks": ["door-close-v3"],
+              "episode_steps": 150, "sac": {"gamma": 0.98}}  # fmt: skip
+    (tmp_path / "results.json").write_text(json.dumps({"config": config}))
+    seen = script.parse(["--runs", str(tmp_path), "--task", "window-close-v3"])
+    assert (str(seen.critic), seen.steps, seen.gamma) == ("models/a", 150, 0.98)
+    held_out = script.parse(["--runs", str(tmp_path), "--task", "door-close-v3", "--steps", "80", "--handover", "40"])
+    assert (str(held_out.critic), held_out.steps) == ("models/b", 80)  # the critic that rewarded a held-out task
