@@ -32,6 +32,8 @@ import statistics
 
 import numpy as np
 
+from vlc_trainer.bench.options import rewarding_critic
+from vlc_trainer.bench.probe import discount
 from vlc_trainer.bench.replay import StillAfterSuccess, replay, run_policy
 
 
@@ -131,9 +133,8 @@ def parse(argv: list[str] | None = None) -> argparse.Namespace:
     args = parser.parse_args(argv)
     settings = settings_of(args.runs)
     args.steps = args.steps or settings.get("episode_steps", 200)
-    args.gamma = settings.get("sac", {}).get("gamma", 0.99)
-    rewarded_by = "held_out_checkpoint" if args.task in settings.get("held_out_tasks", ()) else "checkpoint"
-    args.critic = args.critic or (pathlib.Path(settings[rewarded_by]) if rewarded_by in settings else None)
+    args.gamma = discount(settings)
+    args.critic = args.critic or (rewarding_critic(settings, args.task) if "checkpoint" in settings else None)
     if args.critic is None:
         parser.error("no critic: give --critic, or --runs with a results.json")
     if not 0 < min(args.handover) or max(args.handover) >= args.steps:

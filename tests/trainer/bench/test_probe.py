@@ -120,7 +120,7 @@ def test_resume_keeps_the_seeds_probed_and_probes_the_others(rl_out, capsys):
     assert both["over_seeds"]["seeds"] == [0, 1]
     saved = json.loads((rl_out / "probe-resumed.json").read_text())
     assert sorted(saved["tasks"]["reach-v3"]["seeds"]) == ["0", "1"]
-    assert not (rl_out / "probe-resumed.json.partial").exists()  # written beside, then renamed over
+    assert not list(rl_out.glob(".probe-resumed.json.tmp-*"))  # written beside, then renamed over
     # the kept seeds must have been probed as asked now
     with pytest.raises(ValueError, match="probed with other policies, episodes than asked"):
         ProbeBench(**{**settings, "episodes": 2, "policies": ("random",)}, resume=True)

@@ -18,6 +18,7 @@ from vlc_client.tasks import caption_of
 from vlc_service import checkpoint_files as checkpoint
 from vlc_service.checkpoint_files import default_checkpoint
 from vlc_trainer.bench.loop_options import LoopBench
+from vlc_trainer.bench.results import config_json
 from vlc_trainer.bench.rl_protocol import RLProtocol
 from vlc_trainer.bench.rl_speed_options import RLSpeedBench  # noqa: F401  (re-exported: vlc-bench's options)
 
@@ -311,6 +312,13 @@ class RLBench(RLProtocol):
         return self.checkpoint, "bench-rl"
 
 
+def rewarding_critic(settings: dict[str, Any], task: str) -> pathlib.Path:
+    """The critic that rewarded `task` in a `vlc-bench rl` run of these settings (its results.json's
+    config, not a checkpoint's config.json): the held-out one for a held-out task."""
+    held_out = task in settings.get("held_out_tasks", ())
+    return pathlib.Path(settings["held_out_checkpoint" if held_out else "checkpoint"])
+
+
 PROBED_ALIKE = ("runs", "policies", "episodes", "stochastic", "critic")
 """What a probe's seeds kept by --resume must share with the seeds probed now."""
 
@@ -383,10 +391,7 @@ class ProbeBench:
             raise ValueError(f"{path}: not a vlc-bench rl output ({err}); run vlc-bench rl --out {self.runs}") from None
 
     def critic_of(self, task: str) -> pathlib.Path:
-        if self.critic is not None:
-            return self.critic
-        settings = self.rl_config()  # vlc-bench rl's results.json, not a checkpoint's config.json
-        return pathlib.Path(settings["held_out_checkpoint" if self.held_out(task) else "checkpoint"])
+        return self.critic if self.critic is not None else rewarding_critic(self.rl_config(), task)
 
     def held_out(self, task: str) -> bool:
         return task in self.rl_config()["held_out_tasks"]
@@ -407,7 +412,7 @@ class ProbeBench:
             probed_with, tasks = results["config"], results["tasks"]  # the earlier probe's ProbeBench
         except (ValueError, KeyError, TypeError) as err:
             raise ValueError(f"--resume: {path} is not a vlc-bench probe output ({err})") from None
-        asked = json.loads(json.dumps(dataclasses.asdict(self), default=str))
+        asked = config_json(self)
         differ = [key for key in PROBED_ALIKE if probed_with.get(key) != asked[key]]
         if differ:
             raise ValueError(f"--resume: {path} was probed with other {', '.join(differ)} than asked now; "

@@ -7,6 +7,8 @@ import json
 import pathlib
 from typing import Any
 
+from vlc_client.atomic_files import write_text
+
 
 def write_json(path: str | pathlib.Path | None, results: Any) -> None:
     """The results as JSON at `path`, when one is given (every bench's --json-out). Written beside it
@@ -14,9 +16,7 @@ def write_json(path: str | pathlib.Path | None, results: Any) -> None:
     if path:
         path = pathlib.Path(path)
         path.parent.mkdir(parents=True, exist_ok=True)
-        partial = path.with_name(path.name + ".partial")
-        partial.write_text(json.dumps(results, indent=2) + "\n")
-        partial.replace(path)
+        write_text(path, json.dumps(results, indent=2) + "\n")
 
 
 def config_json(config: Any) -> dict[str, Any]:
